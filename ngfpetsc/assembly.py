@@ -1,0 +1,202 @@
+"""Vectorised finite-volume assembly on one rank's ghosted DMDA patch.
+
+A :class:`Patch` holds the state (v, g) on the ghosted local patch, flattened in DMDA order
+(node n = lj * gnx + li, unknown 2 n + field). Physics terms (``momentum``, ``fluidity``,
+``wall_friction``, ``mms``) add to
+
+* ``R`` - residual rows (2 per node, integrated over the control volume),
+* ``R_abs`` - the sum of |individual contributions| per row: the size against which the row is
+  judged converged (see ``ngfpetsc.convergence``),
+* a :class:`JacobianCOO` - (row, col, value) triplets in local numbering,
+
+using two building blocks: two-point face fluxes (:meth:`Patch.faces`) and nodal terms on owned
+nodes with a gradient stencil (:meth:`Patch.gradient`). No Python loop runs over grid points.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+from petsc4py import PETSc
+
+from .grid import G, V, Grid
+
+
+@dataclass
+class Faces:
+    """Faces between node a and node b (flat local node indices), with geometry.
+
+    ``ratio`` = face length / node distance; ``P`` = pressure on the face.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    ratio: np.ndarray
+    P: np.ndarray
+
+
+@dataclass
+class Gradient:
+    """Nodal gradient of v on owned nodes: ``vx = sum_k wx[k] v[nbx[k]]`` (same for z)."""
+
+    vx: np.ndarray
+    vz: np.ndarray
+    nbx: np.ndarray  # (3, n_owned) neighbour node indices
+    wx: np.ndarray   # (3, n_owned) weights
+    nbz: np.ndarray
+    wz: np.ndarray
+
+    @cached_property
+    def s(self) -> np.ndarray:
+        """|grad v| (the equivalent shear rate gdot)."""
+        return np.hypot(self.vx, self.vz)
+
+
+class JacobianCOO:
+    """Collects Jacobian triplets in local (ghosted) numbering; keeps rows of owned nodes."""
+
+    def __init__(self, owned_node: np.ndarray):
+        self._owned = owned_node
+        self.rows, self.cols, self.vals = [], [], []
+
+    def add(self, rows, cols, vals):
+        rows, cols, vals = np.broadcast_arrays(rows, cols, vals)
+        keep = self._owned[rows.ravel() // 2]
+        self.rows.append(rows.ravel()[keep])
+        self.cols.append(cols.ravel()[keep])
+        self.vals.append(vals.ravel()[keep])
+
+    def drop_rows(self, rows):
+        """Remove every entry in ``rows`` (for rows replaced by a constraint)."""
+        mask = np.zeros(2 * self._owned.size, dtype=bool)
+        mask[rows] = True
+        for k in range(len(self.rows)):
+            keep = ~mask[self.rows[k]]
+            self.rows[k], self.cols[k], self.vals[k] = (
+                self.rows[k][keep], self.cols[k][keep], self.vals[k][keep])
+
+    def to_csr(self, n_local: int) -> sp.csr_matrix:
+        if not self.rows:
+            return sp.csr_matrix((n_local, n_local))
+        r, c, v = (np.concatenate(a) for a in (self.rows, self.cols, self.vals))
+        return sp.csr_matrix((v, (r, c)), shape=(n_local, n_local))
+
+
+class Patch:
+    """State and geometry of one rank's ghosted patch for one residual/Jacobian evaluation."""
+
+    def __init__(self, grid: Grid, local_array: np.ndarray, phi: float, theta: float):
+        da = grid.da
+        (self.gxs, self.gys), (self.gnx, self.gny) = da.getGhostCorners()
+        (self.xs, self.ys), (self.xm, self.ym) = da.getCorners()
+        self.grid = grid
+        self.phi, self.theta = phi, theta
+        u = local_array.reshape(self.gny * self.gnx, 2)
+        self.v = u[:, V]
+        self.g = u[:, G]
+        self.n_nodes = self.gny * self.gnx
+        gi = self.gxs + np.arange(self.gnx)
+        gj = self.gys + np.arange(self.gny)
+        self.i = np.tile(gi, self.gny)           # global column index of each local node
+        self.j = np.repeat(gj, self.gnx)         # global row (depth) index of each local node
+        self.owned_node = ((self.i >= self.xs) & (self.i < self.xs + self.xm)
+                           & (self.j >= self.ys) & (self.j < self.ys + self.ym))
+        self.own = np.flatnonzero(self.owned_node)  # owned nodes, in DMDA order
+        self.R = np.zeros(2 * self.n_nodes)
+        self.R_abs = np.zeros(2 * self.n_nodes)
+
+    # --- geometry -------------------------------------------------------------------------
+    @property
+    def P_node(self) -> np.ndarray:
+        """Hydrostatic pressure P = phi cos(theta) z at every local node."""
+        return self.phi * np.cos(self.theta) * self.grid.z[self.j]
+
+    def area(self, nodes) -> np.ndarray:
+        """Control-volume area of the given nodes."""
+        return self.grid.cv_width(self.i[nodes]) * self.grid.dz
+
+    @cached_property
+    def faces(self) -> Faces:
+        """Every interior face whose two nodes are both on this patch (x faces, then z faces)."""
+        gr, nx = self.grid, self.gnx
+        n = np.arange(self.n_nodes)
+        ax = n[(n % nx) < nx - 1]
+        az = n[n < self.n_nodes - nx]
+        pc = self.phi * np.cos(self.theta)
+        ratio_x = np.full(ax.size, gr.dz / gr.dx)
+        ratio_z = gr.cv_width(self.i[az]) / gr.dz
+        P_x = pc * gr.z[self.j[ax]]
+        P_z = pc * (self.j[az] + 1) * gr.dz        # face between rows j and j + 1
+        return Faces(a=np.concatenate([ax, az]), b=np.concatenate([ax + 1, az + nx]),
+                     ratio=np.concatenate([ratio_x, ratio_z]), P=np.concatenate([P_x, P_z]))
+
+    @cached_property
+    def gradient(self) -> Gradient:
+        """Second-order nodal grad v on owned nodes.
+
+        Central differences inside; one-sided 3-point differences on the walls (x) and in the
+        top row (z, nodes at dz/2, 3dz/2, 5dz/2); in the bottom row the floor value v(H) = 0
+        at distance dz/2 closes the 3-point formula (weights -1/3, -1, 4/3 over dz).
+        """
+        gr, own = self.grid, self.own
+        i, j = self.i[own], self.j[own]
+        dx, dz = gr.dx, gr.dz
+        one = np.ones(own.size)
+        # x direction: offsets (in nodes) and weights
+        ox = np.stack([-one, 0 * one, one])
+        wx = np.stack([-one, 0 * one, one]) / (2 * dx)
+        left, right = i == 0, i == gr.nx
+        ox[:, left] = np.array([[0.0], [1.0], [2.0]])
+        wx[:, left] = np.array([[-3.0], [4.0], [-1.0]]) / (2 * dx)
+        ox[:, right] = np.array([[0.0], [-1.0], [-2.0]])
+        wx[:, right] = np.array([[3.0], [-4.0], [1.0]]) / (2 * dx)
+        oz = np.stack([-one, 0 * one, one])
+        wz = np.stack([-one, 0 * one, one]) / (2 * dz)
+        top, bottom = j == 0, j == gr.nz - 1
+        oz[:, top] = np.array([[0.0], [1.0], [2.0]])
+        wz[:, top] = np.array([[-3.0], [4.0], [-1.0]]) / (2 * dz)
+        oz[:, bottom] = np.array([[-1.0], [0.0], [0.0]])
+        wz[:, bottom] = np.array([[-1.0 / 3.0], [-1.0], [0.0]]) / dz
+        nbx = own[None, :] + ox.astype(int)
+        nbz = own[None, :] + oz.astype(int) * self.gnx
+        vx = np.sum(wx * self.v[nbx], axis=0)
+        vz = np.sum(wz * self.v[nbz], axis=0)
+        return Gradient(vx=vx, vz=vz, nbx=nbx, wx=wx, nbz=nbz, wz=wz)
+
+    @cached_property
+    def mu(self) -> np.ndarray:
+        """Stress ratio mu = |grad v| / g on owned nodes."""
+        return self.gradient.s / self.g[self.own]
+
+    # --- accumulation helpers --------------------------------------------------------------
+    def add_flux(self, field: int, faces: Faces, D: np.ndarray):
+        """Face quantity D leaves node a and enters node b: R_a += D, R_b -= D."""
+        n2 = 2 * self.n_nodes
+        ra, rb = 2 * faces.a + field, 2 * faces.b + field
+        self.R += np.bincount(ra, D, n2) - np.bincount(rb, D, n2)
+        aD = np.abs(D)
+        self.R_abs += np.bincount(ra, aD, n2) + np.bincount(rb, aD, n2)
+
+    def add_nodal(self, field: int, nodes: np.ndarray, value: np.ndarray):
+        rows = 2 * nodes + field          # nodes are distinct within one call
+        self.R[rows] += value
+        self.R_abs[rows] += np.abs(value)
+
+    def owned_rows(self, arr: np.ndarray) -> np.ndarray:
+        """Owned part of a per-row array, shaped (ym, xm, 2) like the global vector."""
+        return arr.reshape(self.n_nodes, 2)[self.own].reshape(self.ym, self.xm, 2)
+
+    def new_jacobian(self) -> JacobianCOO:
+        return JacobianCOO(self.owned_node)
+
+
+def insert_jacobian(J: PETSc.Mat, coo: JacobianCOO, n_local: int):
+    """Insert the collected triplets (duplicates summed) into J and assemble it."""
+    csr = coo.to_csr(n_local)
+    csr.sort_indices()
+    J.zeroEntries()
+    J.setValuesLocalCSR(csr.indptr.astype(PETSc.IntType), csr.indices.astype(PETSc.IntType),
+                        csr.data, addv=PETSc.InsertMode.ADD_VALUES)
+    J.assemble()

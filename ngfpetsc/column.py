@@ -1,0 +1,64 @@
+"""The x-invariant column: heap flow between frictionless walls, on the solver's z grid.
+
+With mu_w = 0 the flow is x-invariant and the momentum balance integrates exactly:
+``(P/g) dv/dz = -phi sin(theta) z`` so ``mu = tan(theta)`` everywhere, and the fluidity solves
+the *linear* problem ``A^2 g'' = c(tan theta) g - S(tan theta, P(z))`` with g' = 0 at both ends.
+This module solves the cell-centred discrete version of that problem directly (tridiagonal) and
+integrates v with the same face fluxes as ``ngfpetsc.momentum``. It is the initial guess of every
+2-D solve, and for A = 0 it is g = g_loc: the discrete Bagnold profile.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg as sla
+
+from . import rheology as rh
+
+
+class NoFlowError(RuntimeError):
+    """Raised when the scene admits no steady flowing state (the message says why)."""
+
+
+def column_profile(z: np.ndarray, dz: float, H: float, theta: float, m: rh.Material,
+                   wall_drag: float = 0.0):
+    """Return (v, g) on cell centres ``z`` for frictionless walls (``wall_drag = 0``).
+
+    With ``wall_drag = mu_w / W`` it returns the width-averaged column of a channel with
+    sliding friction walls: the walls carry mu_w P on both sides, so the mean stress ratio is
+    ``mu(z) = tan(theta) - mu_w z / W`` (clipped at 0.05); an initial guess with the right
+    flowing depth and creeping tail.
+
+    Raises :class:`NoFlowError` for tan(theta) >= mu_2 (no steady state: mu would exceed mu_2)
+    and returns zeros for tan(theta) <= mu_s (static: nothing yields).
+    """
+    t = math.tan(theta)
+    if t >= m.mu_2:
+        raise NoFlowError(f"tan(theta) = {t:.4f} >= mu_2 = {m.mu_2:g}: no steady flow exists, "
+                          "the layer accelerates without bound")
+    n = z.size
+    if t <= m.mu_s:
+        return np.zeros(n), np.zeros(n)
+    P = m.phi * math.cos(theta) * z
+    mu = np.maximum(t - wall_drag * z, 0.05)
+    c = rh.relaxation_rate(mu, m)
+    S = rh.local_source(mu, P, m)
+    if m.A == 0.0:
+        g = S / c
+    else:
+        k = m.A**2 / dz**2
+        diag = 2 * k + c
+        diag[0] -= k
+        diag[-1] -= k
+        ab = np.zeros((3, n))
+        ab[0, 1:] = -k
+        ab[1] = diag
+        ab[2, :-1] = -k
+        g = sla.solve_banded((1, 1), ab, S)
+    v = np.empty(n)
+    mu_f = np.maximum(t - wall_drag * (z[:-1] + 0.5 * dz), 0.05)
+    v[-1] = mu[-1] * g[-1] * 0.5 * dz                  # floor face: v(H) = 0 at dz/2 below
+    incr = mu_f * dz * 0.5 * (g[:-1] + g[1:])          # face j+1/2: v_j - v_{j+1}
+    v[:-1] = v[-1] + np.cumsum(incr[::-1])[::-1]
+    return v, g

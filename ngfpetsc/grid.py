@@ -1,0 +1,95 @@
+"""The grid: a PETSc DMDA with two fields per point, ``v`` (velocity) and ``g`` (fluidity).
+
+Layout (all lengths in grain diameters d)::
+
+    x: vertex-centred, nodes x_i = i dx, i = 0..Nx   (x_0 = 0 and x_Nx = W are ON the walls)
+    z: cell-centred,   nodes z_j = (j + 1/2) dz, j = 0..Nz-1   (free surface z = 0 and floor
+                       z = H are faces: no node sits where P = 0)
+
+Each node owns the control volume [x_i - dx/2, x_i + dx/2] x [z_j - dz/2, z_j + dz/2] cut to
+the channel, so wall nodes own half cells. Wall nodes carry the wall slip velocity, on which the
+friction complementarity acts. The stencil is a star of width 2: the interior scheme only needs
+the 4 nearest neighbours, the one-sided second-order gradients on boundary rows reach 2 nodes in.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from petsc4py import PETSc
+
+V, G = 0, 1  # field numbers inside a DMDA point
+FIELDS = ("v", "g")
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Geometry of the discretisation plus the DMDA that distributes it."""
+
+    W: float
+    H: float
+    nx: int  # number of x intervals (Nx); nodes i = 0..nx
+    nz: int  # number of z cells; nodes j = 0..nz-1
+    da: PETSc.DMDA
+
+    @property
+    def dx(self) -> float:
+        return self.W / self.nx
+
+    @property
+    def dz(self) -> float:
+        return self.H / self.nz
+
+    @property
+    def x(self) -> np.ndarray:
+        """Node abscissae, shape (nx + 1,)."""
+        return np.linspace(0.0, self.W, self.nx + 1)
+
+    @property
+    def z(self) -> np.ndarray:
+        """Node depths (cell centres), shape (nz,)."""
+        return (np.arange(self.nz) + 0.5) * self.dz
+
+    @property
+    def z_faces(self) -> np.ndarray:
+        """Depths of the nz + 1 horizontal faces: 0 (free surface) ... H (floor)."""
+        return np.arange(self.nz + 1) * self.dz
+
+    def cv_width(self, i):
+        """Width of the control volume of node column i (dx/2 on the walls)."""
+        i = np.asarray(i)
+        return np.where((i == 0) | (i == self.nx), 0.5 * self.dx, self.dx)
+
+    @property
+    def dofs(self) -> int:
+        return 2 * (self.nx + 1) * self.nz
+
+
+def create_grid(W: float, H: float, dx: float, dz: float, comm=None) -> Grid:
+    """Build the DMDA for a W x H channel with spacings (dx, dz).
+
+    Every rank must own at least 2 node columns and 2 node rows (the one-sided boundary
+    gradients reach 2 nodes in); the error says how many ranks fit.
+    """
+    comm = comm or PETSc.COMM_WORLD
+    nx = int(round(W / dx))
+    nz = int(round(H / dz))
+    da = PETSc.DMDA().create(
+        dim=2, dof=2, sizes=(nx + 1, nz), stencil_type=PETSc.DMDA.StencilType.STAR,
+        stencil_width=2, boundary_type=(PETSc.DM.BoundaryType.NONE,) * 2, comm=comm,
+        setup=False)
+    da.setFromOptions()
+    da.setUp()
+    for f, name in enumerate(FIELDS):
+        da.setFieldName(f, name)
+    (xs, xe), (ys, ye) = da.getRanges()
+    small = comm.tompi4py().allreduce(min(xe - xs, ye - ys), op=_mpi_min())
+    if small < 2:
+        raise ValueError(f"grid of {nx + 1} x {nz} nodes is too small for {comm.getSize()} ranks: "
+                         "every rank needs at least 2 node columns and rows")
+    return Grid(W=W, H=H, nx=nx, nz=nz, da=da)
+
+
+def _mpi_min():
+    from mpi4py import MPI
+    return MPI.MIN

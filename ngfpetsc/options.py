@@ -1,0 +1,81 @@
+"""PETSc options: presets as data, layered in one direction.
+
+Precedence (lowest first): ``BASE`` < ``PRESETS[scene.solver.preset]`` < ``scene.solver.options``
+< the command line / PETSC_OPTIONS. Only keys absent from the database are filled in, so the user
+always wins, and :class:`OptionsScope` removes what it inserted when the solve is done.
+
+ngfpetsc's own options (shown by ``-help``) live under the ``-ngf_`` prefix.
+"""
+from __future__ import annotations
+
+from petsc4py import PETSc
+
+BASE = {
+    "snes_linesearch_type": "bt",
+    "snes_max_funcs": 100000,
+}
+
+PRESETS: dict[str, dict] = {
+    # Direct solve (reference): MUMPS works on one rank and under mpiexec alike.
+    "lu": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
+    # PETSc's own sparse LU (one rank only).
+    "lu_petsc": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_ordering_type": "nd"},
+}
+
+APP_OPTIONS = {
+    "-ngf_pointwise_rtol <1e-9>": "converged when max_i |F_i| / (sum |terms of row i|) is below",
+    "-ngf_max_it <60>": "Newton iterations allowed per solve (also -snes_max_it)",
+    "-ngf_continuation <auto|none>": "continue from frictionless walls when a direct solve fails",
+    "-ngf_quiet": "do not print the Newton progress lines",
+}
+
+
+def help_text() -> str:
+    lines = ["ngfpetsc options (scene keys solver.* give the same; the command line wins):"]
+    lines += [f"  {k:34s} {v}" for k, v in APP_OPTIONS.items()]
+    lines += ["  presets (solver.preset): " + ", ".join(PRESETS)]
+    return "\n".join(lines)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+class OptionsScope:
+    """Insert default options for one solve and remove exactly those afterwards."""
+
+    def __init__(self, *layers: dict, prefix: str = ""):
+        self.opts = PETSc.Options()
+        self.prefix = prefix
+        merged: dict = {}
+        for layer in layers:
+            merged.update({k.lstrip("-"): v for k, v in layer.items()})
+        self.merged = merged
+        self.inserted: list[str] = []
+
+    def __enter__(self):
+        for key, value in self.merged.items():
+            name = self.prefix + key
+            if not self.opts.hasName(name):
+                self.opts.setValue(name, _fmt(value))
+                self.inserted.append(name)
+        return self
+
+    def __exit__(self, *exc):
+        for name in self.inserted:
+            self.opts.delValue(name)
+        return False
+
+    def in_force(self) -> dict:
+        """The options database as the solve saw it (strings)."""
+        return dict(self.opts.getAll())
+
+
+def preset(name: str) -> dict:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        from .scene import SceneError
+        raise SceneError(f"solver.preset: unknown preset {name!r} (known: {', '.join(PRESETS)})") from None

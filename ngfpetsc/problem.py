@@ -1,0 +1,162 @@
+"""The discrete problem a scene asks for: the list of terms, and the SNES callbacks.
+
+``HeapFlowProblem.terms`` holds exactly the terms the scene switches on, in order:
+
+=====================  ===========================================  ==============================
+term                   equation                                     switched on by
+=====================  ===========================================  ==============================
+gravity_load           momentum source phi sin(theta)               always
+shear_flux             div((P/g) grad v)                            always
+floor_no_slip          v = 0 at z = H                               always (rough floor)
+nonlocal_diffusion     A^2 lap g                                    material.A > 0
+local_relaxation       c(mu) g - S(mu, P)                           always
+coulomb_traction       mu_w P on the walls (+ SNESVI bound v >= 0)  effects.walls = "friction"
+manufactured_source    MMS sources                                  ``mms=`` (verification only)
+no_slip                v_wall = 0 (row replacement, last)           effects.walls = "no_slip"
+=====================  ===========================================  ==============================
+"""
+from __future__ import annotations
+
+from functools import partial
+
+import numpy as np
+from petsc4py import PETSc
+
+from . import fluidity, momentum, wall_friction
+from .assembly import Patch, insert_jacobian
+from .grid import G, Grid
+from .scene import Scene
+
+_EVENTS = {name: PETSc.Log.Event(f"ngf{name}") for name in ("Residual", "Jacobian", "Precheck")}
+
+
+class HeapFlowProblem:
+    """Residual, Jacobian, bounds and domain checks for one scene on one grid."""
+
+    def __init__(self, scene: Scene, grid: Grid, mms=None):
+        self.scene, self.grid = scene, grid
+        m, eff = scene.material, scene.effects
+        self.material = m
+        self.theta = scene.theta
+        terms = [momentum.gravity_load, momentum.shear_flux, momentum.floor_no_slip]
+        if m.A > 0:
+            terms.append(partial(fluidity.nonlocal_diffusion, A=m.A))
+        terms.append(partial(fluidity.local_relaxation, m=m))
+        if eff.walls == "friction":
+            terms.append(partial(wall_friction.coulomb_traction, mu_w=eff.mu_w))
+        if mms is not None:
+            from .mms import manufactured_source
+            terms.append(manufactured_source(mms))
+        if eff.walls == "no_slip":
+            terms.append(wall_friction.no_slip)
+        self.terms = terms
+        self.uses_vi = eff.walls == "friction"
+        self._local = grid.da.createLocalVec()
+        self._n_local = self._local.getSize()
+
+    # --- evaluation ------------------------------------------------------------------------
+    def patch(self, X: PETSc.Vec) -> Patch:
+        self.grid.da.globalToLocal(X, self._local)
+        return Patch(self.grid, self._local.getArray(readonly=True).copy(), self.material.phi,
+                     self.theta)
+
+    def evaluate(self, X: PETSc.Vec, jacobian: bool = False):
+        """Run every term on the patch of X; returns (patch, coo or None)."""
+        p = self.patch(X)
+        coo = p.new_jacobian() if jacobian else None
+        for term in self.terms:
+            term(p, coo=coo)
+        return p, coo
+
+    def in_domain(self, p: Patch) -> bool:
+        """Local check of the physical domain g > 0, mu < mu_2 on owned nodes."""
+        g = p.g[p.own]
+        return bool(np.all(g > 0) and np.all(np.isfinite(g)) and np.all(p.mu < self.material.mu_2))
+
+    # --- SNES callbacks --------------------------------------------------------------------
+    def residual(self, snes, X, F):
+        with _EVENTS["Residual"]:
+            p, _ = self.evaluate(X)
+            out = F.getArray().reshape(p.ym, p.xm, 2)
+            if self.in_domain(p):
+                out[...] = p.owned_rows(p.R)
+            else:
+                out[...] = np.nan   # outside the physical domain: the line search must back off
+
+    def jacobian(self, snes, X, J, P):
+        with _EVENTS["Jacobian"]:
+            p, coo = self.evaluate(X, jacobian=True)
+            insert_jacobian(P, coo, self._n_local)
+            if J.handle != P.handle:
+                J.assemble()
+
+    def precheck(self, X, Y, max_halvings: int = 40):
+        """Shorten the Newton step X - Y so that the full step stays in the physical domain.
+
+        The step is halved until g > 0 and mu < mu_2 hold at every node of every rank (a
+        collective decision). Returns True when Y was changed.
+        """
+        with _EVENTS["Precheck"]:
+            comm = X.getComm().tompi4py()
+            T = X.duplicate()
+            alpha = 1.0
+            for _ in range(max_halvings):
+                T.waxpy(-alpha, Y, X)
+                ok = comm.allreduce(self.in_domain(self.patch(T)), op=_land())
+                if ok:
+                    break
+                alpha *= 0.5
+            T.destroy()
+            import os
+            if os.environ.get("NGF_DEBUG"):
+                PETSc.Sys.Print(f"    precheck alpha = {alpha:.3g}")
+            if alpha < 1.0:
+                Y.scale(alpha)
+                return True
+            return False
+
+    # --- diagnostics -----------------------------------------------------------------------
+    def pointwise_error(self, X: PETSc.Vec) -> float:
+        """max_i |F_i| / (sum of |terms| of row i) over all ranks; VI-aware on friction walls.
+
+        A wall row with v = 0 (sticking, at its bound) only violates if F_i < 0.
+        """
+        p, _ = self.evaluate(X)
+        R, A = p.owned_rows(p.R), p.owned_rows(p.R_abs)
+        if self.uses_vi:
+            walls = np.zeros(R.shape[:2], dtype=bool)
+            i = p.xs + np.arange(p.xm)
+            walls[:, (i == 0) | (i == self.grid.nx)] = True
+            at_bound = walls & (p.v[p.own].reshape(p.ym, p.xm) <= 0)
+            R = R.copy()
+            R[..., 0][at_bound] = np.minimum(R[..., 0][at_bound], 0.0)
+        err = np.abs(R) / np.maximum(A, np.finfo(float).tiny)
+        if not self.in_domain(p):
+            err = np.full_like(err, np.inf)
+        local = float(err.max()) if err.size else 0.0
+        return X.getComm().tompi4py().allreduce(local, op=_max())
+
+    def fields(self, X: PETSc.Vec) -> PETSc.Vec:
+        """A global vector of derived fields per node: [mu, R_v] (R_v: the v-row residual)."""
+        p, _ = self.evaluate(X)
+        D = self.grid.da.createGlobalVec()
+        out = D.getArray().reshape(p.ym, p.xm, 2)
+        out[..., 0] = p.mu.reshape(p.ym, p.xm)
+        out[..., 1] = p.owned_rows(p.R)[..., 0]
+        return D
+
+    def bounds(self):
+        return wall_friction.lower_bounds(self.grid.da)
+
+
+def _land():
+    from mpi4py import MPI
+    return MPI.LAND
+
+
+def _max():
+    from mpi4py import MPI
+    return MPI.MAX
+
+
+__all__ = ["HeapFlowProblem", "G"]

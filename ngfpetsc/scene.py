@@ -1,0 +1,316 @@
+"""Scenes: one experiment described as validated data (a TOML file).
+
+A scene names the geometry, the material, the effects that are switched on, the control and the
+solver settings. Only the effects a scene names are built (see ``ngfpetsc.problem``). Every key,
+its type, default, admissible range and meaning is in ``SCHEMA``; ``docs/usage.md`` lists them.
+
+Example
+-------
+>>> s = scene_from_dict({"geometry": {"W": 4, "H": 5, "spacing": 0.5},
+...                      "control": {"theta_deg": 28.0}})
+>>> s.geometry.dx, s.effects.walls, s.material.A
+(0.5, 'friction', 0.48)
+>>> scene_from_dict({"geometry": {"W": -1}})
+Traceback (most recent call last):
+...
+ngfpetsc.scene.SceneError: geometry.W: must be > 0 (got -1)
+"""
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from .rheology import Material
+
+
+class SceneError(ValueError):
+    """A scene that cannot be run; the message starts with the offending key."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Schema: section -> key -> (type, default, check, description).  ``None`` default = optional.
+# ---------------------------------------------------------------------------------------------
+def _positive(x):
+    return None if x > 0 else f"must be > 0 (got {x:g})"
+
+
+def _nonnegative(x):
+    return None if x >= 0 else f"must be >= 0 (got {x:g})"
+
+
+def _fraction(x):
+    return None if 0 < x <= 1 else f"must be in (0, 1] (got {x:g})"
+
+
+def _angle(x):
+    return None if 0 < x < 90 else f"must be in (0, 90) degrees (got {x:g})"
+
+
+def _one_of(*names):
+    def check(x):
+        return None if x in names else f"must be one of {', '.join(map(repr, names))} (got {x!r})"
+    return check
+
+
+def _spacing(x):
+    vals = x if isinstance(x, list) else [x]
+    if len(vals) not in (1, 2):
+        return f"must be a number or a list [dx, dz] (got {x!r})"
+    for v in vals:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+            return f"must be > 0 (got {v!r})"
+    return None
+
+
+def _window(x):
+    if len(x) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in x):
+        return f"must be a list of two depths [z_top, z_bottom] (got {x!r})"
+    return None if 0 <= x[0] < x[1] else f"must satisfy 0 <= z_top < z_bottom (got {x!r})"
+
+
+NUMBER = "number"
+SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
+    "geometry": {
+        "W": (NUMBER, None, _positive, "channel width between the side walls, in d (required)"),
+        "H": (NUMBER, None, _positive, "depth of the layer from free surface to floor, in d (required)"),
+        "spacing": ("spacing", None, _spacing,
+                    "grid spacing in d: a number, or [dx, dz] for anisotropic cells (required)"),
+    },
+    "material": {
+        "mu_s": (NUMBER, 0.3819, _positive, "static yield stress ratio"),
+        "mu_2": (NUMBER, 0.6435, _positive, "limiting stress ratio, > mu_s"),
+        "I_0": (NUMBER, 0.279, _positive, "rate parameter of the local rheology"),
+        "A": (NUMBER, 0.48, _nonnegative, "non-local amplitude (0 = local inertial rheology)"),
+        "phi": (NUMBER, 0.62, _fraction, "solid volume fraction"),
+    },
+    "effects": {
+        "rheology": (str, "nonlocal", _one_of("nonlocal", "local"),
+                     "'nonlocal' (NGF, steady form) or 'local' (mu(I): A = 0)"),
+        "form": (str, "steady", _one_of("steady"), "form of the fluidity law ('steady')"),
+        "walls": (str, "friction", _one_of("friction", "frictionless", "no_slip"),
+                  "side-wall law: Coulomb 'friction' (SNESVI), 'frictionless', or 'no_slip'"),
+        "mu_w": (NUMBER, None, _nonnegative,
+                 "wall friction coefficient (required for walls = 'friction', else not allowed)"),
+    },
+    "control": {
+        "theta_deg": (NUMBER, None, _angle, "inclination of the free surface in degrees (required)"),
+    },
+    "solver": {
+        "preset": (str, "lu", None, "named PETSc option set (see ngfpetsc.options.PRESETS)"),
+        "options": (dict, {}, None,
+                    "raw PETSc options, key without the leading '-' (they win over the preset)"),
+        "pointwise_rtol": (NUMBER, 1e-9, _positive,
+                           "convergence: max over rows of |F_i| / (sum of |terms| in row i)"),
+        "max_it": (int, 60, _positive, "Newton iterations allowed per solve"),
+        "continuation": (str, "auto", _one_of("auto", "none"),
+                         "'auto': if the direct solve fails, continue from frictionless walls"),
+    },
+    "output": {
+        "dir": (str, None, None, "output directory (the --out option wins); default results/<scene>"),
+        "fields": (bool, True, None, "write fields.h5 (x, z, v, g, mu and profiles)"),
+        "xdmf": (bool, True, None, "write fields.xdmf + fields_mesh.h5 for ParaView"),
+        "plot": (bool, True, None, "write flow.png"),
+        "lambda_window": (list, None, _window,
+                          "depth window [z_top, z_bottom] of the lambda fit (default: see docs)"),
+    },
+}
+
+REQUIRED = {("geometry", "W"), ("geometry", "H"), ("geometry", "spacing"), ("control", "theta_deg")}
+
+
+# ---------------------------------------------------------------------------------------------
+# Typed view of a validated scene
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Geometry:
+    W: float
+    H: float
+    dx: float
+    dz: float
+
+
+@dataclass(frozen=True)
+class Effects:
+    rheology: str
+    form: str
+    walls: str
+    mu_w: float
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene. ``data`` is the complete dict (defaults filled) as it will be run."""
+
+    name: str
+    geometry: Geometry
+    material: Material
+    effects: Effects
+    theta_deg: float
+    solver: dict
+    output: dict
+    data: dict = field(repr=False)
+
+    @property
+    def theta(self) -> float:
+        return math.radians(self.theta_deg)
+
+    def replace(self, **changes) -> "Scene":
+        """A new scene with dotted keys changed, e.g. ``replace(**{"effects.mu_w": 0.0})``."""
+        d = copy.deepcopy(self.data)
+        for key, value in changes.items():
+            section, name = key.split(".")
+            d.setdefault(section, {})[name] = value
+        return scene_from_dict(d, name=self.name)
+
+
+def _check_type(where, kind, value):
+    if kind == NUMBER:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        expected = "a number"
+    elif kind == "spacing":
+        ok = isinstance(value, (int, float, list)) and not isinstance(value, bool)
+        expected = "a number or a list"
+    elif kind is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+        expected = "an integer"
+    else:
+        ok = isinstance(value, kind)
+        expected = {str: "a string", bool: "true or false", dict: "a table", list: "a list"}[kind]
+    if not ok:
+        raise SceneError(f"{where}: must be {expected} (got {value!r})")
+    if kind == NUMBER and not math.isfinite(value):
+        raise SceneError(f"{where}: must be finite (got {value!r})")
+
+
+def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
+    """Validate ``raw`` against ``SCHEMA``, fill defaults, and return a :class:`Scene`.
+
+    Raises :class:`SceneError` whose message starts with the dotted key at fault.
+    """
+    if not isinstance(raw, dict):
+        raise SceneError("scene: must be a table")
+    data: dict[str, dict] = {}
+    for section in raw:
+        if section not in SCHEMA:
+            raise SceneError(f"{section}: unknown section (known: {', '.join(SCHEMA)})")
+        if not isinstance(raw[section], dict):
+            raise SceneError(f"{section}: must be a table")
+    for section, keys in SCHEMA.items():
+        given = raw.get(section, {})
+        for key in given:
+            if key not in keys:
+                raise SceneError(f"{section}.{key}: unknown key (known in [{section}]: "
+                                 f"{', '.join(keys)})")
+        out = {}
+        for key, (kind, default, check, _doc) in keys.items():
+            where = f"{section}.{key}"
+            if key in given:
+                value = given[key]
+                _check_type(where, kind, value)
+                if check is not None:
+                    msg = check(value)
+                    if msg:
+                        raise SceneError(f"{where}: {msg}")
+                out[key] = copy.deepcopy(value)
+            elif (section, key) in REQUIRED:
+                raise SceneError(f"{where}: required key is missing")
+            elif default is not None:
+                out[key] = copy.deepcopy(default)
+        data[section] = out
+
+    g, m, e = data["geometry"], data["material"], data["effects"]
+    if not m["mu_2"] > m["mu_s"]:
+        raise SceneError(f"material.mu_2: must be > material.mu_s (got mu_2 = {m['mu_2']:g}, "
+                         f"mu_s = {m['mu_s']:g})")
+    if e["rheology"] == "local":
+        if "A" in raw.get("material", {}) and m["A"] != 0:
+            raise SceneError("material.A: must be 0 with effects.rheology = 'local' "
+                             f"(got {m['A']:g})")
+        m["A"] = 0.0
+    if e["walls"] == "friction":
+        if "mu_w" not in e:
+            raise SceneError("effects.mu_w: required with effects.walls = 'friction'")
+    elif "mu_w" in e:
+        raise SceneError(f"effects.mu_w: only allowed with effects.walls = 'friction' "
+                         f"(walls = {e['walls']!r})")
+    sp = g["spacing"] if isinstance(g["spacing"], list) else [g["spacing"]]
+    dx, dz = float(sp[0]), float(sp[-1])
+    for key, length, h, what in (("W", g["W"], dx, "dx"), ("H", g["H"], dz, "dz")):
+        n = length / h
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            raise SceneError(f"geometry.spacing: {what} = {h:g} must divide geometry.{key} = "
+                             f"{length:g} into a whole number of intervals")
+    if round(g["W"] / dx) < 4:
+        raise SceneError(f"geometry.spacing: need at least 4 intervals across W (got W/dx = "
+                         f"{g['W'] / dx:g})")
+    if round(g["H"] / dz) < 4:
+        raise SceneError(f"geometry.spacing: need at least 4 cells over H (got H/dz = "
+                         f"{g['H'] / dz:g})")
+    for key, value in data["solver"]["options"].items():
+        if not isinstance(value, (str, int, float, bool)):
+            raise SceneError(f"solver.options.{key}: must be a string, number or boolean")
+    win = data["output"].get("lambda_window")
+    if win is not None and win[1] > g["H"]:
+        raise SceneError(f"output.lambda_window: z_bottom = {win[1]:g} lies below the floor "
+                         f"H = {g['H']:g}")
+
+    return Scene(
+        name=name,
+        geometry=Geometry(W=float(g["W"]), H=float(g["H"]), dx=dx, dz=dz),
+        material=Material(**{k: float(v) for k, v in m.items()}),
+        effects=Effects(rheology=e["rheology"], form=e["form"], walls=e["walls"],
+                        mu_w=float(e.get("mu_w", 0.0))),
+        theta_deg=float(data["control"]["theta_deg"]),
+        solver=data["solver"],
+        output=data["output"],
+        data=data,
+    )
+
+
+def parse_value(text: str):
+    """Parse a ``--set`` value as a TOML value; a bare word is taken as a string.
+
+    >>> parse_value("26.1"), parse_value("no_slip"), parse_value("[0.5, 0.25]")
+    (26.1, 'no_slip', [0.5, 0.25])
+    """
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(raw: dict, assignments: list[str]) -> dict:
+    """Apply ``section.key=value`` assignments (the ``--set`` option) to a raw scene dict."""
+    raw = copy.deepcopy(raw)
+    for item in assignments:
+        if "=" not in item:
+            raise SceneError(f"--set {item}: expected section.key=value")
+        path, text = item.split("=", 1)
+        parts = path.strip().split(".")
+        if len(parts) < 2 or not all(parts):
+            raise SceneError(f"--set {item}: the key must be section.key (e.g. control.theta_deg)")
+        node = raw
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise SceneError(f"{path}: {p} is not a table")
+        node[parts[-1]] = parse_value(text.strip())
+    return raw
+
+
+def load_scene(path: str | Path, overrides: list[str] | None = None) -> Scene:
+    """Read, override and validate a TOML scene file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise SceneError(f"{path}: cannot read scene file ({exc.strerror})") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{path}: malformed TOML: {exc}") from None
+    return scene_from_dict(apply_overrides(raw, overrides or []), name=path.stem)

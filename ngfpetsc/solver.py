@@ -1,0 +1,216 @@
+"""Newton (SNES) and SNESVI solves of a scene, with initial guess and continuation.
+
+* Friction walls: ``vinewtonrsls`` (reduced-space active set) with the bound v_wall >= 0;
+  frictionless and no-slip walls: plain ``newtonls``. ``-snes_type`` overrides.
+* Line search ``bt`` behind a pre-check that shortens the Newton step until the full step keeps
+  g > 0 and mu < mu_2 everywhere (``HeapFlowProblem.precheck``); a residual evaluated outside
+  that domain is NaN, so no line search can accept such a point.
+* Convergence is judged row by row: max_i |F_i| / (sum of |terms| of row i) < pointwise_rtol,
+  so rows of the creeping tail, whose terms are 30 decades below the surface rows, converge
+  relative to their own size (a global 2-norm would not see them).
+* Initial guess: the x-invariant column (``ngfpetsc.column``) at the same angle. If that fails on
+  friction walls, continuation in mu_w from 0 (``solver.continuation = "auto"``).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from petsc4py import PETSc
+
+from .column import NoFlowError, column_profile
+from .grid import G, V, Grid, create_grid
+from .options import BASE, OptionsScope, preset
+from .problem import HeapFlowProblem
+from .scene import Scene
+
+_REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
+            if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)}
+
+
+def reason_name(code: int) -> str:
+    return _REASONS.get(code, str(code))
+
+
+class SolveError(RuntimeError):
+    """The nonlinear solve did not converge; the message gives the reason and a hint."""
+
+
+@dataclass
+class Solution:
+    scene: Scene
+    grid: Grid
+    X: PETSc.Vec | None
+    problem: HeapFlowProblem | None
+    converged: bool
+    reason: str
+    snes_its: int = 0
+    ksp_its: int = 0
+    wall_time_s: float = 0.0
+    pointwise_error: float = 0.0
+    history: list = field(default_factory=list)
+    continuation: list = field(default_factory=list)
+    static: bool = False
+    options: dict = field(default_factory=dict)
+
+
+def _opt(name, default, kind):
+    opts = PETSc.Options()
+    if not opts.hasName(name):
+        return default
+    return {float: opts.getReal, int: opts.getInt, str: opts.getString, bool: opts.getBool}[kind](name)
+
+
+def initial_guess(problem: HeapFlowProblem) -> PETSc.Vec:
+    """The x-invariant frictionless-wall column at the scene's angle, copied to every x."""
+    sc, gr = problem.scene, problem.grid
+    drag = sc.effects.mu_w / gr.W if sc.effects.walls == "friction" else 0.0
+    v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, sc.material, wall_drag=drag)
+    X = gr.da.createGlobalVec()
+    (xs, ys), (xm, ym) = gr.da.getCorners()
+    a = X.getArray().reshape(ym, xm, 2)
+    a[..., V] = v1[ys:ys + ym, None]
+    a[..., G] = g1[ys:ys + ym, None]
+    if sc.effects.walls == "no_slip":
+        i = xs + np.arange(xm)
+        a[:, (i == 0) | (i == gr.nx), V] = 0.0
+    return X
+
+
+def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = "") -> Solution:
+    """One SNES solve from X (updated in place)."""
+    sc, gr = problem.scene, problem.grid
+    tol = _opt("-ngf_pointwise_rtol", float(sc.solver["pointwise_rtol"]), float)
+    max_it = _opt("-ngf_max_it", int(sc.solver["max_it"]), int)
+    defaults = dict(BASE)
+    defaults["snes_type"] = "vinewtonrsls" if problem.uses_vi else "newtonls"
+    defaults["snes_max_it"] = max_it
+    history: list = []
+    with OptionsScope(defaults, preset(sc.solver["preset"]), sc.solver["options"]) as scope:
+        snes = PETSc.SNES().create(comm=gr.da.getComm())
+        # no setDM: SNESVI (RSLS) rewires the DM it is given to reduced-size vectors
+        F = gr.da.createGlobalVec()
+        J = gr.da.createMatrix()
+        snes.setFunction(problem.residual, F)
+        snes.setJacobian(problem.jacobian, J)
+        snes.setFromOptions()
+        if snes.getType().startswith("vi"):
+            lo, hi = problem.bounds()
+            snes.setVariableBounds(lo, hi)
+        snes.setLineSearchPreCheck(problem.precheck)
+        max_it = snes.getTolerances()[3]
+
+        def converged(snes, it, norms):
+            fnorm = norms[2]
+            if not math.isfinite(fnorm):
+                return PETSc.SNES.ConvergedReason.DIVERGED_FNORM_NAN
+            err = problem.pointwise_error(snes.getSolution())
+            history.append({"it": it, "fnorm": fnorm, "pointwise": err})
+            if verbose:
+                PETSc.Sys.Print(f"  {label}newton {it:3d}  |F| {fnorm:9.3e}  pointwise {err:9.3e}")
+            if err < tol:
+                return PETSc.SNES.ConvergedReason.CONVERGED_FNORM_RELATIVE
+            if it >= max_it:
+                return PETSc.SNES.ConvergedReason.DIVERGED_MAX_IT
+            return PETSc.SNES.ConvergedReason.ITERATING
+
+        snes.setConvergenceTest(converged)
+        t0 = time.perf_counter()
+        snes.solve(None, X)
+        wall = time.perf_counter() - t0
+        code = snes.getConvergedReason()
+        sol = Solution(scene=sc, grid=gr, X=X, problem=problem, converged=code > 0,
+                       reason=reason_name(code), snes_its=snes.getIterationNumber(),
+                       ksp_its=snes.getLinearSolveIterations(), wall_time_s=wall,
+                       pointwise_error=history[-1]["pointwise"] if history else math.inf,
+                       history=history, options=scope.in_force())
+        snes.destroy()
+        F.destroy()
+        J.destroy()
+    return sol
+
+
+def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = True,
+          comm=None) -> Solution:
+    """Solve the steady problem of ``scene``; raises :class:`NoFlowError` where none exists.
+
+    Returns a :class:`Solution` (``converged`` False if every strategy failed; the caller
+    decides whether that is an error).
+    """
+    g = scene.geometry
+    grid = create_grid(g.W, g.H, g.dx, g.dz, comm=comm)
+    m = scene.material
+    if mms is None and math.tan(scene.theta) <= m.mu_s:
+        return Solution(scene=scene, grid=grid, X=None, problem=None, converged=True,
+                        reason="STATIC: tan(theta) <= mu_s, no part of the layer yields",
+                        static=True)
+    if mms is None:
+        column_profile(grid.z[:1], grid.dz, g.H, scene.theta, m)   # raises NoFlowError early
+    verbose = verbose and not PETSc.Options().getBool("-ngf_quiet", False)
+    problem = HeapFlowProblem(scene, grid, mms=mms)
+    if X0 is not None:
+        X = X0.copy()
+    elif mms is not None:
+        from .mms import initial_guess as mms_guess
+        X = mms_guess(mms, grid)
+    else:
+        X = initial_guess(problem)
+    t0 = time.perf_counter()
+    backup = X.copy()
+    sol = _newton(problem, X, verbose)
+    mode = _opt("-ngf_continuation", scene.solver["continuation"], str)
+    if not sol.converged and mode == "auto" and scene.effects.walls == "friction" and mms is None:
+        if verbose:
+            PETSc.Sys.Print(f"  direct solve failed ({sol.reason}); continuation in mu_w from 0")
+        sol = _continue_mu_w(scene, grid, backup, verbose, first=sol)
+    backup.destroy()
+    sol.wall_time_s = time.perf_counter() - t0
+    return sol
+
+
+def _continue_mu_w(scene: Scene, grid: Grid, X: PETSc.Vec, verbose: bool, first: Solution):
+    """Ramp mu_w from 0 to its scene value, warm-starting each step; halve steps that fail."""
+    target = scene.effects.mu_w
+    s, ds = 0.0, 0.25
+    its, kits, steps = first.snes_its, first.ksp_its, []
+    last = None
+    while s < 1.0 and ds > 1.0 / 256:
+        trial_s = min(1.0, s + ds) if last is not None else 0.0
+        sub = scene.replace(**{"effects.mu_w": target * trial_s})
+        problem = HeapFlowProblem(sub, grid)
+        Xt = X.copy()
+        sol = _newton(problem, Xt, verbose, label=f"[mu_w={sub.effects.mu_w:.4g}] ")
+        its += sol.snes_its
+        kits += sol.ksp_its
+        steps.append({"mu_w": sub.effects.mu_w, "converged": sol.converged, "its": sol.snes_its})
+        if sol.converged:
+            Xt.copy(X)
+            s, last = trial_s, sol
+            if trial_s == 0.0:
+                continue
+            ds = min(2 * ds, 0.5)
+        else:
+            if last is None:
+                break
+            ds *= 0.5
+        Xt.destroy()
+    if last is None or s < 1.0:
+        fail = first
+        fail.continuation = steps
+        fail.snes_its, fail.ksp_its = its, kits
+        return fail
+    last.snes_its, last.ksp_its, last.continuation = its, kits, steps
+    last.X = X
+    return last
+
+
+def require_converged(sol: Solution):
+    """Raise :class:`SolveError` with the reason and a hint if ``sol`` did not converge."""
+    if sol.converged:
+        return
+    hint = ("try -snes_monitor -snes_linesearch_monitor, a coarser grid first, "
+            "or -ngf_max_it; -ksp_converged_reason shows the linear solves")
+    raise SolveError(f"the steady solve did not converge ({sol.reason} after {sol.snes_its} "
+                     f"Newton iterations, pointwise residual {sol.pointwise_error:.2e}); {hint}")
