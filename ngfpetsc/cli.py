@@ -1,0 +1,136 @@
+"""Command line: ``ngfpetsc run SCENE.toml [--out DIR] [--set key.path=value ...] [PETSc options]``.
+
+Identical under ``mpiexec -n N``. Every argument that is not one of ngfpetsc's goes to PETSc,
+so ``-snes_monitor``, ``-ksp_monitor``, ``-log_view``, ``-snes_test_jacobian`` and ``-help`` work;
+``-help`` also lists ngfpetsc's own ``-ngf_*`` options.
+
+Exit status: 0 solved; 2 bad input (one line naming the key); 3 the solve did not converge;
+4 the scene admits no steady flow.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+USAGE = """usage: ngfpetsc run SCENE.toml [--out DIR] [--set section.key=value ...] [PETSc options]
+
+  SCENE.toml        scene file (docs/usage.md lists every key)
+  --out DIR         output directory (default: output.dir of the scene, else results/<scene>)
+  --set K=V         override a scene key, e.g. --set control.theta_deg=26.1 (repeatable)
+  --no-plot         skip flow.png
+  PETSc options     anything else, e.g. -snes_monitor -log_view -help
+"""
+
+
+class UsageError(Exception):
+    pass
+
+
+def split_args(argv: list[str]):
+    """Split argv into (command, scene, out, sets, no_plot, petsc_args)."""
+    if not argv or argv[0] in ("-h", "--help"):
+        raise UsageError("")
+    cmd, rest = argv[0], argv[1:]
+    if cmd != "run":
+        raise UsageError(f"unknown command {cmd!r}")
+    scene = out = None
+    sets: list[str] = []
+    petsc: list[str] = []
+    no_plot = False
+    k = 0
+    while k < len(rest):
+        a = rest[k]
+        if a in ("--out", "--set"):
+            if k + 1 >= len(rest):
+                raise UsageError(f"{a} needs a value")
+            if a == "--set":
+                sets.append(rest[k + 1])
+            else:
+                out = rest[k + 1]
+            k += 2
+            continue
+        if a.startswith("--out="):
+            out = a.split("=", 1)[1]
+        elif a.startswith("--set="):
+            sets.append(a.split("=", 1)[1])
+        elif a == "--no-plot":
+            no_plot = True
+        elif a == "--help":
+            raise UsageError("")
+        elif scene is None and not a.startswith("-"):
+            scene = a
+        else:
+            petsc.append(a)
+        k += 1
+    if scene is None and "-help" not in petsc:
+        raise UsageError("missing SCENE.toml")
+    return cmd, scene, out, sets, no_plot, petsc
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        cmd, scene_path, out, sets, no_plot, petsc_args = split_args(argv)
+    except UsageError as exc:
+        if str(exc):
+            print(f"ngfpetsc: error: {exc}", file=sys.stderr)
+        print(USAGE, file=sys.stderr if str(exc) else sys.stdout, end="")
+        return 2 if str(exc) else 0
+
+    import petsc4py
+    petsc4py.init([sys.argv[0]] + petsc_args)
+    from petsc4py import PETSc
+
+    from .column import NoFlowError
+    from .options import help_text
+    from .scene import SceneError, load_scene
+    from .solver import solve
+
+    rank = PETSc.COMM_WORLD.getRank()
+
+    def fail(code: int, msg: str) -> int:
+        if rank == 0:
+            print(f"ngfpetsc: error: {msg}", file=sys.stderr)
+        return code
+
+    if PETSc.Options().hasName("-help"):
+        PETSc.Sys.Print(USAGE + "\n" + help_text() + "\n")
+        if scene_path is None:
+            return 0
+    try:
+        scene = load_scene(scene_path, sets)
+    except SceneError as exc:
+        return fail(2, str(exc))
+    out_dir = Path(out or scene.output.get("dir") or Path("results") / scene.name)
+
+    PETSc.Sys.Print(f"ngfpetsc: {scene_path}: W = {scene.geometry.W:g}, H = {scene.geometry.H:g}, "
+                    f"spacing = {scene.geometry.dx:g} x {scene.geometry.dz:g}, theta = "
+                    f"{scene.theta_deg:g} deg, walls = {scene.effects.walls}, "
+                    f"{PETSc.COMM_WORLD.getSize()} rank(s)")
+    try:
+        sol = solve(scene)
+    except NoFlowError as exc:
+        return fail(4, str(exc))
+    except ValueError as exc:   # e.g. a grid too small for the number of ranks
+        return fail(2, str(exc))
+
+    from .output import write_results
+    summary = write_results(sol, out_dir, plot=not no_plot)
+    if not sol.converged:
+        return fail(3, f"the steady solve did not converge ({sol.reason} after {sol.snes_its} "
+                       f"Newton iterations, pointwise residual {sol.pointwise_error:.2e}); "
+                       f"{out_dir / 'summary.json'} records it with converged = false. Try "
+                       "-snes_linesearch_monitor, a coarser grid, or -ngf_max_it")
+    if rank == 0 and summary is not None:
+        s = summary
+        lam = f"{s['lambda']:.4g}" if s.get("lambda") else "n/a"
+        h = f"{s['h_flow']:.4g}" if s.get("h_flow") else "n/a"
+        print(f"ngfpetsc: converged ({sol.reason}) in {sol.snes_its} Newton iterations, "
+              f"{sol.wall_time_s:.2f} s: Q* = {s['Q_star']:.6g}, v_max = {s['v_max']:.6g}, "
+              f"h = {h}, lambda = {lam}")
+        print(f"ngfpetsc: wrote {out_dir}/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

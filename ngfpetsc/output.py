@@ -1,0 +1,208 @@
+"""Results: gather a solution on rank 0, compute the reported quantities, write files atomically.
+
+Files in the output directory (each written to a temporary name in the same directory and then
+renamed, so a crash never leaves a half-written file under the final name):
+
+* ``summary.json``  - scalars, wall stick/slip, solver record, the scene as run, PETSc options;
+* ``fields.h5``     - datasets x, z, v, g, mu (``v[j, i]`` at ``(x[i], z[j])``) and group
+  ``profiles`` (z, v_wall, v_center, x, v_surf; v_surf is extrapolated to z = 0);
+* ``fields.xdmf`` + ``fields_mesh.h5`` - the same fields on a quad mesh for ParaView (meshio);
+  points are (x, -z, 0) so that the free surface is on top;
+* ``flow.png``      - v contours and v_wall(z) in linear and semi-log axes.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+from petsc4py import PETSc
+
+from . import quantities as qty
+from .grid import G, V
+
+SURFACE_NOTE = "v_surf is v at z = 0, extrapolated from the two top node rows (second order)"
+
+
+def gather(grid, vec: PETSc.Vec):
+    """A DMDA vector as a rank-0 array of shape (nz, nx + 1, 2) (None on other ranks)."""
+    nat = grid.da.createNaturalVec()
+    grid.da.globalToNatural(vec, nat)
+    scatter, seq = PETSc.Scatter.toZero(nat)
+    scatter.scatter(nat, seq, addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+    out = None
+    if grid.da.getComm().getRank() == 0:
+        out = seq.getArray().reshape(grid.nz, grid.nx + 1, 2).copy()
+    for obj in (scatter, seq, nat):
+        obj.destroy()
+    return out
+
+
+def collect(sol) -> dict | None:
+    """Everything the outputs need, on rank 0 (None elsewhere). Collective."""
+    gr, sc = sol.grid, sol.scene
+    rank = gr.da.getComm().getRank()
+    if sol.static:
+        if rank:
+            return None
+        zero = np.zeros((gr.nz, gr.nx + 1))
+        u, mu, Rv = np.stack([zero, zero], axis=-1), zero, zero
+    else:
+        u = gather(gr, sol.X)
+        D = sol.problem.fields(sol.X)
+        d = gather(gr, D)
+        D.destroy()
+        if rank:
+            return None
+        mu, Rv = d[..., 0], d[..., 1]
+    x, z = gr.x, gr.z
+    v, g = u[..., V], u[..., G]
+    window = sc.output.get("lambda_window")
+    if sol.static:
+        scal = {"Q_star": 0.0, "Q_prime": 0.0, "v_max": 0.0, "v_max_prime": 0.0, "h_flow": None,
+                "lambda": None, "lambda_window": None}
+        prof = {"z": z, "v_wall": np.zeros(gr.nz), "v_center": np.zeros(gr.nz), "x": x,
+                "v_surf": np.zeros(gr.nx + 1)}
+    else:
+        scal, prof = qty.summarize(x, z, gr.dz, gr.H, v, mu, sc.material.mu_s, window)
+    walls = None
+    if sc.effects.walls == "friction" and not sol.static:
+        P = sc.material.phi * math.cos(sc.theta) * z
+        walls = {side: qty.wall_state(z, v[:, i], Rv[:, i], sc.effects.mu_w, P, gr.dz)
+                 for side, i in (("left", 0), ("right", gr.nx))}
+    bounds = {
+        "min_v": float(v.min()),
+        "min_g": float(g.min()),
+        "max_mu_over_mu2": float(mu.max() / sc.material.mu_2),
+        "finite": bool(np.all(np.isfinite(u))),
+    }
+    return {"x": x, "z": z, "v": v, "g": g, "mu": mu, "scalars": scal, "profiles": prof,
+            "walls": walls, "bounds": bounds}
+
+
+def summary_dict(sol, data: dict) -> dict:
+    sc, gr = sol.scene, sol.grid
+    s = dict(data["scalars"])
+    s.update({
+        "theta_deg": sc.theta_deg,
+        "W": gr.W, "H": gr.H, "spacing": [gr.dx, gr.dz],
+        "surface_note": SURFACE_NOTE,
+        "walls": data["walls"],
+        "bounds": data["bounds"],
+        "solver": {
+            "converged": bool(sol.converged), "reason": sol.reason,
+            "snes_its": int(sol.snes_its), "ksp_its": int(sol.ksp_its),
+            "wall_time_s": float(sol.wall_time_s), "n_ranks": gr.da.getComm().getSize(),
+            "dofs": gr.dofs, "pointwise_error": float(sol.pointwise_error),
+            "continuation": sol.continuation,
+        },
+        "scene": sc.data,
+        "petsc_options": sol.options,
+    })
+    return s
+
+
+@contextmanager
+def atomic_path(path: Path, suffix: str = ""):
+    """Yield a temporary path next to ``path``; rename it onto ``path`` only on success."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix,
+                               dir=path.parent)
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)   # mkstemp makes 0600; results are ordinary files
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))
+
+
+def _finite(o):
+    """Non-finite floats become null (JSON has no NaN); everything else unchanged."""
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    if isinstance(o, (float, np.floating)) and not math.isfinite(o):
+        return None
+    return o
+
+
+def write_summary(path: Path, summary: dict):
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(_finite(summary), indent=2, default=_json_default,
+                                  allow_nan=False) + "\n")
+
+
+def write_fields(path: Path, data: dict):
+    import h5py
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            for k in ("x", "z", "v", "g", "mu"):
+                f.create_dataset(k, data=data[k])
+            f["v"].attrs["layout"] = "v[j, i] at (x[i], z[j]); z = depth below the free surface"
+            grp = f.create_group("profiles")
+            for k, val in data["profiles"].items():
+                grp.create_dataset(k, data=val)
+            grp.attrs["v_wall"] = "v at x = 1 d (linear interpolation in x)"
+            grp.attrs["v_center"] = "v at x = W/2"
+            grp.attrs["v_surf"] = SURFACE_NOTE
+
+
+def write_xdmf(path: Path, data: dict):
+    """fields.xdmf + fields_mesh.h5 (meshio), renamed into place together."""
+    import meshio
+    x, z = data["x"], data["z"]
+    nx, nz = x.size, z.size
+    X, Z = np.meshgrid(x, z)
+    points = np.column_stack([X.ravel(), -Z.ravel(), np.zeros(X.size)])
+    idx = np.arange(nx * nz).reshape(nz, nx)
+    quads = np.column_stack([idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(),
+                             idx[1:, 1:].ravel(), idx[1:, :-1].ravel()])
+    mesh = meshio.Mesh(points, [("quad", quads)],
+                       point_data={k: data[k].ravel() for k in ("v", "g", "mu")})
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".xdmf.") as tmpdir:
+        tmp = Path(tmpdir) / "fields_mesh.xdmf"
+        meshio.write(tmp, mesh, file_format="xdmf")
+        os.replace(Path(tmpdir) / "fields_mesh.h5", path.parent / "fields_mesh.h5")
+        os.replace(tmp, path)
+
+
+def write_results(sol, out_dir: Path, plot: bool = True) -> dict | None:
+    """Collective: gather, then rank 0 writes every file the scene asks for."""
+    data = collect(sol)
+    if data is None:
+        return None
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = summary_dict(sol, data)
+    (out_dir / "summary.json").unlink(missing_ok=True)  # the old set is no longer complete
+    opts = sol.scene.output
+    if not sol.converged:     # no fields of an unconverged state: only the record of the failure
+        write_summary(out_dir / "summary.json", summary)
+        return summary
+    if opts.get("fields", True):
+        write_fields(out_dir / "fields.h5", data)
+    if opts.get("xdmf", True):
+        write_xdmf(out_dir / "fields.xdmf", data)
+    if plot and opts.get("plot", True):
+        from .plotting import flow_figure
+        with atomic_path(out_dir / "flow.png") as tmp:
+            flow_figure(sol.scene, data, tmp)
+    write_summary(out_dir / "summary.json", summary)   # last: its presence means "complete"
+    return summary

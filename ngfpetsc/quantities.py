@@ -1,0 +1,109 @@
+"""Reported quantities of a heap-flow solution (dimensionless, as in the paper).
+
+All functions act on rank-0 numpy arrays ``v[j, i]`` at ``(x[i], z[j])`` (x on the nodes
+0..W, z on cell centres (j + 1/2) dz).
+
+* ``Q_star = (1/W) int v dA`` (trapezoid in x, midpoint in z: second order);
+  ``Q_prime = Q_star / W^(5/2)``.
+* ``v_surf(x) = v(x, 0)``, extrapolated to z = 0 from the two top node rows
+  (``1.5 v_0 - 0.5 v_1``, second order); ``v_max = v_surf(W/2)``; ``v_max_prime = v_max / W^1.5``.
+* ``h_flow = Q_star / v_max``.
+* ``v_wall(z) = v(1, z)`` and ``v_center(z) = v(W/2, z)``, linear interpolation in x.
+* ``lambda``: least-squares slope of ``ln v_center`` against z over the fit window
+  ``[z_top, z_bottom]``. Default window: z_top is the depth at which the centre-line stress
+  ratio first falls below mu_s (the top of the creeping zone, where g_loc = 0), z_bottom =
+  H - max(3, H/10): the bottom tenth of the layer (at least 3 d) is left out, because the rough
+  floor (v = 0) bends the tail down there. Windows shorter than 1 d give no lambda.
+  ``lambda_local_spread`` is the relative spread of the local decay length -1/(d ln v/dz) inside
+  the window, a measure of how exponential the tail really is.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def interp_x(x: np.ndarray, field: np.ndarray, x0: float) -> np.ndarray:
+    """field[:, i] linearly interpolated to x = x0 (a column profile)."""
+    i = int(np.clip(np.searchsorted(x, x0) - 1, 0, x.size - 2))
+    t = (x0 - x[i]) / (x[i + 1] - x[i])
+    return (1.0 - t) * field[:, i] + t * field[:, i + 1]
+
+
+def surface_profile(v: np.ndarray) -> np.ndarray:
+    """v at z = 0: second-order extrapolation from the top two node rows."""
+    return 1.5 * v[0] - 0.5 * v[1]
+
+
+def flow_rate(x: np.ndarray, dz: float, v: np.ndarray) -> float:
+    """Q* = (1/W) int v dx dz."""
+    W = x[-1] - x[0]
+    return float(np.trapz(v.sum(axis=0) * dz, x) / W)
+
+
+def decay_length(z: np.ndarray, vc: np.ndarray, window: tuple[float, float]) -> dict:
+    """Fit ln v = a - z / lambda over ``window``; returns lambda, the window and a spread."""
+    lo, hi = window
+    sel = (z >= lo) & (z <= hi) & (vc > 0)
+    if sel.sum() < 3 or hi - lo < 1.0:
+        return {"lambda": None, "lambda_window": [lo, hi], "lambda_points": int(sel.sum()),
+                "lambda_local_spread": None}
+    zz, lv = z[sel], np.log(vc[sel])
+    slope, _ = np.polyfit(zz, lv, 1)
+    local = -1.0 / np.gradient(lv, zz)
+    lam = -1.0 / slope
+    return {"lambda": float(lam), "lambda_window": [float(lo), float(hi)],
+            "lambda_points": int(sel.sum()),
+            "lambda_local_spread": float((local.max() - local.min()) / abs(lam))}
+
+
+def default_window(z: np.ndarray, mu_center: np.ndarray, mu_s: float,
+                   H: float) -> tuple[float, float]:
+    """Fit window of lambda (see module docstring)."""
+    creeping = np.flatnonzero(mu_center < mu_s)
+    z_top = float(z[creeping[0]]) if creeping.size else float(H)
+    z_bottom = H - max(3.0, 0.1 * H)
+    return z_top, max(z_bottom, z_top)
+
+
+def summarize(x, z, dz, H, v, mu, mu_s, window=None) -> tuple[dict, dict]:
+    """Scalars for summary.json and the profiles for fields.h5."""
+    W = float(x[-1] - x[0])
+    v_surf = surface_profile(v)
+    v_max = float(np.interp(0.5 * W, x, v_surf))
+    Q = flow_rate(x, dz, v)
+    v_center = interp_x(x, v, 0.5 * W)
+    v_wall = interp_x(x, v, 1.0)
+    win = (tuple(window) if window is not None
+           else default_window(z, interp_x(x, mu, 0.5 * W), mu_s, H))
+    out = {
+        "Q_star": Q,
+        "Q_prime": Q / W**2.5,
+        "v_max": v_max,
+        "v_max_prime": v_max / W**1.5,
+        "h_flow": Q / v_max if v_max > 0 else None,
+    }
+    out.update(decay_length(z, v_center, win))
+    profiles = {"z": z, "v_wall": v_wall, "v_center": v_center, "x": x, "v_surf": v_surf}
+    return out, profiles
+
+
+def wall_state(z, v_wall_node, R_wall, mu_w, P, dz) -> dict:
+    """Stick/slip split and complementarity residuals at the nodes of one side wall.
+
+    Traction from the discrete balance: tau_w = mu_w P - R_v / dz. Conditions:
+    v >= 0, mu_w P - tau_w >= 0, v (mu_w P - tau_w) = 0 (reported relative to mu_w P v_scale).
+    """
+    gap = mu_w * P - (mu_w * P - R_wall / dz)      # = R / dz, the unused friction
+    stick = v_wall_node <= 0.0
+    scale_t = np.maximum(mu_w * P, 1e-300)
+    v_scale = max(float(np.max(np.abs(v_wall_node))), 1e-300)
+    slip_z = z[~stick]
+    return {
+        "n_stick": int(stick.sum()),
+        "n_slip": int((~stick).sum()),
+        "stick_from_depth": float(z[stick].min()) if stick.any() else None,
+        "slip_to_depth": float(slip_z.max()) if slip_z.size else None,
+        "min_v_wall": float(v_wall_node.min()),
+        "max_traction_excess": float(np.max(-gap / scale_t)),
+        "max_complementarity": float(np.max(np.abs(v_wall_node * gap) / (scale_t * v_scale))),
+    }
