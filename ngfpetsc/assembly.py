@@ -179,10 +179,12 @@ class Patch:
         aD = np.abs(D)
         self.R_abs += np.bincount(ra, aD, n2) + np.bincount(rb, aD, n2)
 
-    def add_nodal(self, field: int, nodes: np.ndarray, value: np.ndarray):
+    def add_nodal(self, field: int, nodes: np.ndarray, value: np.ndarray, size=None):
+        """R[node] += value; ``size`` (default |value|) is what the row's scale grows by:
+        pass the sum of |parts| when ``value`` combines parts that cancel."""
         rows = 2 * nodes + field          # nodes are distinct within one call
         self.R[rows] += value
-        self.R_abs[rows] += np.abs(value)
+        self.R_abs[rows] += np.abs(value) if size is None else size
 
     def owned_rows(self, arr: np.ndarray) -> np.ndarray:
         """Owned part of a per-row array, shaped (ym, xm, 2) like the global vector."""

@@ -41,7 +41,8 @@ def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
     P = p.P_node[own]
     area = p.area(own)
     c = rh.relaxation_rate(mu, m)
-    p.add_nodal(G, own, area * (c * g - rh.local_source(mu, P, m)))
+    relax, source = area * c * g, area * rh.local_source(mu, P, m)
+    p.add_nodal(G, own, relax - source, size=np.abs(relax) + np.abs(source))
     if coo is None:
         return
     # d/dmu of (c g - S) at fixed g, then chain through mu = s / g

@@ -99,13 +99,12 @@ def manufactured_source(mf: Manufactured):
 
 
 def initial_guess(mf: Manufactured, grid, perturb: float = 0.1):
-    """Exact fields times (1 +- perturb) in a checkerboard: Newton has real work to do."""
+    """Exact fields times a smooth factor within 1 +- perturb: Newton has real work to do."""
     da = grid.da
     (xs, ys), (xm, ym) = da.getCorners()
     x, z = np.meshgrid(grid.x[xs:xs + xm], grid.z[ys:ys + ym])
     v, g = mf.exact(x, z)
-    ii, jj = np.meshgrid(np.arange(xs, xs + xm), np.arange(ys, ys + ym))
-    wobble = 1.0 + perturb * np.where((ii + jj) % 2 == 0, 1.0, -1.0)
+    wobble = 1.0 + perturb * np.cos(np.pi * x / mf.W) * np.cos(np.pi * z / mf.H)
     X = da.createGlobalVec()
     a = X.getArray().reshape(ym, xm, 2)
     a[..., V] = v * wobble
