@@ -77,30 +77,37 @@ def main(argv: list[str] | None = None) -> int:
         print(USAGE, file=sys.stderr if str(exc) else sys.stdout, end="")
         return 2 if str(exc) else 0
 
+    from .scene import SceneError, load_scene
+
+    def rank0() -> bool:
+        from mpi4py import MPI
+        return MPI.COMM_WORLD.Get_rank() == 0
+
+    def fail(code: int, msg: str) -> int:
+        if rank0():
+            print(f"ngfpetsc: error: {msg}", file=sys.stderr)
+        return code
+
+    scene = None
+    if scene_path is not None:
+        try:                        # validate before PETSc starts: bad input fails fast
+            scene = load_scene(scene_path, sets)
+        except SceneError as exc:
+            return fail(2, str(exc))
+
     import petsc4py
     petsc4py.init([sys.argv[0]] + petsc_args)
     from petsc4py import PETSc
 
     from .column import NoFlowError
     from .options import help_text
-    from .scene import SceneError, load_scene
     from .solver import solve
 
     rank = PETSc.COMM_WORLD.getRank()
-
-    def fail(code: int, msg: str) -> int:
-        if rank == 0:
-            print(f"ngfpetsc: error: {msg}", file=sys.stderr)
-        return code
-
     if PETSc.Options().hasName("-help"):
         PETSc.Sys.Print(USAGE + "\n" + help_text() + "\n")
-        if scene_path is None:
+        if scene is None:
             return 0
-    try:
-        scene = load_scene(scene_path, sets)
-    except SceneError as exc:
-        return fail(2, str(exc))
     out_dir = Path(out or scene.output.get("dir") or Path("results") / scene.name)
 
     PETSc.Sys.Print(f"ngfpetsc: {scene_path}: W = {scene.geometry.W:g}, H = {scene.geometry.H:g}, "

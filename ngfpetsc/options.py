@@ -26,6 +26,7 @@ APP_OPTIONS = {
     "-ngf_pointwise_rtol <1e-9>": "converged when max_i |F_i| / (sum |terms of row i|) is below",
     "-ngf_max_it <60>": "Newton iterations allowed per solve (also -snes_max_it)",
     "-ngf_continuation <auto|none>": "continue from frictionless walls when a direct solve fails",
+    "-ngf_grid_sequence <auto|none>": "solve coarser grids first and interpolate (auto)",
     "-ngf_quiet": "do not print the Newton progress lines",
 }
 

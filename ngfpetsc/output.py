@@ -99,6 +99,8 @@ def summary_dict(sol, data: dict) -> dict:
             "wall_time_s": float(sol.wall_time_s), "n_ranks": gr.da.getComm().getSize(),
             "dofs": gr.dofs, "pointwise_error": float(sol.pointwise_error),
             "continuation": sol.continuation,
+            "snes_its_total": int(sol.snes_its_total), "ksp_its_total": int(sol.ksp_its_total),
+            "levels": sol.levels,
         },
         "scene": sc.data,
         "petsc_options": sol.options,

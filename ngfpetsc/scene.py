@@ -94,7 +94,8 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
         "walls": (str, "friction", _one_of("friction", "frictionless", "no_slip"),
                   "side-wall law: Coulomb 'friction' (SNESVI), 'frictionless', or 'no_slip'"),
         "mu_w": (NUMBER, None, _nonnegative,
-                 "wall friction coefficient (required for walls = 'friction', else not allowed)"),
+                 "wall friction coefficient for walls = 'friction' (default 0.32, the paper's "
+                 "fit); not allowed with the other wall laws"),
     },
     "control": {
         "theta_deg": (NUMBER, None, _angle, "inclination of the free surface in degrees (required)"),
@@ -108,6 +109,8 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
         "max_it": (int, 60, _positive, "Newton iterations allowed per solve"),
         "continuation": (str, "auto", _one_of("auto", "none"),
                          "'auto': if the direct solve fails, continue from frictionless walls"),
+        "grid_sequence": (str, "auto", _one_of("auto", "none"),
+                          "'auto': solve on coarser grids (up to 0.5 d) first and interpolate"),
     },
     "output": {
         "dir": (str, None, None, "output directory (the --out option wins); default results/<scene>"),
@@ -232,8 +235,7 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
                              f"(got {m['A']:g})")
         m["A"] = 0.0
     if e["walls"] == "friction":
-        if "mu_w" not in e:
-            raise SceneError("effects.mu_w: required with effects.walls = 'friction'")
+        e.setdefault("mu_w", 0.32)
     elif "mu_w" in e:
         raise SceneError(f"effects.mu_w: only allowed with effects.walls = 'friction' "
                          f"(walls = {e['walls']!r})")

@@ -8,8 +8,10 @@
 * Convergence is judged row by row: max_i |F_i| / (sum of |terms| of row i) < pointwise_rtol,
   so rows of the creeping tail, whose terms are 30 decades below the surface rows, converge
   relative to their own size (a global 2-norm would not see them).
-* Initial guess: the x-invariant column (``ngfpetsc.column``) at the same angle. If that fails on
-  friction walls, continuation in mu_w from 0 (``solver.continuation = "auto"``).
+* Initial guess: the x-invariant column (``ngfpetsc.column``) at the same angle, on the coarsest
+  grid of a grid sequence (``ngfpetsc.sequencing``); each finer grid starts from the interpolated
+  coarser solution. If the coarsest solve fails on friction walls: continuation in mu_w from 0
+  (``solver.continuation = "auto"``).
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ from .grid import G, V, Grid, create_grid
 from .options import BASE, OptionsScope, preset
 from .problem import HeapFlowProblem
 from .scene import Scene
+from .sequencing import levels, prolong
 
 _REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
             if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)}
@@ -54,6 +57,9 @@ class Solution:
     continuation: list = field(default_factory=list)
     static: bool = False
     options: dict = field(default_factory=dict)
+    levels: list = field(default_factory=list)
+    snes_its_total: int = 0
+    ksp_its_total: int = 0
 
 
 def _opt(name, default, kind):
@@ -64,19 +70,44 @@ def _opt(name, default, kind):
 
 
 def initial_guess(problem: HeapFlowProblem) -> PETSc.Vec:
-    """The x-invariant frictionless-wall column at the scene's angle, copied to every x."""
+    """A guess inside the physical domain, built from the x-invariant column.
+
+    * friction walls: the width-averaged column with wall drag mu_w / W (``column_profile``);
+      frictionless: the exact column; no-slip: the column with drag mu_s / W times the
+      parabola 4 x (W - x) / W^2, which vanishes on the walls;
+    * then g is raised wherever the guess would have mu >= 0.95 mu_2 (and kept > 0), so the
+      first residual is evaluated inside the domain.
+    """
     sc, gr = problem.scene, problem.grid
-    drag = sc.effects.mu_w / gr.W if sc.effects.walls == "friction" else 0.0
-    v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, sc.material, wall_drag=drag)
+    m, walls = sc.material, sc.effects.walls
+    drag = {"friction": sc.effects.mu_w, "frictionless": 0.0, "no_slip": m.mu_s}[walls] / gr.W
+    v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m, wall_drag=drag)
     X = gr.da.createGlobalVec()
     (xs, ys), (xm, ym) = gr.da.getCorners()
     a = X.getArray().reshape(ym, xm, 2)
-    a[..., V] = v1[ys:ys + ym, None]
+    shape = np.ones(xm)
+    if walls == "no_slip":
+        x = gr.x[xs:xs + xm]
+        shape = 4.0 * x * (gr.W - x) / gr.W**2
+    a[..., V] = v1[ys:ys + ym, None] * shape[None, :]
     a[..., G] = g1[ys:ys + ym, None]
-    if sc.effects.walls == "no_slip":
-        i = xs + np.arange(xm)
-        a[:, (i == 0) | (i == gr.nx), V] = 0.0
+    return make_feasible(problem, X)
+
+
+def make_feasible(problem: HeapFlowProblem, X: PETSc.Vec) -> PETSc.Vec:
+    """Raise g where a guess has mu >= 0.95 mu_2, and keep g > 0 (a guess, not a solve step)."""
+    p = problem.patch(X)
+    a = X.getArray().reshape(p.ym, p.xm, 2)
+    gmax = X.getComm().tompi4py().allreduce(float(np.max(a[..., G], initial=0.0)), op=_mpi_max())
+    floor = 1e-12 * max(gmax, 1e-300)
+    g_min = np.maximum(p.gradient.s / (0.95 * problem.material.mu_2), floor).reshape(p.ym, p.xm)
+    a[..., G] = np.maximum(a[..., G], g_min)
     return X
+
+
+def _mpi_max():
+    from mpi4py import MPI
+    return MPI.MAX
 
 
 def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = "") -> Solution:
@@ -136,35 +167,75 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
           comm=None) -> Solution:
     """Solve the steady problem of ``scene``; raises :class:`NoFlowError` where none exists.
 
-    Returns a :class:`Solution` (``converged`` False if every strategy failed; the caller
-    decides whether that is an error).
+    Without ``X0`` (and ``solver.grid_sequence = "auto"``) the solve runs on the grid sequence of
+    ``ngfpetsc.sequencing.levels``, each level started from the previous one. Returns the
+    :class:`Solution` on the scene's grid (``converged`` False if every strategy failed; the
+    caller decides whether that is an error). ``levels`` records every level.
     """
     g = scene.geometry
-    grid = create_grid(g.W, g.H, g.dx, g.dz, comm=comm)
     m = scene.material
     if mms is None and math.tan(scene.theta) <= m.mu_s:
+        grid = create_grid(g.W, g.H, g.dx, g.dz, comm=comm)
         return Solution(scene=scene, grid=grid, X=None, problem=None, converged=True,
                         reason="STATIC: tan(theta) <= mu_s, no part of the layer yields",
                         static=True)
     if mms is None:
-        column_profile(grid.z[:1], grid.dz, g.H, scene.theta, m)   # raises NoFlowError early
+        column_profile(np.array([0.5]), 1.0, g.H, scene.theta, m)   # raises NoFlowError early
     verbose = verbose and not PETSc.Options().getBool("-ngf_quiet", False)
-    problem = HeapFlowProblem(scene, grid, mms=mms)
-    if X0 is not None:
-        X = X0.copy()
-    elif mms is not None:
-        from .mms import initial_guess as mms_guess
-        X = mms_guess(mms, grid)
-    else:
-        X = initial_guess(problem)
+    sequence = _opt("-ngf_grid_sequence", scene.solver["grid_sequence"], str)
+    plan = [(g.dx, g.dz)]
+    if sequence == "auto" and X0 is None and mms is None:
+        plan = levels(g.W, g.H, g.dx, g.dz)
+    t0 = time.perf_counter()
+    records, total, total_ksp = [], 0, 0
+    prev = None
+    for k, (dx, dz) in enumerate(plan):
+        last = k == len(plan) - 1
+        sc = scene if last else scene.replace(**{"geometry.spacing": [dx, dz]})
+        grid = create_grid(g.W, g.H, dx, dz, comm=comm)
+        problem = HeapFlowProblem(sc, grid, mms=mms)
+        if prev is not None:
+            X = make_feasible(problem, prolong(prev.grid, prev.X, grid))
+        elif X0 is not None:
+            X = X0.copy()
+        elif mms is not None:
+            from .mms import initial_guess as mms_guess
+            X = mms_guess(mms, grid)
+        else:
+            X = initial_guess(problem)
+        if verbose and len(plan) > 1:
+            PETSc.Sys.Print(f"  level {k + 1}/{len(plan)}: spacing {dx:g} x {dz:g}, "
+                            f"{grid.dofs} unknowns")
+        sol = _solve_level(problem, X, verbose, allow_continuation=(k == 0 and mms is None))
+        total += sol.snes_its
+        total_ksp += sol.ksp_its
+        records.append({"spacing": [dx, dz], "dofs": grid.dofs, "snes_its": sol.snes_its,
+                        "ksp_its": sol.ksp_its, "converged": sol.converged,
+                        "wall_time_s": sol.wall_time_s})
+        if not sol.converged:
+            break
+        prev = sol
+    sol.levels = records
+    sol.snes_its_total, sol.ksp_its_total = total, total_ksp
+    sol.wall_time_s = time.perf_counter() - t0
+    if not sol.converged and len(records) < len(plan):
+        sol.reason += f" (on grid level {len(records)} of {len(plan)})"
+    return sol
+
+
+def _solve_level(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,
+                 allow_continuation: bool) -> Solution:
+    """Newton from X; on failure with friction walls, continuation in mu_w from 0."""
+    scene = problem.scene
     t0 = time.perf_counter()
     backup = X.copy()
     sol = _newton(problem, X, verbose)
     mode = _opt("-ngf_continuation", scene.solver["continuation"], str)
-    if not sol.converged and mode == "auto" and scene.effects.walls == "friction" and mms is None:
+    if (not sol.converged and allow_continuation and mode == "auto"
+            and scene.effects.walls == "friction"):
         if verbose:
             PETSc.Sys.Print(f"  direct solve failed ({sol.reason}); continuation in mu_w from 0")
-        sol = _continue_mu_w(scene, grid, backup, verbose, first=sol)
+        sol = _continue_mu_w(scene, problem.grid, backup, verbose, first=sol)
     backup.destroy()
     sol.wall_time_s = time.perf_counter() - t0
     return sol

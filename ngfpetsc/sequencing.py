@@ -1,0 +1,66 @@
+"""Grid sequencing: solve on coarser grids first and interpolate each solution to the next grid.
+
+Levels are the target spacings times 2^k (both dx and dz doubled), as long as the coarser grid
+still divides W and H into whole intervals, has at least 8 intervals each way, and its spacing
+stays at or below ``coarsest`` (0.5 d by default: the non-local length A d must stay resolved).
+
+Interpolation is bilinear in (x, z) on the coarse nodes extended by the boundary values that
+are known: v at the free surface (second-order extrapolation) and v = 0 at the floor; g is
+interpolated in log g (it decays exponentially with depth) and held constant into the boundary
+half cells (dg/dn = 0).
+"""
+from __future__ import annotations
+
+import numpy as np
+from petsc4py import PETSc
+from scipy.interpolate import RegularGridInterpolator
+
+from .grid import G, V, Grid
+
+
+def levels(W: float, H: float, dx: float, dz: float, coarsest: float = 0.5) -> list[tuple]:
+    """Spacings (dx, dz) from coarsest to the target.
+
+    >>> levels(19.0, 20.0, 0.125, 0.125)
+    [(0.5, 0.5), (0.25, 0.25), (0.125, 0.125)]
+    >>> levels(4.0, 5.0, 0.5, 0.5)
+    [(0.5, 0.5)]
+    """
+    out = [(dx, dz)]
+    while True:
+        cx, cz = 2 * out[0][0], 2 * out[0][1]
+        nx, nz = W / cx, H / cz
+        whole = abs(nx - round(nx)) < 1e-9 * nx and abs(nz - round(nz)) < 1e-9 * nz
+        if not whole or round(nx) < 8 or round(nz) < 8 or max(cx, cz) > coarsest:
+            return out
+        out.insert(0, (cx, cz))
+
+
+def _gather_all(grid: Grid, X: PETSc.Vec) -> np.ndarray:
+    """Whole field on every rank, shape (nz, nx + 1, 2) (the coarse grid is small)."""
+    nat = grid.da.createNaturalVec()
+    grid.da.globalToNatural(X, nat)
+    scatter, seq = PETSc.Scatter.toAll(nat)
+    scatter.scatter(nat, seq, addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+    out = seq.getArray().reshape(grid.nz, grid.nx + 1, 2).copy()
+    for obj in (scatter, seq, nat):
+        obj.destroy()
+    return out
+
+
+def prolong(coarse: Grid, Xc: PETSc.Vec, fine: Grid) -> PETSc.Vec:
+    """Interpolate a coarse solution onto the owned part of a new global vector of ``fine``."""
+    u = _gather_all(coarse, Xc)
+    v, g = u[..., V], u[..., G]
+    z_ext = np.concatenate([[0.0], coarse.z, [coarse.H]])
+    v_ext = np.vstack([1.5 * v[0] - 0.5 * v[1], v, np.zeros(coarse.nx + 1)])
+    lg = np.log(np.maximum(g, 1e-300))
+    lg_ext = np.vstack([lg[0], lg, lg[-1]])
+    (xs, ys), (xm, ym) = fine.da.getCorners()
+    xf, zf = np.meshgrid(fine.x[xs:xs + xm], fine.z[ys:ys + ym])
+    pts = np.column_stack([zf.ravel(), xf.ravel()])
+    Xf = fine.da.createGlobalVec()
+    a = Xf.getArray().reshape(ym, xm, 2)
+    a[..., V] = RegularGridInterpolator((z_ext, coarse.x), v_ext)(pts).reshape(ym, xm)
+    a[..., G] = np.exp(RegularGridInterpolator((z_ext, coarse.x), lg_ext)(pts)).reshape(ym, xm)
+    return Xf

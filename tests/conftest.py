@@ -1,0 +1,92 @@
+"""Shared helpers: scenes in code, gathered solutions, and running the command line."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+
+def scene(W=4.0, H=5.0, spacing=0.5, theta=28.0, walls="friction", mu_w=0.32, **sections):
+    """A validated scene from keyword arguments (sections given as dicts)."""
+    from ngfpetsc.scene import scene_from_dict
+    d = {"geometry": {"W": W, "H": H, "spacing": spacing}, "control": {"theta_deg": theta},
+         "effects": {"walls": walls}}
+    if walls == "friction":
+        d["effects"]["mu_w"] = mu_w
+    for name, values in sections.items():
+        d.setdefault(name, {}).update(values)
+    return scene_from_dict(d)
+
+
+def solved(sc, **kw):
+    """Solve and return (solution, u) with u[j, i, field] gathered (single rank in tests)."""
+    from ngfpetsc.output import gather
+    from ngfpetsc.solver import solve
+    sol = solve(sc, verbose=False, **kw)
+    assert sol.converged, sol.reason
+    return sol, gather(sol.grid, sol.X)
+
+
+def observed_orders(errors):
+    e = np.asarray(errors, dtype=float)
+    return np.log2(e[:-1] / e[1:])
+
+
+def cli_env():
+    env = dict(os.environ)
+    env.setdefault("MPLBACKEND", "Agg")
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        env["OMPI_ALLOW_RUN_AS_ROOT"] = "1"
+        env["OMPI_ALLOW_RUN_AS_ROOT_CONFIRM"] = "1"
+    env["OMPI_MCA_rmaps_base_oversubscribe"] = "1"
+    env.pop("PETSC_OPTIONS", None)
+    return env
+
+
+def run_cli(args, ranks=None, cwd=None, timeout=300):
+    cmd = [sys.executable, "-m", "ngfpetsc", *args]
+    if ranks is not None:
+        mpiexec = shutil.which("mpiexec")
+        if mpiexec is None:
+            pytest.skip("mpiexec not available")
+        cmd = [mpiexec, "-n", str(ranks), *cmd]
+    return subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=cwd or ROOT,
+                          timeout=timeout)
+
+
+def read_summary(out_dir):
+    return json.loads((Path(out_dir) / "summary.json").read_text())
+
+
+SMALL_SCENE = """\
+[geometry]
+W = 6.0
+H = 8.0
+spacing = 0.25
+
+[effects]
+walls = "friction"
+mu_w = 0.32
+
+[control]
+theta_deg = 28.0
+
+[solver]
+preset = "lu"
+"""
+
+
+@pytest.fixture
+def small_scene(tmp_path):
+    p = tmp_path / "small.toml"
+    p.write_text(SMALL_SCENE)
+    return p

@@ -1,0 +1,103 @@
+"""The command line end to end: outputs, overrides, bad input, and 1 versus 2 ranks."""
+import json
+import math
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import SMALL_SCENE, read_summary, run_cli
+
+SUMMARY_KEYS = {"Q_star", "Q_prime", "v_max", "v_max_prime", "h_flow", "lambda", "theta_deg",
+                "W", "H", "spacing", "solver", "scene", "petsc_options"}
+SOLVER_KEYS = {"converged", "reason", "snes_its", "ksp_its", "wall_time_s", "n_ranks", "dofs"}
+
+
+def test_run_writes_every_output(small_scene, tmp_path):
+    out = tmp_path / "out"
+    r = run_cli(["run", str(small_scene), "--out", str(out), "--set", "control.theta_deg=27.5"])
+    assert r.returncode == 0, r.stderr
+    s = read_summary(out)
+    assert SUMMARY_KEYS <= s.keys() and SOLVER_KEYS <= s["solver"].keys()
+    assert s["solver"]["converged"] and s["theta_deg"] == 27.5
+    assert s["scene"]["control"]["theta_deg"] == 27.5
+    assert math.isclose(s["Q_prime"], s["Q_star"] / 6.0**2.5)
+    assert math.isclose(s["h_flow"], s["Q_star"] / s["v_max"])
+    with h5py.File(out / "fields.h5") as f:
+        nx, nz = f["x"].size, f["z"].size
+        assert (nx, nz) == (25, 32)
+        for k in ("v", "g", "mu"):
+            assert f[k].shape == (nz, nx)
+        assert np.all(np.isfinite(f["v"][:])) and f["g"][:].min() > 0
+        for k in ("z", "v_wall", "v_center", "x", "v_surf"):
+            assert k in f["profiles"]
+        # v_center is v at x = W/2 = 3 d, a node of this grid
+        assert np.allclose(f["profiles/v_center"][:], f["v"][:, 12])
+    import meshio
+    mesh = meshio.read(out / "fields.xdmf")
+    assert mesh.points.shape[0] == nx * nz
+    assert np.allclose(mesh.point_data["v"], np.asarray(h5py.File(out / "fields.h5")["v"]).ravel())
+    assert (out / "flow.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]   # no temporary leftovers
+
+
+def test_petsc_options_pass_through(small_scene, tmp_path):
+    r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "o"), "--no-plot",
+                 "-snes_monitor", "-ksp_converged_reason", "-ngf_quiet"])
+    assert r.returncode == 0, r.stderr
+    assert "SNES Function norm" in r.stdout and "Linear solve converged" in r.stdout
+    s = read_summary(tmp_path / "o")
+    assert "snes_monitor" in s["petsc_options"]
+
+
+def test_help_lists_application_options(small_scene, tmp_path):
+    r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "o"), "-help"])
+    assert "-ngf_pointwise_rtol" in r.stdout and "-snes_type" in r.stdout
+
+
+BAD = {
+    "malformed TOML": ("[geometry\nW = 1", "malformed TOML"),
+    "unknown key": (SMALL_SCENE.replace("[control]", "[control]\nspeed = 3"), "control.speed"),
+    "negative width": (SMALL_SCENE.replace("W = 6.0", "W = -6.0"), "geometry.W"),
+    "theta = 0": (SMALL_SCENE.replace("theta_deg = 28.0", "theta_deg = 0"), "control.theta_deg"),
+    "theta = 95": (SMALL_SCENE.replace("theta_deg = 28.0", "theta_deg = 95"), "control.theta_deg"),
+    "mu_2 <= mu_s": (SMALL_SCENE + "\n[material]\nmu_s = 0.7\n", "material.mu_2"),
+    "wrong type": (SMALL_SCENE.replace("W = 6.0", 'W = "wide"'), "geometry.W"),
+}
+
+
+@pytest.mark.parametrize("case", BAD)
+def test_bad_input_fails_with_one_line_naming_the_key(case, tmp_path):
+    text, key = BAD[case]
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    out = tmp_path / "never"
+    r = run_cli(["run", str(p), "--out", str(out)])
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0] and lines[0].startswith("ngfpetsc: error:")
+    assert not out.exists()
+
+
+def test_no_steady_state_is_a_clear_error(small_scene, tmp_path):
+    r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "o"),
+                 "--set", "control.theta_deg=40"])
+    assert r.returncode == 4 and "no steady flow" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_two_ranks_give_the_summary_of_one(small_scene, tmp_path):
+    runs = {}
+    for n in (1, 2):
+        out = tmp_path / f"n{n}"
+        r = run_cli(["run", str(small_scene), "--out", str(out), "--no-plot", "-ngf_quiet"],
+                    ranks=n)
+        assert r.returncode == 0, r.stderr
+        runs[n] = read_summary(out)
+    assert runs[2]["solver"]["n_ranks"] == 2
+    for key in ("Q_star", "v_max", "h_flow", "v_max_prime"):
+        assert math.isclose(runs[1][key], runs[2][key], rel_tol=1e-8), key
+    with h5py.File(tmp_path / "n1" / "fields.h5") as a, h5py.File(tmp_path / "n2" / "fields.h5") as b:
+        va, vb = a["v"][:], b["v"][:]
+        assert np.allclose(va, vb, rtol=1e-8, atol=1e-8 * va.max())
+        assert np.allclose(a["g"][:], b["g"][:], rtol=1e-8)

@@ -1,0 +1,69 @@
+"""Frictionless walls: the analytic limits of SPEC.md section 3."""
+import math
+
+import numpy as np
+import pytest
+
+from conftest import observed_orders, scene, solved
+from reference import bagnold_velocity, nonlocal_column
+from ngfpetsc.column import NoFlowError
+from ngfpetsc.solver import solve
+
+
+def column_errors(theta, levels, reference, **kw):
+    H = 10.0
+    errors = []
+    for n in levels:
+        h = H / n
+        sol, u = solved(scene(W=4 * h, H=H, spacing=h, theta=theta, walls="frictionless", **kw))
+        assert np.ptp(u[..., 0], axis=1).max() <= 1e-12 * u[..., 0].max()   # x-invariant
+        v_ref, g_ref = reference(sol.grid.z, H, math.radians(theta), sol.scene.material)
+        ev = np.abs(u[:, 2, 0] - v_ref).max() / v_ref.max()
+        eg = np.abs(u[:, 2, 1] - g_ref).max() / g_ref.max() if g_ref is not None else 0.0
+        errors.append([ev, eg])
+    return np.array(errors)
+
+
+def test_local_rheology_matches_bagnold_at_order_three_halves():
+    # v = c (H^1.5 - z^1.5): v'' ~ z^-1/2 is singular at the free surface, so the second-order
+    # scheme's midpoint/trapezoid sums converge there at order 3/2 (sum_j h^3 (j h)^-3/2).
+    e = column_errors(26.0, (10, 20, 40, 80, 160),
+                      lambda z, H, th, m: (bagnold_velocity(z, H, th, m), None),
+                      effects={"rheology": "local"})
+    orders = observed_orders(e[:, 0])
+    print("Bagnold errors:", e[:, 0], "orders:", orders)
+    assert np.all(np.abs(orders - 1.5) < 0.1), orders
+    assert e[-1, 0] < 1e-3
+
+
+def test_nonlocal_column_matches_independent_1d_solution():
+    # Smooth except for the sqrt(z) source g_loc ~ sqrt(P): v converges at order 2, g at an
+    # order between 3/2 (the midpoint sum of sqrt near z = 0) and 2.
+    e = column_errors(24.0, (10, 20, 40, 80), nonlocal_column)
+    ov, og = observed_orders(e[:, 0]), observed_orders(e[:, 1])
+    print("A = 0.48 column errors:", e.tolist(), "orders v:", ov, "g:", og)
+    assert np.all(ov > 1.85), ov
+    assert np.all(og > 1.5), og
+    assert e[-1, 0] < 1e-3
+
+
+@pytest.mark.parametrize("walls", ["frictionless", "friction"])
+def test_below_yield_there_is_no_flow(walls):
+    sc = scene(W=4.0, H=5.0, spacing=0.5, theta=math.degrees(math.atan(0.37)), walls=walls)
+    sol = solve(sc, verbose=False)
+    assert sol.static and sol.converged
+
+
+def test_flow_vanishes_continuously_at_onset():
+    # Just above tan(theta) = mu_s the layer flows, slower the closer to mu_s.
+    Q = []
+    for dt in (0.04, 0.02, 0.01):
+        theta = math.degrees(math.atan(0.3819 + dt))
+        sol, u = solved(scene(W=2.0, H=10.0, spacing=0.5, theta=theta, walls="frictionless"))
+        Q.append(u[..., 0].mean())
+    assert Q[0] > Q[1] > Q[2] > 0
+
+
+def test_steeper_than_mu_2_has_no_steady_state():
+    with pytest.raises(NoFlowError, match="mu_2"):
+        solve(scene(W=4.0, H=5.0, spacing=0.5, theta=33.0), verbose=False)

@@ -1,0 +1,84 @@
+"""The assembled Jacobian against central finite differences of the residual, term by term.
+
+Each configuration switches on a different set of terms (see ngfpetsc.problem); the state is a
+converged solution smoothly perturbed, so every term is evaluated away from its solution and
+inside the physical domain. Central differences with step h have error O(h^2) + O(eps/h); with
+h = 1e-6 relative that is ~1e-10 of the row scale, so 1e-6 leaves a wide margin yet catches any
+missing or wrong entry (those are O(1) of the row).
+"""
+import numpy as np
+import pytest
+
+from conftest import scene, solved
+from ngfpetsc.mms import Manufactured
+from ngfpetsc.problem import HeapFlowProblem
+
+CASES = {
+    "friction, non-local": dict(walls="friction"),
+    "frictionless, non-local": dict(walls="frictionless"),
+    "no-slip, non-local": dict(walls="no_slip"),
+    "frictionless, local (A = 0)": dict(walls="frictionless", effects={"rheology": "local"},
+                                        theta=25.0),
+    "anisotropic cells dx = 4 dz": dict(walls="friction", spacing=[1.0, 0.25], W=6.0),
+}
+
+
+def perturbed(sol, amp=0.02):
+    X = sol.X.copy()
+    gr = sol.grid
+    x, z = np.meshgrid(gr.x, gr.z)
+    a = X.getArray().reshape(gr.nz, gr.nx + 1, 2)
+    a[..., 0] *= 1 + amp * np.sin(1.3 * x + 0.7 * z)
+    a[..., 1] *= 1 + amp * np.cos(0.9 * x - 1.1 * z)
+    return X
+
+
+def dense_jacobians(problem, X, rel=1e-6):
+    J = problem.grid.da.createMatrix()
+    problem.jacobian(None, X, J, J)
+    Jd = J.convert("dense").getDenseArray().copy()
+    x0 = X.getArray().copy()
+    F0, F1 = X.duplicate(), X.duplicate()
+    Jfd = np.zeros_like(Jd)
+    typical = np.where(np.arange(x0.size) % 2 == 0, np.abs(x0[0::2]).max(), np.abs(x0[1::2]).max())
+    for k in range(x0.size):
+        h = rel * max(abs(x0[k]), 1e-3 * typical[k])
+        X.getArray()[:] = x0
+        X.getArray()[k] += h
+        problem.residual(None, X, F1)
+        X.getArray()[:] = x0
+        X.getArray()[k] -= h
+        problem.residual(None, X, F0)
+        Jfd[:, k] = (F1.getArray() - F0.getArray()) / (2 * h)
+    X.getArray()[:] = x0
+    return Jd, Jfd
+
+
+def check(problem, X):
+    assert problem.in_domain(problem.patch(X))
+    Jd, Jfd = dense_jacobians(problem, X)
+    assert np.all(np.isfinite(Jfd))
+    row_scale = np.abs(Jfd).max(axis=1, keepdims=True)
+    err = np.abs(Jd - Jfd) / row_scale
+    gr = problem.grid
+    wall = np.zeros((gr.nz, gr.nx + 1, 2), dtype=bool)
+    wall[:, [0, -1], :] = True
+    wall = wall.ravel()
+    assert err[wall].max() < 1e-6, f"wall rows: {err[wall].max():.2e}"
+    assert err.max() < 1e-6, f"max {err.max():.2e} at row {np.unravel_index(err.argmax(), err.shape)}"
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_jacobian_matches_finite_differences(name):
+    kw = dict(W=3.0, H=3.0, spacing=[0.5, 0.375], theta=30.0)
+    kw.update(CASES[name])
+    sc = scene(**kw)
+    sol, _ = solved(sc)
+    check(HeapFlowProblem(sc, sol.grid), perturbed(sol))
+
+
+def test_jacobian_with_manufactured_sources():
+    sc = scene(W=2.0, H=2.0, spacing=0.4)
+    mf = Manufactured(W=2.0, H=2.0, theta=sc.theta, m=sc.material, mu_w=sc.effects.mu_w)
+    sol, _ = solved(sc, mms=mf)
+    check(HeapFlowProblem(sc, sol.grid, mms=mf), perturbed(sol))

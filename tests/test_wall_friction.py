@@ -1,0 +1,48 @@
+"""Friction walls: the discrete complementarity holds at every wall node.
+
+With the converged residual R (VI convention) the wall traction is tau_w = mu_w P - R_v / dz,
+so the conditions read: v_wall >= 0, R_v >= 0 (tau_w <= mu_w P), v_wall R_v = 0. SNESVI (RSLS)
+puts sticking nodes exactly on the bound, and the solve stops when every row satisfies
+|R_i| <= rtol * (sum of |terms| of row i), rtol = 1e-9 (VI rows at the bound: only R_i < 0
+counts), which is the tolerance asserted here.
+"""
+import numpy as np
+
+from conftest import scene, solved
+from ngfpetsc.grid import V
+
+RTOL = 1e-9
+
+
+def test_complementarity_at_every_wall_node_with_stick_and_slip():
+    sc = scene(W=6.0, H=8.0, spacing=0.25, theta=28.0)
+    sol, u = solved(sc)
+    p, _ = sol.problem.evaluate(sol.X)
+    R, S = p.owned_rows(p.R)[..., V], p.owned_rows(p.R_abs)[..., V]
+    for i in (0, sol.grid.nx):
+        v, r, s = u[:, i, V], R[:, i], S[:, i]
+        assert np.all(v >= 0.0)
+        stick = v == 0.0
+        assert np.all(r >= -RTOL * s)                       # traction <= mu_w P everywhere
+        assert np.all(np.abs(r[~stick]) <= RTOL * s[~stick])   # slipping: traction = mu_w P
+        assert np.all(np.abs(v * r) <= RTOL * s * v.max())   # v (mu_w P - tau_w) ~ 0
+        # the paper's situation: the upper wall slips, the deep wall sticks
+        assert stick.sum() > 0 and (~stick).sum() > 0
+        z = sol.grid.z
+        assert z[~stick].max() < z[stick].min()
+
+
+def test_walls_are_symmetric_and_slow_the_flow():
+    sc = scene(W=6.0, H=8.0, spacing=0.25, theta=28.0)
+    _, u = solved(sc)
+    v = u[..., V]
+    assert np.allclose(v, v[:, ::-1], rtol=1e-8, atol=1e-12 * v.max())
+    assert np.all(v[0, 0] < v[0, v.shape[1] // 2])
+    _, u0 = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0, walls="frictionless"))
+    _, u1 = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0, walls="no_slip"))
+    q0, q, q1 = (w[..., V].mean() for w in (u0, u, u1))
+    # Walls only take momentum out: both wall laws flow less than frictionless walls. (No-slip
+    # is not bounded by friction: its wall traction is the material's own mu P, up to mu_2 P,
+    # and the high shear at the wall feeds fluidity into the bulk.)
+    assert q0 > q > 0 and q0 > q1 > 0
+    assert np.all(u1[:, [0, -1], V] == 0.0)
