@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 from petsc4py import PETSc
 
-from .grid import G, V, Grid
+from .grid import G, V, Grid, fluidity_from_state
 
 
 @dataclass
@@ -77,6 +77,19 @@ class JacobianCOO:
             self.rows[k], self.cols[k], self.vals[k] = (
                 self.rows[k][keep], self.cols[k][keep], self.vals[k][keep])
 
+    def scale_rows(self, rows, factor, n_rows: int):
+        """Multiply every entry collected so far in ``rows`` by ``factor`` (same order)."""
+        f = np.ones(n_rows)
+        f[rows] = factor
+        for k, r in enumerate(self.rows):
+            self.vals[k] = self.vals[k] * f[r]
+
+    def chain_log_fluidity(self, g: np.ndarray):
+        """Terms give d/dg; the unknown is ln g: multiply every g column by g (chain rule)."""
+        for k, cols in enumerate(self.cols):
+            is_g = (cols % 2) == G
+            self.vals[k] = np.where(is_g, self.vals[k] * g[cols // 2], self.vals[k])
+
     def to_csr(self, n_local: int) -> sp.csr_matrix:
         if not self.rows:
             return sp.csr_matrix((n_local, n_local))
@@ -95,7 +108,7 @@ class Patch:
         self.phi, self.theta = phi, theta
         u = local_array.reshape(self.gny * self.gnx, 2)
         self.v = u[:, V]
-        self.g = u[:, G]
+        self.g = fluidity_from_state(u[:, G])    # the state holds ln g
         self.n_nodes = self.gny * self.gnx
         gi = self.gxs + np.arange(self.gnx)
         gj = self.gys + np.arange(self.gny)

@@ -54,3 +54,33 @@ def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
     inv = np.divide(1.0, s * g, out=np.zeros_like(s), where=s > 0)
     for nb, w, comp in ((grad.nbx, grad.wx, grad.vx), (grad.nbz, grad.wz, grad.vz)):
         coo.add(row[None, :], 2 * nb + V, dmu[None, :] * comp[None, :] * w * inv[None, :])
+
+
+def pole_free_weight(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
+    """Multiply every g row by ``w = (mu_2 - mu)^2`` (after all g-row terms are in).
+
+    In the physical domain (mu < mu_2) this changes nothing but the rows' scale. It removes the
+    poles of c and S at mu = mu_2: ``w c g = dmu |mu - mu_s| (mu_2 - mu) g`` and
+    ``w S = dmu I_0 sqrt(P) (mu - mu_s)_+^2 / mu`` are finite for every mu, and the weighted row
+    has no root with mu >= mu_2 (there both parts are < 0 for P > 0). Newton iterates may then
+    pass through mu > mu_2 without a domain error, and a converged solution still has mu < mu_2.
+    Jacobian: ``d(w R) = w dR + R dw``, dw/dmu = -2 (mu_2 - mu), chained through mu = s / g.
+    """
+    own = p.own
+    row = 2 * own + G
+    mu = p.mu
+    r = m.mu_2 - mu
+    w = r * r
+    R = p.R[row].copy()
+    p.R[row] = w * R
+    p.R_abs[row] *= w
+    if coo is None:
+        return
+    coo.scale_rows(row, w, n_rows=p.R.size)
+    dw = -2.0 * r * R                      # R dw/dmu, then chain through mu = s / g
+    g = p.g[own]
+    coo.add(row, row, -dw * mu / g)
+    grad = p.gradient
+    inv = np.divide(1.0, grad.s * g, out=np.zeros_like(grad.s), where=grad.s > 0)
+    for nb, wk, comp in ((grad.nbx, grad.wx, grad.vx), (grad.nbz, grad.wz, grad.vz)):
+        coo.add(row[None, :], 2 * nb + V, dw[None, :] * comp[None, :] * wk * inv[None, :])

@@ -6,6 +6,8 @@ Layout (all lengths in grain diameters d)::
     z: cell-centred,   nodes z_j = (j + 1/2) dz, j = 0..Nz-1   (free surface z = 0 and floor
                        z = H are faces: no node sits where P = 0)
 
+Unknowns per node: ``v`` and ``g`` = ln(fluidity) (see :func:`fluidity_from_state`).
+
 Each node owns the control volume [x_i - dx/2, x_i + dx/2] x [z_j - dz/2, z_j + dz/2] cut to
 the channel, so wall nodes own half cells. Wall nodes carry the wall slip velocity, on which the
 friction complementarity acts. The stencil is a star of width 2: the interior scheme only needs
@@ -20,6 +22,18 @@ from petsc4py import PETSc
 
 V, G = 0, 1  # field numbers inside a DMDA point
 FIELDS = ("v", "g")
+
+
+def fluidity_from_state(u):
+    """The DMDA field ``g`` stores ln g: g = exp(u). See :func:`state_from_fluidity`."""
+    return np.exp(u)
+
+
+def state_from_fluidity(g):
+    """ln g, the stored form of the fluidity (g > 0 by construction; Newton steps in ln g are
+    multiplicative in g, which the creeping tail, decaying over tens of decades, needs)."""
+    with np.errstate(divide="ignore"):
+        return np.log(g)
 
 
 @dataclass(frozen=True)

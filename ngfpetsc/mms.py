@@ -22,7 +22,7 @@ import numpy as np
 
 from . import rheology as rh
 from .assembly import Patch
-from .grid import G, V
+from .grid import G, V, state_from_fluidity
 from .wall_friction import wall_nodes
 
 
@@ -108,5 +108,5 @@ def initial_guess(mf: Manufactured, grid, perturb: float = 0.1):
     X = da.createGlobalVec()
     a = X.getArray().reshape(ym, xm, 2)
     a[..., V] = v * wobble
-    a[..., G] = g * wobble
+    a[..., G] = state_from_fluidity(g * wobble)
     return X

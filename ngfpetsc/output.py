@@ -23,7 +23,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import quantities as qty
-from .grid import G, V
+from .grid import G, V, fluidity_from_state
 
 SURFACE_NOTE = "v_surf is v at z = 0, extrapolated from the two top node rows (second order)"
 
@@ -42,6 +42,14 @@ def gather(grid, vec: PETSc.Vec):
     return out
 
 
+def gather_state(grid, X: PETSc.Vec):
+    """(nz, nx + 1, 2) array of the physical fields [v, g] on rank 0 (g = exp of the state)."""
+    u = gather(grid, X)
+    if u is not None:
+        u[..., G] = fluidity_from_state(u[..., G])
+    return u
+
+
 def collect(sol) -> dict | None:
     """Everything the outputs need, on rank 0 (None elsewhere). Collective."""
     gr, sc = sol.grid, sol.scene
@@ -52,7 +60,7 @@ def collect(sol) -> dict | None:
         zero = np.zeros((gr.nz, gr.nx + 1))
         u, mu, Rv = np.stack([zero, zero], axis=-1), zero, zero
     else:
-        u = gather(gr, sol.X)
+        u = gather_state(gr, sol.X)
         D = sol.problem.fields(sol.X)
         d = gather(gr, D)
         D.destroy()

@@ -27,6 +27,8 @@ from .assembly import Patch, insert_jacobian
 from .grid import G, Grid
 from .scene import Scene
 
+VI_ACTIVE_TOL = 1e-8   # PETSc's RSLS: |x - bound| <= 1e-8 with F pushing outwards is "active"
+
 _EVENTS = {name: PETSc.Log.Event(f"ngf{name}") for name in ("Residual", "Jacobian", "Precheck")}
 
 
@@ -47,10 +49,15 @@ class HeapFlowProblem:
         if mms is not None:
             from .mms import manufactured_source
             terms.append(manufactured_source(mms))
+        terms.append(partial(fluidity.pole_free_weight, m=m))
         if eff.walls == "no_slip":
             terms.append(wall_friction.no_slip)
+        semismooth = scene.solver.get("complementarity", "vi") == "semismooth"
+        if eff.walls == "friction" and semismooth:
+            terms.append(wall_friction.semismooth_complementarity)
         self.terms = terms
-        self.uses_vi = eff.walls == "friction"
+        self.uses_vi = eff.walls == "friction" and not semismooth
+        self.complementarity = eff.walls == "friction"
         self._local = grid.da.createLocalVec()
         self._n_local = self._local.getSize()
 
@@ -66,12 +73,21 @@ class HeapFlowProblem:
         coo = p.new_jacobian() if jacobian else None
         for term in self.terms:
             term(p, coo=coo)
+        if coo is not None:
+            coo.chain_log_fluidity(p.g)
         return p, coo
 
     def in_domain(self, p: Patch) -> bool:
-        """Local check of the physical domain g > 0, mu < mu_2 on owned nodes."""
+        """Local check that the residual is defined: 0 < g < inf on owned nodes.
+
+        (mu < mu_2 is not needed during the iteration: see ``fluidity.pole_free_weight``.)
+        """
         g = p.g[p.own]
-        return bool(np.all(g > 0) and np.all(np.isfinite(g)) and np.all(p.mu < self.material.mu_2))
+        return bool(np.all(g > 0) and np.all(np.isfinite(g)) and np.all(np.isfinite(p.v[p.own])))
+
+    def physical(self, p: Patch) -> bool:
+        """The physical bounds of a solution: g > 0, mu < mu_2 (v >= 0 is checked on output)."""
+        return self.in_domain(p) and bool(np.all(p.mu < self.material.mu_2))
 
     # --- SNES callbacks --------------------------------------------------------------------
     def residual(self, snes, X, F):
@@ -123,7 +139,7 @@ class HeapFlowProblem:
         """
         p, _ = self.evaluate(X)
         R, A = p.owned_rows(p.R), p.owned_rows(p.R_abs)
-        if self.uses_vi:
+        if self.complementarity:
             walls = np.zeros(R.shape[:2], dtype=bool)
             i = p.xs + np.arange(p.xm)
             walls[:, (i == 0) | (i == self.grid.nx)] = True
@@ -131,10 +147,26 @@ class HeapFlowProblem:
             R = R.copy()
             R[..., 0][at_bound] = np.minimum(R[..., 0][at_bound], 0.0)
         err = np.abs(R) / np.maximum(A, np.finfo(float).tiny)
-        if not self.in_domain(p):
+        if not self.physical(p):   # never converged outside the physical bounds
             err = np.full_like(err, np.inf)
         local = float(err.max()) if err.size else 0.0
         return X.getComm().tompi4py().allreduce(local, op=_max())
+
+    def snap_to_bound(self, X: PETSc.Vec) -> int:
+        """Set to exactly 0 the wall velocities that SNESVI (RSLS) treats as active.
+
+        RSLS calls a bounded unknown active when it is within 1e-8 of its bound and its residual
+        is positive, and then never moves it again. Returns how many were set (all ranks).
+        """
+        p, _ = self.evaluate(X)
+        i = p.i[p.own]
+        wall = (i == 0) | (i == self.grid.nx)
+        v = p.v[p.own]
+        R = p.R[2 * p.own]
+        snap = wall & (v > 0) & (v <= VI_ACTIVE_TOL) & (R > 0)
+        a = X.getArray().reshape(-1, 2)
+        a[snap, 0] = 0.0
+        return X.getComm().tompi4py().allreduce(int(snap.sum()))
 
     def fields(self, X: PETSc.Vec) -> PETSc.Vec:
         """A global vector of derived fields per node: [mu, R_v] (R_v: the v-row residual)."""

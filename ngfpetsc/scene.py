@@ -109,8 +109,14 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
         "max_it": (int, 60, _positive, "Newton iterations allowed per solve"),
         "continuation": (str, "auto", _one_of("auto", "none"),
                          "'auto': if the direct solve fails, continue from frictionless walls"),
+        "complementarity": (str, "vi", _one_of("vi", "semismooth"),
+                            "friction walls: 'vi' = SNESVI (vinewtonrsls, bound v_wall >= 0); "
+                            "'semismooth' = min(c v, R) rows with newtonls"),
+        "depth_continuation": (str, "auto", _one_of("auto", "none"),
+                               "'auto': layers deeper than 20 d are solved at 20, 40, 80, ... d "
+                               "first, the creeping tail extended each time"),
         "grid_sequence": (str, "auto", _one_of("auto", "none"),
-                          "'auto': solve on coarser grids (up to 0.5 d) first and interpolate"),
+                          "'auto': solve on coarser grids (up to 1 d) first and interpolate"),
     },
     "output": {
         "dir": (str, None, None, "output directory (the --out option wins); default results/<scene>"),
@@ -286,7 +292,10 @@ def parse_value(text: str):
 
 
 def apply_overrides(raw: dict, assignments: list[str]) -> dict:
-    """Apply ``section.key=value`` assignments (the ``--set`` option) to a raw scene dict."""
+    """Apply ``section.key=value`` assignments (the ``--set`` option) to a raw scene dict.
+
+    An empty value removes the key (``--set effects.mu_w=`` before switching to no-slip walls).
+    """
     raw = copy.deepcopy(raw)
     for item in assignments:
         if "=" not in item:
@@ -300,7 +309,10 @@ def apply_overrides(raw: dict, assignments: list[str]) -> dict:
             node = node.setdefault(p, {})
             if not isinstance(node, dict):
                 raise SceneError(f"{path}: {p} is not a table")
-        node[parts[-1]] = parse_value(text.strip())
+        if text.strip() == "":
+            node.pop(parts[-1], None)
+        else:
+            node[parts[-1]] = parse_value(text.strip())
     return raw
 
 

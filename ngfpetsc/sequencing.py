@@ -51,10 +51,9 @@ def _gather_all(grid: Grid, X: PETSc.Vec) -> np.ndarray:
 def prolong(coarse: Grid, Xc: PETSc.Vec, fine: Grid) -> PETSc.Vec:
     """Interpolate a coarse solution onto the owned part of a new global vector of ``fine``."""
     u = _gather_all(coarse, Xc)
-    v, g = u[..., V], u[..., G]
+    v, lg = u[..., V], u[..., G]           # the state holds ln g already
     z_ext = np.concatenate([[0.0], coarse.z, [coarse.H]])
     v_ext = np.vstack([1.5 * v[0] - 0.5 * v[1], v, np.zeros(coarse.nx + 1)])
-    lg = np.log(np.maximum(g, 1e-300))
     lg_ext = np.vstack([lg[0], lg, lg[-1]])
     (xs, ys), (xm, ym) = fine.da.getCorners()
     xf, zf = np.meshgrid(fine.x[xs:xs + xm], fine.z[ys:ys + ym])
@@ -62,5 +61,55 @@ def prolong(coarse: Grid, Xc: PETSc.Vec, fine: Grid) -> PETSc.Vec:
     Xf = fine.da.createGlobalVec()
     a = Xf.getArray().reshape(ym, xm, 2)
     a[..., V] = RegularGridInterpolator((z_ext, coarse.x), v_ext)(pts).reshape(ym, xm)
-    a[..., G] = np.exp(RegularGridInterpolator((z_ext, coarse.x), lg_ext)(pts)).reshape(ym, xm)
+    a[..., G] = RegularGridInterpolator((z_ext, coarse.x), lg_ext)(pts).reshape(ym, xm)
     return Xf
+
+
+def depth_steps(H: float, dz: float, first: float = 20.0) -> list[float]:
+    """Layer depths for continuation in depth: first, 2 first, 4 first, ..., H (whole cells).
+
+    >>> depth_steps(140.0, 1.0)
+    [20.0, 40.0, 80.0, 140.0]
+    >>> depth_steps(20.0, 0.5)
+    [20.0]
+    """
+    out = []
+    h = first
+    while h < H:
+        out.append(round(h / dz) * dz)
+        h *= 2.0
+    return out + [H]
+
+
+def extend_depth(short: Grid, Xs: PETSc.Vec, deep: Grid, margin: float = 3.0) -> PETSc.Vec:
+    """Initial guess on a deeper layer (same spacing) from a solution on a shallower one.
+
+    Rows down to ``margin`` above the old floor are kept; below, ln g and ln v continue along
+    the straight line (in depth) through the rows ``margin`` and ``2 margin`` above the old floor:
+    the exponential creeping tail carried on into the new depth. Wall nodes that stick (v = 0)
+    stay at 0.
+    """
+    u = _gather_all(short, Xs)
+    dz = short.dz
+    m = max(2, int(round(margin / dz)))
+    j0 = max(short.nz - 1 - m, m)
+    ja = j0 - m
+    v, lg = u[..., V], u[..., G]
+    slope_g = np.minimum((lg[j0] - lg[ja]) / (m * dz), 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lv0, lva = np.log(v[j0]), np.log(v[ja])
+    flowing = (v[j0] > 0) & (v[ja] > 0)
+    slope_v = np.where(flowing, np.minimum((lv0 - lva) / (m * dz), 0.0), 0.0)
+    (xs, ys), (xm, ym) = deep.da.getCorners()
+    jj = ys + np.arange(ym)
+    keep = jj <= j0
+    depth = (jj - j0)[:, None] * dz
+    Xd = deep.da.createGlobalVec()
+    a = Xd.getArray().reshape(ym, xm, 2)
+    cols = slice(xs, xs + xm)
+    g_ext = lg[j0, cols] + slope_g[cols] * depth
+    v_ext = np.where(flowing[cols], np.exp(np.where(flowing, lv0, 0.0)[cols] + slope_v[cols] * depth), 0.0)
+    old = np.clip(jj, 0, short.nz - 1)
+    a[..., G] = np.where(keep[:, None], lg[old][:, cols], g_ext)
+    a[..., V] = np.where(keep[:, None], v[old][:, cols], v_ext)
+    return Xd

@@ -23,11 +23,11 @@ import numpy as np
 from petsc4py import PETSc
 
 from .column import NoFlowError, column_profile
-from .grid import G, V, Grid, create_grid
+from .grid import G, V, Grid, create_grid, fluidity_from_state, state_from_fluidity
 from .options import BASE, OptionsScope, preset
 from .problem import HeapFlowProblem
 from .scene import Scene
-from .sequencing import levels, prolong
+from .sequencing import depth_steps, extend_depth, levels, prolong
 
 _REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
             if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)}
@@ -90,7 +90,7 @@ def initial_guess(problem: HeapFlowProblem) -> PETSc.Vec:
         x = gr.x[xs:xs + xm]
         shape = 4.0 * x * (gr.W - x) / gr.W**2
     a[..., V] = v1[ys:ys + ym, None] * shape[None, :]
-    a[..., G] = g1[ys:ys + ym, None]
+    a[..., G] = state_from_fluidity(g1[ys:ys + ym, None])
     return make_feasible(problem, X)
 
 
@@ -98,10 +98,11 @@ def make_feasible(problem: HeapFlowProblem, X: PETSc.Vec) -> PETSc.Vec:
     """Raise g where a guess has mu >= 0.95 mu_2, and keep g > 0 (a guess, not a solve step)."""
     p = problem.patch(X)
     a = X.getArray().reshape(p.ym, p.xm, 2)
-    gmax = X.getComm().tompi4py().allreduce(float(np.max(a[..., G], initial=0.0)), op=_mpi_max())
+    g = fluidity_from_state(a[..., G])
+    gmax = X.getComm().tompi4py().allreduce(float(np.max(g, initial=0.0)), op=_mpi_max())
     floor = 1e-12 * max(gmax, 1e-300)
     g_min = np.maximum(p.gradient.s / (0.95 * problem.material.mu_2), floor).reshape(p.ym, p.xm)
-    a[..., G] = np.maximum(a[..., G], g_min)
+    a[..., G] = state_from_fluidity(np.maximum(g, g_min))
     return X
 
 
@@ -152,6 +153,12 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
         snes.solve(None, X)
         wall = time.perf_counter() - t0
         code = snes.getConvergedReason()
+        if code > 0 and problem.uses_vi and problem.snap_to_bound(X):
+            # RSLS freezes wall nodes within 1e-8 of the bound; put them on it and re-check
+            history.append({"it": history[-1]["it"] if history else 0, "fnorm": math.nan,
+                            "pointwise": problem.pointwise_error(X), "snapped": True})
+            if history[-1]["pointwise"] >= tol:
+                code = PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
         sol = Solution(scene=sc, grid=gr, X=X, problem=problem, converged=code > 0,
                        reason=reason_name(code), snes_its=snes.getIterationNumber(),
                        ksp_its=snes.getLinearSolveIterations(), wall_time_s=wall,
@@ -185,16 +192,27 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     sequence = _opt("-ngf_grid_sequence", scene.solver["grid_sequence"], str)
     plan = [(g.dx, g.dz)]
     if sequence == "auto" and X0 is None and mms is None:
-        plan = levels(g.W, g.H, g.dx, g.dz)
+        plan = levels(g.W, g.H, g.dx, g.dz, coarsest=1.0)
     t0 = time.perf_counter()
     records, total, total_ksp = [], 0, 0
     prev = None
-    for k, (dx, dz) in enumerate(plan):
-        last = k == len(plan) - 1
-        sc = scene if last else scene.replace(**{"geometry.spacing": [dx, dz]})
-        grid = create_grid(g.W, g.H, dx, dz, comm=comm)
+    depths = [g.H]
+    if X0 is None and mms is None and _opt("-ngf_depth_continuation", scene.solver["depth_continuation"], str) == "auto":
+        depths = depth_steps(g.H, plan[0][1])
+    stages = [(plan[0], H) for H in depths[:-1]] + [(lv, g.H) for lv in plan]
+    for k, ((dx, dz), H) in enumerate(stages):
+        last = k == len(stages) - 1
+        changes = {}
+        if (dx, dz) != (g.dx, g.dz):
+            changes["geometry.spacing"] = [dx, dz]
+        if H != g.H:
+            changes["geometry.H"] = H
+        sc = scene.replace(**changes) if changes else scene
+        grid = create_grid(g.W, H, dx, dz, comm=comm)
         problem = HeapFlowProblem(sc, grid, mms=mms)
-        if prev is not None:
+        if prev is not None and prev.grid.H < H:
+            X = make_feasible(problem, extend_depth(prev.grid, prev.X, grid))
+        elif prev is not None:
             X = make_feasible(problem, prolong(prev.grid, prev.X, grid))
         elif X0 is not None:
             X = X0.copy()
@@ -203,13 +221,13 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
             X = mms_guess(mms, grid)
         else:
             X = initial_guess(problem)
-        if verbose and len(plan) > 1:
-            PETSc.Sys.Print(f"  level {k + 1}/{len(plan)}: spacing {dx:g} x {dz:g}, "
+        if verbose and len(stages) > 1:
+            PETSc.Sys.Print(f"  stage {k + 1}/{len(stages)}: H = {H:g}, spacing {dx:g} x {dz:g}, "
                             f"{grid.dofs} unknowns")
         sol = _solve_level(problem, X, verbose, allow_continuation=(k == 0 and mms is None))
         total += sol.snes_its
         total_ksp += sol.ksp_its
-        records.append({"spacing": [dx, dz], "dofs": grid.dofs, "snes_its": sol.snes_its,
+        records.append({"H": H, "spacing": [dx, dz], "dofs": grid.dofs, "snes_its": sol.snes_its,
                         "ksp_its": sol.ksp_its, "converged": sol.converged,
                         "wall_time_s": sol.wall_time_s})
         if not sol.converged:
@@ -218,62 +236,75 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     sol.levels = records
     sol.snes_its_total, sol.ksp_its_total = total, total_ksp
     sol.wall_time_s = time.perf_counter() - t0
-    if not sol.converged and len(records) < len(plan):
-        sol.reason += f" (on grid level {len(records)} of {len(plan)})"
+    if not sol.converged and len(records) < len(stages):
+        sol.reason += f" (at stage {len(records)} of {len(stages)})"
     return sol
 
 
 def _solve_level(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,
                  allow_continuation: bool) -> Solution:
-    """Newton from X; on failure with friction walls, continuation in mu_w from 0."""
+    """Newton from X; on failure, continuation in theta from a steeper (easier) angle."""
     scene = problem.scene
     t0 = time.perf_counter()
     backup = X.copy()
     sol = _newton(problem, X, verbose)
     mode = _opt("-ngf_continuation", scene.solver["continuation"], str)
-    if (not sol.converged and allow_continuation and mode == "auto"
-            and scene.effects.walls == "friction"):
+    if not sol.converged and allow_continuation and mode == "auto":
         if verbose:
-            PETSc.Sys.Print(f"  direct solve failed ({sol.reason}); continuation in mu_w from 0")
-        sol = _continue_mu_w(scene, problem.grid, backup, verbose, first=sol)
+            PETSc.Sys.Print(f"  direct solve failed ({sol.reason}); continuation in theta")
+        sol = _continue_theta(scene, problem, verbose, first=sol)
     backup.destroy()
     sol.wall_time_s = time.perf_counter() - t0
     return sol
 
 
-def _continue_mu_w(scene: Scene, grid: Grid, X: PETSc.Vec, verbose: bool, first: Solution):
-    """Ramp mu_w from 0 to its scene value, warm-starting each step; halve steps that fail."""
-    target = scene.effects.mu_w
-    s, ds = 0.0, 0.25
+def _continue_theta(scene: Scene, problem: HeapFlowProblem, verbose: bool, first: Solution,
+                    max_steps: int = 40) -> Solution:
+    """Natural-parameter continuation in theta, from a steeper angle down (or up) to the target.
+
+    Near the onset of flow the flowing solution sits close to a bifurcation and Newton's basin
+    shrinks; steeper flows converge from the column guess in a few steps. Start at
+    theta_target + 4 deg (capped below tan(theta) = mu_2), warm-start every step from the last
+    converged one, double the step after a success and halve it after a failure.
+    """
+    target = scene.theta_deg
+    m = scene.material
+    top = math.degrees(math.atan(m.mu_s + 0.8 * (m.mu_2 - m.mu_s)))
+    start = min(target + 4.0, top) if target < top else max(target - 4.0, 0.5 * target)
     its, kits, steps = first.snes_its, first.ksp_its, []
-    last = None
-    while s < 1.0 and ds > 1.0 / 256:
-        trial_s = min(1.0, s + ds) if last is not None else 0.0
-        sub = scene.replace(**{"effects.mu_w": target * trial_s})
-        problem = HeapFlowProblem(sub, grid)
-        Xt = X.copy()
-        sol = _newton(problem, Xt, verbose, label=f"[mu_w={sub.effects.mu_w:.4g}] ")
+    theta, X, last = start, None, None
+    step = target - start
+    while len(steps) < max_steps:
+        sub = scene.replace(**{"control.theta_deg": theta})
+        pb = HeapFlowProblem(sub, problem.grid, mms=None)
+        Xt = X.copy() if X is not None else initial_guess(pb)
+        sol = _newton(pb, Xt, verbose, label=f"[theta={theta:.4g}] ")
         its += sol.snes_its
         kits += sol.ksp_its
-        steps.append({"mu_w": sub.effects.mu_w, "converged": sol.converged, "its": sol.snes_its})
+        steps.append({"theta_deg": theta, "converged": sol.converged, "its": sol.snes_its})
         if sol.converged:
-            Xt.copy(X)
-            s, last = trial_s, sol
-            if trial_s == 0.0:
-                continue
-            ds = min(2 * ds, 0.5)
-        else:
-            if last is None:
+            if X is not None:
+                X.destroy()
+            X, last = Xt, sol
+            if theta == target:
                 break
-            ds *= 0.5
-        Xt.destroy()
-    if last is None or s < 1.0:
-        fail = first
-        fail.continuation = steps
-        fail.snes_its, fail.ksp_its = its, kits
-        return fail
+            step = math.copysign(min(abs(2 * step), abs(target - theta)), target - theta) \
+                if len(steps) > 1 else target - theta
+            theta = target if abs(target - theta) <= abs(step) else theta + step
+        else:
+            Xt.destroy()
+            if last is None:
+                break           # even the steep start failed
+            step *= 0.5
+            if abs(step) < 1e-3:
+                break
+            theta = last.scene.theta_deg + step
+    if last is None or last.scene.theta_deg != target:
+        first.continuation, first.snes_its, first.ksp_its = steps, its, kits
+        return first
+    last.problem = HeapFlowProblem(scene, problem.grid)
+    last.scene = scene
     last.snes_its, last.ksp_its, last.continuation = its, kits, steps
-    last.X = X
     return last
 
 

@@ -44,6 +44,25 @@ def no_slip(p: Patch, coo: JacobianCOO | None = None):
         coo.add(rows, rows, scale)
 
 
+def semismooth_complementarity(p: Patch, coo: JacobianCOO | None = None):
+    """Write the friction complementarity into the wall rows: ``min(c v, R) = 0``.
+
+    Replaces each wall v row R (the full half-cell balance with the sliding traction) by
+    ``min(c v, R)`` with the constant scale c = P dz / dx (units of R per unit v). Its zeros are
+    exactly v >= 0, R >= 0, v R = 0; Newton uses the generalised derivative of min (the row of
+    the smaller argument). The system keeps its size and structure (plain ``newtonls``).
+    """
+    nodes = wall_nodes(p)
+    rows = 2 * nodes + V
+    c = np.maximum(p.P_node[nodes], p.phi * np.cos(p.theta) * p.grid.dz) * p.grid.dz / p.grid.dx
+    cv = c * p.v[nodes]
+    stick = cv < p.R[rows]
+    p.R[rows] = np.where(stick, cv, p.R[rows])
+    if coo is not None:
+        coo.drop_rows(rows[stick])
+        coo.add(rows[stick], rows[stick], c[stick])
+
+
 def wall_traction(p: Patch, R_owned: np.ndarray, mu_w: float) -> tuple[np.ndarray, np.ndarray]:
     """Recover (tau_w, mu_w P) at the owned wall nodes from a converged friction residual."""
     nodes = wall_nodes(p)

@@ -28,12 +28,12 @@ def scene(W=4.0, H=5.0, spacing=0.5, theta=28.0, walls="friction", mu_w=0.32, **
 
 
 def solved(sc, **kw):
-    """Solve and return (solution, u) with u[j, i, field] gathered (single rank in tests)."""
-    from ngfpetsc.output import gather
+    """Solve and return (solution, u): u[j, i] = (v, g) gathered (g physical, not ln g)."""
+    from ngfpetsc.output import gather_state
     from ngfpetsc.solver import solve
     sol = solve(sc, verbose=False, **kw)
     assert sol.converged, sol.reason
-    return sol, gather(sol.grid, sol.X)
+    return sol, gather_state(sol.grid, sol.X)
 
 
 def observed_orders(errors):

@@ -29,7 +29,7 @@ def perturbed(sol, amp=0.02):
     x, z = np.meshgrid(gr.x, gr.z)
     a = X.getArray().reshape(gr.nz, gr.nx + 1, 2)
     a[..., 0] *= 1 + amp * np.sin(1.3 * x + 0.7 * z)
-    a[..., 1] *= 1 + amp * np.cos(0.9 * x - 1.1 * z)
+    a[..., 1] += amp * np.cos(0.9 * x - 1.1 * z)          # the state holds ln g
     return X
 
 
@@ -55,7 +55,7 @@ def dense_jacobians(problem, X, rel=1e-6):
 
 
 def check(problem, X):
-    assert problem.in_domain(problem.patch(X))
+    assert problem.physical(problem.patch(X))
     Jd, Jfd = dense_jacobians(problem, X)
     assert np.all(np.isfinite(Jfd))
     row_scale = np.abs(Jfd).max(axis=1, keepdims=True)
