@@ -33,16 +33,29 @@ def test_complementarity_at_every_wall_node_with_stick_and_slip():
 
 
 def test_walls_are_symmetric_and_slow_the_flow():
-    sc = scene(W=6.0, H=8.0, spacing=0.25, theta=28.0)
+    sc = scene(W=6.0, H=8.0, spacing=0.25, theta=26.0)
     _, u = solved(sc)
     v = u[..., V]
     assert np.allclose(v, v[:, ::-1], rtol=1e-8, atol=1e-12 * v.max())
     assert np.all(v[0, 0] < v[0, v.shape[1] // 2])
-    _, u0 = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0, walls="frictionless"))
-    _, u1 = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0, walls="no_slip"))
+    _, u0 = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=26.0, walls="frictionless"))
+    _, u1 = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=26.0, walls="no_slip"))
     q0, q, q1 = (w[..., V].mean() for w in (u0, u, u1))
     # Walls only take momentum out: both wall laws flow less than frictionless walls. (No-slip
     # is not bounded by friction: its wall traction is the material's own mu P, up to mu_2 P,
     # and the high shear at the wall feeds fluidity into the bulk.)
     assert q0 > q > 0 and q0 > q1 > 0
     assert np.all(u1[:, [0, -1], V] == 0.0)
+
+
+def test_vi_and_semismooth_complementarity_agree():
+    # Two independent treatments of the same complementarity: SNESVI (reduced-space active set)
+    # and min(c v, R) rows under plain Newton. Both stop at pointwise residual 1e-9, so their
+    # solutions agree to that order.
+    sc = scene(W=6.0, H=8.0, spacing=0.25, theta=28.0)
+    _, a = solved(sc)
+    _, b = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0,
+                        solver={"complementarity": "semismooth"}))
+    va, vb = a[..., V], b[..., V]
+    assert np.allclose(va, vb, rtol=1e-7, atol=1e-9 * va.max())
+    assert np.array_equal(va[:, 0] == 0, vb[:, 0] == 0)      # the same stick set
