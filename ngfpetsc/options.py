@@ -25,7 +25,8 @@ PRESETS: dict[str, dict] = {
 APP_OPTIONS = {
     "-ngf_pointwise_rtol <1e-9>": "converged when max_i |F_i| / (sum |terms of row i|) is below",
     "-ngf_max_it <60>": "Newton iterations allowed per solve (also -snes_max_it)",
-    "-ngf_continuation <auto|none>": "continue from frictionless walls when a direct solve fails",
+    "-ngf_continuation <auto|none>": "continuation in theta when a direct solve fails",
+    "-ngf_depth_continuation <auto|none>": "solve shallower layers first for H > 20 d",
     "-ngf_grid_sequence <auto|none>": "solve coarser grids first and interpolate (auto)",
     "-ngf_quiet": "do not print the Newton progress lines",
 }

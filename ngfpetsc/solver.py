@@ -194,7 +194,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     if sequence == "auto" and X0 is None and mms is None:
         plan = levels(g.W, g.H, g.dx, g.dz, coarsest=1.0)
     t0 = time.perf_counter()
-    records, total, total_ksp = [], 0, 0
+    records, total, total_ksp, continued = [], 0, 0, []
     prev = None
     depths = [g.H]
     if X0 is None and mms is None and _opt("-ngf_depth_continuation", scene.solver["depth_continuation"], str) == "auto":
@@ -227,6 +227,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
         sol = _solve_level(problem, X, verbose, allow_continuation=(k == 0 and mms is None))
         total += sol.snes_its
         total_ksp += sol.ksp_its
+        continued += [dict(c, stage=k + 1) for c in sol.continuation]
         records.append({"H": H, "spacing": [dx, dz], "dofs": grid.dofs, "snes_its": sol.snes_its,
                         "ksp_its": sol.ksp_its, "converged": sol.converged,
                         "wall_time_s": sol.wall_time_s})
@@ -234,6 +235,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
             break
         prev = sol
     sol.levels = records
+    sol.continuation = continued
     sol.snes_its_total, sol.ksp_its_total = total, total_ksp
     sol.wall_time_s = time.perf_counter() - t0
     if not sol.converged and len(records) < len(stages):

@@ -59,3 +59,16 @@ def test_vi_and_semismooth_complementarity_agree():
     va, vb = a[..., V], b[..., V]
     assert np.allclose(va, vb, rtol=1e-7, atol=1e-9 * va.max())
     assert np.array_equal(va[:, 0] == 0, vb[:, 0] == 0)      # the same stick set
+
+
+def test_near_onset_needs_and_survives_theta_continuation():
+    # W = 19, theta = 22.5 deg: a thin, slow layer close to the onset of flow, where Newton from
+    # the column guess does not converge; the solver falls back to continuation in theta.
+    sc = scene(W=19.0, H=20.0, spacing=1.0, theta=22.5)
+    sol, u = solved(sc)
+    steps = sol.continuation
+    assert steps and steps[-1]["theta_deg"] == 22.5 and steps[-1]["converged"]
+    assert steps[0]["theta_deg"] > 22.5
+    assert sol.pointwise_error < 1e-9
+    assert sol.problem.physical(sol.problem.patch(sol.X))
+    assert u[..., V].min() >= 0 and u[..., V].max() < 0.2
