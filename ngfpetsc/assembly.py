@@ -6,7 +6,7 @@ A :class:`Patch` holds the state (v, g) on the ghosted local patch, flattened in
 
 * ``R`` - residual rows (2 per node, integrated over the control volume),
 * ``R_abs`` - the sum of |individual contributions| per row: the size against which the row is
-  judged converged (see ``ngfpetsc.convergence``),
+  judged converged (``HeapFlowProblem.pointwise_error``),
 * a :class:`JacobianCOO` - (row, col, value) triplets in local numbering,
 
 using two building blocks: two-point face fluxes (:meth:`Patch.faces`) and nodal terms on owned

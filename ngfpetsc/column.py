@@ -4,8 +4,9 @@ With mu_w = 0 the flow is x-invariant and the momentum balance integrates exactl
 ``(P/g) dv/dz = -phi sin(theta) z`` so ``mu = tan(theta)`` everywhere, and the fluidity solves
 the *linear* problem ``A^2 g'' = c(tan theta) g - S(tan theta, P(z))`` with g' = 0 at both ends.
 This module solves the cell-centred discrete version of that problem directly (tridiagonal) and
-integrates v with the same face fluxes as ``ngfpetsc.momentum``. It is the initial guess of every
-2-D solve, and for A = 0 it is g = g_loc: the discrete Bagnold profile.
+integrates v with the same face fluxes as ``ngfpetsc.momentum``. It is the initial guess on the
+first (coarsest, shallowest) stage of a solve, and for A = 0 it is g = g_loc: the discrete
+Bagnold profile.
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Manufactured solutions: exact (v, g) plus the source terms that make them solve the scheme.
 
-Used by the order-of-accuracy tests and by ``ngfpetsc run --mms``. The manufactured fields
+Used by the order-of-accuracy and Jacobian tests (``solve(scene, mms=...)``). The manufactured fields
 satisfy every boundary condition of the problem exactly (v = 0 on the floor, dg/dn = 0 on all
 sides) and slip on friction walls, so every term is active: shear flux, floor, gravity,
 Coulomb wall traction, non-local diffusion and the local relaxation with mu crossing mu_s::

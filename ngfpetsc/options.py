@@ -15,12 +15,7 @@ BASE = {
     "snes_max_funcs": 100000,
 }
 
-PRESETS: dict[str, dict] = {
-    # Direct solve (reference): MUMPS works on one rank and under mpiexec alike.
-    "lu": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
-    # PETSc's own sparse LU (one rank only).
-    "lu_petsc": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_ordering_type": "nd"},
-}
+from .presets import PRESETS  # noqa: E402  (data; re-exported)
 
 APP_OPTIONS = {
     "-ngf_pointwise_rtol <1e-9>": "converged when max_i |F_i| / (sum |terms of row i|) is below",

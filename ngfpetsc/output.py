@@ -25,6 +25,7 @@ from petsc4py import PETSc
 from . import quantities as qty
 from .grid import G, V, fluidity_from_state
 
+RESULT_FILES = ("fields.h5", "fields.xdmf", "fields_mesh.h5", "flow.png")
 SURFACE_NOTE = "v_surf is v at z = 0, extrapolated from the two top node rows (second order)"
 
 
@@ -175,7 +176,7 @@ def write_fields(path: Path, data: dict):
 
 
 def write_xdmf(path: Path, data: dict):
-    """fields.xdmf + fields_mesh.h5 (meshio), renamed into place together."""
+    """fields.xdmf + fields_mesh.h5 (meshio), each complete before it is renamed into place."""
     import meshio
     x, z = data["x"], data["z"]
     nx, nz = x.size, z.size
@@ -204,6 +205,8 @@ def write_results(sol, out_dir: Path, plot: bool = True) -> dict | None:
     (out_dir / "summary.json").unlink(missing_ok=True)  # the old set is no longer complete
     opts = sol.scene.output
     if not sol.converged:     # no fields of an unconverged state: only the record of the failure
+        for name in RESULT_FILES:        # and nothing left from an older run beside it
+            (out_dir / name).unlink(missing_ok=True)
         write_summary(out_dir / "summary.json", summary)
         return summary
     if opts.get("fields", True):

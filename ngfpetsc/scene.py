@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from .presets import PRESETS
 from .rheology import Material
 
 
@@ -101,7 +102,8 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
         "theta_deg": (NUMBER, None, _angle, "inclination of the free surface in degrees (required)"),
     },
     "solver": {
-        "preset": (str, "lu", None, "named PETSc option set (see ngfpetsc.options.PRESETS)"),
+        "preset": (str, "lu", lambda x: _one_of(*PRESETS)(x),
+                   "named PETSc option set (ngfpetsc.presets.PRESETS)"),
         "options": (dict, {}, None,
                     "raw PETSc options, key without the leading '-' (they win over the preset)"),
         "pointwise_rtol": (NUMBER, 1e-9, _positive,

@@ -176,8 +176,9 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
 
     Without ``X0`` (and ``solver.grid_sequence = "auto"``) the solve runs on the grid sequence of
     ``ngfpetsc.sequencing.levels``, each level started from the previous one. Returns the
-    :class:`Solution` on the scene's grid (``converged`` False if every strategy failed; the
-    caller decides whether that is an error). ``levels`` records every level.
+    :class:`Solution` on the scene's grid, or, when a stage fails, that stage's unconverged
+    solution (``converged`` False; the caller decides whether that is an error). ``levels``
+    records every stage.
     """
     g = scene.geometry
     m = scene.material
