@@ -35,7 +35,8 @@ def flow_figure(scene, data: dict, path):
     axes[1].legend(loc="lower right", fontsize=8)
     ax = axes[2]
     ax.set_xscale("log")
-    positive = prof["v_center"][prof["v_center"] > 0]
+    both = np.concatenate([prof["v_center"], prof["v_wall"]])
+    positive = both[both > 0]
     if positive.size:
         ax.set_xlim(max(positive.min(), vmax * 1e-16) * 0.5, vmax * 2)
     lam, win = s.get("lambda"), s.get("lambda_window")
