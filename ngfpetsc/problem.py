@@ -58,6 +58,10 @@ class HeapFlowProblem:
         self.terms = terms
         self.uses_vi = eff.walls == "friction" and not semismooth
         self.complementarity = eff.walls == "friction"
+        mode = scene.solver.get("iterates", "auto")
+        if mode == "auto":
+            mode = "extended" if eff.walls == "no_slip" else "physical"
+        self.keep_physical = mode == "physical"
         self._local = grid.da.createLocalVec()
         self._n_local = self._local.getSize()
 
@@ -85,6 +89,10 @@ class HeapFlowProblem:
         g = p.g[p.own]
         return bool(np.all(g > 0) and np.all(np.isfinite(g)) and np.all(np.isfinite(p.v[p.own])))
 
+    def step_ok(self, p: Patch) -> bool:
+        """What the pre-check demands of a trial point (``solver.iterates``)."""
+        return self.physical(p) if self.keep_physical else self.in_domain(p)
+
     def physical(self, p: Patch) -> bool:
         """The physical bounds of a solution: g > 0, mu < mu_2 (v >= 0 is checked on output)."""
         return self.in_domain(p) and bool(np.all(p.mu < self.material.mu_2))
@@ -109,8 +117,9 @@ class HeapFlowProblem:
     def precheck(self, X, Y, max_halvings: int = 40):
         """Shorten the Newton step X - Y so that the full step stays in the physical domain.
 
-        The step is halved until g > 0 and mu < mu_2 hold at every node of every rank (a
-        collective decision). Returns True when Y was changed.
+        The step is halved until the trial point passes :meth:`step_ok` at every node of every
+        rank (a collective decision): g > 0 and finite always (ln g is the unknown), and
+        mu < mu_2 unless ``solver.iterates = "extended"``. Returns True when Y was changed.
         """
         with _EVENTS["Precheck"]:
             comm = X.getComm().tompi4py()
@@ -118,7 +127,7 @@ class HeapFlowProblem:
             alpha = 1.0
             for _ in range(max_halvings):
                 T.waxpy(-alpha, Y, X)
-                ok = comm.allreduce(self.in_domain(self.patch(T)), op=_land())
+                ok = comm.allreduce(self.step_ok(self.patch(T)), op=_land())
                 if ok:
                     break
                 alpha *= 0.5

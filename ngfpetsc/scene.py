@@ -117,6 +117,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
         "depth_continuation": (str, "auto", _one_of("auto", "none"),
                                "'auto': layers deeper than 20 d are solved at 20, 40, 80, ... d "
                                "first, the creeping tail extended each time"),
+        "iterates": (str, "auto", _one_of("auto", "physical", "extended"),
+                     "'physical': Newton steps are shortened to keep mu < mu_2 (and g > 0); "
+                     "'extended': iterates may cross mu_2 (pole-free fluidity rows); 'auto': "
+                     "extended for no-slip walls, else physical"),
         "grid_sequence": (str, "auto", _one_of("auto", "none"),
                           "'auto': solve on coarser grids (up to 1 d) first and interpolate"),
     },

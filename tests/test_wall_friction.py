@@ -62,9 +62,9 @@ def test_vi_and_semismooth_complementarity_agree():
 
 
 def test_near_onset_needs_and_survives_theta_continuation():
-    # W = 19, theta = 22.5 deg: a thin, slow layer close to the onset of flow, where Newton from
+    # W = 10, theta = 22.5 deg: a thin, slow layer close to the onset of flow, where Newton from
     # the column guess does not converge; the solver falls back to continuation in theta.
-    sc = scene(W=19.0, H=20.0, spacing=1.0, theta=22.5)
+    sc = scene(W=10.0, H=20.0, spacing=1.0, theta=22.5)
     sol, u = solved(sc)
     steps = sol.continuation
     assert steps and steps[-1]["theta_deg"] == 22.5 and steps[-1]["converged"]
