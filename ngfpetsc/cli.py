@@ -34,6 +34,13 @@ def split_args(argv: list[str]):
     if cmd != "run":
         raise UsageError(f"unknown command {cmd!r}")
     scene = out = None
+    if rest and not rest[0].startswith("-"):      # SCENE.toml comes right after "run"
+        scene, rest = rest[0], rest[1:]
+    else:                                         # or anywhere, if it is named *.toml
+        named = [a for a in rest if a.endswith(".toml") and not a.startswith("-")]
+        if named:
+            scene = named[0]
+            rest = [a for a in rest if a is not scene]
     sets: list[str] = []
     petsc: list[str] = []
     no_plot = False
@@ -57,8 +64,6 @@ def split_args(argv: list[str]):
             no_plot = True
         elif a == "--help":
             raise UsageError("")
-        elif scene is None and not a.startswith("-"):
-            scene = a
         else:
             petsc.append(a)
         k += 1

@@ -101,3 +101,13 @@ def test_two_ranks_give_the_summary_of_one(small_scene, tmp_path):
         va, vb = a["v"][:], b["v"][:]
         assert np.allclose(va, vb, rtol=1e-8, atol=1e-8 * va.max())
         assert np.allclose(a["g"][:], b["g"][:], rtol=1e-8)
+
+
+def test_argument_order_is_free_around_the_scene():
+    from ngfpetsc.cli import split_args
+    _, scene, out, sets, _, petsc = split_args(
+        ["run", "-snes_max_it", "5", "s.toml", "--out", "o", "-snes_monitor"])
+    assert scene == "s.toml" and out == "o" and petsc == ["-snes_max_it", "5", "-snes_monitor"]
+    _, scene, _, sets, _, petsc = split_args(["run", "s.toml", "--set", "control.theta_deg=27",
+                                             "-ksp_type", "gmres"])
+    assert scene == "s.toml" and sets == ["control.theta_deg=27"] and petsc == ["-ksp_type", "gmres"]
