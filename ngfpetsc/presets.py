@@ -10,3 +10,21 @@ PRESETS: dict[str, dict] = {
     # PETSc's own sparse LU (one rank only).
     "lu_petsc": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_ordering_type": "nd"},
 }
+
+_FIELDSPLIT = {
+    "ksp_type": "fgmres", "ksp_gmres_restart": 200, "ksp_rtol": 1e-10, "ksp_atol": 1e-50,
+    "ksp_max_it": 1000,
+    "pc_type": "fieldsplit", "pc_fieldsplit_type": "multiplicative",
+    "fieldsplit_v_ksp_type": "preonly",
+    "fieldsplit_g_ksp_type": "preonly", "fieldsplit_g_pc_type": "python",
+    "fieldsplit_g_pc_python_type": "ngfpetsc.amg.PyAMGPC",
+}
+# Field split on (v, g): AMG on the velocity block, pyamg on the fluidity block. Friction walls
+# then use the semismooth complementarity rows (SNESVI's reduced space breaks the split).
+PRESETS["fieldsplit_hypre"] = dict(_FIELDSPLIT, fieldsplit_v_pc_type="hypre",
+                                   fieldsplit_v_pc_hypre_type="boomeramg")
+PRESETS["fieldsplit_gamg"] = dict(_FIELDSPLIT, fieldsplit_v_pc_type="gamg")
+
+
+def is_fieldsplit(name: str) -> bool:
+    return name.startswith("fieldsplit")

@@ -52,7 +52,11 @@ class HeapFlowProblem:
         terms.append(partial(fluidity.pole_free_weight, m=m))
         if eff.walls == "no_slip":
             terms.append(wall_friction.no_slip)
-        semismooth = scene.solver.get("complementarity", "vi") == "semismooth"
+        from .presets import is_fieldsplit
+        comp = scene.solver.get("complementarity", "auto")
+        if comp == "auto":
+            comp = "semismooth" if is_fieldsplit(scene.solver.get("preset", "lu")) else "vi"
+        semismooth = comp == "semismooth"
         if eff.walls == "friction" and semismooth:
             terms.append(wall_friction.semismooth_complementarity)
         self.terms = terms

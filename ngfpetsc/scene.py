@@ -111,9 +111,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
         "max_it": (int, 60, _positive, "Newton iterations allowed per solve"),
         "continuation": (str, "auto", _one_of("auto", "none"),
                          "'auto': if the direct solve fails, continue from frictionless walls"),
-        "complementarity": (str, "vi", _one_of("vi", "semismooth"),
+        "complementarity": (str, "auto", _one_of("auto", "vi", "semismooth"),
                             "friction walls: 'vi' = SNESVI (vinewtonrsls, bound v_wall >= 0); "
-                            "'semismooth' = min(c v, R) rows with newtonls"),
+                            "'semismooth' = min(c v, R) rows with newtonls; 'auto' = vi with the "
+                            "lu presets, semismooth with the fieldsplit presets"),
         "depth_continuation": (str, "auto", _one_of("auto", "none"),
                                "'auto': layers deeper than 20 d are solved at 20, 40, 80, ... d "
                                "first, the creeping tail extended each time"),

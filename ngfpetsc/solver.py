@@ -111,6 +111,18 @@ def _mpi_max():
     return MPI.MAX
 
 
+def _name_fields(snes: PETSc.SNES, grid: Grid):
+    """Give a fieldsplit PC its two fields by index set (the SNES has no DM, see below)."""
+    pc = snes.getKSP().getPC()
+    if pc.getType() != PETSc.PC.Type.FIELDSPLIT:
+        return
+    start, end = snes.getFunction()[0].getOwnershipRange()
+    comm = grid.da.getComm()
+    isv = PETSc.IS().createStride((end - start) // 2, first=start, step=2, comm=comm)
+    isg = PETSc.IS().createStride((end - start) // 2, first=start + 1, step=2, comm=comm)
+    pc.setFieldSplitIS(("v", isv), ("g", isg))
+
+
 def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = "") -> Solution:
     """One SNES solve from X (updated in place)."""
     sc, gr = problem.scene, problem.grid
@@ -128,6 +140,7 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
         snes.setFunction(problem.residual, F)
         snes.setJacobian(problem.jacobian, J)
         snes.setFromOptions()
+        _name_fields(snes, gr)
         if snes.getType().startswith("vi"):
             lo, hi = problem.bounds()
             snes.setVariableBounds(lo, hi)

@@ -1,0 +1,52 @@
+"""Field-split presets (AMG on v, pyamg on g) give the solution of the direct solve.
+
+Friction walls with a field-split preset use the semismooth complementarity rows; lu uses
+SNESVI. Both stop at pointwise residual 1e-9, so Q*, v_max and v_wall agree to ~1e-9; asserted
+at the issue's 1e-7.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from conftest import read_summary, run_cli, scene, solved
+from ngfpetsc.quantities import interp_x
+
+PRESETS = ["fieldsplit_hypre", "fieldsplit_gamg"]
+
+
+def key_numbers(sol, u):
+    v = u[..., 0]
+    gr = sol.grid
+    v_wall = interp_x(gr.x, v, 1.0)
+    return {"Q": v.sum() * gr.dz * gr.dx / gr.W, "v_max": v[0].max(),
+            "v_wall_5": np.interp(5.0, gr.z, v_wall), "v_wall_7": np.interp(7.0, gr.z, v_wall)}
+
+
+@pytest.fixture(scope="module")
+def reference():
+    sol, u = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0))
+    return key_numbers(sol, u)
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_fieldsplit_preset_matches_lu(preset, reference):
+    sol, u = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0, solver={"preset": preset}))
+    assert not sol.problem.uses_vi            # semismooth rows under the field split
+    got = key_numbers(sol, u)
+    for k, ref in reference.items():
+        assert math.isclose(got[k], ref, rel_tol=1e-7), (k, got[k], ref)
+    assert sol.ksp_its > sol.snes_its         # a Krylov method really ran
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_fieldsplit_preset_on_two_ranks(preset, small_scene, tmp_path):
+    out = {}
+    for name, (ranks, p) in {"lu1": (1, "lu"), "fs2": (2, preset)}.items():
+        r = run_cli(["run", str(small_scene), "--out", str(tmp_path / name), "--no-plot",
+                     "--set", f"solver.preset={p}", "-ngf_quiet"], ranks=ranks)
+        assert r.returncode == 0, r.stderr
+        out[name] = read_summary(tmp_path / name)
+    assert out["fs2"]["solver"]["n_ranks"] == 2
+    for k in ("Q_star", "v_max", "h_flow"):
+        assert math.isclose(out["fs2"][k], out["lu1"][k], rel_tol=1e-7), k
