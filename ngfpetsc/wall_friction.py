@@ -63,13 +63,6 @@ def semismooth_complementarity(p: Patch, coo: JacobianCOO | None = None):
         coo.add(rows[stick], rows[stick], c[stick])
 
 
-def wall_traction(p: Patch, R_owned: np.ndarray, mu_w: float) -> tuple[np.ndarray, np.ndarray]:
-    """Recover (tau_w, mu_w P) at the owned wall nodes from a converged friction residual."""
-    nodes = wall_nodes(p)
-    P = p.P_node[nodes]
-    return mu_w * P - R_owned[nodes, V] / p.grid.dz, mu_w * P
-
-
 def lower_bounds(da: PETSc.DMDA) -> tuple[PETSc.Vec, PETSc.Vec]:
     """SNESVI bounds: v >= 0 on wall nodes, everything else free (exact +-PETSc.INFINITY)."""
     lo = da.createGlobalVec()
