@@ -127,6 +127,7 @@ class HeapFlowProblem:
         """
         with _EVENTS["Precheck"]:
             comm = X.getComm().tompi4py()
+            changed = self._land_on_bound(X, Y) if self.uses_vi else False
             T = X.duplicate()
             alpha = 1.0
             for _ in range(max_halvings):
@@ -142,8 +143,25 @@ class HeapFlowProblem:
             if alpha < 1.0:
                 Y.scale(alpha)
                 return True
-            return False
+            return changed
 
+    def _land_on_bound(self, X, Y) -> bool:
+        """Make the step put RSLS's active wall nodes exactly on the bound v = 0.
+
+        RSLS treats a wall node with 0 < v <= 1e-8 and R > 0 as active and leaves it out of the
+        step, so it would keep a spurious slip forever; in a deep creeping tail every wall
+        velocity is below 1e-8, and the frozen values corrupt the wall gradients. Setting the
+        step to v there (X - Y = 0) completes the projection that the active set stands for.
+        """
+        p, _ = self.evaluate(X)
+        i = p.i[p.own]
+        wall = (i == 0) | (i == self.grid.nx)
+        v = p.v[p.own]
+        frozen = wall & (v > 0) & (v <= VI_ACTIVE_TOL) & (p.R[2 * p.own] > 0)
+        if frozen.any():
+            y = Y.getArray().reshape(-1, 2)
+            y[frozen, 0] = v[frozen]
+        return X.getComm().tompi4py().allreduce(bool(frozen.any()), op=_lor())
     # --- diagnostics -----------------------------------------------------------------------
     def pointwise_error(self, X: PETSc.Vec) -> float:
         """max_i |F_i| / (sum of |terms| of row i) over all ranks; VI-aware on friction walls.
@@ -192,6 +210,11 @@ class HeapFlowProblem:
 
     def bounds(self):
         return wall_friction.lower_bounds(self.grid.da)
+
+
+def _lor():
+    from mpi4py import MPI
+    return MPI.LOR
 
 
 def _land():

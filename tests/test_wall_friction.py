@@ -62,13 +62,13 @@ def test_vi_and_semismooth_complementarity_agree():
 
 
 def test_near_onset_needs_and_survives_theta_continuation():
-    # W = 10, theta = 22.5 deg: a thin, slow layer close to the onset of flow, where Newton from
+    # W = 10, theta = 22.0 deg: a thin, slow layer close to the onset of flow, where Newton from
     # the column guess does not converge; the solver falls back to continuation in theta.
-    sc = scene(W=10.0, H=20.0, spacing=1.0, theta=22.5)
+    sc = scene(W=10.0, H=20.0, spacing=1.0, theta=22.0)
     sol, u = solved(sc)
     steps = sol.continuation
-    assert steps and steps[-1]["theta_deg"] == 22.5 and steps[-1]["converged"]
-    assert steps[0]["theta_deg"] > 22.5
+    assert steps and steps[-1]["theta_deg"] == 22.0 and steps[-1]["converged"]
+    assert steps[0]["theta_deg"] > 22.0
     assert sol.pointwise_error < 1e-9
     assert sol.problem.physical(sol.problem.patch(sol.X))
     assert u[..., V].min() >= 0 and u[..., V].max() < 0.2
