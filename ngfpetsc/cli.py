@@ -115,12 +115,17 @@ def main(argv: list[str] | None = None) -> int:
             return 0
     out_dir = Path(out or scene.output.get("dir") or Path("results") / scene.name)
 
+    control = (f"theta = {scene.theta_deg:g} deg" if scene.Q_star is None
+               else f"target Q* = {scene.Q_star:g} (theta found by the solver)")
     PETSc.Sys.Print(f"ngfpetsc: {scene_path}: W = {scene.geometry.W:g}, H = {scene.geometry.H:g}, "
-                    f"spacing = {scene.geometry.dx:g} x {scene.geometry.dz:g}, theta = "
-                    f"{scene.theta_deg:g} deg, walls = {scene.effects.walls}, "
-                    f"{PETSc.COMM_WORLD.getSize()} rank(s)")
+                    f"spacing = {scene.geometry.dx:g} x {scene.geometry.dz:g}, {control}, "
+                    f"walls = {scene.effects.walls}, {PETSc.COMM_WORLD.getSize()} rank(s)")
     try:
-        sol = solve(scene)
+        if scene.Q_star is not None:
+            from .flow_control import solve_flow_rate
+            sol = solve_flow_rate(scene)
+        else:
+            sol = solve(scene)
     except NoFlowError as exc:
         return fail(4, str(exc))
     except ValueError as exc:   # e.g. a grid too small for the number of ranks

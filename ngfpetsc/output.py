@@ -111,6 +111,7 @@ def summary_dict(sol, data: dict) -> dict:
             "snes_its_total": int(sol.snes_its_total), "ksp_its_total": int(sol.ksp_its_total),
             "levels": sol.levels,
         },
+        "control": sol.control,
         "scene": sc.data,
         "petsc_options": sol.options,
     })

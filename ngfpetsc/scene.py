@@ -99,7 +99,11 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                  "fit); not allowed with the other wall laws"),
     },
     "control": {
-        "theta_deg": (NUMBER, None, _angle, "inclination of the free surface in degrees (required)"),
+        "theta_deg": (NUMBER, None, _angle,
+                      "inclination of the free surface in degrees (this or Q_star is required)"),
+        "Q_star": (NUMBER, None, _positive,
+                   "target flow rate Q* = Q / (W d sqrt(G d)): the solver finds theta (flow-rate "
+                   "control; not together with theta_deg)"),
     },
     "solver": {
         "preset": (str, "lu", lambda x: _one_of(*PRESETS)(x),
@@ -135,7 +139,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
     },
 }
 
-REQUIRED = {("geometry", "W"), ("geometry", "H"), ("geometry", "spacing"), ("control", "theta_deg")}
+REQUIRED = {("geometry", "W"), ("geometry", "H"), ("geometry", "spacing")}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -165,22 +169,33 @@ class Scene:
     geometry: Geometry
     material: Material
     effects: Effects
-    theta_deg: float
+    theta_deg: float | None       # None under flow-rate control until theta is found
+    Q_star: float | None          # target of flow-rate control, else None
     solver: dict
     output: dict
     data: dict = field(repr=False)
 
     @property
     def theta(self) -> float:
+        if self.theta_deg is None:
+            raise SceneError("control.theta_deg: not known yet (flow-rate control finds it)")
         return math.radians(self.theta_deg)
 
     def replace(self, **changes) -> "Scene":
-        """A new scene with dotted keys changed, e.g. ``replace(**{"effects.mu_w": 0.0})``."""
+        """A new scene with dotted keys changed, e.g. ``replace(**{"effects.mu_w": 0.0})``;
+        a value of None removes the key."""
         d = copy.deepcopy(self.data)
         for key, value in changes.items():
             section, name = key.split(".")
-            d.setdefault(section, {})[name] = value
+            if value is None:
+                d.get(section, {}).pop(name, None)
+            else:
+                d.setdefault(section, {})[name] = value
         return scene_from_dict(d, name=self.name)
+
+    def at_angle(self, theta_deg: float) -> "Scene":
+        """The same scene under angle control at ``theta_deg`` (drops a Q_star target)."""
+        return self.replace(**{"control.Q_star": None, "control.theta_deg": theta_deg})
 
 
 def _check_type(where, kind, value):
@@ -238,7 +253,11 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
                 out[key] = copy.deepcopy(default)
         data[section] = out
 
-    g, m, e = data["geometry"], data["material"], data["effects"]
+    g, m, e, ctl = data["geometry"], data["material"], data["effects"], data["control"]
+    if ("theta_deg" in ctl) == ("Q_star" in ctl):
+        raise SceneError("control.theta_deg: give exactly one of control.theta_deg (angle "
+                         "control) and control.Q_star (flow-rate control)"
+                         + (", not both" if "theta_deg" in ctl else ""))
     if not m["mu_2"] > m["mu_s"]:
         raise SceneError(f"material.mu_2: must be > material.mu_s (got mu_2 = {m['mu_2']:g}, "
                          f"mu_s = {m['mu_s']:g})")
@@ -279,7 +298,8 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
         material=Material(**{k: float(v) for k, v in m.items()}),
         effects=Effects(rheology=e["rheology"], form=e["form"], walls=e["walls"],
                         mu_w=float(e.get("mu_w", 0.0))),
-        theta_deg=float(data["control"]["theta_deg"]),
+        theta_deg=float(ctl["theta_deg"]) if "theta_deg" in ctl else None,
+        Q_star=float(ctl["Q_star"]) if "Q_star" in ctl else None,
         solver=data["solver"],
         output=data["output"],
         data=data,

@@ -58,6 +58,7 @@ class Solution:
     static: bool = False
     options: dict = field(default_factory=dict)
     levels: list = field(default_factory=list)
+    control: dict | None = None
     snes_its_total: int = 0
     ksp_its_total: int = 0
 

@@ -1,0 +1,99 @@
+"""Flow-rate control: find the inclination theta at which the steady flow carries a target Q*.
+
+Q*(theta) increases monotonically from 0 at tan(theta) = mu_s (no flow) to the steepest steady
+flow, tan(theta) -> mu_2. The search
+
+1. brackets the target, stepping theta up from just above yield (every solve warm-started from
+   the previous one, on the scene's grid) until Q* exceeds it, and stops with a clear error when
+   even the steepest angle allowed (tan(theta) = mu_s + 0.9 (mu_2 - mu_s)) falls short;
+2. refines by the Illinois variant of regula falsi on ln Q*(theta) (superlinear, never leaves
+   the bracket), until |Q* / target - 1| < rtol (default 1e-4).
+
+The result is the Solution at the final angle, with ``control`` = {Q_star_target, theta_deg,
+iterations, history} attached.
+"""
+from __future__ import annotations
+
+import math
+
+from petsc4py import PETSc
+
+from .column import NoFlowError
+from .output import gather_state
+from .scene import Scene
+from .solver import Solution, solve
+
+
+def flow_rate(sol: Solution) -> float:
+    """Q* of a solution (collective; the value is broadcast to every rank)."""
+    if sol.static:
+        return 0.0
+    u = gather_state(sol.grid, sol.X)
+    comm = sol.grid.da.getComm().tompi4py()
+    q = None
+    if comm.Get_rank() == 0:
+        from .quantities import flow_rate as q_of
+        q = q_of(sol.grid.x, sol.grid.dz, u[..., 0])
+    return comm.bcast(q, root=0)
+
+
+def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
+                    verbose: bool = True) -> Solution:
+    """Solve ``scene`` (which names control.Q_star) for the angle that gives that Q*."""
+    target = scene.Q_star
+    m = scene.material
+    lo_deg = math.degrees(math.atan(m.mu_s))
+    hi_cap = math.degrees(math.atan(m.mu_s + 0.9 * (m.mu_2 - m.mu_s)))
+    history = []
+    best = {}
+
+    def evaluate(theta_deg, X0=None):
+        sol = solve(scene.at_angle(theta_deg), X0=X0, verbose=False)
+        if not sol.converged:
+            raise NoFlowError(f"control.Q_star: the solve at theta = {theta_deg:.4f} deg did not "
+                              f"converge ({sol.reason}) while searching for Q* = {target:g}")
+        q = flow_rate(sol)
+        history.append({"theta_deg": theta_deg, "Q_star": q, "snes_its": sol.snes_its_total})
+        if verbose:
+            PETSc.Sys.Print(f"  flow-rate control: theta = {theta_deg:.6f} deg -> Q* = {q:.6g} "
+                            f"(target {target:g})")
+        return sol, q
+
+    # 1. bracket, stepping up from just above yield
+    theta, step = lo_deg + 1.0, 1.0
+    a = (lo_deg, 0.0, None)            # (theta, Q, solution) with Q < target
+    sol, q = evaluate(min(theta, hi_cap))
+    while q < target:
+        a = (theta, q, sol)
+        if theta >= hi_cap:
+            raise NoFlowError(f"control.Q_star: no steady flow carries Q* = {target:g}; the "
+                              f"steepest angle tried, {hi_cap:.3f} deg, gives Q* = {q:.4g}")
+        theta = min(theta + step, hi_cap)
+        sol, q = evaluate(theta, X0=sol.X)
+        if len(history) >= max_solves:
+            break
+    b = (theta, q, sol)
+    # 2. Illinois regula falsi on f = ln(Q / target); a point at yield (Q = 0) counts as f = -10
+    def f(p):
+        return math.log(p[1] / target) if p[1] > 0 else -10.0
+
+    fa, fb = f(a), f(b)
+    while abs(b[1] / target - 1.0) >= rtol and len(history) < max_solves:
+        theta = b[0] - fb * (b[0] - a[0]) / (fb - fa)
+        warm = b if a[2] is None or abs(theta - b[0]) < abs(theta - a[0]) else a
+        sol, q = evaluate(theta, X0=warm[2].X)
+        c = (theta, q, sol)
+        fc = f(c)
+        if fc * fb < 0:
+            a, fa = b, fb          # the root lies between c and the old b
+        else:
+            fa *= 0.5              # Illinois: keep the stale end but halve its weight
+        b, fb = c, fc
+    final = b[2]
+    if abs(b[1] / target - 1.0) >= rtol:
+        final.converged = False
+        final.reason = f"FLOW_RATE_NOT_REACHED (|Q*/target - 1| = {abs(b[1] / target - 1):.2e})"
+    final.control = {"Q_star_target": target, "theta_deg": b[0], "iterations": len(history),
+                     "rtol": rtol, "history": history}
+    final.scene = scene.at_angle(b[0])
+    return final

@@ -1,0 +1,47 @@
+"""Flow-rate control: the angle is found so that Q* hits its target to relative 1e-4."""
+import math
+
+import pytest
+
+from conftest import run_cli, scene, solved
+from ngfpetsc.column import NoFlowError
+from ngfpetsc.flow_control import flow_rate, solve_flow_rate
+from ngfpetsc.scene import SceneError, scene_from_dict
+
+
+def test_target_flow_rate_is_hit_and_consistent_with_angle_control():
+    sc = scene_from_dict({"geometry": {"W": 6.0, "H": 8.0, "spacing": 0.5},
+                          "control": {"Q_star": 0.4}})
+    sol = solve_flow_rate(sc, verbose=False)
+    assert sol.converged
+    q = flow_rate(sol)
+    assert abs(q / 0.4 - 1) < 1e-4
+    theta = sol.control["theta_deg"]
+    assert sol.scene.theta_deg == theta and sol.control["iterations"] >= 3
+    # an independent angle-controlled solve at the angle found gives the same flow rate
+    again, _ = solved(scene(W=6.0, H=8.0, spacing=0.5, theta=theta))
+    assert math.isclose(flow_rate(again), q, rel_tol=1e-7)
+
+
+def test_unreachable_target_stops_with_a_reason():
+    sc = scene_from_dict({"geometry": {"W": 6.0, "H": 8.0, "spacing": 0.5},
+                          "control": {"Q_star": 1e4}})
+    with pytest.raises(NoFlowError, match="control.Q_star: no steady flow carries"):
+        solve_flow_rate(sc, verbose=False)
+
+
+@pytest.mark.parametrize("control", [{}, {"theta_deg": 28.0, "Q_star": 1.0}])
+def test_exactly_one_control(control):
+    with pytest.raises(SceneError, match="control.theta_deg: give exactly one"):
+        scene_from_dict({"geometry": {"W": 6.0, "H": 8.0, "spacing": 0.5}, "control": control})
+
+
+def test_flow_rate_control_from_the_command_line(small_scene, tmp_path):
+    r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "o"), "--no-plot",
+                 "--set", "control.theta_deg=", "--set", "control.Q_star=0.3",
+                 "--set", "geometry.spacing=0.5", "-ngf_quiet"])
+    assert r.returncode == 0, r.stderr
+    import json
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert abs(s["Q_star"] / 0.3 - 1) < 1e-4
+    assert s["control"]["Q_star_target"] == 0.3 and s["theta_deg"] == s["control"]["theta_deg"]
