@@ -120,6 +120,14 @@ def main(argv: list[str] | None = None) -> int:
     PETSc.Sys.Print(f"ngfpetsc: {scene_path}: W = {scene.geometry.W:g}, H = {scene.geometry.H:g}, "
                     f"spacing = {scene.geometry.dx:g} x {scene.geometry.dz:g}, {control}, "
                     f"walls = {scene.effects.walls}, {PETSc.COMM_WORLD.getSize()} rank(s)")
+    if scene.data.get("sweep"):
+        from .sweep import point_scenes, run_sweep
+        try:
+            point_scenes(scene)
+        except SceneError as exc:
+            return fail(2, str(exc))
+        run_sweep(scene, out_dir, plot=not no_plot)
+        return 0
     try:
         if scene.Q_star is not None:
             from .flow_control import solve_flow_rate

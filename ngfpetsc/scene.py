@@ -129,6 +129,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
         "grid_sequence": (str, "auto", _one_of("auto", "none"),
                           "'auto': solve on coarser grids (up to 1 d) first and interpolate"),
     },
+    "sweep": {
+        "key": (str, None, None, "the dotted scene key to sweep, e.g. 'control.theta_deg'"),
+        "values": (list, None, None, "the values of sweep.key, one table row each"),
+    },
     "output": {
         "dir": (str, None, None, "output directory (the --out option wins); default results/<scene>"),
         "fields": (bool, True, None, "write fields.h5 (x, z, v, g, mu and profiles)"),
@@ -287,6 +291,16 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
     for key, value in data["solver"]["options"].items():
         if not isinstance(value, (str, int, float, bool)):
             raise SceneError(f"solver.options.{key}: must be a string, number or boolean")
+    sw = data["sweep"]
+    if sw:
+        if "key" not in sw or "values" not in sw:
+            raise SceneError("sweep: needs both sweep.key and sweep.values")
+        parts = sw["key"].split(".")
+        if len(parts) != 2 or parts[0] not in SCHEMA or parts[0] == "sweep" \
+                or parts[1] not in SCHEMA[parts[0]]:
+            raise SceneError(f"sweep.key: {sw['key']!r} is not a scene key (section.key)")
+        if not sw["values"]:
+            raise SceneError("sweep.values: must not be empty")
     win = data["output"].get("lambda_window")
     if win is not None and win[1] > g["H"]:
         raise SceneError(f"output.lambda_window: z_bottom = {win[1]:g} lies below the floor "
