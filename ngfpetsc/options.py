@@ -23,6 +23,7 @@ APP_OPTIONS = {
     "-ngf_continuation <auto|none>": "continuation in theta when a direct solve fails",
     "-ngf_depth_continuation <auto|none>": "solve shallower layers first for H > 20 d",
     "-ngf_grid_sequence <auto|none>": "solve coarser grids first and interpolate (auto)",
+    "-ngf_precheck_monitor": "print the factor by which the domain pre-check scales each step",
     "-ngf_quiet": "do not print the Newton progress lines",
 }
 

@@ -66,6 +66,7 @@ class HeapFlowProblem:
         if mode == "auto":
             mode = "extended" if eff.walls == "no_slip" else "physical"
         self.keep_physical = mode == "physical"
+        self.monitor_precheck = PETSc.Options().getBool("ngf_precheck_monitor", False)
         self._local = grid.da.createLocalVec()
         self._n_local = self._local.getSize()
 
@@ -137,9 +138,8 @@ class HeapFlowProblem:
                     break
                 alpha *= 0.5
             T.destroy()
-            import os
-            if os.environ.get("NGF_DEBUG"):
-                PETSc.Sys.Print(f"    precheck alpha = {alpha:.3g}")
+            if self.monitor_precheck:
+                PETSc.Sys.Print(f"    pre-check: step scaled by {alpha:.3g}")
             if alpha < 1.0:
                 Y.scale(alpha)
                 return True
