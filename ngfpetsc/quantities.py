@@ -91,11 +91,13 @@ def wall_state(z, v_wall_node, R_wall, mu_w, P, dz) -> dict:
     """Stick/slip split and complementarity residuals at the nodes of one side wall.
 
     Traction from the discrete balance: tau_w = mu_w P - R_v / dz. Conditions:
-    v >= 0, mu_w P - tau_w >= 0, v (mu_w P - tau_w) = 0 (reported relative to mu_w P v_scale).
+    v >= 0, mu_w P - tau_w >= 0, v (mu_w P - tau_w) = 0, reported relative to the pressure P
+    (the traction excess as (tau_w - mu_w P) / P, the product as |v gap| / (P max v)), which
+    stays meaningful for mu_w = 0.
     """
     gap = mu_w * P - (mu_w * P - R_wall / dz)      # = R / dz, the unused friction
     stick = v_wall_node <= 0.0
-    scale_t = np.maximum(mu_w * P, 1e-300)
+    scale_t = np.maximum(P, 1e-300)
     v_scale = max(float(np.max(np.abs(v_wall_node))), 1e-300)
     slip_z = z[~stick]
     return {
