@@ -45,15 +45,25 @@ def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
     p.add_nodal(G, own, relax - source, size=np.abs(relax) + np.abs(source))
     if coo is None:
         return
-    # d/dmu of (c g - S) at fixed g, then chain through mu = s / g
-    dmu = area * (rh.relaxation_rate_dmu(mu, m) * g - rh.local_source_dmu(mu, P, m))
     row = 2 * own + G
-    coo.add(row, row, area * c - dmu * mu / g)
+    coo.add(row, row, area * c)
+    # d/dmu of (c g - S) at fixed g, then chained through mu = s / g
+    add_through_mu(p, coo, row,
+                   area * (rh.relaxation_rate_dmu(mu, m) * g - rh.local_source_dmu(mu, P, m)))
+
+
+def add_through_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_dmu: np.ndarray):
+    """Add the Jacobian of rows that depend on the owned nodes' mu = |grad v| / g.
+
+    dmu/dg = -mu / g on the node itself; dmu/dv_k = (v_x w_x,k + v_z w_z,k) / (s g) over the
+    gradient stencil (0 where s = |grad v| = 0).
+    """
+    g = p.g[p.own]
+    coo.add(rows, rows, -dR_dmu * p.mu / g)
     grad = p.gradient
-    s = grad.s
-    inv = np.divide(1.0, s * g, out=np.zeros_like(s), where=s > 0)
+    inv = np.divide(1.0, grad.s * g, out=np.zeros_like(grad.s), where=grad.s > 0)
     for nb, w, comp in ((grad.nbx, grad.wx, grad.vx), (grad.nbz, grad.wz, grad.vz)):
-        coo.add(row[None, :], 2 * nb + V, dmu[None, :] * comp[None, :] * w * inv[None, :])
+        coo.add(rows[None, :], 2 * nb + V, (dR_dmu * comp * inv)[None, :] * w)
 
 
 def pole_free_weight(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
@@ -77,10 +87,4 @@ def pole_free_weight(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
     if coo is None:
         return
     coo.scale_rows(row, w, n_rows=p.R.size)
-    dw = -2.0 * r * R                      # R dw/dmu, then chain through mu = s / g
-    g = p.g[own]
-    coo.add(row, row, -dw * mu / g)
-    grad = p.gradient
-    inv = np.divide(1.0, grad.s * g, out=np.zeros_like(grad.s), where=grad.s > 0)
-    for nb, wk, comp in ((grad.nbx, grad.wx, grad.vx), (grad.nbz, grad.wz, grad.vz)):
-        coo.add(row[None, :], 2 * nb + V, dw[None, :] * comp[None, :] * wk * inv[None, :])
+    add_through_mu(p, coo, row, -2.0 * r * R)      # R dw/dmu
