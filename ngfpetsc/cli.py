@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from .column import NoFlowError
     from .options import help_text
-    from .solver import solve
+    from .solver import failure_message, solve
 
     rank = PETSc.COMM_WORLD.getRank()
     if PETSc.Options().hasName("-help"):
@@ -142,10 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     from .output import write_results
     summary = write_results(sol, out_dir, plot=not no_plot)
     if not sol.converged:
-        return fail(3, f"the steady solve did not converge ({sol.reason} after {sol.snes_its} "
-                       f"Newton iterations, pointwise residual {sol.pointwise_error:.2e}); "
-                       f"{out_dir / 'summary.json'} records it with converged = false. Try "
-                       "-snes_linesearch_monitor, a coarser grid, or -ngf_max_it")
+        return fail(3, f"{failure_message(sol)} ({out_dir / 'summary.json'} records it with "
+                       "converged = false)")
     if rank == 0 and summary is not None:
         s = summary
         lam = f"{s['lambda']:.4g}" if s.get("lambda") else "n/a"

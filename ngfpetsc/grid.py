@@ -64,11 +64,6 @@ class Grid:
         """Node depths (cell centres), shape (nz,)."""
         return (np.arange(self.nz) + 0.5) * self.dz
 
-    @property
-    def z_faces(self) -> np.ndarray:
-        """Depths of the nz + 1 horizontal faces: 0 (free surface) ... H (floor)."""
-        return np.arange(self.nz + 1) * self.dz
-
     def cv_width(self, i):
         """Width of the control volume of node column i (dx/2 on the walls)."""
         i = np.asarray(i)

@@ -95,7 +95,7 @@ def wall_state(z, v_wall_node, R_wall, mu_w, P, dz) -> dict:
     (the traction excess as (tau_w - mu_w P) / P, the product as |v gap| / (P max v)), which
     stays meaningful for mu_w = 0.
     """
-    gap = mu_w * P - (mu_w * P - R_wall / dz)      # = R / dz, the unused friction
+    gap = R_wall / dz                               # mu_w P - tau_w, the unused friction
     stick = v_wall_node <= 0.0
     scale_t = np.maximum(P, 1e-300)
     v_scale = max(float(np.max(np.abs(v_wall_node))), 1e-300)

@@ -37,10 +37,6 @@ def reason_name(code: int) -> str:
     return _REASONS.get(code, str(code))
 
 
-class SolveError(RuntimeError):
-    """The nonlinear solve did not converge; the message gives the reason and a hint."""
-
-
 @dataclass
 class Solution:
     scene: Scene
@@ -325,11 +321,8 @@ def _continue_theta(scene: Scene, problem: HeapFlowProblem, verbose: bool, first
     return last
 
 
-def require_converged(sol: Solution):
-    """Raise :class:`SolveError` with the reason and a hint if ``sol`` did not converge."""
-    if sol.converged:
-        return
-    hint = ("try -snes_monitor -snes_linesearch_monitor, a coarser grid first, "
-            "or -ngf_max_it; -ksp_converged_reason shows the linear solves")
-    raise SolveError(f"the steady solve did not converge ({sol.reason} after {sol.snes_its} "
-                     f"Newton iterations, pointwise residual {sol.pointwise_error:.2e}); {hint}")
+def failure_message(sol: Solution) -> str:
+    """One line saying why a solve did not converge, with what to try."""
+    return (f"the steady solve did not converge ({sol.reason} after {sol.snes_its} Newton "
+            f"iterations, pointwise residual {sol.pointwise_error:.2e}); try "
+            "-snes_linesearch_monitor, a coarser grid, or -ngf_max_it")

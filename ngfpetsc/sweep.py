@@ -23,7 +23,7 @@ from pathlib import Path
 from petsc4py import PETSc
 
 from .output import atomic_path, write_results
-from .scene import Scene, SceneError, scene_from_dict
+from .scene import Scene, SceneError
 
 COLUMNS = ["value", "converged", "theta_deg", "Q_star", "Q_prime", "v_max", "v_max_prime",
            "h_flow", "lambda", "snes_its", "wall_time_s", "reason"]
@@ -31,20 +31,15 @@ COLUMNS = ["value", "converged", "theta_deg", "Q_star", "Q_prime", "v_max", "v_m
 
 def point_scenes(scene: Scene) -> list[Scene]:
     """The scenes of every sweep point (raises SceneError naming the sweep key if one is bad)."""
-    sw = scene.data.get("sweep", {})
-    key, values = sw.get("key"), sw.get("values")
-    base = {k: v for k, v in scene.data.items() if k != "sweep"}
-    section, name = key.split(".")
+    key, values = scene.data["sweep"]["key"], scene.data["sweep"]["values"]
+    other = {"control.Q_star": "control.theta_deg", "control.theta_deg": "control.Q_star"}
+    changes = {"sweep.key": None, "sweep.values": None}
+    if key in other:                     # sweeping one control replaces the other
+        changes[other[key]] = None
     out = []
     for k, value in enumerate(values):
-        d = json.loads(json.dumps(base))
-        d.setdefault(section, {})[name] = value
-        if key == "control.Q_star":
-            d["control"].pop("theta_deg", None)
-        if key == "control.theta_deg":
-            d["control"].pop("Q_star", None)
         try:
-            out.append(scene_from_dict(d, name=f"{scene.name}[{k}]"))
+            out.append(scene.replace(**changes, **{key: value}))
         except SceneError as exc:
             raise SceneError(f"sweep.values[{k}] = {value!r}: {exc}") from None
     return out
