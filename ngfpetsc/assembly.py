@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 from petsc4py import PETSc
 
-from .grid import G, V, Grid, fluidity_from_state
+from .grid import G, V, Grid, fields_from_state, dv_dstate
 
 
 @dataclass
@@ -84,11 +84,28 @@ class JacobianCOO:
         for k, r in enumerate(self.rows):
             self.vals[k] = self.vals[k] * f[r]
 
-    def chain_log_fluidity(self, g: np.ndarray):
-        """Terms give d/dg; the unknown is ln g: multiply every g column by g (chain rule)."""
+    def chain_state(self, ell: np.ndarray, g: np.ndarray):
+        """Terms give d/dv and d/dg; the unknowns are ell = v / g and ln g (chain rule).
+
+        With v = ell exp(ln g) and g = exp(ln g)::
+
+            dR/d ell = g dR/dv,     dR/d ln g = v dR/dv + g dR/dg
+
+        so each v column also feeds the ln g column of the same node.
+        """
+        extra_r, extra_c, extra_v = [], [], []
+        dv_dell, dv_du = dv_dstate(ell, g)
         for k, cols in enumerate(self.cols):
-            is_g = (cols % 2) == G
-            self.vals[k] = np.where(is_g, self.vals[k] * g[cols // 2], self.vals[k])
+            node = cols // 2
+            is_v = (cols % 2) == V
+            vals = self.vals[k]
+            extra_r.append(self.rows[k][is_v])
+            extra_c.append(cols[is_v] + 1)
+            extra_v.append(vals[is_v] * dv_du[node[is_v]])
+            self.vals[k] = vals * np.where(is_v, dv_dell[node], g[node])
+        self.rows += extra_r
+        self.cols += extra_c
+        self.vals += extra_v
 
     def to_csr(self, n_local: int) -> sp.csr_matrix:
         if not self.rows:
@@ -107,8 +124,8 @@ class Patch:
         self.grid = grid
         self.phi, self.theta = phi, theta
         u = local_array.reshape(self.gny * self.gnx, 2)
-        self.v = u[:, V]
-        self.g = fluidity_from_state(u[:, G])    # the state holds ln g
+        self.ell = u[:, V]                       # the state holds ell = v / g and ln g
+        self.v, self.g = fields_from_state(u[:, V], u[:, G])
         self.n_nodes = self.gny * self.gnx
         gi = self.gxs + np.arange(self.gnx)
         gj = self.gys + np.arange(self.gny)

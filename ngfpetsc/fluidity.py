@@ -52,6 +52,28 @@ def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
                    area * (rh.relaxation_rate_dmu(mu, m) * g - rh.local_source_dmu(mu, P, m)))
 
 
+def dynamic_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
+    """Nodal term ``|CV| (k(mu) g + b mu g^2 / sqrt(P))`` of the dynamic form's right-hand side.
+
+    With ``nonlocal_diffusion`` the g row is ``-(A^2 lap g - k g - b mu g^2 / sqrt(P))``, i.e.
+    minus the rate ``t_0 dg/dt`` of the dynamic form; its zeros are the dynamic form's steady
+    states. k = ``rheology.dynamic_rate`` is smooth through mu = mu_s (no kink).
+    """
+    own = p.own
+    g = p.g[own]
+    mu = p.mu
+    sq = np.sqrt(p.P_node[own])
+    area = p.area(own)
+    k = rh.dynamic_rate(mu, m)
+    lin, quad = area * k * g, area * m.b * mu * g * g / sq
+    p.add_nodal(G, own, lin + quad, size=np.abs(lin) + np.abs(quad))
+    if coo is None:
+        return
+    row = 2 * own + G
+    coo.add(row, row, area * (k + 2.0 * m.b * mu * g / sq))
+    add_through_mu(p, coo, row, area * (rh.dynamic_rate_dmu(mu, m) * g + m.b * g * g / sq))
+
+
 def add_through_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_dmu: np.ndarray):
     """Add the Jacobian of rows that depend on the owned nodes' mu = |grad v| / g.
 

@@ -6,7 +6,8 @@ Layout (all lengths in grain diameters d)::
     z: cell-centred,   nodes z_j = (j + 1/2) dz, j = 0..Nz-1   (free surface z = 0 and floor
                        z = H are faces: no node sits where P = 0)
 
-Unknowns per node: ``v`` and ``g`` = ln(fluidity) (see :func:`fluidity_from_state`).
+Unknowns per node: field ``v`` stores ell = v / g and field ``g`` stores ln g (see
+:func:`fields_from_state`); the fields keep the names of the equations their rows hold.
 
 Each node owns the control volume [x_i - dx/2, x_i + dx/2] x [z_j - dz/2, z_j + dz/2] cut to
 the channel, so wall nodes own half cells. Wall nodes carry the wall slip velocity, on which the
@@ -24,16 +25,49 @@ V, G = 0, 1  # field numbers inside a DMDA point
 FIELDS = ("v", "g")
 
 
-def fluidity_from_state(u):
-    """The DMDA field ``g`` stores ln g: g = exp(u). See :func:`state_from_fluidity`."""
-    return np.exp(u)
+def fields_from_state(ell, lng):
+    """Physical fields (v, g) from the two stored unknowns of a node.
+
+    The DMDA stores ``ell = v / g`` (field ``v``) and ``ln g`` (field ``g``)::
+
+        g = exp(ln g),     v = ell * g
+
+    ``ell`` is a length (in d): in simple shear gdot = mu g, so ell = mu v / gdot, and in the
+    exponential creeping tail v ~ exp(-z / lambda) it is mu lambda = O(1). Both unknowns stay
+    O(1) where v and g decay over tens of decades, and a Newton step that changes ln g by delta
+    at fixed ell scales v by the same factor exp(delta): the local magnitude of the tail is one
+    direction of the step, instead of a huge additive correction to v that the line search must
+    cut. mu = |grad v| / g and the shear stress (P/g) grad v are unchanged by a common scale of v
+    and g, which makes the equations in (ell, ln g) well scaled in the tail.
+    ``v >= 0`` is ``ell >= 0`` (g > 0 by construction), so the wall bounds keep their form.
+    """
+    g = np.exp(lng)
+    return ell * _h(g), g
 
 
-def state_from_fluidity(g):
-    """ln g, the stored form of the fluidity (g > 0 by construction; Newton steps in ln g are
-    multiplicative in g, which the creeping tail, decaying over tens of decades, needs)."""
-    with np.errstate(divide="ignore"):
-        return np.log(g)
+G_C = [1e-2]
+
+
+def _h(g):
+    return g * G_C[0] / (g + G_C[0])
+
+
+def dv_dstate(ell, g):
+    """(dv/d ell, dv/d ln g) at fixed ln g resp. ell."""
+    h = _h(g)
+    return h, ell * h * G_C[0] / (g + G_C[0])
+
+
+def state_from_fields(v, g):
+    """Stored unknowns (ell, ln g) = (v / g, ln g) from the physical fields; see
+    :func:`fields_from_state`. Needs g > 0.
+
+    >>> ell, lng = state_from_fields(np.array([2.0e-30]), np.array([1.0e-30]))
+    >>> float(ell[0]), round(float(lng[0]), 4)
+    (2.0, -69.0776)
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return v / _h(g), np.log(g)
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import rheology as rh
 from .assembly import Patch
-from .grid import G, V, state_from_fluidity
+from .grid import G, V, state_from_fields
 from .wall_friction import wall_nodes
 
 
@@ -107,6 +107,5 @@ def initial_guess(mf: Manufactured, grid, perturb: float = 0.1):
     wobble = 1.0 + perturb * np.cos(np.pi * x / mf.W) * np.cos(np.pi * z / mf.H)
     X = da.createGlobalVec()
     a = X.getArray().reshape(ym, xm, 2)
-    a[..., V] = v * wobble
-    a[..., G] = state_from_fluidity(g * wobble)
+    a[..., V], a[..., G] = state_from_fields(v * wobble, g / wobble)
     return X

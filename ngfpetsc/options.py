@@ -11,7 +11,7 @@ from __future__ import annotations
 from petsc4py import PETSc
 
 BASE = {
-    "snes_linesearch_type": "bt",
+    "snes_linesearch_type": "basic",   # the step length comes from the pre-check's merit search
     "snes_max_funcs": 100000,
 }
 
@@ -19,11 +19,15 @@ from .presets import PRESETS  # noqa: E402  (data; re-exported)
 
 APP_OPTIONS = {
     "-ngf_pointwise_rtol <1e-9>": "converged when max_i |F_i| / (sum |terms of row i|) is below",
-    "-ngf_max_it <60>": "Newton iterations allowed per solve (also -snes_max_it)",
+    "-ngf_max_it <300>": "Newton iterations allowed per solve, all phases (also -snes_max_it)",
+    "-ngf_globalization <auto|newton|ptc>": "merit line search Newton, pseudo-transient, or both",
+    "-ngf_ptc_dtau0 <10>": "first pseudo-time step, in units of the Jacobian diagonal",
+    "-ngf_ptc_power <2>": "SER exponent: dtau grows like (residual ratio)^power",
     "-ngf_continuation <auto|none>": "continuation in theta when a direct solve fails",
     "-ngf_depth_continuation <auto|none>": "solve shallower layers first for H > 20 d",
     "-ngf_grid_sequence <auto|none>": "solve coarser grids first and interpolate (auto)",
-    "-ngf_precheck_monitor": "print the factor by which the domain pre-check scales each step",
+    "-ngf_precheck_monitor": "print the step lengths chosen by the pre-check (domain, merit)",
+    "-ngf_linesearch <merit|none>": "row-scaled backtracking in the pre-check (none: PETSc's own)",
     "-ngf_quiet": "do not print the Newton progress lines",
 }
 

@@ -17,6 +17,7 @@ no_slip                v_wall = 0 (row replacement, last)           effects.wall
 """
 from __future__ import annotations
 
+import math
 from functools import partial
 
 import numpy as np
@@ -67,6 +68,11 @@ class HeapFlowProblem:
             mode = "extended" if eff.walls == "no_slip" else "physical"
         self.keep_physical = mode == "physical"
         self.monitor_precheck = PETSc.Options().getBool("ngf_precheck_monitor", False)
+        self.merit_linesearch = True   # set per phase by solver._newton
+        self.last_step = 1.0           # the step length the last pre-check chose
+        from . import grid as _g
+        _g.G_C[0] = PETSc.Options().getReal("ngf_tail_fluidity", 1e-2)
+        self.ptc_shift = 0.0        # pseudo-transient shift 1/dtau (see solver._newton)
         self._local = grid.da.createLocalVec()
         self._n_local = self._local.getSize()
 
@@ -83,7 +89,7 @@ class HeapFlowProblem:
         for term in self.terms:
             term(p, coo=coo)
         if coo is not None:
-            coo.chain_log_fluidity(p.g)
+            coo.chain_state(p.ell, p.g)
         return p, coo
 
     def in_domain(self, p: Patch) -> bool:
@@ -116,15 +122,32 @@ class HeapFlowProblem:
         with _EVENTS["Jacobian"]:
             p, coo = self.evaluate(X, jacobian=True)
             insert_jacobian(P, coo, self._n_local)
+            if self.ptc_shift > 0:
+                d = P.getDiagonal()
+                d.abs()
+                d.scale(self.ptc_shift)
+                P.setDiagonal(d, addv=PETSc.InsertMode.ADD_VALUES)
+                d.destroy()
             if J.handle != P.handle:
                 J.assemble()
 
     def precheck(self, X, Y, max_halvings: int = 40):
-        """Shorten the Newton step X - Y so that the full step stays in the physical domain.
+        """The step length of each Newton step (SNES then takes X - Y with the basic line search).
 
-        The step is halved until the trial point passes :meth:`step_ok` at every node of every
-        rank (a collective decision): g > 0 and finite always (ln g is the unknown), and
-        mu < mu_2 unless ``solver.iterates = "extended"``. Returns True when Y was changed.
+        1. RSLS-active wall nodes are put exactly on their bound (:meth:`_land_on_bound`).
+        2. The step is halved until the trial point passes :meth:`step_ok` at every node of
+           every rank (a collective decision): g > 0 and finite always (ln g is the unknown),
+           and mu < mu_2 unless ``solver.iterates = "extended"``.
+        3. Backtracking on the row-scaled merit ``phi(a) = || D r(X - a Y) ||^2`` with
+           D = 1 / (sum of |terms| of each row at X), frozen for the step, and r the residual
+           with satisfied complementarity rows removed (:meth:`merit_rows`). Armijo condition
+           ``phi(a) <= (1 - 2e-4 a) phi(0)``, quadratic-fit reductions within [0.1 a, 0.5 a].
+           The row scaling is what makes this globalisation work on a creeping tail: the plain
+           2-norm of F is blind to rows whose terms are 1e-20 (PETSc's ``bt`` on that norm
+           rejects good Newton steps near the free surface and accepts useless ones in the
+           tail). ``-ngf_linesearch none`` leaves step 3 out (then choose a PETSc line search).
+
+        Returns True when Y was changed.
         """
         with _EVENTS["Precheck"]:
             comm = X.getComm().tompi4py()
@@ -137,13 +160,69 @@ class HeapFlowProblem:
                 if ok:
                     break
                 alpha *= 0.5
+            alpha_domain = alpha
+            if self.merit_linesearch:
+                alpha = self._backtrack(X, Y, T, alpha, comm)
             T.destroy()
+            self.last_step = alpha
             if self.monitor_precheck:
-                PETSc.Sys.Print(f"    pre-check: step scaled by {alpha:.3g}")
+                PETSc.Sys.Print(f"    pre-check: domain {alpha_domain:.3g}, step {alpha:.3g}")
             if alpha < 1.0:
                 Y.scale(alpha)
                 return True
             return changed
+
+    def merit_rows(self, p: Patch) -> np.ndarray:
+        """Owned residual rows (ym, xm, 2) with satisfied complementarity removed: a wall row
+        whose node sits on the bound (ell <= 0) counts only if it pulls inwards (R < 0)."""
+        R = p.owned_rows(p.R).copy()
+        if self.complementarity:
+            i = p.xs + np.arange(p.xm)
+            wall = (i == 0) | (i == self.grid.nx)
+            Rv = R[..., 0]
+            at_bound = wall[None, :] & (p.ell[p.own].reshape(p.ym, p.xm) <= 0)
+            Rv[at_bound] = np.minimum(Rv[at_bound], 0.0)
+        return R
+
+    def _project(self, T: PETSc.Vec):
+        """Wall ell >= 0 (what SNESVI's line search does to a trial point)."""
+        if self.uses_vi:
+            (xs, _), (xm, ym) = self.grid.da.getCorners()
+            a = T.getArray().reshape(ym, xm, 2)
+            i = xs + np.arange(xm)
+            wall = (i == 0) | (i == self.grid.nx)
+            a[:, wall, 0] = np.maximum(a[:, wall, 0], 0.0)
+
+    def _backtrack(self, X, Y, T, alpha: float, comm, max_steps: int = 30) -> float:
+        """Armijo backtracking on the row-scaled merit, from the largest step in the domain.
+
+        (Accepting a step when *either* this merit or the plain ||F||^2 decreases was tried:
+        it helps some warm starts and breaks the wide channels; see docs/numerics.md.)
+        """
+        p0, _ = self.evaluate(X)
+        D = 1.0 / np.maximum(p0.owned_rows(p0.R_abs), np.finfo(float).tiny)
+
+        def phi(a):
+            T.waxpy(-a, Y, X)
+            self._project(T)
+            p, _ = self.evaluate(T)
+            ok = self.step_ok(p)
+            local = float(np.sum((self.merit_rows(p) * D) ** 2)) if ok else math.inf
+            return comm.allreduce(local, op=_sum()) if comm.allreduce(ok, op=_land()) else math.inf
+
+        phi0 = comm.allreduce(float(np.sum((self.merit_rows(p0) * D) ** 2)), op=_sum())
+        best_a, best = alpha, math.inf
+        for _ in range(max_steps):
+            f = phi(alpha)
+            if f < best:
+                best_a, best = alpha, f
+            if f <= (1.0 - 2e-4 * alpha) * phi0:
+                return alpha
+            # quadratic through phi0, slope -2 phi0 (Newton direction) and phi(alpha)
+            curv = (f - phi0 + 2.0 * phi0 * alpha) / alpha**2 if math.isfinite(f) else math.inf
+            a_min = phi0 / curv if curv > 0 and math.isfinite(curv) else 0.0
+            alpha = min(max(a_min, 0.1 * alpha), 0.5 * alpha)
+        return best_a
 
     def _land_on_bound(self, X, Y) -> bool:
         """Make the step put RSLS's active wall nodes exactly on the bound v = 0.
@@ -156,11 +235,11 @@ class HeapFlowProblem:
         p, _ = self.evaluate(X)
         i = p.i[p.own]
         wall = (i == 0) | (i == self.grid.nx)
-        v = p.v[p.own]
-        frozen = wall & (v > 0) & (v <= VI_ACTIVE_TOL) & (p.R[2 * p.own] > 0)
+        ell = p.ell[p.own]
+        frozen = wall & (ell > 0) & (ell <= VI_ACTIVE_TOL) & (p.R[2 * p.own] > 0)
         if frozen.any():
             y = Y.getArray().reshape(-1, 2)
-            y[frozen, 0] = v[frozen]
+            y[frozen, 0] = ell[frozen]
         return X.getComm().tompi4py().allreduce(bool(frozen.any()), op=_lor())
     # --- diagnostics -----------------------------------------------------------------------
     def pointwise_error(self, X: PETSc.Vec) -> float:
@@ -169,19 +248,14 @@ class HeapFlowProblem:
         A wall row with v = 0 (sticking, at its bound) only violates if F_i < 0.
         """
         p, _ = self.evaluate(X)
-        R, A = p.owned_rows(p.R), p.owned_rows(p.R_abs)
-        if self.complementarity:
-            walls = np.zeros(R.shape[:2], dtype=bool)
-            i = p.xs + np.arange(p.xm)
-            walls[:, (i == 0) | (i == self.grid.nx)] = True
-            at_bound = walls & (p.v[p.own].reshape(p.ym, p.xm) <= 0)
-            R = R.copy()
-            R[..., 0][at_bound] = np.minimum(R[..., 0][at_bound], 0.0)
+        R, A = self.merit_rows(p), p.owned_rows(p.R_abs)
         err = np.abs(R) / np.maximum(A, np.finfo(float).tiny)
+        comm = X.getComm().tompi4py()
+        self.last_scaled_norm = math.sqrt(comm.allreduce(float(np.sum(err**2)), op=_sum()))
         if not self.physical(p):   # never converged outside the physical bounds
             err = np.full_like(err, np.inf)
         local = float(err.max()) if err.size else 0.0
-        return X.getComm().tompi4py().allreduce(local, op=_max())
+        return comm.allreduce(local, op=_max())
 
     def snap_to_bound(self, X: PETSc.Vec) -> int:
         """Set to exactly 0 the wall velocities that SNESVI (RSLS) treats as active.
@@ -192,9 +266,9 @@ class HeapFlowProblem:
         p, _ = self.evaluate(X)
         i = p.i[p.own]
         wall = (i == 0) | (i == self.grid.nx)
-        v = p.v[p.own]
+        ell = p.ell[p.own]
         R = p.R[2 * p.own]
-        snap = wall & (v > 0) & (v <= VI_ACTIVE_TOL) & (R > 0)
+        snap = wall & (ell > 0) & (ell <= VI_ACTIVE_TOL) & (R > 0)
         a = X.getArray().reshape(-1, 2)
         a[snap, 0] = 0.0
         return X.getComm().tompi4py().allreduce(int(snap.sum()))
@@ -220,6 +294,11 @@ def _lor():
 def _land():
     from mpi4py import MPI
     return MPI.LAND
+
+
+def _sum():
+    from mpi4py import MPI
+    return MPI.SUM
 
 
 def _max():

@@ -117,6 +117,28 @@ def local_source_dmu(mu, P, m: Material):
     return base * (2.0 * q + q**2 * (2.0 / r - 1.0 / mus))
 
 
+def dynamic_rate(mu, m: Material):
+    """``k(mu) = dmu (mu_s - mu) / (mu_2 - mu)``: the signed linear rate of the dynamic form.
+
+    The dynamic form reads ``t_0 dg/dt = A^2 lap g - k(mu) g - b mu g^2 / sqrt(P)``; unlike
+    the steady form's c(mu) = |k(mu)| it is smooth through mu = mu_s. Its homogeneous steady
+    states are g = 0 and, for mu > mu_s, exactly g_loc.
+
+    >>> m = Material(); mu = np.array([0.5]); P = np.array([3.0])
+    >>> g = g_loc(mu, P, m)
+    >>> bool(np.allclose(dynamic_rate(mu, m) * g + m.b * mu * g**2 / np.sqrt(P), 0.0))
+    True
+    """
+    mu = np.asarray(mu, dtype=float)
+    return m.dmu * (m.mu_s - mu) / (m.mu_2 - mu)
+
+
+def dynamic_rate_dmu(mu, m: Material):
+    """d k / d mu = -dmu^2 / (mu_2 - mu)^2."""
+    mu = np.asarray(mu, dtype=float)
+    return -m.dmu**2 / (m.mu_2 - mu) ** 2
+
+
 def cooperativity_length(mu, m: Material):
     """``xi(mu) = A sqrt((mu_2 - mu) / (dmu |mu - mu_s|))`` (infinite at mu = mu_s)."""
     mu = np.asarray(mu, dtype=float)

@@ -112,7 +112,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                     "raw PETSc options, key without the leading '-' (they win over the preset)"),
         "pointwise_rtol": (NUMBER, 1e-9, _positive,
                            "convergence: max over rows of |F_i| / (sum of |terms| in row i)"),
-        "max_it": (int, 60, _positive, "Newton iterations allowed per solve"),
+        "max_it": (int, 300, _positive, "Newton iterations allowed per solve (all phases)"),
+        "globalization": (str, "auto", _one_of("auto", "newton", "ptc"),
+                          "'newton': Newton with the row-scaled merit line search; 'ptc': "
+                          "pseudo-transient continuation; 'auto': newton, then ptc if it fails"),
         "continuation": (str, "auto", _one_of("auto", "none"),
                          "'auto': if the direct solve fails, continue from frictionless walls"),
         "complementarity": (str, "auto", _one_of("auto", "vi", "semismooth"),

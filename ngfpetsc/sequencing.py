@@ -15,7 +15,7 @@ import numpy as np
 from petsc4py import PETSc
 from scipy.interpolate import RegularGridInterpolator
 
-from .grid import G, V, Grid
+from .grid import G, V, Grid, fields_from_state, state_from_fields
 
 
 def levels(W: float, H: float, dx: float, dz: float, coarsest: float = 0.5) -> list[tuple]:
@@ -51,7 +51,8 @@ def _gather_all(grid: Grid, X: PETSc.Vec) -> np.ndarray:
 def prolong(coarse: Grid, Xc: PETSc.Vec, fine: Grid) -> PETSc.Vec:
     """Interpolate a coarse solution onto the owned part of a new global vector of ``fine``."""
     u = _gather_all(coarse, Xc)
-    v, lg = u[..., V], u[..., G]           # the state holds ln g already
+    v, g = fields_from_state(u[..., V], u[..., G])
+    lg = np.log(g)          # v and ln g are interpolated (ell = v / g is not smooth at z = 0)
     z_ext = np.concatenate([[0.0], coarse.z, [coarse.H]])
     v_ext = np.vstack([1.5 * v[0] - 0.5 * v[1], v, np.zeros(coarse.nx + 1)])
     lg_ext = np.vstack([lg[0], lg, lg[-1]])
@@ -60,8 +61,9 @@ def prolong(coarse: Grid, Xc: PETSc.Vec, fine: Grid) -> PETSc.Vec:
     pts = np.column_stack([zf.ravel(), xf.ravel()])
     Xf = fine.da.createGlobalVec()
     a = Xf.getArray().reshape(ym, xm, 2)
-    a[..., V] = RegularGridInterpolator((z_ext, coarse.x), v_ext)(pts).reshape(ym, xm)
-    a[..., G] = RegularGridInterpolator((z_ext, coarse.x), lg_ext)(pts).reshape(ym, xm)
+    v_f = RegularGridInterpolator((z_ext, coarse.x), v_ext)(pts).reshape(ym, xm)
+    lg_f = RegularGridInterpolator((z_ext, coarse.x), lg_ext)(pts).reshape(ym, xm)
+    a[..., V], a[..., G] = state_from_fields(v_f, np.exp(lg_f))
     return Xf
 
 
@@ -94,7 +96,9 @@ def extend_depth(short: Grid, Xs: PETSc.Vec, deep: Grid, margin: float = 3.0) ->
     m = max(2, int(round(margin / dz)))
     j0 = max(short.nz - 1 - m, m)
     ja = j0 - m
-    v, lg = u[..., V], u[..., G]
+    v, g = fields_from_state(u[..., V], u[..., G])
+    with np.errstate(divide="ignore"):
+        lg = np.log(g)
     slope_g = np.minimum((lg[j0] - lg[ja]) / (m * dz), 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         lv0, lva = np.log(v[j0]), np.log(v[ja])
@@ -110,6 +114,7 @@ def extend_depth(short: Grid, Xs: PETSc.Vec, deep: Grid, margin: float = 3.0) ->
     g_ext = lg[j0, cols] + slope_g[cols] * depth
     v_ext = np.where(flowing[cols], np.exp(np.where(flowing, lv0, 0.0)[cols] + slope_v[cols] * depth), 0.0)
     old = np.clip(jj, 0, short.nz - 1)
-    a[..., G] = np.where(keep[:, None], lg[old][:, cols], g_ext)
-    a[..., V] = np.where(keep[:, None], v[old][:, cols], v_ext)
+    lg_new = np.where(keep[:, None], lg[old][:, cols], g_ext)
+    v_new = np.where(keep[:, None], v[old][:, cols], v_ext)
+    a[..., V], a[..., G] = state_from_fields(v_new, np.exp(lg_new))
     return Xd

@@ -23,9 +23,10 @@ import numpy as np
 from petsc4py import PETSc
 
 from .column import NoFlowError, column_profile
-from .grid import G, V, Grid, create_grid, fluidity_from_state, state_from_fluidity
+from .grid import G, V, Grid, create_grid, fields_from_state, state_from_fields
 from .options import BASE, OptionsScope, preset
 from .problem import HeapFlowProblem
+from .pseudo_transient import SER
 from .scene import Scene
 from .sequencing import depth_steps, extend_depth, levels, prolong
 
@@ -57,6 +58,7 @@ class Solution:
     control: dict | None = None
     snes_its_total: int = 0
     ksp_its_total: int = 0
+    phases: list = field(default_factory=list)
 
 
 def _opt(name, default, kind):
@@ -86,8 +88,8 @@ def initial_guess(problem: HeapFlowProblem) -> PETSc.Vec:
     if walls == "no_slip":
         x = gr.x[xs:xs + xm]
         shape = 4.0 * x * (gr.W - x) / gr.W**2
-    a[..., V] = v1[ys:ys + ym, None] * shape[None, :]
-    a[..., G] = state_from_fluidity(g1[ys:ys + ym, None])
+    v = v1[ys:ys + ym, None] * shape[None, :]
+    a[..., V], a[..., G] = state_from_fields(v, g1[ys:ys + ym, None] + 0.0 * v)
     return make_feasible(problem, X)
 
 
@@ -95,11 +97,11 @@ def make_feasible(problem: HeapFlowProblem, X: PETSc.Vec) -> PETSc.Vec:
     """Raise g where a guess has mu >= 0.95 mu_2, and keep g > 0 (a guess, not a solve step)."""
     p = problem.patch(X)
     a = X.getArray().reshape(p.ym, p.xm, 2)
-    g = fluidity_from_state(a[..., G])
+    v, g = fields_from_state(a[..., V], a[..., G])
     gmax = X.getComm().tompi4py().allreduce(float(np.max(g, initial=0.0)), op=_mpi_max())
     floor = 1e-12 * max(gmax, 1e-300)
     g_min = np.maximum(p.gradient.s / (0.95 * problem.material.mu_2), floor).reshape(p.ym, p.xm)
-    a[..., G] = state_from_fluidity(np.maximum(g, g_min))
+    a[..., V], a[..., G] = state_from_fields(v, np.maximum(g, g_min))   # v kept, g raised
     return X
 
 
@@ -120,15 +122,37 @@ def _name_fields(snes: PETSc.SNES, grid: Grid):
     pc.setFieldSplitIS(("v", isv), ("g", isg))
 
 
-def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = "") -> Solution:
-    """One SNES solve from X (updated in place)."""
+STALL_STEP = 1e-3   # a merit line search that keeps choosing shorter steps than this has stalled
+STALL_COUNT = 4
+STALL_WINDOW = 10   # ... and so has a Newton phase whose scaled residual fell less than 2x in 10
+
+
+def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = "",
+            phase: str = "newton", max_it: int | None = None) -> Solution:
+    """One SNES solve from X (updated in place).
+
+    ``phase = "newton"``: Newton with the row-scaled merit line search of
+    ``HeapFlowProblem.precheck``; stops early (DIVERGED_LINE_SEARCH) when the search has chosen
+    steps shorter than ``STALL_STEP`` ``STALL_COUNT`` times in a row, or when the scaled
+    residual has not halved over ``STALL_WINDOW`` iterations.
+    ``phase = "ptc"``: pseudo-transient continuation (``ngfpetsc.pseudo_transient``), full steps
+    within the physical domain.
+    """
     sc, gr = problem.scene, problem.grid
     tol = _opt("-ngf_pointwise_rtol", float(sc.solver["pointwise_rtol"]), float)
-    max_it = _opt("-ngf_max_it", int(sc.solver["max_it"]), int)
+    if max_it is None:
+        max_it = _opt("-ngf_max_it", int(sc.solver["max_it"]), int)
     defaults = dict(BASE)
     defaults["snes_type"] = "vinewtonrsls" if problem.uses_vi else "newtonls"
     defaults["snes_max_it"] = max_it
     history: list = []
+    ptc = None
+    if phase == "ptc":
+        ptc = SER(dtau=_opt("-ngf_ptc_dtau0", 10.0, float), power=_opt("-ngf_ptc_power", 2.0, float))
+    problem.ptc_shift = ptc.shift if ptc else 0.0
+    problem.merit_linesearch = phase == "newton" and \
+        _opt("-ngf_linesearch", "merit", str) != "none"
+    label = label + ("[ptc] " if ptc else "")
     with OptionsScope(defaults, preset(sc.solver["preset"]), sc.solver["options"]) as scope:
         snes = PETSc.SNES().create(comm=gr.da.getComm())
         # no setDM: SNESVI (RSLS) rewires the DM it is given to reduced-size vectors
@@ -143,19 +167,34 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
             snes.setVariableBounds(lo, hi)
         snes.setLineSearchPreCheck(problem.precheck)
         max_it = snes.getTolerances()[3]
+        stalled = [0]
 
         def converged(snes, it, norms):
             fnorm = norms[2]
             if not math.isfinite(fnorm):
                 return PETSc.SNES.ConvergedReason.DIVERGED_FNORM_NAN
             err = problem.pointwise_error(snes.getSolution())
-            history.append({"it": it, "fnorm": fnorm, "pointwise": err})
+            entry = {"it": it, "fnorm": fnorm, "pointwise": err,
+                     "scaled_norm": problem.last_scaled_norm}
+            if ptc:
+                entry["dtau"] = ptc.dtau
+                problem.ptc_shift = 1.0 / ptc.update(problem.last_scaled_norm)
+            history.append(entry)
             if verbose:
-                PETSc.Sys.Print(f"  {label}newton {it:3d}  |F| {fnorm:9.3e}  pointwise {err:9.3e}")
+                extra = f"  dtau {entry['dtau']:8.2e}" if ptc else ""
+                PETSc.Sys.Print(f"  {label}newton {it:3d}  |F| {fnorm:9.3e}  "
+                                f"pointwise {err:9.3e}{extra}")
             if err < tol:
                 return PETSc.SNES.ConvergedReason.CONVERGED_FNORM_RELATIVE
             if it >= max_it:
                 return PETSc.SNES.ConvergedReason.DIVERGED_MAX_IT
+            if it > 0 and problem.merit_linesearch:
+                stalled[0] = stalled[0] + 1 if problem.last_step < STALL_STEP else 0
+                if stalled[0] >= STALL_COUNT:
+                    return PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
+                if it >= STALL_WINDOW and \
+                        entry["scaled_norm"] > 0.5 * history[-1 - STALL_WINDOW]["scaled_norm"]:
+                    return PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
             return PETSc.SNES.ConvergedReason.ITERATING
 
         snes.setConvergenceTest(converged)
@@ -173,10 +212,47 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
                        reason=reason_name(code), snes_its=snes.getIterationNumber(),
                        ksp_its=snes.getLinearSolveIterations(), wall_time_s=wall,
                        pointwise_error=history[-1]["pointwise"] if history else math.inf,
-                       history=history, options=scope.in_force())
+                       history=history, options=scope.in_force(),
+                       phases=[{"phase": phase, "its": snes.getIterationNumber(),
+                                "converged": code > 0, "reason": reason_name(code)}])
         snes.destroy()
         F.destroy()
         J.destroy()
+    problem.ptc_shift = 0.0
+    return sol
+
+
+NEWTON_PHASE_MAX_IT = 40
+
+
+def _globalized(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = "") -> Solution:
+    """Solve from X with the scene's globalisation (``solver.globalization``).
+
+    ``auto``: Newton with the merit line search (at most ``NEWTON_PHASE_MAX_IT`` iterations,
+    stopped early when it stalls); if that fails, pseudo-transient continuation from the same
+    starting point. ``newton`` or ``ptc``: only that phase.
+    """
+    mode = _opt("-ngf_globalization", problem.scene.solver["globalization"], str)
+    if mode != "auto":
+        return _newton(problem, X, verbose, label, phase=mode)
+    max_it = _opt("-ngf_max_it", int(problem.scene.solver["max_it"]), int)
+    start = X.copy()
+    first = _newton(problem, X, verbose, label, phase="newton",
+                    max_it=min(NEWTON_PHASE_MAX_IT, max_it))
+    if first.converged:
+        start.destroy()
+        return first
+    if verbose:
+        PETSc.Sys.Print(f"  {label}Newton stopped ({first.reason}); pseudo-transient "
+                        "continuation from the same start")
+    start.copy(X)
+    start.destroy()
+    sol = _newton(problem, X, verbose, label, phase="ptc", max_it=max_it)
+    sol.snes_its += first.snes_its
+    sol.ksp_its += first.ksp_its
+    sol.wall_time_s += first.wall_time_s
+    sol.history = first.history + sol.history
+    sol.phases = first.phases + sol.phases
     return sol
 
 
@@ -260,7 +336,7 @@ def _solve_level(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,
     scene = problem.scene
     t0 = time.perf_counter()
     backup = X.copy()
-    sol = _newton(problem, X, verbose)
+    sol = _globalized(problem, X, verbose)
     mode = _opt("-ngf_continuation", scene.solver["continuation"], str)
     if not sol.converged and allow_continuation and mode == "auto":
         if verbose:
@@ -291,7 +367,7 @@ def _continue_theta(scene: Scene, problem: HeapFlowProblem, verbose: bool, first
         sub = scene.replace(**{"control.theta_deg": theta})
         pb = HeapFlowProblem(sub, problem.grid, mms=None)
         Xt = X.copy() if X is not None else initial_guess(pb)
-        sol = _newton(pb, Xt, verbose, label=f"[theta={theta:.4g}] ")
+        sol = _globalized(pb, Xt, verbose, label=f"[theta={theta:.4g}] ")
         its += sol.snes_its
         kits += sol.ksp_its
         steps.append({"theta_deg": theta, "converged": sol.converged, "its": sol.snes_its})

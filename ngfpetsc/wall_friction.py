@@ -9,7 +9,11 @@
   In the VI convention (bound v >= 0, residual = gradient of dissipation) a slipping node has
   R_v = 0 and a sticking node (v = 0) R_v >= 0, and then tau_w = mu_w P - R_v / dz <= mu_w P.
 * ``frictionless``: tau_w = 0 (nothing to add: the half cell has no flux through the wall).
-* ``no_slip``: v_wall = 0, imposed by replacing the wall rows with ``scale * v``.
+* ``no_slip``: v_wall = 0, imposed by replacing the wall rows with ``scale * ell``.
+
+Rows that constrain the wall velocity are written in the stored unknown ell = v / g (same zero
+set as v, since g > 0): ``scale * ell`` is linear in the unknowns, so a Newton step puts the
+wall exactly on v = 0 even where g is 1e-40. See :func:`add_ell_row`.
 """
 from __future__ import annotations
 
@@ -26,6 +30,20 @@ def wall_nodes(p: Patch) -> np.ndarray:
     return p.own[(i == 0) | (i == p.grid.nx)]
 
 
+def add_ell_row(p: Patch, coo: JacobianCOO, rows: np.ndarray, nodes: np.ndarray, c: np.ndarray):
+    """Jacobian of rows ``c * ell`` (c constant) in the physical columns the terms use.
+
+    ell = v / g: d ell/dv = 1/g and d ell/dg = -ell/g, which ``JacobianCOO.chain_state`` turns
+    into exactly d/d ell = 1, d/d ln g = 0.
+    """
+    from .grid import dv_dstate
+    a, b = dv_dstate(p.ell[nodes], p.g[nodes])
+    # chain_state maps (x, y) in (d/dv, d/dg) to (a x, b x + g y): choose x = c/a, y = -b x/g
+    x = c / a
+    coo.add(rows, rows, x)
+    coo.add(rows, rows + 1, -b * x / p.g[nodes])
+
+
 def coulomb_traction(p: Patch, mu_w: float, coo: JacobianCOO | None = None):
     """Sliding traction ``mu_w P dz`` on each wall node (constant: no Jacobian entry)."""
     nodes = wall_nodes(p)
@@ -33,34 +51,34 @@ def coulomb_traction(p: Patch, mu_w: float, coo: JacobianCOO | None = None):
 
 
 def no_slip(p: Patch, coo: JacobianCOO | None = None):
-    """Replace the wall velocity rows by ``(P dz/dx) v = 0`` (scaled like their neighbours)."""
+    """Replace the wall velocity rows by ``(P dz/dx) ell = 0`` (scaled like their neighbours)."""
     nodes = wall_nodes(p)
     rows = 2 * nodes + V
     scale = np.maximum(p.P_node[nodes], p.phi * np.cos(p.theta) * p.grid.dz) * p.grid.dz / p.grid.dx
-    p.R[rows] = scale * p.v[nodes]
+    p.R[rows] = scale * p.ell[nodes]
     p.R_abs[rows] = np.abs(p.R[rows])
     if coo is not None:
         coo.drop_rows(rows)
-        coo.add(rows, rows, scale)
+        add_ell_row(p, coo, rows, nodes, scale)
 
 
 def semismooth_complementarity(p: Patch, coo: JacobianCOO | None = None):
-    """Write the friction complementarity into the wall rows: ``min(c v, R) = 0``.
+    """Write the friction complementarity into the wall rows: ``min(c ell, R) = 0``.
 
     Replaces each wall v row R (the full half-cell balance with the sliding traction) by
-    ``min(c v, R)`` with the constant scale c = P dz / dx (units of R per unit v). Its zeros are
+    ``min(c ell, R)`` with the constant scale c = P dz / dx and ell = v / g. Its zeros are
     exactly v >= 0, R >= 0, v R = 0; Newton uses the generalised derivative of min (the row of
     the smaller argument). The system keeps its size and structure (plain ``newtonls``).
     """
     nodes = wall_nodes(p)
     rows = 2 * nodes + V
     c = np.maximum(p.P_node[nodes], p.phi * np.cos(p.theta) * p.grid.dz) * p.grid.dz / p.grid.dx
-    cv = c * p.v[nodes]
-    stick = cv < p.R[rows]
-    p.R[rows] = np.where(stick, cv, p.R[rows])
+    cl = c * p.ell[nodes]
+    stick = cl < p.R[rows]
+    p.R[rows] = np.where(stick, cl, p.R[rows])
     if coo is not None:
         coo.drop_rows(rows[stick])
-        coo.add(rows[stick], rows[stick], c[stick])
+        add_ell_row(p, coo, rows[stick], nodes[stick], c[stick])
 
 
 def lower_bounds(da: PETSc.DMDA) -> tuple[PETSc.Vec, PETSc.Vec]:

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import scene, solved
+from ngfpetsc.grid import fields_from_state, state_from_fields
 from ngfpetsc.mms import Manufactured
 from ngfpetsc.problem import HeapFlowProblem
 
@@ -28,8 +29,10 @@ def perturbed(sol, amp=0.02):
     gr = sol.grid
     x, z = np.meshgrid(gr.x, gr.z)
     a = X.getArray().reshape(gr.nz, gr.nx + 1, 2)
-    a[..., 0] *= 1 + amp * np.sin(1.3 * x + 0.7 * z)
-    a[..., 1] += amp * np.cos(0.9 * x - 1.1 * z)          # the state holds ln g
+    v, g = fields_from_state(a[..., 0], a[..., 1])
+    v = v * (1 + amp * np.sin(1.3 * x + 0.7 * z))
+    g = g * np.exp(amp * np.cos(0.9 * x - 1.1 * z))
+    a[..., 0], a[..., 1] = state_from_fields(v, g)
     return X
 
 

@@ -61,14 +61,37 @@ def test_vi_and_semismooth_complementarity_agree():
     assert np.array_equal(va[:, 0] == 0, vb[:, 0] == 0)      # the same stick set
 
 
-def test_near_onset_needs_and_survives_theta_continuation():
-    # W = 10, theta = 22.0 deg: a thin, slow layer close to the onset of flow, where Newton from
-    # the column guess does not converge; the solver falls back to continuation in theta.
+def test_near_onset_converges_inside_the_physical_bounds():
+    # W = 10, theta = 22.0 deg: a thin, slow layer close to the onset of flow (tan(theta) is
+    # only 6 % above mu_s), the slowest case for Newton.
     sc = scene(W=10.0, H=20.0, spacing=1.0, theta=22.0)
     sol, u = solved(sc)
-    steps = sol.continuation
-    assert steps and steps[-1]["theta_deg"] == 22.0 and steps[-1]["converged"]
-    assert steps[0]["theta_deg"] > 22.0
     assert sol.pointwise_error < 1e-9
     assert sol.problem.physical(sol.problem.patch(sol.X))
     assert u[..., V].min() >= 0 and u[..., V].max() < 0.2
+
+
+def test_pseudo_transient_and_newton_reach_the_same_solution():
+    # The two globalisations change only the path (PTC modifies the Jacobian, not the
+    # residual), so both stop at the same discrete solution, to the solver tolerance.
+    a = solved(scene(W=6.0, H=8.0, spacing=0.5, theta=26.0, solver={"globalization": "newton"}))[1]
+    sol, b = solved(scene(W=6.0, H=8.0, spacing=0.5, theta=26.0, solver={"globalization": "ptc"}))
+    assert [p["phase"] for p in sol.phases] == ["ptc"] * len(sol.phases)
+    assert np.allclose(a[..., V], b[..., V], rtol=1e-7, atol=1e-9 * a[..., V].max())
+
+
+def test_theta_continuation_reaches_the_target_angle():
+    from ngfpetsc.grid import create_grid
+    from ngfpetsc.problem import HeapFlowProblem
+    from ngfpetsc.solver import Solution, _continue_theta
+    from ngfpetsc.output import gather_state
+    sc = scene(W=6.0, H=8.0, spacing=0.5, theta=24.0)
+    g = sc.geometry
+    grid = create_grid(g.W, g.H, g.dx, g.dz)
+    failed = Solution(scene=sc, grid=grid, X=None, problem=None, converged=False, reason="test")
+    sol = _continue_theta(sc, HeapFlowProblem(sc, grid), False, first=failed)
+    steps = sol.continuation
+    assert steps[0]["theta_deg"] == 28.0 and steps[-1]["theta_deg"] == 24.0 and sol.converged
+    direct = solved(sc, )[1]
+    assert np.allclose(gather_state(grid, sol.X)[..., V], direct[..., V], rtol=1e-7,
+                       atol=1e-9 * direct[..., V].max())

@@ -1,0 +1,60 @@
+"""Pseudo-transient continuation (PTC) for the steady NGF system.
+
+Far from the solution (wide channels, where the column guess misses the 2-D stress field by
+O(1)) Newton's direction is poor and every line search stalls. PTC (Kelley & Keyes, SIAM J.
+Numer. Anal. 35, 1998) follows the pseudo-time flow ``V dx/dtau = -F(x)`` instead, one
+linearly implicit Euler step per iteration::
+
+    x_{k+1} = x_k - (J(x_k) + V / dtau_k)^{-1} F(x_k),      V = |diag J(x_k)|
+
+and lengthens the step by switched evolution relaxation (SER)::
+
+    dtau_k = dtau_{k-1} r^p   (r > 1),   dtau_{k-1} r   (r <= 1),   r = ||D F_{k-1}|| / ||D F_k||
+
+with D = 1 / (row sizes), so it turns into Newton's method (dtau -> infinity, quadratic convergence) as the residual
+falls. The residual is not changed, only the Jacobian, so PTC converges to the same discrete
+solution as Newton. ||D F|| is the row-scaled norm of ``HeapFlowProblem.pointwise_error``: the
+plain 2-norm would ignore the creeping tail.
+
+>>> ser = SER(dtau=1.0, power=2.0)
+>>> ser.update(4.0)          # first norm: nothing to compare with
+1.0
+>>> ser.update(2.0)          # residual halved: dtau grows by 2^2
+4.0
+>>> round(ser.shift, 3)
+0.25
+>>> ser.update(4.0)          # residual doubled: dtau shrinks by 2 (not 2^2)
+2.0
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class SER:
+    """Switched evolution relaxation controller of the pseudo-time step ``dtau``.
+
+    ``dtau`` is in units of the Jacobian's diagonal (V = |diag J|): dtau = 1 weighs the
+    pseudo-time term like the diagonal itself. ``max_dtau`` caps the growth (1e14: plain Newton
+    to machine precision).
+    """
+
+    dtau: float = 1.0
+    power: float = 2.0
+    max_dtau: float = 1e14
+    last: float | None = None
+
+    def update(self, norm: float) -> float:
+        """Record the scaled residual norm of the new iterate; returns the next dtau."""
+        if self.last is not None and norm > 0:
+            ratio = self.last / norm
+            self.dtau = min(self.dtau * (ratio ** self.power if ratio > 1.0 else ratio),
+                            self.max_dtau)
+        self.last = norm
+        return self.dtau
+
+    @property
+    def shift(self) -> float:
+        """1 / dtau: the factor of |diag J| added to the Jacobian's diagonal."""
+        return 1.0 / self.dtau
