@@ -93,9 +93,10 @@ def pole_free_weight(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
 
     In the physical domain (mu < mu_2) this changes nothing but the rows' scale. It removes the
     poles of c and S at mu = mu_2: ``w c g = dmu |mu - mu_s| (mu_2 - mu) g`` and
-    ``w S = dmu I_0 sqrt(P) (mu - mu_s)_+^2 / mu`` are finite for every mu, and the weighted row
-    has no root with mu >= mu_2 (there both parts are < 0 for P > 0). Newton iterates may then
-    pass through mu > mu_2 without a domain error, and a converged solution still has mu < mu_2.
+    ``w S = dmu I_0 sqrt(P) (mu - mu_s)_+^2 / mu`` are finite for every mu, and the local part
+    of the weighted row is < 0 for mu >= mu_2 (P > 0). Newton iterates may then pass through
+    mu > mu_2 without a domain error. (The diffusion term can balance the local part, so a root
+    with mu >= mu_2 at a node is possible; the convergence test rejects any such state.)
     Jacobian: ``d(w R) = w dR + R dw``, dw/dmu = -2 (mu_2 - mu), chained through mu = s / g.
     """
     own = p.own

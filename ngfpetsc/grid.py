@@ -28,43 +28,51 @@ FIELDS = ("v", "g")
 def fields_from_state(ell, lng):
     """Physical fields (v, g) from the two stored unknowns of a node.
 
-    The DMDA stores ``ell = v / g`` (field ``v``) and ``ln g`` (field ``g``)::
+    The DMDA stores ``ell`` (field ``v``) and ``ln g`` (field ``g``)::
 
-        g = exp(ln g),     v = ell * g
+        g = exp(ln g),     v = ell h(g),     h(g) = g g_c / (g + g_c),   g_c = TAIL_FLUIDITY
 
-    ``ell`` is a length (in d): in simple shear gdot = mu g, so ell = mu v / gdot, and in the
-    exponential creeping tail v ~ exp(-z / lambda) it is mu lambda = O(1). Both unknowns stay
-    O(1) where v and g decay over tens of decades, and a Newton step that changes ln g by delta
-    at fixed ell scales v by the same factor exp(delta): the local magnitude of the tail is one
-    direction of the step, instead of a huge additive correction to v that the line search must
-    cut. mu = |grad v| / g and the shear stress (P/g) grad v are unchanged by a common scale of v
-    and g, which makes the equations in (ell, ln g) well scaled in the tail.
+    In the creeping tail (g << g_c) this is v = ell g: ell = v / g is a length (in d). In simple
+    shear gdot = mu g, so v / g = mu v / gdot, and in an exponential tail v ~ exp(-z / lambda)
+    it is mu lambda = O(1). Both unknowns stay O(1) where v and g decay over tens of decades,
+    and a Newton step that changes ln g by delta at fixed ell scales v by exp(delta): the local
+    magnitude of the tail is one direction of the step, instead of a huge additive correction
+    to v that the line search must cut. mu = |grad v| / g and the shear stress (P/g) grad v do
+    not change under a common scale of v and g, so the tail equations are well scaled in
+    (ell, ln g). In the flowing layer (g >> g_c) ell = v / g_c is the velocity itself, up to
+    the constant: there ell = v / g would couple the two unknowns for nothing (near the free
+    surface v / g is not even smooth). Any g_c from 1e-4 to 1e-2 gave the same iteration
+    counts on the paper cases.
     ``v >= 0`` is ``ell >= 0`` (g > 0 by construction), so the wall bounds keep their form.
     """
     g = np.exp(lng)
     return ell * _h(g), g
 
 
-G_C = [1e-2]
+TAIL_FLUIDITY = 1e-2   # g_c: below it ell scales like v / g, above it like v / g_c
 
 
 def _h(g):
-    return g * G_C[0] / (g + G_C[0])
+    """h(g) = g g_c / (g + g_c): 1/h = 1/g + 1/g_c."""
+    return g * TAIL_FLUIDITY / (g + TAIL_FLUIDITY)
 
 
 def dv_dstate(ell, g):
-    """(dv/d ell, dv/d ln g) at fixed ln g resp. ell."""
+    """(dv/d ell, dv/d ln g) of v = ell h(g), for the chain rule of the Jacobian."""
     h = _h(g)
-    return h, ell * h * G_C[0] / (g + G_C[0])
+    return h, ell * h * TAIL_FLUIDITY / (g + TAIL_FLUIDITY)
 
 
 def state_from_fields(v, g):
-    """Stored unknowns (ell, ln g) = (v / g, ln g) from the physical fields; see
+    """Stored unknowns (ell, ln g) = (v / h(g), ln g) from the physical fields; see
     :func:`fields_from_state`. Needs g > 0.
 
     >>> ell, lng = state_from_fields(np.array([2.0e-30]), np.array([1.0e-30]))
-    >>> float(ell[0]), round(float(lng[0]), 4)
+    >>> round(float(ell[0]), 6), round(float(lng[0]), 4)     # tail: ell = v / g
     (2.0, -69.0776)
+    >>> v, g = fields_from_state(*state_from_fields(np.array([3.0]), np.array([0.5])))
+    >>> round(float(v[0]), 12), round(float(g[0]), 12)
+    (3.0, 0.5)
     """
     with np.errstate(divide="ignore", invalid="ignore"):
         return v / _h(g), np.log(g)

@@ -70,8 +70,6 @@ class HeapFlowProblem:
         self.monitor_precheck = PETSc.Options().getBool("ngf_precheck_monitor", False)
         self.merit_linesearch = True   # set per phase by solver._newton
         self.last_step = 1.0           # the step length the last pre-check chose
-        from . import grid as _g
-        _g.G_C[0] = PETSc.Options().getReal("ngf_tail_fluidity", 1e-2)
         self.ptc_shift = 0.0        # pseudo-transient shift 1/dtau (see solver._newton)
         self._local = grid.da.createLocalVec()
         self._n_local = self._local.getSize()

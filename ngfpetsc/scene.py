@@ -122,7 +122,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                             "friction walls: 'vi' = SNESVI (vinewtonrsls, bound v_wall >= 0); "
                             "'semismooth' = min(c v, R) rows with newtonls; 'auto' = vi with the "
                             "lu presets, semismooth with the fieldsplit presets"),
-        "depth_continuation": (str, "auto", _one_of("auto", "none"),
+        "depth_continuation": (str, "none", _one_of("auto", "none"),
                                "'auto': layers deeper than 20 d are solved at 20, 40, 80, ... d "
                                "first, the creeping tail extended each time"),
         "iterates": (str, "auto", _one_of("auto", "physical", "extended"),
