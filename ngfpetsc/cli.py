@@ -151,6 +151,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ngfpetsc: converged ({sol.reason}) in {sol.snes_its} Newton iterations, "
               f"{sol.wall_time_s:.2f} s: Q* = {s['Q_star']:.6g}, v_max = {s['v_max']:.6g}, "
               f"h = {h}, lambda = {lam}")
+        if sol.dynamic:
+            d = sol.dynamic
+            print(f"ngfpetsc: dynamic form: {d['steps']} TS steps to {d['t_end_over_t0']:g} t_0 "
+                  f"({d['wall_time_s']:.2f} s), final |t_0 dln g/dt| = {d['rate_max']:.1e}; "
+                  f"Q* differs from the steady form's "
+                  f"{d['steady_form']['Q_star']:.6g} by "
+                  f"{100 * d['steady_form']['Q_star_relative_difference']:+.2f} %")
         print(f"ngfpetsc: wrote {out_dir}/")
     return 0
 

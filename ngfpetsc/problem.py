@@ -9,7 +9,9 @@ gravity_load           momentum source phi sin(theta)               always
 shear_flux             div((P/g) grad v)                            always
 floor_no_slip          v = 0 at z = H                               always (rough floor)
 nonlocal_diffusion     A^2 lap g                                    material.A > 0
-local_relaxation       c(mu) g - S(mu, P)                           always
+local_relaxation       c(mu) g - S(mu, P)                           effects.form = "steady"
+dynamic_relaxation     k(mu) g + b mu g^2 / sqrt(P)                 effects.form = "dynamic"
+FluidityRate           t_0 dg/dt (zero except inside ngfpetsc.dynamic)  effects.form = "dynamic"
 coulomb_traction       mu_w P on the walls (+ SNESVI bound v >= 0)  effects.walls = "friction"
 manufactured_source    MMS sources                                  ``mms=`` (verification only)
 no_slip                v_wall = 0 (row replacement, last)           effects.walls = "no_slip"
@@ -44,7 +46,13 @@ class HeapFlowProblem:
         terms = [momentum.gravity_load, momentum.shear_flux, momentum.floor_no_slip]
         if m.A > 0:
             terms.append(partial(fluidity.nonlocal_diffusion, A=m.A))
-        terms.append(partial(fluidity.local_relaxation, m=m))
+        self.dynamic = eff.form == "dynamic"
+        if self.dynamic:
+            terms.append(partial(fluidity.dynamic_relaxation, m=m))
+            self.rate = fluidity.FluidityRate(t0=float(scene.effects.t0))
+            terms.append(self.rate)
+        else:
+            terms.append(partial(fluidity.local_relaxation, m=m))
         if eff.walls == "friction":
             terms.append(partial(wall_friction.coulomb_traction, mu_w=eff.mu_w))
         if mms is not None:
@@ -57,6 +65,8 @@ class HeapFlowProblem:
         comp = scene.solver.get("complementarity", "auto")
         if comp == "auto":
             comp = "semismooth" if is_fieldsplit(scene.solver.get("preset", "lu")) else "vi"
+        if self.dynamic:
+            comp = "semismooth"      # TS's implicit steps run plain newtonls (no bounds)
         semismooth = comp == "semismooth"
         if eff.walls == "friction" and semismooth:
             terms.append(wall_friction.semismooth_complementarity)

@@ -91,7 +91,13 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
     "effects": {
         "rheology": (str, "nonlocal", _one_of("nonlocal", "local"),
                      "'nonlocal' (NGF, steady form) or 'local' (mu(I): A = 0)"),
-        "form": (str, "steady", _one_of("steady"), "form of the fluidity law ('steady')"),
+        "form": (str, "steady", _one_of("steady", "dynamic"),
+                 "fluidity law: 'steady' (g = g_loc + xi^2 lap g) or 'dynamic' (t_0 dg/dt = "
+                 "A^2 lap g - k(mu) g - b mu g^2 / sqrt(P), integrated by PETSc TS from the "
+                 "steady-form solution)"),
+        "t0": (NUMBER, 1.0, _positive, "time scale t_0 of the dynamic form (results do not "
+               "depend on it)"),
+        "t_end": (NUMBER, 1000.0, _positive, "dynamic form: integrate to t_end * t_0"),
         "walls": (str, "friction", _one_of("friction", "frictionless", "no_slip"),
                   "side-wall law: Coulomb 'friction' (SNESVI), 'frictionless', or 'no_slip'"),
         "mu_w": (NUMBER, None, _nonnegative,
@@ -166,6 +172,8 @@ class Effects:
     form: str
     walls: str
     mu_w: float
+    t0: float = 1.0
+    t_end: float = 1000.0
 
 
 @dataclass(frozen=True)
@@ -314,7 +322,8 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
         geometry=Geometry(W=float(g["W"]), H=float(g["H"]), dx=dx, dz=dz),
         material=Material(**{k: float(v) for k, v in m.items()}),
         effects=Effects(rheology=e["rheology"], form=e["form"], walls=e["walls"],
-                        mu_w=float(e.get("mu_w", 0.0))),
+                        mu_w=float(e.get("mu_w", 0.0)), t0=float(e["t0"]),
+                        t_end=float(e["t_end"])),
         theta_deg=float(ctl["theta_deg"]) if "theta_deg" in ctl else None,
         Q_star=float(ctl["Q_star"]) if "Q_star" in ctl else None,
         solver=data["solver"],

@@ -59,6 +59,7 @@ class Solution:
     snes_its_total: int = 0
     ksp_its_total: int = 0
     phases: list = field(default_factory=list)
+    dynamic: dict | None = None
 
 
 def _opt(name, default, kind):
@@ -68,10 +69,11 @@ def _opt(name, default, kind):
     return {float: opts.getReal, int: opts.getInt, str: opts.getString, bool: opts.getBool}[kind](name)
 
 
-def initial_guess(problem: HeapFlowProblem) -> PETSc.Vec:
+def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0) -> PETSc.Vec:
     """A guess inside the physical domain, built from the x-invariant column.
 
-    * friction walls: the width-averaged column with wall drag mu_w / W (``column_profile``);
+    * friction walls: the width-averaged column with wall drag drag_factor mu_w / W
+      (``column_profile``; see ``GUESS_RETRIES`` for drag_factor < 1);
       frictionless: the exact column; no-slip: the column with drag mu_s / W times the
       parabola 4 x (W - x) / W^2, which vanishes on the walls;
     * then g is raised wherever the guess would have mu >= 0.95 mu_2 (and kept > 0), so the
@@ -79,7 +81,8 @@ def initial_guess(problem: HeapFlowProblem) -> PETSc.Vec:
     """
     sc, gr = problem.scene, problem.grid
     m, walls = sc.material, sc.effects.walls
-    drag = {"friction": sc.effects.mu_w, "frictionless": 0.0, "no_slip": m.mu_s}[walls] / gr.W
+    drag = {"friction": sc.effects.mu_w * drag_factor, "frictionless": 0.0,
+            "no_slip": m.mu_s}[walls] / gr.W
     v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m, wall_drag=drag)
     X = gr.da.createGlobalVec()
     (xs, ys), (xm, ym) = gr.da.getCorners()
@@ -125,6 +128,7 @@ def _name_fields(snes: PETSc.SNES, grid: Grid):
 STALL_STEP = 1e-3   # a merit line search that keeps choosing shorter steps than this has stalled
 STALL_COUNT = 4
 STALL_WINDOW = 10   # ... and so has a Newton phase whose scaled residual fell less than 2x in 10
+PTC_STALL_WINDOW = 60   # a PTC phase whose scaled residual fell less than 2x in 60 iterations
 
 
 def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = "",
@@ -136,7 +140,8 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
     steps shorter than ``STALL_STEP`` ``STALL_COUNT`` times in a row, or when the scaled
     residual has not halved over ``STALL_WINDOW`` iterations.
     ``phase = "ptc"``: pseudo-transient continuation (``ngfpetsc.pseudo_transient``), full steps
-    within the physical domain.
+    within the physical domain; stopped when the scaled residual has not halved over
+    ``PTC_STALL_WINDOW`` iterations.
     """
     sc, gr = problem.scene, problem.grid
     tol = _opt("-ngf_pointwise_rtol", float(sc.solver["pointwise_rtol"]), float)
@@ -188,6 +193,9 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
                 return PETSc.SNES.ConvergedReason.CONVERGED_FNORM_RELATIVE
             if it >= max_it:
                 return PETSc.SNES.ConvergedReason.DIVERGED_MAX_IT
+            if ptc and it >= PTC_STALL_WINDOW and \
+                    entry["scaled_norm"] > 0.5 * history[-1 - PTC_STALL_WINDOW]["scaled_norm"]:
+                return PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
             if it > 0 and problem.merit_linesearch:
                 stalled[0] = stalled[0] + 1 if problem.last_step < STALL_STEP else 0
                 if stalled[0] >= STALL_COUNT:
@@ -266,6 +274,9 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     solution (``converged`` False; the caller decides whether that is an error). ``levels``
     records every stage.
     """
+    if scene.effects.form == "dynamic" and mms is None:
+        from .dynamic import solve_dynamic
+        return solve_dynamic(scene, verbose=verbose, comm=comm)
     g = scene.geometry
     m = scene.material
     if mms is None and math.tan(scene.theta) <= m.mu_s:
@@ -330,13 +341,42 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     return sol
 
 
+GUESS_RETRIES = (0.6,)
+"""Wall-drag factors of the column guess tried after a cold start with the full drag mu_w / W
+failed (friction walls). The width-averaged drag overestimates what the walls carry where they
+stick, and the column then has a flowing layer too thin: the column with 0.6 to 0.7 of the drag
+matches the 2-D flow rate within 2x from W = 19 to 142 (the full drag: within 2x to 5x). Wide
+channels (W = 142, H = 140 at 23 deg) converge only from such a guess, while W = 19, H = 80
+converges only from the full drag, hence a retry rather than a new default."""
+
+
 def _solve_level(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,
                  allow_continuation: bool) -> Solution:
-    """Newton from X; on failure, continuation in theta from a steeper (easier) angle."""
+    """Solve from X; on a failed cold start retry from the ``GUESS_RETRIES`` guesses, then
+    continuation in theta from a steeper (easier) angle."""
     scene = problem.scene
     t0 = time.perf_counter()
     backup = X.copy()
     sol = _globalized(problem, X, verbose)
+    if not sol.converged and allow_continuation and scene.effects.walls == "friction":
+        for factor in GUESS_RETRIES:
+            if verbose:
+                PETSc.Sys.Print(f"  solve failed ({sol.reason}); again from the column guess "
+                                f"with {factor:g} of the wall drag")
+            Xr = initial_guess(problem, drag_factor=factor)
+            retry = _globalized(problem, Xr, verbose)
+            retry.snes_its += sol.snes_its
+            retry.ksp_its += sol.ksp_its
+            retry.phases = sol.phases + retry.phases
+            retry.history = sol.history + retry.history
+            sol = retry
+            if sol.converged:
+                Xr.copy(X)
+                sol.X = X
+                Xr.destroy()
+                break
+            Xr.destroy()
+            sol.X = X
     mode = _opt("-ngf_continuation", scene.solver["continuation"], str)
     if not sol.converged and allow_continuation and mode == "auto":
         if verbose:

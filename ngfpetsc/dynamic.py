@@ -1,0 +1,154 @@
+"""The dynamic form of the non-local fluidity law, integrated in time with PETSc TS.
+
+Equations (dimensionless; t_0 is the scene's ``effects.t0``)::
+
+    t_0 dg/dt = A^2 lap g - k(mu) g - b mu g^2 / sqrt(P),     k(mu) = dmu (mu_s - mu)/(mu_2 - mu)
+    0         = div((P/g) grad v) + phi sin(theta)             (quasi-static velocity)
+
+with the same boundary conditions as the steady form (friction walls through the semismooth
+rows ``min(c ell, R)``, since TS's implicit steps run plain ``newtonls``). The system is an
+index-1 DAE in the unknowns (ell, ln g): ``F(t, U, U') = 0`` with U' entering only the g rows
+(``fluidity.FluidityRate``). It is integrated by TSBDF with adaptive steps from the steady-form
+solution to ``t_end t_0`` (default 1000 t_0, as in the paper).
+
+The steady states of the dynamic form satisfy the dynamic form's right-hand side = 0, which is
+*not* the steady form's equation: for mu > mu_s its homogeneous solution is g_loc as in the
+steady form, but the linear rate k(mu) differs from c(mu) = |k(mu)| in the creeping region and
+the nonlinear term b mu g^2 / sqrt(P) replaces c g_loc. The difference between the two forms is
+what the paper's Fig. 2 shows; :func:`relax` reports it.
+
+Time only enters through t / t_0 (the right-hand side does not contain t_0), so the state at
+t_end t_0 does not depend on t_0; the tests check it.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from petsc4py import PETSc
+
+from .grid import G
+from .problem import HeapFlowProblem
+
+
+def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
+          rtol: float = 1e-4, atol: float = 1e-4) -> dict:
+    """Integrate the dynamic form from X (updated in place) to ``t_end t_0``.
+
+    ``problem`` must be built for ``effects.form = "dynamic"``. Adaptive TSBDF steps with
+    error tolerances ``rtol`` and ``atol`` on (ell, ln g) (ln g: an absolute 1e-4 is a relative
+    1e-4 on g). Every PETSc TS option works under the prefix ``-ts_`` (``-ts_monitor``,
+    ``-ts_type``, ``-ts_adapt_*``). Returns {steps, rejected, t_end, wall_time_s,
+    rate_max}: rate_max = max |t_0 d ln g/dt| at the end, the distance from a steady state.
+    """
+    if not problem.dynamic:
+        raise ValueError("relax needs a problem built for effects.form = 'dynamic'")
+    sc, gr = problem.scene, problem.grid
+    t0 = float(sc.effects.t0)
+    t_end = float(sc.effects.t_end) * t0
+    rate = problem.rate
+    udot_local = gr.da.createLocalVec()
+
+    def set_rate(Xdot, shift):
+        gr.da.globalToLocal(Xdot, udot_local)
+        rate.lng_dot = udot_local.getArray(readonly=True).reshape(-1, 2)[:, G].copy()
+        rate.shift = shift
+
+    def ifunction(ts, t, U, Udot, F):
+        set_rate(Udot, 0.0)
+        problem.residual(None, U, F)
+
+    def ijacobian(ts, t, U, Udot, a, J, P):
+        set_rate(Udot, a)
+        problem.jacobian(None, U, J, P)
+        return True
+
+    ts = PETSc.TS().create(comm=gr.da.getComm())
+    ts.setProblemType(PETSc.TS.ProblemType.NONLINEAR)
+    ts.setType(PETSc.TS.Type.BDF)
+    F = gr.da.createGlobalVec()
+    J = gr.da.createMatrix()
+    ts.setIFunction(ifunction, F)
+    ts.setIJacobian(ijacobian, J)
+    ts.setTime(0.0)
+    ts.setTimeStep(1e-3 * t0)
+    ts.setMaxTime(t_end)
+    ts.setMaxSteps(100000)
+    ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
+    ts.setTolerances(rtol=rtol, atol=atol)
+    snes = ts.getSNES()
+    snes.setType("newtonls")
+    snes.getKSP().setType("preonly")
+    snes.getKSP().getPC().setType("lu")
+    snes.getKSP().getPC().setFactorSolverType("mumps")
+    snes.setTolerances(rtol=1e-10, atol=1e-12, max_it=30)
+    report = {"last": time.perf_counter()}
+
+    def monitor(ts, step, t, U):
+        now = time.perf_counter()
+        if verbose and (now - report["last"] > 2.0 or t >= t_end):
+            report["last"] = now
+            PETSc.Sys.Print(f"  dynamic form: step {step}, t = {t / t0:.4g} t_0 of "
+                            f"{t_end / t0:.4g} t_0")
+
+    ts.setMonitor(monitor)
+    ts.setFromOptions()
+    start = time.perf_counter()
+    ts.solve(X)
+    wall = time.perf_counter() - start
+    # distance from a steady state: the g rows' rate at the end
+    rate.lng_dot, rate.shift = None, 0.0
+    p, _ = problem.evaluate(X)
+    R = p.owned_rows(p.R)[..., 1]
+    w = (problem.material.mu_2 - p.mu.reshape(R.shape)) ** 2
+    area = p.area(p.own).reshape(R.shape)
+    g = p.g[p.own].reshape(R.shape)
+    local = float(np.max(np.abs(R) / (w * area * g), initial=0.0))    # |t_0 d ln g / dt|
+    rate_max = gr.da.getComm().tompi4py().allreduce(local, op=_max())
+    out = {"steps": ts.getStepNumber(), "rejected": ts.getStepRejections(),
+           "t_end_over_t0": ts.getTime() / t0, "wall_time_s": wall,
+           "rate_max": rate_max, "converged_reason": int(ts.getConvergedReason())}
+    for obj in (ts, F, J, udot_local):
+        obj.destroy()
+    if not math.isfinite(rate_max):
+        raise FloatingPointError("dynamic form: the integration produced a non-finite state")
+    return out
+
+
+def _max():
+    from mpi4py import MPI
+    return MPI.MAX
+
+
+def solve_dynamic(scene, verbose: bool = True, comm=None):
+    """The dynamic form's state at t_end t_0, started from the steady-form solution.
+
+    Returns the Solution of the dynamic problem (``X`` the end state) with
+    ``dynamic = {the relax report, steady_form: {Q_star, v_max}}``; the steady-form solution
+    comes first and is solved with every robustness measure of ``solver.solve``.
+    """
+    from .flow_control import flow_rate
+    from .solver import solve
+    steady_scene = scene.replace(**{"effects.form": "steady"})
+    steady = solve(steady_scene, verbose=verbose, comm=comm)
+    if not steady.converged or steady.static:
+        return steady
+    q_steady = flow_rate(steady)
+    problem = HeapFlowProblem(scene, steady.grid)
+    X = steady.X.copy()
+    if verbose:
+        PETSc.Sys.Print(f"  dynamic form: TSBDF from the steady-form solution to "
+                        f"{scene.effects.t_end:g} t_0")
+    report = relax(problem, X, verbose=verbose)
+    steady.problem, steady.X, steady.scene = problem, X, scene
+    steady.pointwise_error = problem.pointwise_error(X)
+    q_dyn = flow_rate(steady)
+    report["steady_form"] = {"Q_star": q_steady,
+                             "Q_star_relative_difference": q_dyn / q_steady - 1.0}
+    steady.dynamic = report
+    steady.converged = math.isfinite(report["rate_max"]) and report["t_end_over_t0"] >= \
+        scene.effects.t_end * (1 - 1e-9)
+    if not steady.converged:
+        steady.reason = f"TS stopped at t = {report['t_end_over_t0']:.4g} t_0"
+    return steady

@@ -1,0 +1,47 @@
+"""The dynamic form (PETSc TS): relaxes to a steady state, does not depend on t_0, and its
+steady state is a root of the dynamic form's steady equations."""
+import numpy as np
+import pytest
+
+from conftest import scene, solved
+from ngfpetsc.grid import V
+
+
+@pytest.fixture(scope="module")
+def relaxed():
+    out = {}
+    for t0 in (1.0, 10.0):
+        sc = scene(W=6.0, H=8.0, spacing=0.5, theta=28.0, effects={"form": "dynamic", "t0": t0})
+        out[t0] = solved(sc)
+    return out
+
+
+def test_dynamic_form_relaxes_to_a_steady_state(relaxed):
+    sol, u = relaxed[1.0]
+    d = sol.dynamic
+    assert d["t_end_over_t0"] == pytest.approx(1000.0)
+    # |t_0 d ln g / dt| at the end: the slowest relaxation rate of the linearised dynamic form
+    # is O(0.01) per t_0 here, so after 1000 t_0 any transient has decayed below 1e-4 of its
+    # start; 1e-6 leaves a margin above what BDF's error control (1e-4) lets through
+    assert d["rate_max"] < 1e-6
+    # the end state is a root of the dynamic form's steady equations (pointwise, at the size
+    # of the remaining rate)
+    assert sol.pointwise_error < 1e-5
+    assert np.all(u[..., V] >= 0)
+
+
+def test_dynamic_form_does_not_depend_on_t0(relaxed):
+    # t_0 only rescales time; both runs integrate to 1000 t_0 with the same relative tolerances
+    (_, a), (_, b) = relaxed[1.0], relaxed[10.0]
+    assert np.allclose(a[..., V], b[..., V], rtol=1e-5, atol=1e-9 * a[..., V].max())
+
+
+def test_dynamic_and_steady_forms_differ_but_stay_close(relaxed):
+    from ngfpetsc.flow_control import flow_rate
+    sol, _ = relaxed[1.0]
+    steady, _ = solved(scene(W=6.0, H=8.0, spacing=0.5, theta=28.0))
+    rel = flow_rate(sol) / flow_rate(steady) - 1.0
+    assert rel == pytest.approx(sol.dynamic["steady_form"]["Q_star_relative_difference"], abs=1e-9)
+    # two different laws (k(mu) g + b mu g^2 / sqrt(P) versus c(mu) (g - g_loc)) with the same
+    # homogeneous flowing solution g_loc: close, but not equal
+    assert 1e-3 < abs(rel) < 0.3
