@@ -12,5 +12,17 @@ Modules, one job each:
 * ``solver``        SNES / SNESVI, convergence test, continuation
 * ``quantities``, ``output``, ``plotting``   reported numbers and files
 * ``mms``           manufactured solutions (verification)
+* ``pseudo_transient``  the SER controller of the pseudo-transient globalisation
+* ``dynamic``       the dynamic form under PETSc TS
+* ``flow_control``, ``sweep``   flow-rate control and parameter sweeps
+* ``amg``           pyamg as a PETSc Python preconditioner
 """
+import os as _os
+
+# One thread per MPI rank unless the user says otherwise: with as many ranks as cores, the
+# OpenMP threads of hypre and the OpenBLAS threads of numpy only compete (measured: the
+# fieldsplit_hypre preset on one rank took 3.2 s with the default threads, 1.8 s with one).
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    _os.environ.setdefault(_var, "1")
+
 __version__ = "0.1.0"

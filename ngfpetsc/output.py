@@ -94,14 +94,21 @@ def collect(sol) -> dict | None:
 
 
 def summary_dict(sol, data: dict) -> dict:
+    """The summary.json record. For an unconverged solve every physical quantity is null (the
+    last iterate is not a result; its numbers can be anything), only the solver record stays."""
     sc, gr = sol.scene, sol.grid
     s = dict(data["scalars"])
+    walls, bounds = data["walls"], data["bounds"]
+    if not sol.converged:
+        s = {k: None for k in s}
+        walls = None
+        bounds = None
     s.update({
         "theta_deg": sc.theta_deg,
         "W": gr.W, "H": gr.H, "spacing": [gr.dx, gr.dz],
         "surface_note": SURFACE_NOTE,
-        "walls": data["walls"],
-        "bounds": data["bounds"],
+        "walls": walls,
+        "bounds": bounds,
         "solver": {
             "converged": bool(sol.converged), "reason": sol.reason,
             "snes_its": int(sol.snes_its), "ksp_its": int(sol.ksp_its),
@@ -111,6 +118,7 @@ def summary_dict(sol, data: dict) -> dict:
             "snes_its_total": int(sol.snes_its_total), "ksp_its_total": int(sol.ksp_its_total),
             "levels": sol.levels,
             "phases": sol.phases,
+            "peak_rss_mb_per_rank": round(float(data.get("peak_rss_mb", 0.0)), 1),
         },
         "dynamic_form": sol.dynamic,
         "control": sol.control,
@@ -199,9 +207,14 @@ def write_xdmf(path: Path, data: dict):
 
 def write_results(sol, out_dir: Path, plot: bool = True) -> dict | None:
     """Collective: gather, then rank 0 writes every file the scene asks for."""
+    import resource
+    comm = sol.grid.da.getComm().tompi4py()
+    peak_mb = comm.allreduce(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+                             op=_mpi_max())      # Linux reports KiB
     data = collect(sol)
     if data is None:
         return None
+    data["peak_rss_mb"] = peak_mb
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = summary_dict(sol, data)
@@ -222,3 +235,8 @@ def write_results(sol, out_dir: Path, plot: bool = True) -> dict | None:
             flow_figure(sol.scene, data, tmp)
     write_summary(out_dir / "summary.json", summary)   # last: its presence means "complete"
     return summary
+
+
+def _mpi_max():
+    from mpi4py import MPI
+    return MPI.MAX

@@ -40,8 +40,12 @@ CASES = [
     ("anisotropic dx = 4 dz", ["geometry.spacing=[1.0, 0.25]"]),
     ("deep H60", ["geometry.H=60", "geometry.spacing=1.0"]),
     ("deep H80", ["geometry.H=80", "geometry.spacing=1.0"]),
-    ("deep H140 W142 1 d", ["geometry.W=142", "geometry.H=140", "geometry.spacing=1.0",
-                            "control.theta_deg=24"]),
+    ("deep H140 W19 1 d", ["geometry.H=140", "geometry.spacing=1.0"]),
+    ("deep H300 W19 1 d", ["geometry.H=300", "geometry.spacing=1.0"]),
+    ("deep H140 W142 1 d 24 deg", ["geometry.W=142", "geometry.H=140", "geometry.spacing=1.0",
+                                   "control.theta_deg=24"]),
+    ("deep H140 W142 1 d 22 deg", ["geometry.W=142", "geometry.H=140", "geometry.spacing=1.0",
+                                   "control.theta_deg=22"]),
 ]
 QUICK = {"paper W19 28.0 deg", "near onset W10 22.0 deg 1 d", "narrow W5", "coarse 2 d",
          "deep H60", "deep H80"}
@@ -63,9 +67,10 @@ def run_case(label, sets, out_root: Path, timeout: float) -> dict:
         sv = s["solver"]
         walls = s.get("walls") or {}
         comp = max((w["max_complementarity"] for w in walls.values()), default=None)
+        bounds = s.get("bounds") or {}     # null for an unconverged solve
         row.update({"converged": sv["converged"], "reason": sv["reason"],
                     "newton": sv.get("snes_its_total"), "Q_star": s.get("Q_star"),
-                    "min_g": s["bounds"]["min_g"], "max_mu_over_mu2": s["bounds"]["max_mu_over_mu2"],
+                    "min_g": bounds.get("min_g"), "max_mu_over_mu2": bounds.get("max_mu_over_mu2"),
                     "complementarity": comp})
     except (OSError, ValueError, KeyError):
         row.update({"converged": False, "reason": err[-1] if err else "no summary"})

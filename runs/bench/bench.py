@@ -1,0 +1,199 @@
+"""Solver benchmark: presets x grids x ranks, side by side in one run.
+
+    python runs/bench/bench.py [--quick] [--presets lu,fieldsplit_hypre,...] [--ranks 1,2]
+                               [--grids w19_0.5,w142_1] [--timeout 900]
+
+Each configuration is one ``ngfpetsc run`` process (``mpiexec -n R`` for R > 1) with
+``-log_view`` written to a file. From its ``summary.json`` and the log the benchmark takes:
+unknowns, Newton iterations (finest level and all levels), Krylov iterations (total and per
+Newton step), the time in residual evaluation (``ngfResidual``), Jacobian assembly
+(``ngfJacobian``), preconditioner setup (``PCSetUp``) and Krylov solve (``KSPSolve``), the
+total time, and the peak resident memory per rank (``summary.json``). Ratios are
+taken within the same run: each preset against ``lu`` on the same grid and ranks, and 2 ranks
+against 1 for the same preset and grid.
+
+Writes ``runs/bench/results/bench.json``, ``bench.md`` (the table) and ``bench.png``
+(time per grid and preset), each atomically, after every configuration, so an interrupted
+benchmark keeps what it measured.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = ROOT / "runs" / "paper"
+
+GRIDS = {   # name: (scene file, --set assignments)
+    "w19_0.5": (PAPER / "fig2_theta28.0.toml", ["geometry.spacing=0.5"]),
+    "w19_0.25": (PAPER / "fig2_theta28.0.toml", ["geometry.spacing=0.25"]),
+    "w19_0.125": (PAPER / "fig2_theta28.0.toml", ["geometry.spacing=0.125"]),
+    "w19_0.0625": (PAPER / "fig2_theta28.0.toml", ["geometry.spacing=0.0625"]),
+    "w142_1": (PAPER / "fig3_w142_theta23.7.toml", ["geometry.spacing=1.0"]),
+    "w142_0.5": (PAPER / "fig3_w142_theta23.7.toml", []),
+    "w142_0.25": (PAPER / "fig3_w142_theta23.7.toml", ["geometry.spacing=0.25"]),
+}
+PRESETS = ("lu", "fieldsplit_hypre", "fieldsplit_gamg")
+QUICK_GRIDS = ("w19_0.5", "w19_0.25", "w19_0.125")
+EVENTS = ("ngfResidual", "ngfJacobian", "PCSetUp", "KSPSolve", "SNESSolve")
+
+
+def log_events(path: Path) -> dict:
+    """Max-over-ranks times of the EVENTS from a -log_view file."""
+    out = {}
+    if not path.exists():
+        return out
+    for line in path.read_text().splitlines():
+        parts = line.split()
+        if parts and parts[0] in EVENTS and len(parts) > 4 and parts[0] not in out:
+            try:
+                out[parts[0]] = float(parts[3])
+            except ValueError:
+                pass
+    return out
+
+
+def run_one(grid: str, preset: str, ranks: int, out_root: Path, timeout: float) -> dict:
+    scene, sets = GRIDS[grid]
+    tag = f"{grid}_{preset}_n{ranks}"
+    out = out_root / "runs" / tag
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    log = out / "log_view.txt"
+    cmd = [sys.executable, "-m", "ngfpetsc", "run", str(scene), "--out", str(out / "o"),
+           "--no-plot", "-ngf_quiet", "--set", f"solver.preset={preset}",
+           "-log_view", f":{log}"] + [a for s in sets for a in ("--set", s)]
+    if ranks > 1:
+        cmd = [shutil.which("mpiexec") or "mpiexec", "-n", str(ranks)] + cmd
+    env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1")
+    t0 = time.perf_counter()
+    p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    try:
+        _, err = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.communicate()
+        err = f"timed out after {timeout:.0f} s"
+    wall = time.perf_counter() - t0
+    row = {"grid": grid, "preset": preset, "ranks": ranks, "wall_s": round(wall, 2),
+           "exit": p.returncode}
+    try:
+        s = json.loads((out / "o" / "summary.json").read_text())
+        sv = s["solver"]
+        finest = sv["levels"][-1] if sv.get("levels") else {}
+        row.update({
+            "converged": sv["converged"], "reason": sv["reason"], "dofs": sv["dofs"],
+            "newton_finest": finest.get("snes_its"), "newton_total": sv["snes_its_total"],
+            "ksp_total": sv["ksp_its_total"], "Q_star": s.get("Q_star"),
+            "solve_s": sv["wall_time_s"], "peak_rss_mb": sv.get("peak_rss_mb_per_rank"),
+        })
+        if sv["snes_its_total"]:
+            row["ksp_per_newton"] = round(sv["ksp_its_total"] / sv["snes_its_total"], 1)
+    except (OSError, ValueError, KeyError):
+        row.update({"converged": False, "reason": (err or "").strip().splitlines()[-1:] or ["?"]})
+    row.update({k: v for k, v in log_events(log).items()})
+    return row
+
+
+def add_ratios(rows: list[dict]):
+    index = {(r["grid"], r["preset"], r["ranks"]): r for r in rows}
+    for r in rows:
+        ref = index.get((r["grid"], "lu", r["ranks"]))
+        if ref and ref.get("converged") and r.get("converged"):
+            r["time_vs_lu"] = round(r["solve_s"] / ref["solve_s"], 3)
+        one = index.get((r["grid"], r["preset"], 1))
+        if r["ranks"] > 1 and one and one.get("converged") and r.get("converged"):
+            r["speedup_vs_1_rank"] = round(one["solve_s"] / r["solve_s"], 3)
+
+
+def markdown(rows: list[dict]) -> str:
+    cols = [("grid", "s"), ("preset", "s"), ("ranks", "d"), ("dofs", "d"), ("converged", ""),
+            ("newton_finest", "d"), ("newton_total", "d"), ("ksp_per_newton", ".1f"),
+            ("ngfResidual", ".2f"), ("ngfJacobian", ".2f"), ("PCSetUp", ".2f"),
+            ("KSPSolve", ".2f"), ("solve_s", ".2f"), ("peak_rss_mb", ".0f"), ("time_vs_lu", ".2f"),
+            ("speedup_vs_1_rank", ".2f"), ("Q_star", ".6g")]
+    head = "| " + " | ".join(c for c, _ in cols) + " |\n|" + "---|" * len(cols) + "\n"
+    body = ""
+    for r in rows:
+        cells = []
+        for c, f in cols:
+            x = r.get(c)
+            cells.append("" if x is None else (format(x, f) if f else str(x)))
+        body += "| " + " | ".join(cells) + " |\n"
+    return head + body
+
+
+def write_atomic(path: Path, text: str):
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def plot(rows: list[dict], path: Path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for (preset, ranks) in sorted({(r["preset"], r["ranks"]) for r in rows}):
+        pts = [(r["dofs"], r["solve_s"]) for r in rows
+               if r["preset"] == preset and r["ranks"] == ranks and r.get("converged")]
+        if pts:
+            pts.sort()
+            ax.loglog(*zip(*pts), "o-", label=f"{preset}, {ranks} rank(s)")
+    ax.set_xlabel("unknowns")
+    ax.set_ylabel("solve time [s]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    os.close(fd)
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help=f"grids {', '.join(QUICK_GRIDS)} only")
+    ap.add_argument("--grids", default=None, help="comma-separated grid names: " + ", ".join(GRIDS))
+    ap.add_argument("--presets", default=",".join(PRESETS))
+    ap.add_argument("--ranks", default="1,2")
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per configuration")
+    ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "results"))
+    a = ap.parse_args()
+    grids = a.grids.split(",") if a.grids else (QUICK_GRIDS if a.quick else tuple(GRIDS))
+    unknown = [g for g in grids if g not in GRIDS]
+    if unknown:
+        ap.error(f"unknown grid(s) {', '.join(unknown)}; known: {', '.join(GRIDS)}")
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    configs = [(g, p, int(n)) for g in grids for n in a.ranks.split(",") for p in a.presets.split(",")]
+    rows, t0 = [], time.perf_counter()
+    for k, (g, p, n) in enumerate(configs):
+        row = run_one(g, p, n, out, a.timeout)
+        rows.append(row)
+        add_ratios(rows)
+        left = (time.perf_counter() - t0) / (k + 1) * (len(configs) - k - 1)
+        print(f"[{k + 1}/{len(configs)}] {g} {p} n={n}: "
+              f"{'ok' if row.get('converged') else row.get('reason')} "
+              f"{row.get('solve_s', float('nan')):.2f} s, Newton {row.get('newton_total')}, "
+              f"KSP/Newton {row.get('ksp_per_newton')} (about {left / 60:.0f} min left)", flush=True)
+        write_atomic(out / "bench.json", json.dumps(rows, indent=2) + "\n")
+        write_atomic(out / "bench.md", markdown(rows))
+        plot(rows, out / "bench.png")
+    print(f"{len(rows)} configurations in {time.perf_counter() - t0:.0f} s -> {out / 'bench.md'}")
+
+
+if __name__ == "__main__":
+    main()
