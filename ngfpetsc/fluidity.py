@@ -52,6 +52,44 @@ def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
                    area * (rh.relaxation_rate_dmu(mu, m) * g - rh.local_source_dmu(mu, P, m)))
 
 
+def local_fluidity(p: Patch, m: rh.Material, eps: float, coo: JacobianCOO | None = None):
+    """Local rheology (A = 0) with static zones: ``|CV| ((mu_2 - mu) g - sqrt(P) I_0 s / (mu_s + s))``.
+
+    The mu(I) law says g = g_loc(mu, P) = sqrt(P) I_0 (mu - mu_s)_+ / (mu (mu_2 - mu)), and
+    g = 0 (rigid, P/g infinite) wherever mu <= mu_s. With ln g as the unknown g = 0 is out of
+    reach, so the kink (mu - mu_s)_+ is replaced by the smooth
+    ``s = ((mu - mu_s) + sqrt((mu - mu_s)^2 + eps^2)) / 2`` (``effects.local_eps``) and mu in
+    the denominator by mu_s + s (= mu where mu > mu_s: the same law there; bounded where a
+    static zone has mu -> 0). In a static zone g is then ~ sqrt(P) I_0 eps^2 /
+    (4 |mu - mu_s| mu_s (mu_2 - mu)), a creep that vanishes like eps^2; in the flowing zone
+    g = g_loc (1 + O(eps^2 / (mu - mu_s)^2)). (``local_eps = 0``, the exact law, uses
+    ``local_relaxation`` with A = 0 instead: it needs g > 0 everywhere, e.g. frictionless
+    walls, and is what the Bagnold test checks.) The row is multiplied by (mu_2 - mu) (no
+    spurious root at mu = mu_2, unlike ``pole_free_weight``, which is not applied here).
+    """
+    own = p.own
+    g = p.g[own]
+    mu = p.mu
+    P = p.P_node[own]
+    area = p.area(own)
+    q = mu - m.mu_s
+    if eps > 0:
+        root = np.sqrt(q * q + eps * eps)
+        s, ds = 0.5 * (q + root), 0.5 * (1.0 + q / root)
+    else:
+        s, ds = np.maximum(q, 0.0), (q > 0).astype(float)
+    c = np.sqrt(P) * m.I_0
+    M = m.mu_s + s
+    r = m.mu_2 - mu
+    first, second = area * r * g, area * c * s / M
+    p.add_nodal(G, own, first - second, size=np.abs(first) + np.abs(second))
+    if coo is None:
+        return
+    row = 2 * own + G
+    coo.add(row, row, area * r)
+    add_through_mu(p, coo, row, area * (-g - c * ds * m.mu_s / M**2))
+
+
 def dynamic_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
     """Nodal term ``|CV| (k(mu) g + b mu g^2 / sqrt(P))`` of the dynamic form's right-hand side.
 

@@ -9,7 +9,8 @@ gravity_load           momentum source phi sin(theta)               always
 shear_flux             div((P/g) grad v)                            always
 floor_no_slip          v = 0 at z = H                               always (rough floor)
 nonlocal_diffusion     A^2 lap g                                    material.A > 0
-local_relaxation       c(mu) g - S(mu, P)                           effects.form = "steady"
+local_relaxation       c(mu) g - S(mu, P)                           effects.form = "steady", nonlocal
+local_fluidity         (mu_2 - mu) g - sqrt(P) I_0 s / (mu_s + s)   rheology = "local", local_eps > 0
 dynamic_relaxation     k(mu) g + b mu g^2 / sqrt(P)                 effects.form = "dynamic"
 FluidityRate           t_0 dg/dt (zero except inside ngfpetsc.dynamic)  effects.form = "dynamic"
 coulomb_traction       mu_w P on the walls (+ SNESVI bound v >= 0)  effects.walls = "friction"
@@ -51,6 +52,8 @@ class HeapFlowProblem:
             terms.append(partial(fluidity.dynamic_relaxation, m=m))
             self.rate = fluidity.FluidityRate(t0=float(scene.effects.t0))
             terms.append(self.rate)
+        elif eff.rheology == "local" and eff.local_eps > 0:
+            terms.append(partial(fluidity.local_fluidity, m=m, eps=float(eff.local_eps)))
         else:
             terms.append(partial(fluidity.local_relaxation, m=m))
         if eff.walls == "friction":
@@ -58,7 +61,8 @@ class HeapFlowProblem:
         if mms is not None:
             from .mms import manufactured_source
             terms.append(manufactured_source(mms))
-        terms.append(partial(fluidity.pole_free_weight, m=m))
+        if not (eff.rheology == "local" and eff.local_eps > 0):
+            terms.append(partial(fluidity.pole_free_weight, m=m))
         if eff.walls == "no_slip":
             terms.append(wall_friction.no_slip)
         from .presets import is_fieldsplit

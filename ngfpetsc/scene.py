@@ -95,6 +95,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                  "fluidity law: 'steady' (g = g_loc + xi^2 lap g) or 'dynamic' (t_0 dg/dt = "
                  "A^2 lap g - k(mu) g - b mu g^2 / sqrt(P), integrated by PETSc TS from the "
                  "steady-form solution)"),
+        "local_eps": (NUMBER, 1e-4, _nonnegative,
+                      "local rheology: smoothing of (mu - mu_s)_+ (static zones creep like "
+                      "eps^2, results change like eps^2; 0 = the exact law, which needs g > 0 "
+                      "everywhere, e.g. frictionless walls)"),
         "t0": (NUMBER, 1.0, _positive, "time scale t_0 of the dynamic form (results do not "
                "depend on it)"),
         "t_end": (NUMBER, 1000.0, _positive, "dynamic form: integrate to t_end * t_0"),
@@ -174,6 +178,7 @@ class Effects:
     mu_w: float
     t0: float = 1.0
     t_end: float = 1000.0
+    local_eps: float = 1e-4
 
 
 @dataclass(frozen=True)
@@ -323,7 +328,7 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
         material=Material(**{k: float(v) for k, v in m.items()}),
         effects=Effects(rheology=e["rheology"], form=e["form"], walls=e["walls"],
                         mu_w=float(e.get("mu_w", 0.0)), t0=float(e["t0"]),
-                        t_end=float(e["t_end"])),
+                        t_end=float(e["t_end"]), local_eps=float(e["local_eps"])),
         theta_deg=float(ctl["theta_deg"]) if "theta_deg" in ctl else None,
         Q_star=float(ctl["Q_star"]) if "Q_star" in ctl else None,
         solver=data["solver"],

@@ -84,6 +84,12 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0) -> PETSc.V
     drag = {"friction": sc.effects.mu_w * drag_factor, "frictionless": 0.0,
             "no_slip": m.mu_s}[walls] / gr.W
     v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m, wall_drag=drag)
+    if sc.effects.rheology == "local":      # static zones: the regularised law's creep at mu = 0
+        eps, q = float(sc.effects.local_eps), -m.mu_s
+        s_eps = 0.5 * (q + np.hypot(q, eps))
+        creep = np.sqrt(m.phi * np.cos(sc.theta) * gr.z) * m.I_0 * s_eps / ((m.mu_s + s_eps) * m.mu_2)
+        g1 = np.maximum(g1, creep)
+    g1 = np.maximum(g1, 1e-12 * max(float(g1.max()), 1e-300))  # and never exactly 0
     X = gr.da.createGlobalVec()
     (xs, ys), (xm, ym) = gr.da.getCorners()
     a = X.getArray().reshape(ym, xm, 2)
@@ -297,18 +303,27 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     depths = [g.H]
     if X0 is None and mms is None and _opt("-ngf_depth_continuation", scene.solver["depth_continuation"], str) == "auto":
         depths = depth_steps(g.H, plan[0][1])
-    stages = [(plan[0], H) for H in depths[:-1]] + [(lv, g.H) for lv in plan]
-    for k, ((dx, dz), H) in enumerate(stages):
+    stages = [(plan[0], H, None) for H in depths[:-1]] + [(lv, g.H, None) for lv in plan]
+    steps = local_eps_steps(scene.effects.local_eps) if scene.effects.rheology == "local" else []
+    if X0 is None and mms is None and steps:
+        # grid levels at the first eps, then the eps continuation on the scene's grid
+        stages = [(lv, g.H, steps[0]) for lv in plan] + [(plan[-1], g.H, e) for e in steps[1:]] \
+            + [(plan[-1], g.H, None)]
+    for k, ((dx, dz), H, eps) in enumerate(stages):
         last = k == len(stages) - 1
         changes = {}
         if (dx, dz) != (g.dx, g.dz):
             changes["geometry.spacing"] = [dx, dz]
         if H != g.H:
             changes["geometry.H"] = H
+        if eps is not None:
+            changes["effects.local_eps"] = eps
         sc = scene.replace(**changes) if changes else scene
         grid = create_grid(g.W, H, dx, dz, comm=comm)
         problem = HeapFlowProblem(sc, grid, mms=mms)
-        if prev is not None and prev.grid.H < H:
+        if prev is not None and (prev.grid.nx, prev.grid.nz, prev.grid.H) == (grid.nx, grid.nz, H):
+            X = prev.X.copy()                  # same grid, another parameter (local_eps)
+        elif prev is not None and prev.grid.H < H:
             X = make_feasible(problem, extend_depth(prev.grid, prev.X, grid))
         elif prev is not None:
             X = make_feasible(problem, prolong(prev.grid, prev.X, grid))
@@ -348,6 +363,27 @@ stick, and the column then has a flowing layer too thin: the column with 0.6 to 
 matches the 2-D flow rate within 2x from W = 19 to 142 (the full drag: within 2x to 5x). Wide
 channels (W = 142, H = 140 at 23 deg) converge only from such a guess, while W = 19, H = 80
 converges only from the full drag, hence a retry rather than a new default."""
+
+
+def local_eps_steps(target: float, first: float = 1e-2, factor: float = 0.5) -> list[float]:
+    """Continuation in the local rheology's regularisation: first, first*factor, ... above target.
+
+    From the column guess Newton converges for eps = 1e-2 but not for 1e-3 and below, and a
+    coarse solution at small eps is a poor start on a finer grid: the grid levels run at the
+    first eps, then each smaller eps on the scene's grid is warm-started from the previous.
+
+    >>> local_eps_steps(1e-4)
+    [0.01, 0.005, 0.0025, 0.00125, 0.000625, 0.0003125, 0.00015625]
+    >>> local_eps_steps(0.05), local_eps_steps(0.0)
+    ([], [])
+    """
+    if target <= 0:          # the exact law: no continuation (it needs g > 0 everywhere anyway)
+        return []
+    out, e = [], first
+    while e > target * (1 + 1e-9):
+        out.append(round(e, 12))
+        e *= factor
+    return out
 
 
 def _solve_level(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,

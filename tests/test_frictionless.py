@@ -29,7 +29,7 @@ def test_local_rheology_matches_bagnold_at_order_three_halves():
     # scheme's midpoint/trapezoid sums converge there at order 3/2 (sum_j h^3 (j h)^-3/2).
     e = column_errors(26.0, (10, 20, 40, 80, 160),
                       lambda z, H, th, m: (bagnold_velocity(z, H, th, m), None),
-                      effects={"rheology": "local"})
+                      effects={"rheology": "local", "local_eps": 0.0})   # exact law
     orders = observed_orders(e[:, 0])
     print("Bagnold errors:", e[:, 0], "orders:", orders)
     assert np.all(np.abs(orders - 1.5) < 0.1), orders
@@ -67,3 +67,29 @@ def test_flow_vanishes_continuously_at_onset():
 def test_steeper_than_mu_2_has_no_steady_state():
     with pytest.raises(NoFlowError, match="mu_2"):
         solve(scene(W=4.0, H=5.0, spacing=0.5, theta=33.0), verbose=False)
+
+
+def test_local_rheology_with_static_zones_converges_as_eps_squared():
+    # Friction walls, A = 0: the deep layer and the stuck wall region are static (g = 0 in
+    # the exact law). The regularised law (fluidity.local_fluidity) changes the solution by
+    # O(eps^2), so successive differences of Q* between eps = 1e-3, 10^-3.5, 1e-4 must shrink
+    # by the ratio (e1^2 - e2^2) / (e2^2 - e3^2) = 10 (30 % allowed: higher-order terms).
+    from ngfpetsc.flow_control import flow_rate
+    eps = [1e-3, 10**-3.5, 1e-4]
+    Q, sols = [], []
+    for e in eps:
+        sol, u = solved(scene(W=19.0, H=20.0, spacing=1.0, theta=28.0,
+                              effects={"rheology": "local", "local_eps": e}))
+        Q.append(flow_rate(sol))
+        sols.append((sol, u))
+    d1, d2 = abs(Q[0] - Q[1]), abs(Q[1] - Q[2])
+    expected = (eps[0]**2 - eps[1]**2) / (eps[1]**2 - eps[2]**2)
+    assert abs(d1 / d2 / expected - 1) < 0.3
+    assert d2 / Q[2] < 1e-3
+    # no creep mechanism in the local law: next to the (stuck) wall, where mu < mu_s, the
+    # local velocity falls off far faster with depth than the non-local creeping tail
+    # (measured at 1 d: 10^-6.8 against 10^-3.6 of the surface value in the last row)
+    _, u_nl = solved(scene(W=19.0, H=20.0, spacing=1.0, theta=28.0))
+    u_loc = sols[-1][1]
+    assert u_loc[-1, 1, 0] < 1e-2 * u_nl[-1, 1, 0]
+    assert u_loc[0, 1, 0] > 0.5 * u_nl[0, 1, 0]        # while the surfaces flow alike
