@@ -1,0 +1,210 @@
+"""What accuracy costs: a ladder of grid spacings and of nonlinear tolerances.
+
+    python runs/accuracy/accuracy.py [--case w19|w142] [--timeout 1800]
+
+Case ``w19``: the paper scene W = 19, H = 20, theta = 28.0 deg (``runs/paper/fig2_theta28.0``)
+at spacings 1.9 x 2, 1, 0.5, 0.25, 0.125, 0.0625 d, and at the paper's 0.125 d with
+``pointwise_rtol`` 1e-3 ... 1e-9. Case ``w142``: ``runs/paper/fig3_w142_theta23.7`` at 1 and
+0.5 d (0.25 d, 640k unknowns, does not fit the LU of this machine in minutes).
+
+Each level is one ``ngfpetsc run`` process. Errors are taken against the finest level:
+
+* Q*, v_max, lambda: relative;
+* v_wall(z) (x = 1 d): the max-norm over the surface layer z <= 5 d relative to v_wall(0),
+  and the max relative error over the creeping tail (the lambda fit window of the finest
+  level), the reference interpolated in ln v to the level's nodes;
+* the observed order from successive levels, p = log2(e_k / e_{k+1}) for halved spacings.
+
+Writes ``runs/accuracy/results/<case>.json``, ``<case>.md`` and ``<case>.png`` (error against
+solve time, one curve per quantity), each atomically.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+CASES = {
+    "w19": (ROOT / "runs/paper/fig2_theta28.0.toml",
+            [[1.9, 2.0], 1.0, 0.5, 0.25, 0.125, 0.0625], 0.125),
+    "w142": (ROOT / "runs/paper/fig3_w142_theta23.7.toml", [1.0, 0.5], 0.5),
+}
+TOLERANCES = [1e-3, 1e-5, 1e-7, 1e-9]
+
+
+def run_level(scene: Path, spacing, rtol: float, out: Path, timeout: float) -> dict:
+    sp = json.dumps(spacing)
+    cmd = [sys.executable, "-m", "ngfpetsc", "run", str(scene), "--out", str(out), "--no-plot",
+           "-ngf_quiet", "--set", f"geometry.spacing={sp}",
+           "--set", f"solver.pointwise_rtol={rtol}"]
+    t0 = time.perf_counter()
+    try:
+        subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"spacing": spacing, "rtol": rtol, "converged": False, "reason": "timeout"}
+    wall = time.perf_counter() - t0
+    try:
+        s = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError):
+        return {"spacing": spacing, "rtol": rtol, "converged": False, "reason": "no summary"}
+    row = {"spacing": spacing, "rtol": rtol, "converged": s["solver"]["converged"],
+           "reason": s["solver"]["reason"], "dofs": s["solver"]["dofs"],
+           "newton": s["solver"]["snes_its_total"], "ksp": s["solver"]["ksp_its_total"],
+           "solve_s": s["solver"]["wall_time_s"], "process_s": round(wall, 2),
+           "peak_rss_mb": s["solver"].get("peak_rss_mb_per_rank"),
+           "Q_star": s["Q_star"], "v_max": s["v_max"], "lambda": s["lambda"],
+           "lambda_window": s.get("lambda_window")}
+    if row["converged"]:
+        import h5py
+        with h5py.File(out / "fields.h5", "r") as f:
+            row["_z"] = f["profiles/z"][...]
+            row["_v_wall"] = f["profiles/v_wall"][...]
+    return row
+
+
+def errors(rows: list[dict], ref: dict):
+    z_ref, v_ref = ref["_z"], ref["_v_wall"]
+    win = ref.get("lambda_window") or [5.0, 17.0]
+    for r in rows:
+        if not r.get("converged"):
+            continue
+        for q in ("Q_star", "v_max", "lambda"):
+            if r.get(q) is not None and ref.get(q):
+                r[f"err_{q}"] = abs(r[q] / ref[q] - 1.0)
+        z, v = r["_z"], r["_v_wall"]
+        pos = v_ref > 0
+        lv = np.interp(z, z_ref[pos], np.log(v_ref[pos]))
+        surf = z <= 5.0
+        r["err_v_wall_surface"] = float(np.max(np.abs(v[surf] - np.exp(lv[surf]))) / v_ref[0])
+        tail = (z >= win[0]) & (z <= win[1]) & (v > 0)
+        if tail.any():
+            r["err_v_wall_tail"] = float(np.max(np.abs(v[tail] / np.exp(lv[tail]) - 1.0)))
+
+
+def markdown(rows: list[dict], title: str) -> str:
+    cols = ["spacing", "rtol", "dofs", "converged", "newton", "solve_s", "peak_rss_mb", "Q_star",
+            "err_Q_star", "err_Q_star_richardson", "err_v_max", "err_lambda", "err_v_wall_surface", "err_v_wall_tail",
+            "order_Q_star", "order_v_wall_tail"]
+    out = f"### {title}\n\n| " + " | ".join(cols) + " |\n|" + "---|" * len(cols) + "\n"
+    for r in rows:
+        cells = []
+        for c in cols:
+            x = r.get(c)
+            cells.append("" if x is None else (f"{x:.3g}" if isinstance(x, float) else str(x)))
+        out += "| " + " | ".join(cells) + " |\n"
+    return out
+
+
+def answer(rows: list[dict]) -> str:
+    """For 1 %, 0.1 %, 0.01 % on Q* and on the tail: the coarsest level that reaches it."""
+    lines = ["| target | Q* (Richardson reference): spacing, time | tail (finest-grid reference): "
+             "spacing, time |", "|---|---|---|"]
+    for tol in (1e-2, 1e-3, 1e-4):
+        cells = []
+        for key in ("err_Q_star_richardson", "err_v_wall_tail"):
+            ok = [r for r in rows if r.get(key) is not None and r[key] <= tol]
+            best = min(ok, key=lambda r: r["solve_s"]) if ok else None
+            cells.append(f"{best['spacing']}, {best['solve_s']:.1f} s" if best else "not reached")
+        lines.append(f"| {tol:.0e} | {cells[0]} | {cells[1]} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_atomic(path: Path, text: str):
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def plot(rows: list[dict], path: Path, title: str):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for key, label in (("err_Q_star", "Q*"), ("err_v_max", "v_max"), ("err_lambda", "lambda"),
+                       ("err_v_wall_surface", "v_wall, surface layer"),
+                       ("err_v_wall_tail", "v_wall, creeping tail (relative)")):
+        pts = sorted((r["solve_s"], r[key]) for r in rows if r.get(key))
+        if pts:
+            ax.loglog(*zip(*pts), "o-", label=label)
+    ax.set_xlabel("solve time [s]")
+    ax.set_ylabel("error against the finest level")
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    os.close(fd)
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", choices=sorted(CASES), default="w19")
+    ap.add_argument("--timeout", type=float, default=1800.0)
+    ap.add_argument("--out", default=str(ROOT / "runs" / "accuracy" / "results"))
+    a = ap.parse_args()
+    scene, spacings, paper = CASES[a.case]
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    grid_rows = []
+    for k, sp in enumerate(spacings):
+        r = run_level(scene, sp, 1e-9, out / a.case / f"grid_{k}", a.timeout)
+        grid_rows.append(r)
+        print(f"[grid {k + 1}/{len(spacings)}] spacing {sp}: "
+              f"{'ok' if r.get('converged') else r.get('reason')} {r.get('solve_s', math.nan):.2f} s "
+              f"Q* = {r.get('Q_star')}", flush=True)
+    tol_rows = []
+    for k, tol in enumerate(TOLERANCES):
+        r = run_level(scene, paper, tol, out / a.case / f"tol_{k}", a.timeout)
+        tol_rows.append(r)
+        print(f"[tolerance {k + 1}/{len(TOLERANCES)}] rtol {tol:g}: "
+              f"{'ok' if r.get('converged') else r.get('reason')} {r.get('solve_s', math.nan):.2f} s",
+              flush=True)
+    ref = next((r for r in reversed(grid_rows) if r.get("converged")), None)
+    if ref is None:
+        sys.exit("no level converged")
+    errors(grid_rows[:-1] if ref is grid_rows[-1] else grid_rows, ref)
+    errors(tol_rows, next((r for r in reversed(tol_rows) if r.get("converged")), ref))
+    # Richardson: the two finest levels and the design order 2 give a reference for Q* whose
+    # error is of higher order, so the finest level gets an error estimate too
+    fine = [r for r in grid_rows if r.get("converged") and not isinstance(r["spacing"], list)]
+    if len(fine) >= 2:
+        q1, q2 = fine[-2]["Q_star"], fine[-1]["Q_star"]
+        q_rich = q2 + (q2 - q1) / 3.0
+        for r in grid_rows:
+            if r.get("converged"):
+                r["err_Q_star_richardson"] = abs(r["Q_star"] / q_rich - 1.0)
+    conv = [r for r in grid_rows if r.get("err_Q_star") is not None]
+    for a_, b_ in zip(conv, conv[1:]):
+        for key in ("Q_star", "v_wall_tail"):
+            ea, eb = a_.get(f"err_{key}"), b_.get(f"err_{key}")
+            if ea and eb:
+                b_[f"order_{key}"] = math.log2(ea / eb)
+    strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]  # noqa: E731
+    title = f"{a.case}: reference = finest grid ({ref['spacing']} d)"
+    write_atomic(out / f"{a.case}.json", json.dumps({"grids": strip(grid_rows),
+                                                     "tolerances": strip(tol_rows)}, indent=2) + "\n")
+    md = (markdown(grid_rows, "grid ladder (pointwise_rtol 1e-9)") + "\n"
+          + markdown(tol_rows, f"tolerance ladder at {paper} d (reference: rtol 1e-9)") + "\n"
+          + "### cheapest level for a target error\n\n" + answer(grid_rows))
+    write_atomic(out / f"{a.case}.md", md)
+    plot(grid_rows, out / f"{a.case}.png", title)
+    print(md)
+    print(f"done in {time.perf_counter() - t0:.0f} s -> {out / (a.case + '.md')}")
+
+
+if __name__ == "__main__":
+    main()
