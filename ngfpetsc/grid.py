@@ -45,8 +45,9 @@ def fields_from_state(ell, lng):
     counts on the paper cases.
     ``v >= 0`` is ``ell >= 0`` (g > 0 by construction), so the wall bounds keep their form.
     """
-    g = np.exp(lng)
-    return ell * _h(g), g
+    with np.errstate(over="ignore", invalid="ignore"):   # trial points: the pre-check rejects inf
+        g = np.exp(lng)
+        return ell * _h(g), g
 
 
 TAIL_FLUIDITY = 1e-2   # g_c: below it ell scales like v / g, above it like v / g_c

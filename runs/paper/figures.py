@@ -1,0 +1,175 @@
+"""Regenerate the paper's figures from scratch into docs/figures/ (one command).
+
+    python runs/paper/figures.py [--only fig2,fig4,fig5] [--quick]
+
+* fig2: W = 19, H = 20, 0.125 d, theta = 26.1 and 28.0 deg (``runs/paper/fig2_theta*.toml``):
+  v contours of the steady form; v_wall(z) linear and semi-log for the steady form, the
+  dynamic form (TS to 1000 t_0) and the local rheology (A = 0, ``local_eps`` = 1e-4, on a
+  0.5 d grid: at 0.125 d the eps continuation stops near 1e-3, see docs/usage.md).
+* fig4: tan(theta) against Q' and v'_max against Q' for W = 19 (0.25 d), theta from 22 to
+  30 deg (a sweep, warm-started); W = 142 is in docs/validation.md's open list.
+* fig5: h/d and lambda/d against Q' for W = 19 (the fig4 sweep); lambda/d against W/d for
+  W = 12, 19, 38, 71, 142 at 1 d, 24 deg, H = max(20, W), with a fitted power law and the
+  W^(1/4) reference.
+
+``--quick`` uses 0.25 d for fig2. Progress and the total time are printed; the numbers behind
+every figure go to ``docs/figures/figures.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+FIG = ROOT / "docs" / "figures"
+sys.path.insert(0, str(ROOT))
+
+
+def solve_scene(scene, X0=None):
+    from ngfpetsc.output import collect
+    from ngfpetsc.solver import solve
+    sol = solve(scene, X0=X0, verbose=False)
+    if not sol.converged:
+        raise RuntimeError(f"{scene.name}: {sol.reason}")
+    return sol, collect(sol)
+
+
+def fig2(quick: bool, record: dict):
+    import matplotlib.pyplot as plt
+    from ngfpetsc.scene import load_scene
+    sp = 0.25 if quick else 0.125
+    for angle in ("26.1", "28.0"):
+        base = load_scene(ROOT / "runs" / "paper" / f"fig2_theta{angle}.toml",
+                          [f"geometry.spacing={sp}"])
+        runs = {}
+        for label, sets in (("steady NGF", {}),
+                            ("dynamic NGF (1000 t_0)", {"effects.form": "dynamic"}),
+                            ("local rheology (0.5 d)", {"effects.rheology": "local",
+                                                        "material.A": None,
+                                                        "geometry.spacing": 0.5})):
+            t0 = time.perf_counter()
+            try:
+                sol, d = solve_scene(base.replace(**sets) if sets else base)
+            except RuntimeError as exc:         # plot what converged, say what did not
+                print(f"  fig2 theta = {angle}: {label}: not converged ({exc}); left out",
+                      flush=True)
+                continue
+            runs[label] = d
+            print(f"  fig2 theta = {angle}: {label}: Q* = {d['scalars']['Q_star']:.5g} "
+                  f"({time.perf_counter() - t0:.1f} s)", flush=True)
+        st = runs["steady NGF"]
+        fig, ax = plt.subplots(1, 3, figsize=(13, 4.2))
+        X, Z = np.meshgrid(st["x"], st["z"])
+        cs = ax[0].contourf(X, Z, st["v"], levels=20, cmap="viridis")
+        ax[0].contour(X, Z, st["v"], levels=10, colors="k", linewidths=0.4)
+        ax[0].invert_yaxis()
+        ax[0].set(xlabel="x / d", ylabel="z / d (depth)", title=f"steady NGF, v, theta = {angle} deg")
+        fig.colorbar(cs, ax=ax[0])
+        for label, d in runs.items():
+            z, vw = d["profiles"]["z"], d["profiles"]["v_wall"]
+            ax[1].plot(vw, z, label=label)
+            ax[2].semilogx(np.where(vw > 0, vw, np.nan), z, label=label)
+        for a in ax[1:]:
+            a.invert_yaxis()
+            a.set(xlabel="v_wall = v(x = 1 d) / sqrt(G d)", ylabel="z / d")
+            a.legend(fontsize=8)
+            a.grid(alpha=0.3)
+        ax[2].set_xlim(left=1e-8)
+        fig.tight_layout()
+        fig.savefig(FIG / f"fig2_theta{angle}.png", dpi=110)
+        plt.close(fig)
+        record[f"fig2_theta{angle}"] = {k: runs[k]["scalars"] for k in runs}
+
+
+def theta_sweep(W: float, spacing: float, thetas, H: float = 20.0):
+    from ngfpetsc.scene import scene_from_dict
+    rows, X = [], None
+    for th in thetas:
+        sc = scene_from_dict({"geometry": {"W": W, "H": H, "spacing": spacing},
+                              "control": {"theta_deg": th}})
+        t0 = time.perf_counter()
+        sol, d = solve_scene(sc, X0=X)
+        X = sol.X
+        s = d["scalars"]
+        rows.append({"theta_deg": th, **{k: s[k] for k in ("Q_star", "Q_prime", "v_max",
+                                                            "v_max_prime", "h_flow", "lambda")}})
+        print(f"  sweep W = {W:g}: theta = {th} -> Q* = {s['Q_star']:.4g}, lambda = {s['lambda']} "
+              f"({time.perf_counter() - t0:.1f} s)", flush=True)
+    return rows
+
+
+def fig4_5(record: dict):
+    import matplotlib.pyplot as plt
+    rows = theta_sweep(19.0, 0.25, [30.0, 29.0, 28.0, 27.0, 26.0, 25.0, 24.0, 23.0, 22.5, 22.0])
+    record["sweep_w19"] = rows
+    Qp = np.array([r["Q_prime"] for r in rows])
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    ax[0].semilogx(Qp, [math.tan(math.radians(r["theta_deg"])) for r in rows], "o-", label="W = 19")
+    ax[0].set(xlabel="Q' = Q* / W^(5/2)", ylabel="tan(theta)")
+    ax[1].loglog(Qp, [r["v_max_prime"] for r in rows], "o-", label="W = 19")
+    ax[1].set(xlabel="Q'", ylabel="v'_max = v_max / W^(3/2)")
+    for a in ax:
+        a.grid(alpha=0.3, which="both")
+        a.legend()
+    fig.tight_layout()
+    fig.savefig(FIG / "fig4.png", dpi=110)
+    plt.close(fig)
+    # fig5 a: h and lambda against Q'
+    lam = np.array([r["lambda"] if r["lambda"] else np.nan for r in rows])
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    ax[0].semilogx(Qp, [r["h_flow"] for r in rows], "o-", label="h / d")
+    ax[0].semilogx(Qp, lam, "s-", label="lambda / d")
+    ax[0].set(xlabel="Q'", title="W = 19")
+    ax[0].legend()
+    # fig5 b: lambda against W
+    widths = [12.0, 19.0, 38.0, 71.0, 142.0]
+    lw = []
+    for W in widths:          # H = max(20, W): the tail must lie well above the floor
+        r = theta_sweep(W, 1.0, [24.0], H=max(20.0, W))[0]
+        lw.append(r["lambda"])
+    record["lambda_vs_W"] = {"W": widths, "lambda": lw, "theta_deg": 24.0, "spacing": 1.0,
+                             "H": [max(20.0, w) for w in widths]}
+    ok = [(w, l) for w, l in zip(widths, lw) if l]
+    if len(ok) >= 2:
+        p, c = np.polyfit(np.log([w for w, _ in ok]), np.log([l for _, l in ok]), 1)
+        record["lambda_vs_W"]["fit_exponent"] = p
+        ww = np.geomspace(min(widths), max(widths), 50)
+        ax[1].loglog(ww, np.exp(c) * ww**p, "-", label=f"fit: W^{p:.2f}")
+        ax[1].loglog(ww, ok[0][1] * (ww / ok[0][0]) ** 0.25, "--", label="W^(1/4)")
+    ax[1].loglog(widths, lw, "o", label="NGF, 24 deg, 1 d")
+    ax[1].set(xlabel="W / d", ylabel="lambda / d")
+    for a in ax:
+        a.grid(alpha=0.3, which="both")
+        a.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(FIG / "fig5.png", dpi=110)
+    plt.close(fig)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", default="fig2,fig4,fig5")
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args()
+    import matplotlib
+    matplotlib.use("Agg")
+    FIG.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    record: dict = {}
+    todo = set(a.only.split(","))
+    if "fig2" in todo:
+        fig2(a.quick, record)
+    if todo & {"fig4", "fig5"}:
+        fig4_5(record)
+    (FIG / "figures.json").write_text(json.dumps(record, indent=2, default=float) + "\n")
+    print(f"figures written to {FIG} in {time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
