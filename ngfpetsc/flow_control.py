@@ -3,9 +3,11 @@
 Q*(theta) increases monotonically from 0 at tan(theta) = mu_s (no flow) to the steepest steady
 flow, tan(theta) -> mu_2. The search
 
-1. brackets the target, stepping theta up from just above yield (every solve warm-started from
-   the previous one, on the scene's grid) until Q* exceeds it, and stops with a clear error when
-   even the steepest angle allowed (tan(theta) = mu_s + 0.9 (mu_2 - mu_s)) falls short;
+1. brackets the target in steps of 0.5 deg from a first estimate (:func:`estimate_angle`, the
+   width-averaged column with 0.6 of the wall drag, which matched the 2-D Q* within 2x from
+   W = 19 to 142), up or down as Q* says, each solve warm-started from the previous one on the
+   scene's grid; it stops with a clear error when even the steepest angle allowed
+   (tan(theta) = mu_s + 0.9 (mu_2 - mu_s)) falls short;
 2. refines by the Illinois variant of regula falsi on ln Q*(theta) (superlinear, never leaves
    the bracket), until |Q* / target - 1| < rtol (default 1e-4).
 
@@ -37,6 +39,34 @@ def flow_rate(sol: Solution) -> float:
     return comm.bcast(q, root=0)
 
 
+def estimate_angle(scene: Scene, target: float, drag_factor: float = 0.6) -> float:
+    """Angle (deg) at which the width-averaged column carries Q* = target (bisection; cheap).
+
+    >>> from ngfpetsc.scene import scene_from_dict
+    >>> sc = scene_from_dict({"geometry": {"W": 19.0, "H": 20.0, "spacing": 0.5},
+    ...                       "control": {"Q_star": 4.4}})
+    >>> 24.0 < estimate_angle(sc, 4.4) < 28.0      # the 2-D solver: 4.46 at 26.1 deg
+    True
+    """
+    import numpy as np
+    from .column import column_profile
+    g, m = scene.geometry, scene.material
+    drag = (scene.effects.mu_w * drag_factor if scene.effects.walls == "friction" else
+            (m.mu_s if scene.effects.walls == "no_slip" else 0.0)) / g.W
+    dz = min(g.dz, 0.25)
+    z = (np.arange(int(round(g.H / dz))) + 0.5) * dz
+    lo = math.degrees(math.atan(m.mu_s)) + 1e-3
+    hi = math.degrees(math.atan(m.mu_s + 0.9 * (m.mu_2 - m.mu_s)))
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        v, _ = column_profile(z, dz, g.H, math.radians(mid), m, wall_drag=drag)
+        if v.sum() * dz < target:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
 def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
                     verbose: bool = True) -> Solution:
     """Solve ``scene`` (which names control.Q_star) for the angle that gives that Q*."""
@@ -59,20 +89,33 @@ def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
                             f"(target {target:g})")
         return sol, q
 
-    # 1. bracket, stepping up from just above yield
-    theta, step = lo_deg + 1.0, 1.0
-    a = (lo_deg, 0.0, None)            # (theta, Q, solution) with Q < target
-    sol, q = evaluate(min(theta, hi_cap))
-    while q < target:
-        a = (theta, q, sol)
-        if theta >= hi_cap:
+    # 1. bracket from the column estimate, in steps of 0.5 deg towards the target
+    step = 0.5
+    theta = min(max(estimate_angle(scene, target), lo_deg + 0.5), hi_cap)
+    sol, q = evaluate(theta)
+    direction = 1.0 if q < target else -1.0
+    a = b = None                       # (theta, Q, solution) with Q < target, Q >= target
+    while True:
+        if q < target:
+            a = (theta, q, sol)
+        else:
+            b = (theta, q, sol)
+        if a is not None and b is not None:
+            break
+        if direction > 0 and theta >= hi_cap:
             raise NoFlowError(f"control.Q_star: no steady flow carries Q* = {target:g}; the "
                               f"steepest angle tried, {hi_cap:.3f} deg, gives Q* = {q:.4g}")
-        theta = min(theta + step, hi_cap)
-        sol, q = evaluate(theta, X0=sol.X)
+        if direction < 0 and theta - step <= lo_deg:
+            a = (lo_deg, 0.0, None)     # yield: Q = 0
+            break
         if len(history) >= max_solves:
             break
-    b = (theta, q, sol)
+        theta = min(theta + direction * step, hi_cap)
+        sol, q = evaluate(theta, X0=sol.X)
+    if b is None:
+        b = (theta, q, sol)
+    if a is None:
+        a = (lo_deg, 0.0, None)
     # 2. Illinois regula falsi on f = ln(Q / target); a point at yield (Q = 0) counts as f = -10
     def f(p):
         return math.log(p[1] / target) if p[1] > 0 else -10.0

@@ -1,18 +1,20 @@
 """Regenerate the paper's figures from scratch into docs/figures/ (one command).
 
-    python runs/paper/figures.py [--only fig2,fig4,fig5] [--quick]
+    python runs/paper/figures.py [--only fig2,fig3,fig4,fig5] [--quick]
 
 * fig2: W = 19, H = 20, 0.125 d, theta = 26.1 and 28.0 deg (``runs/paper/fig2_theta*.toml``):
   v contours of the steady form; v_wall(z) linear and semi-log for the steady form, the
   dynamic form (TS to 1000 t_0) and the local rheology (A = 0, ``local_eps`` = 1e-4, on a
   0.5 d grid: at 0.125 d the eps continuation stops near 1e-3, see docs/usage.md).
+* fig3: W = 142, H = 140, 0.5 d (``--quick``: 1 d), theta = 21.75 and 23.7 deg (Q* near 4.4
+  and 91, ``runs/paper/fig3_w142_theta*.toml``): log10 v contours, v_wall(z), v_surf(x).
 * fig4: tan(theta) against Q' and v'_max against Q' for W = 19 (0.25 d), theta from 22 to
   30 deg (a sweep, warm-started); W = 142 is in docs/validation.md's open list.
 * fig5: h/d and lambda/d against Q' for W = 19 (the fig4 sweep); lambda/d against W/d for
   W = 12, 19, 38, 71, 142 at 1 d, 24 deg, H = max(20, W), with a fitted power law and the
   W^(1/4) reference.
 
-``--quick`` uses 0.25 d for fig2. Progress and the total time are printed; the numbers behind
+``--quick`` uses 0.25 d for fig2 and 1 d for fig3. Progress and the total time are printed; the numbers behind
 every figure go to ``docs/figures/figures.json``.
 """
 from __future__ import annotations
@@ -87,6 +89,50 @@ def fig2(quick: bool, record: dict):
         record[f"fig2_theta{angle}"] = {k: runs[k]["scalars"] for k in runs}
 
 
+def fig3(quick: bool, record: dict):
+    import matplotlib.pyplot as plt
+    from ngfpetsc.scene import load_scene
+    sp = 1.0 if quick else 0.5
+    runs = {}
+    for angle in ("21.75", "23.7"):
+        sc = load_scene(ROOT / "runs" / "paper" / f"fig3_w142_theta{angle}.toml",
+                        [f"geometry.spacing={sp}"])
+        t0 = time.perf_counter()
+        try:
+            _, d = solve_scene(sc)
+        except RuntimeError as exc:
+            print(f"  fig3 theta = {angle}: not converged ({exc}); left out", flush=True)
+            continue
+        runs[angle] = d
+        print(f"  fig3 theta = {angle}: Q* = {d['scalars']['Q_star']:.5g} "
+              f"({time.perf_counter() - t0:.1f} s)", flush=True)
+    if not runs:
+        return
+    fig, ax = plt.subplots(2, 2, figsize=(12, 8))
+    for k, (angle, d) in enumerate(runs.items()):
+        X, Z = np.meshgrid(d["x"], d["z"])
+        cs = ax[0, k].contourf(X, Z, np.log10(np.maximum(d["v"], 1e-30)), levels=24,
+                               cmap="viridis")
+        ax[0, k].invert_yaxis()
+        ax[0, k].set(xlabel="x / d", ylabel="z / d",
+                     title=f"log10 v, theta = {angle} deg, Q* = {d['scalars']['Q_star']:.3g}")
+        fig.colorbar(cs, ax=ax[0, k])
+        pr = d["profiles"]
+        ax[1, 0].semilogx(np.where(pr["v_wall"] > 0, pr["v_wall"], np.nan), pr["z"],
+                          label=f"{angle} deg")
+        ax[1, 1].plot(pr["x"], pr["v_surf"], label=f"{angle} deg")
+    ax[1, 0].invert_yaxis()
+    ax[1, 0].set(xlabel="v_wall = v(x = 1 d)", ylabel="z / d")
+    ax[1, 1].set(xlabel="x / d", ylabel="v_surf = v(x, 0)")
+    for a in ax[1]:
+        a.grid(alpha=0.3, which="both")
+        a.legend()
+    fig.tight_layout()
+    fig.savefig(FIG / "fig3.png", dpi=100)
+    plt.close(fig)
+    record["fig3"] = {a: d["scalars"] for a, d in runs.items()}
+
+
 def theta_sweep(W: float, spacing: float, thetas, H: float = 20.0):
     from ngfpetsc.scene import scene_from_dict
     rows, X = [], None
@@ -154,7 +200,7 @@ def fig4_5(record: dict):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", default="fig2,fig4,fig5")
+    ap.add_argument("--only", default="fig2,fig3,fig4,fig5")
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args()
     import matplotlib
@@ -165,9 +211,14 @@ def main():
     todo = set(a.only.split(","))
     if "fig2" in todo:
         fig2(a.quick, record)
+    if "fig3" in todo:
+        fig3(a.quick, record)
     if todo & {"fig4", "fig5"}:
         fig4_5(record)
-    (FIG / "figures.json").write_text(json.dumps(record, indent=2, default=float) + "\n")
+    path = FIG / "figures.json"
+    old = json.loads(path.read_text()) if path.exists() else {}
+    old.update(record)           # --only keeps the numbers of the other figures
+    path.write_text(json.dumps(old, indent=2, default=float) + "\n")
     print(f"figures written to {FIG} in {time.perf_counter() - t0:.0f} s")
 
 
