@@ -294,6 +294,29 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
         column_profile(np.array([0.5]), 1.0, g.H, scene.theta, m)   # raises NoFlowError early
     verbose = verbose and not PETSc.Options().getBool("-ngf_quiet", False)
     sequence = _opt("-ngf_grid_sequence", scene.solver["grid_sequence"], str)
+    warm_its = warm_ksp = 0
+    if X0 is not None and mms is None and sequence == "auto":
+        # A warm start (sweeps, flow-rate control) gets one Newton phase; if that fails, a cold
+        # solve with grid sequencing is cheaper than pseudo-time from the warm state (W = 19,
+        # 0.25 d, theta +- 1 deg: 1.2 s cold against 10 to 14 s of PTC from the neighbour).
+        t_warm = time.perf_counter()
+        grid = create_grid(g.W, g.H, g.dx, g.dz, comm=comm)
+        problem = HeapFlowProblem(scene, grid)
+        X = X0.copy()
+        sol = _newton(problem, X, verbose, label="[warm start] ", phase="newton",
+                      max_it=min(NEWTON_PHASE_MAX_IT, _opt("-ngf_max_it", int(scene.solver["max_it"]), int)))
+        if sol.converged:
+            sol.levels = [{"H": g.H, "spacing": [g.dx, g.dz], "dofs": grid.dofs,
+                           "snes_its": sol.snes_its, "ksp_its": sol.ksp_its, "converged": True,
+                           "wall_time_s": sol.wall_time_s, "warm_start": True}]
+            sol.snes_its_total, sol.ksp_its_total = sol.snes_its, sol.ksp_its
+            sol.wall_time_s = time.perf_counter() - t_warm
+            return sol
+        if verbose:
+            PETSc.Sys.Print(f"  warm start failed ({sol.reason}); cold solve with grid sequencing")
+        warm_its, warm_ksp = sol.snes_its, sol.ksp_its
+        X.destroy()
+        X0 = None
     plan = [(g.dx, g.dz)]
     if sequence == "auto" and X0 is None and mms is None:
         plan = levels(g.W, g.H, g.dx, g.dz, coarsest=1.0)
@@ -349,7 +372,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
         prev = sol
     sol.levels = records
     sol.continuation = continued
-    sol.snes_its_total, sol.ksp_its_total = total, total_ksp
+    sol.snes_its_total, sol.ksp_its_total = total + warm_its, total_ksp + warm_ksp
     sol.wall_time_s = time.perf_counter() - t0
     if not sol.converged and len(records) < len(stages):
         sol.reason += f" (at stage {len(records)} of {len(stages)})"
