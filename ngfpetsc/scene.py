@@ -139,6 +139,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                      "'physical': Newton steps are shortened to keep mu < mu_2 (and g > 0); "
                      "'extended': iterates may cross mu_2 (pole-free fluidity rows); 'auto': "
                      "extended for no-slip walls, else physical"),
+        "initial_guess": (str, "column", _one_of("column", "uniform", "zero_velocity"),
+                          "start of a cold solve: the x-invariant 'column' (default), or, to "
+                          "test robustness, 'uniform' (v and g at the column's means) or "
+                          "'zero_velocity' (v = 0, the column's g)"),
         "grid_sequence": (str, "auto", _one_of("auto", "none"),
                           "'auto': solve on coarser grids (up to 1 d) first and interpolate"),
     },

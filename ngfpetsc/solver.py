@@ -69,7 +69,8 @@ def _opt(name, default, kind):
     return {float: opts.getReal, int: opts.getInt, str: opts.getString, bool: opts.getBool}[kind](name)
 
 
-def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0) -> PETSc.Vec:
+def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
+                  kind: str | None = None) -> PETSc.Vec:
     """A guess inside the physical domain, built from the x-invariant column.
 
     * friction walls: the width-averaged column with wall drag drag_factor mu_w / W
@@ -78,6 +79,9 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0) -> PETSc.V
       parabola 4 x (W - x) / W^2, which vanishes on the walls;
     * then g is raised wherever the guess would have mu >= 0.95 mu_2 (and kept > 0), so the
       first residual is evaluated inside the domain.
+
+    ``kind`` (default ``solver.initial_guess``): 'column', or the deliberately poor 'uniform'
+    and 'zero_velocity' starts of the robustness study (the retries always use 'column').
     """
     sc, gr = problem.scene, problem.grid
     m, walls = sc.material, sc.effects.walls
@@ -97,6 +101,11 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0) -> PETSc.V
     if walls == "no_slip":
         x = gr.x[xs:xs + xm]
         shape = 4.0 * x * (gr.W - x) / gr.W**2
+    kind = kind or sc.solver.get("initial_guess", "column")
+    if kind == "uniform":                  # robustness tests: no structure at all
+        v1, g1 = np.full_like(v1, v1.mean()), np.full_like(g1, g1.mean())
+    elif kind == "zero_velocity":
+        v1 = np.zeros_like(v1)
     v = v1[ys:ys + ym, None] * shape[None, :]
     a[..., V], a[..., G] = state_from_fields(v, g1[ys:ys + ym, None] + 0.0 * v)
     return make_feasible(problem, X)
@@ -422,7 +431,7 @@ def _solve_level(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,
             if verbose:
                 PETSc.Sys.Print(f"  solve failed ({sol.reason}); again from the column guess "
                                 f"with {factor:g} of the wall drag")
-            Xr = initial_guess(problem, drag_factor=factor)
+            Xr = initial_guess(problem, drag_factor=factor, kind="column")
             retry = _globalized(problem, Xr, verbose)
             retry.snes_its += sol.snes_its
             retry.ksp_its += sol.ksp_its

@@ -46,15 +46,24 @@ CASES = [
                                    "control.theta_deg=24"]),
     ("deep H140 W142 1 d 22 deg", ["geometry.W=142", "geometry.H=140", "geometry.spacing=1.0",
                                    "control.theta_deg=22"]),
+    ("bad guess: uniform fields", ["solver.initial_guess=uniform"]),
+    ("bad guess: zero velocity", ["solver.initial_guess=zero_velocity"]),
+    ("paper W19 28.0 deg, 2 ranks", [], 2),
+    ("paper W19 28.0 deg, 3 ranks", [], 3),
+    ("W142 H140 1 d 24 deg, 2 ranks", ["geometry.W=142", "geometry.H=140", "geometry.spacing=1.0",
+                                       "control.theta_deg=24"], 2),
 ]
 QUICK = {"paper W19 28.0 deg", "near onset W10 22.0 deg 1 d", "narrow W5", "coarse 2 d",
          "deep H60", "deep H80"}
 
 
-def run_case(label, sets, out_root: Path, timeout: float) -> dict:
-    out = out_root / "cases" / label.replace(" ", "_").replace("=", "")
+def run_case(label, sets, out_root: Path, timeout: float, ranks: int = 1) -> dict:
+    out = out_root / "cases" / label.replace(" ", "_").replace("=", "").replace(",", "")
     cmd = [sys.executable, "-m", "ngfpetsc", "run", str(BASE), "--out", str(out), "--no-plot",
            "-ngf_quiet"] + [a for s in sets for a in ("--set", s)]
+    if ranks > 1:
+        import shutil
+        cmd = [shutil.which("mpiexec") or "mpiexec", "-n", str(ranks), "--oversubscribe"] + cmd
     t0 = time.perf_counter()
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
@@ -105,9 +114,10 @@ def main():
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     cases = [c for c in CASES if not a.quick or c[0] in QUICK]
+    os.environ.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
     rows, t0 = [], time.perf_counter()
-    for k, (label, sets) in enumerate(cases):
-        row = run_case(label, sets, out, a.timeout)
+    for k, (label, sets, *rest) in enumerate(cases):
+        row = run_case(label, sets, out, a.timeout, ranks=rest[0] if rest else 1)
         rows.append(row)
         print(f"[{k + 1}/{len(cases)}] {label}: {'converged' if row.get('converged') else row.get('reason')}"
               f" ({row['time_s']:.1f} s, {row.get('newton')} Newton)", flush=True)
