@@ -75,7 +75,6 @@ def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
     lo_deg = math.degrees(math.atan(m.mu_s))
     hi_cap = math.degrees(math.atan(m.mu_s + 0.9 * (m.mu_2 - m.mu_s)))
     history = []
-    best = {}
 
     def evaluate(theta_deg, X0=None):
         sol = solve(scene.at_angle(theta_deg), X0=X0, verbose=False)

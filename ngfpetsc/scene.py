@@ -130,7 +130,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                          "'auto': if the direct solve fails, continue from frictionless walls"),
         "complementarity": (str, "auto", _one_of("auto", "vi", "semismooth"),
                             "friction walls: 'vi' = SNESVI (vinewtonrsls, bound v_wall >= 0); "
-                            "'semismooth' = min(c v, R) rows with newtonls; 'auto' = vi with the "
+                            "'semismooth' = min(c ell, R) rows with newtonls; 'auto' = vi with the "
                             "lu presets, semismooth with the fieldsplit presets"),
         "depth_continuation": (str, "none", _one_of("auto", "none"),
                                "'auto': layers deeper than 20 d are solved at 20, 40, 80, ... d "

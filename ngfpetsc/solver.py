@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from petsc4py import PETSc
 
-from .column import NoFlowError, column_profile
+from .column import column_profile
 from .grid import G, V, Grid, create_grid, fields_from_state, state_from_fields
 from .options import BASE, OptionsScope, preset
 from .problem import HeapFlowProblem
@@ -342,7 +342,6 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
         stages = [(lv, g.H, steps[0]) for lv in plan] + [(plan[-1], g.H, e) for e in steps[1:]] \
             + [(plan[-1], g.H, None)]
     for k, ((dx, dz), H, eps) in enumerate(stages):
-        last = k == len(stages) - 1
         changes = {}
         if (dx, dz) != (g.dx, g.dz):
             changes["geometry.spacing"] = [dx, dz]
