@@ -2,7 +2,8 @@
 
 Identical under ``mpiexec -n N``. Every argument that is not one of ngfpetsc's goes to PETSc,
 so ``-snes_monitor``, ``-ksp_monitor``, ``-log_view``, ``-snes_test_jacobian`` and ``-help`` work;
-``-help`` also lists ngfpetsc's own ``-ngf_*`` options.
+``-help`` also lists ngfpetsc's own ``-ngf_*`` options. Given any PETSc option, the run ends with
+PETSc's ``-options_left`` report, which names options that nothing read (misspellings).
 
 Exit status: 0 solved; 2 bad input (one line naming the key); 3 the solve did not converge;
 4 the scene admits no steady flow.
@@ -101,13 +102,17 @@ def main(argv: list[str] | None = None) -> int:
             return fail(2, str(exc))
 
     import petsc4py
-    petsc4py.init([sys.argv[0]] + petsc_args)
+    # With PETSc options on the command line, PETSc lists at exit those no solve read
+    # (a misspelt -snes_monitr is otherwise silently ignored); -options_left 0 turns it off.
+    report_left = petsc_args and not any(a.startswith("-options_left") for a in petsc_args)
+    petsc4py.init([sys.argv[0]] + petsc_args + (["-options_left"] if report_left else []))
     from petsc4py import PETSc
 
     from .column import NoFlowError
-    from .options import help_text
+    from .options import help_text, mark_app_options_used
     from .solver import failure_message, solve
 
+    mark_app_options_used()
     rank = PETSc.COMM_WORLD.getRank()
     if PETSc.Options().hasName("-help"):
         PETSc.Sys.Print(USAGE + "\n" + help_text() + "\n")

@@ -32,6 +32,14 @@ APP_OPTIONS = {
 }
 
 
+def mark_app_options_used() -> None:
+    """Query every ``-ngf_*`` option once, so that ``-options_left`` never reports one of ours
+    as unused merely because this run took a path that does not read it."""
+    opts = PETSc.Options()
+    for key in APP_OPTIONS:
+        opts.hasName(key.split()[0].lstrip("-"))
+
+
 def help_text() -> str:
     lines = ["ngfpetsc options (scene keys solver.* give the same; the command line wins):"]
     lines += [f"  {k:34s} {v}" for k, v in APP_OPTIONS.items()]

@@ -111,3 +111,12 @@ def test_argument_order_is_free_around_the_scene():
     _, scene, _, sets, _, petsc = split_args(["run", "s.toml", "--set", "control.theta_deg=27",
                                              "-ksp_type", "gmres"])
     assert scene == "s.toml" and sets == ["control.theta_deg=27"] and petsc == ["-ksp_type", "gmres"]
+
+
+def test_misspelt_petsc_option_is_reported(small_scene, tmp_path):
+    r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "o"), "--no-plot",
+                 "-snes_monitr", "-ngf_ptc_dtau0", "5", "-ngf_quiet"])
+    assert r.returncode == 0, r.stderr
+    out = r.stdout + r.stderr
+    assert "Option left: name:-snes_monitr" in out
+    assert "ngf_ptc_dtau0" not in out.split("unused database option")[-1]   # ours count as read
