@@ -4,10 +4,10 @@ Levels are the target spacings times 2^k (both dx and dz doubled), as long as th
 still divides W and H into whole intervals, has at least 8 intervals each way, and its spacing
 stays at or below ``coarsest`` (0.5 d by default: the non-local length A d must stay resolved).
 
-Interpolation is bilinear in (x, z) on the coarse nodes extended by the boundary values that
-are known: v at the free surface (second-order extrapolation) and v = 0 at the floor; g is
-interpolated in log g (it decays exponentially with depth) and held constant into the boundary
-half cells (dg/dn = 0).
+Interpolation is bilinear in (x, z) of the stored unknowns ell and ln g (see ``grid``), on the
+coarse nodes extended by the boundary values that are known: ell at the free surface
+(second-order extrapolation) and ell = v = 0 at the floor; ln g is held constant into the
+boundary half cells (dg/dn = 0).
 """
 from __future__ import annotations
 
@@ -49,21 +49,25 @@ def _gather_all(grid: Grid, X: PETSc.Vec) -> np.ndarray:
 
 
 def prolong(coarse: Grid, Xc: PETSc.Vec, fine: Grid) -> PETSc.Vec:
-    """Interpolate a coarse solution onto the owned part of a new global vector of ``fine``."""
+    """Interpolate a coarse solution onto the owned part of a new global vector of ``fine``.
+
+    The stored unknowns ell and ln g are interpolated, not v: in the creeping tail v falls by
+    a decade or more per cell, and a linear interpolant of v there is wrong by O(1) at every
+    new node (the fine-grid start then has pointwise error 1 in the whole tail and Newton
+    crawls), while ell = v / h(g) is O(1) and smooth and v = ell h(g) follows g's decay.
+    """
     u = _gather_all(coarse, Xc)
-    v, g = fields_from_state(u[..., V], u[..., G])
-    lg = np.log(g)          # v and ln g are interpolated (ell = v / g is not smooth at z = 0)
+    ell, lg = u[..., V], u[..., G]
     z_ext = np.concatenate([[0.0], coarse.z, [coarse.H]])
-    v_ext = np.vstack([1.5 * v[0] - 0.5 * v[1], v, np.zeros(coarse.nx + 1)])
+    ell_ext = np.vstack([1.5 * ell[0] - 0.5 * ell[1], ell, np.zeros(coarse.nx + 1)])
     lg_ext = np.vstack([lg[0], lg, lg[-1]])
     (xs, ys), (xm, ym) = fine.da.getCorners()
     xf, zf = np.meshgrid(fine.x[xs:xs + xm], fine.z[ys:ys + ym])
     pts = np.column_stack([zf.ravel(), xf.ravel()])
     Xf = fine.da.createGlobalVec()
     a = Xf.getArray().reshape(ym, xm, 2)
-    v_f = RegularGridInterpolator((z_ext, coarse.x), v_ext)(pts).reshape(ym, xm)
-    lg_f = RegularGridInterpolator((z_ext, coarse.x), lg_ext)(pts).reshape(ym, xm)
-    a[..., V], a[..., G] = state_from_fields(v_f, np.exp(lg_f))
+    a[..., V] = RegularGridInterpolator((z_ext, coarse.x), ell_ext)(pts).reshape(ym, xm)
+    a[..., G] = RegularGridInterpolator((z_ext, coarse.x), lg_ext)(pts).reshape(ym, xm)
     return Xf
 
 

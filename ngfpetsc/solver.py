@@ -112,13 +112,18 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
 
 
 def make_feasible(problem: HeapFlowProblem, X: PETSc.Vec) -> PETSc.Vec:
-    """Raise g where a guess has mu >= 0.95 mu_2, and keep g > 0 (a guess, not a solve step)."""
+    """Raise g where a start has mu >= 0.95 mu_2 (v kept), and nowhere else.
+
+    Applied to guesses and to interpolated solutions alike, so it must not floor g: a creeping
+    tail of a solution legitimately reaches g = 1e-30 and below (an earlier floor of 1e-12 max g
+    here cut the interpolated W = 142, H = 140 tail at z = 98 d, and the fine grid then spent
+    40 Newton iterations rebuilding it). Only g <= 0 (a guess's exact zero) becomes tiny > 0.
+    """
     p = problem.patch(X)
     a = X.getArray().reshape(p.ym, p.xm, 2)
     v, g = fields_from_state(a[..., V], a[..., G])
-    gmax = X.getComm().tompi4py().allreduce(float(np.max(g, initial=0.0)), op=_mpi_max())
-    floor = 1e-12 * max(gmax, 1e-300)
-    g_min = np.maximum(p.gradient.s / (0.95 * problem.material.mu_2), floor).reshape(p.ym, p.xm)
+    g_min = np.maximum(p.gradient.s / (0.95 * problem.material.mu_2),
+                       np.finfo(float).tiny).reshape(p.ym, p.xm)
     a[..., V], a[..., G] = state_from_fields(v, np.maximum(g, g_min))   # v kept, g raised
     return X
 
