@@ -11,6 +11,14 @@ flow, tan(theta) -> mu_2. The search
 2. refines by the Illinois variant of regula falsi on ln Q*(theta) (superlinear, never leaves
    the bracket), until |Q* / target - 1| < rtol (default 1e-4).
 
+When the scene's grid has coarser grid-sequence levels (spacing below 1 d), the whole search is
+first run on the coarsest level (1 d; a W = 142, H = 140 solve there costs a third of one at
+0.5 d), and the scene's grid then starts from that angle with secant steps on ln Q*(theta),
+the first using the coarse slope: Q* on the two grids differs by a few per cent at fixed angle
+but the slope d ln Q*/d theta hardly at all, so two or three fine solves usually suffice. Any
+trouble there (a step leaving the allowed range, no convergence in ``FINE_SECANT_STEPS``) falls
+back to the bracketing search in 0.1 deg steps from the best fine angle.
+
 The result is the Solution at the final angle, with ``control`` = {Q_star_target, theta_deg,
 iterations, history} attached.
 """
@@ -23,7 +31,10 @@ from petsc4py import PETSc
 from .column import NoFlowError
 from .output import gather_state
 from .scene import Scene
+from .sequencing import levels
 from .solver import Solution, solve
+
+FINE_SECANT_STEPS = 6
 
 
 def flow_rate(sol: Solution) -> float:
@@ -70,27 +81,113 @@ def estimate_angle(scene: Scene, target: float, drag_factor: float = 0.6) -> flo
 def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
                     verbose: bool = True) -> Solution:
     """Solve ``scene`` (which names control.Q_star) for the angle that gives that Q*."""
+    g = scene.geometry
+    plan = levels(g.W, g.H, g.dx, g.dz, coarsest=1.0)
+    history: list = []
+    if len(plan) == 1 or scene.solver.get("grid_sequence", "auto") != "auto":
+        return _finish(scene, _bracket_search(scene, rtol, max_solves, history, verbose), rtol,
+                       history)
+    coarse = scene.replace(**{"geometry.spacing": list(plan[0])})
+    if verbose:
+        PETSc.Sys.Print(f"  flow-rate control: search on the {plan[0][0]:g} x {plan[0][1]:g} d "
+                        "grid first")
+    b = _bracket_search(coarse, max(rtol, 1e-3), max_solves, history, verbose)
+    theta0, slope = b[0], _slope(history)
+    if b[2] is None or not math.isfinite(slope) or slope <= 0:
+        return _finish(scene, _bracket_search(scene, rtol, max_solves, history, verbose), rtol,
+                       history)
+    result = _secant(scene, theta0, slope, rtol, history, verbose)
+    if result is None:
+        best = min((h for h in history if h["spacing"] == [g.dx, g.dz]),
+                   key=lambda h: abs(math.log(max(h["Q_star"], 1e-300) / scene.Q_star)),
+                   default={"theta_deg": theta0})
+        result = _bracket_search(scene, rtol, max_solves, history, verbose,
+                                 theta=best["theta_deg"], step=0.1)
+    return _finish(scene, result, rtol, history)
+
+
+def _evaluate(scene: Scene, theta_deg: float, history: list, verbose: bool, X0=None):
+    target = scene.Q_star
+    sol = solve(scene.at_angle(theta_deg), X0=X0, verbose=False)
+    if not sol.converged:
+        raise NoFlowError(f"control.Q_star: the solve at theta = {theta_deg:.4f} deg did not "
+                          f"converge ({sol.reason}) while searching for Q* = {target:g}")
+    q = flow_rate(sol)
+    g = scene.geometry
+    history.append({"theta_deg": theta_deg, "Q_star": q, "snes_its": sol.snes_its_total,
+                    "spacing": [g.dx, g.dz], "wall_time_s": sol.wall_time_s})
+    if verbose:
+        PETSc.Sys.Print(f"  flow-rate control: theta = {theta_deg:.6f} deg -> Q* = {q:.6g} "
+                        f"(target {target:g}, grid {g.dx:g} d, {sol.wall_time_s:.1f} s)")
+    return sol, q
+
+
+def _slope(history: list) -> float:
+    """d ln Q* / d theta from the last two points of a search (nan if there are not two)."""
+    pts = [h for h in history if h["Q_star"] > 0][-2:]
+    if len(pts) < 2 or pts[0]["theta_deg"] == pts[1]["theta_deg"]:
+        return math.nan
+    return (math.log(pts[1]["Q_star"]) - math.log(pts[0]["Q_star"])) / \
+        (pts[1]["theta_deg"] - pts[0]["theta_deg"])
+
+
+def _secant(scene: Scene, theta: float, slope: float, rtol: float, history: list,
+            verbose: bool):
+    """Secant steps on ln(Q*/target) from a coarse-grid angle and slope; None on trouble."""
+    m, target = scene.material, scene.Q_star
+    lo = math.degrees(math.atan(m.mu_s))
+    hi = math.degrees(math.atan(m.mu_s + 0.9 * (m.mu_2 - m.mu_s)))
+    sol = None
+    prev = None
+    for _ in range(FINE_SECANT_STEPS):
+        try:
+            sol, q = _evaluate(scene, theta, history, verbose, X0=None if sol is None else sol.X)
+        except NoFlowError:
+            return None
+        f = math.log(q / target) if q > 0 else -10.0
+        if abs(q / target - 1.0) < rtol:
+            return (theta, q, sol)
+        if prev is not None and theta != prev[0]:
+            slope = (f - prev[1]) / (theta - prev[0])
+        if not slope > 0:
+            return None
+        prev = (theta, f)
+        theta = theta - max(min(f / slope, 1.0), -1.0)
+        if not lo < theta < hi:
+            return None
+    return None
+
+
+def _finish(scene: Scene, b, rtol: float, history: list) -> Solution:
+    target = scene.Q_star
+    final = b[2]
+    if abs(b[1] / target - 1.0) >= rtol:
+        final.converged = False
+        final.reason = f"FLOW_RATE_NOT_REACHED (|Q*/target - 1| = {abs(b[1] / target - 1):.2e})"
+    g = scene.geometry
+    fine = [h for h in history if h["spacing"] == [g.dx, g.dz]]
+    final.control = {"Q_star_target": target, "theta_deg": b[0], "iterations": len(history),
+                     "solves_on_scene_grid": len(fine), "rtol": rtol, "history": history}
+    final.scene = scene.at_angle(b[0])
+    return final
+
+
+def _bracket_search(scene: Scene, rtol: float, max_solves: int, history: list, verbose: bool,
+                    theta: float | None = None, step: float = 0.5):
+    """Steps 1 and 2 of the module docstring on the scene's grid; returns (theta, Q*, sol)."""
     target = scene.Q_star
     m = scene.material
     lo_deg = math.degrees(math.atan(m.mu_s))
     hi_cap = math.degrees(math.atan(m.mu_s + 0.9 * (m.mu_2 - m.mu_s)))
-    history = []
+    n0 = len(history)
 
     def evaluate(theta_deg, X0=None):
-        sol = solve(scene.at_angle(theta_deg), X0=X0, verbose=False)
-        if not sol.converged:
-            raise NoFlowError(f"control.Q_star: the solve at theta = {theta_deg:.4f} deg did not "
-                              f"converge ({sol.reason}) while searching for Q* = {target:g}")
-        q = flow_rate(sol)
-        history.append({"theta_deg": theta_deg, "Q_star": q, "snes_its": sol.snes_its_total})
-        if verbose:
-            PETSc.Sys.Print(f"  flow-rate control: theta = {theta_deg:.6f} deg -> Q* = {q:.6g} "
-                            f"(target {target:g})")
-        return sol, q
+        return _evaluate(scene, theta_deg, history, verbose, X0=X0)
 
-    # 1. bracket from the column estimate, in steps of 0.5 deg towards the target
-    step = 0.5
-    theta = min(max(estimate_angle(scene, target), lo_deg + 0.5), hi_cap)
+    # 1. bracket from the column estimate, in steps towards the target
+    if theta is None:
+        theta = estimate_angle(scene, target)
+    theta = min(max(theta, lo_deg + step), hi_cap)
     sol, q = evaluate(theta)
     direction = 1.0 if q < target else -1.0
     a = b = None                       # (theta, Q, solution) with Q < target, Q >= target
@@ -107,7 +204,7 @@ def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
         if direction < 0 and theta - step <= lo_deg:
             a = (lo_deg, 0.0, None)     # yield: Q = 0
             break
-        if len(history) >= max_solves:
+        if len(history) - n0 >= max_solves:
             break
         theta = min(theta + direction * step, hi_cap)
         sol, q = evaluate(theta, X0=sol.X)
@@ -120,7 +217,7 @@ def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
         return math.log(p[1] / target) if p[1] > 0 else -10.0
 
     fa, fb = f(a), f(b)
-    while abs(b[1] / target - 1.0) >= rtol and len(history) < max_solves:
+    while abs(b[1] / target - 1.0) >= rtol and len(history) - n0 < max_solves:
         theta = b[0] - fb * (b[0] - a[0]) / (fb - fa)
         warm = b if a[2] is None or abs(theta - b[0]) < abs(theta - a[0]) else a
         sol, q = evaluate(theta, X0=warm[2].X)
@@ -131,11 +228,4 @@ def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
         else:
             fa *= 0.5              # Illinois: keep the stale end but halve its weight
         b, fb = c, fc
-    final = b[2]
-    if abs(b[1] / target - 1.0) >= rtol:
-        final.converged = False
-        final.reason = f"FLOW_RATE_NOT_REACHED (|Q*/target - 1| = {abs(b[1] / target - 1):.2e})"
-    final.control = {"Q_star_target": target, "theta_deg": b[0], "iterations": len(history),
-                     "rtol": rtol, "history": history}
-    final.scene = scene.at_angle(b[0])
-    return final
+    return b

@@ -14,7 +14,12 @@ PRESETS: dict[str, dict] = {
 _FIELDSPLIT = {
     "ksp_type": "fgmres", "ksp_gmres_restart": 200, "ksp_rtol": 1e-10, "ksp_atol": 1e-50,
     "ksp_max_it": 1000,
-    "pc_type": "fieldsplit", "pc_fieldsplit_type": "multiplicative",
+    # Schur complement, full factorisation, S ~ A_gg - A_gv diag(A_vv)^-1 A_vg ("selfp"): the
+    # only split whose AMG version converged on W = 142, H = 140 (70 FGMRES iterations where
+    # additive and multiplicative hit 300 without converging; W = 19: 24 against 20 for
+    # multiplicative). Measured by runs/bench/split_study.py; see docs/solvers.md.
+    "pc_type": "fieldsplit", "pc_fieldsplit_type": "schur",
+    "pc_fieldsplit_schur_fact_type": "full", "pc_fieldsplit_schur_precondition": "selfp",
     "fieldsplit_v_ksp_type": "preonly",
     "fieldsplit_g_ksp_type": "preonly", "fieldsplit_g_pc_type": "python",
     "fieldsplit_g_pc_python_type": "ngfpetsc.amg.PyAMGPC",

@@ -45,3 +45,18 @@ def test_flow_rate_control_from_the_command_line(small_scene, tmp_path):
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert abs(s["Q_star"] / 0.3 - 1) < 1e-4
     assert s["control"]["Q_star_target"] == 0.3 and s["theta_deg"] == s["control"]["theta_deg"]
+
+
+def test_fine_grid_search_starts_from_the_coarse_grid_angle():
+    # W = H = 8 at 0.5 d has a 1 d grid-sequence level: the search runs there first
+    sc = scene_from_dict({"geometry": {"W": 8.0, "H": 8.0, "spacing": 0.5},
+                          "control": {"Q_star": 0.8}})
+    sol = solve_flow_rate(sc, verbose=False)
+    assert sol.converged
+    q = flow_rate(sol)
+    assert abs(q / 0.8 - 1) < 1e-4
+    spacings = [h["spacing"] for h in sol.control["history"]]
+    assert spacings[0] == [1.0, 1.0] and spacings[-1] == [0.5, 0.5]
+    assert sol.control["solves_on_scene_grid"] == spacings.count([0.5, 0.5])
+    again, _ = solved(scene(W=8.0, H=8.0, spacing=0.5, theta=sol.control["theta_deg"]))
+    assert math.isclose(flow_rate(again), q, rel_tol=1e-7)

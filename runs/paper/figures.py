@@ -6,8 +6,9 @@
   v contours of the steady form; v_wall(z) linear and semi-log for the steady form, the
   dynamic form (TS to 1000 t_0) and the local rheology (A = 0, ``local_eps`` = 1e-4, on a
   0.5 d grid: at 0.125 d the eps continuation stops near 1e-3, see docs/usage.md).
-* fig3: W = 142, H = 140, 0.5 d (``--quick``: 1 d), theta = 21.75 and 23.7 deg (Q* near 4.4
-  and 91, ``runs/paper/fig3_w142_theta*.toml``): log10 v contours, v_wall(z), v_surf(x).
+* fig3: W = 142, H = 140, 0.5 d (``--quick``: 1 d), Q* = 4.4, 15, 40 and 91 with theta found
+  by flow-rate control (``runs/paper/fig3_w142_Q*.toml``): log10 v contours for 4.4 and 91,
+  v_wall(z) and v_surf(x) for all four.
 * fig4: tan(theta) against Q' and v'_max against Q' for W = 19 (0.25 d), theta from 22 to
   30 deg (a sweep, warm-started); W = 142 is in docs/validation.md's open list.
 * fig5: h/d and lambda/d against Q' for W = 19 (the fig4 sweep); lambda/d against W/d for
@@ -89,48 +90,67 @@ def fig2(quick: bool, record: dict):
         record[f"fig2_theta{angle}"] = {k: runs[k]["scalars"] for k in runs}
 
 
+FIG3_TARGETS = ("4.4", "15", "40", "91")
+
+
 def fig3(quick: bool, record: dict):
     import matplotlib.pyplot as plt
+    from ngfpetsc.flow_control import solve_flow_rate
+    from ngfpetsc.output import collect
     from ngfpetsc.scene import load_scene
     sp = 1.0 if quick else 0.5
     runs = {}
-    for angle in ("21.75", "23.7"):
-        sc = load_scene(ROOT / "runs" / "paper" / f"fig3_w142_theta{angle}.toml",
+    for q in FIG3_TARGETS:
+        sc = load_scene(ROOT / "runs" / "paper" / f"fig3_w142_Q{q}.toml",
                         [f"geometry.spacing={sp}"])
         t0 = time.perf_counter()
         try:
-            _, d = solve_scene(sc)
-        except RuntimeError as exc:
-            print(f"  fig3 theta = {angle}: not converged ({exc}); left out", flush=True)
+            sol = solve_flow_rate(sc, verbose=True)
+            if not sol.converged:
+                raise RuntimeError(sol.reason)
+        except Exception as exc:       # NoFlowError or a failed solve: plot the others
+            print(f"  fig3 Q* = {q}: not reached ({exc}); left out", flush=True)
             continue
-        runs[angle] = d
-        print(f"  fig3 theta = {angle}: Q* = {d['scalars']['Q_star']:.5g} "
-              f"({time.perf_counter() - t0:.1f} s)", flush=True)
+        d = collect(sol)
+        d["scalars"]["control"] = {k: sol.control[k] for k in
+                                   ("theta_deg", "iterations", "solves_on_scene_grid")}
+        d["scalars"]["wall_time_s"] = time.perf_counter() - t0
+        runs[q] = d
+        print(f"  fig3 Q* = {q}: theta = {sol.control['theta_deg']:.4f} deg, "
+              f"Q* = {d['scalars']['Q_star']:.6g}, {sol.control['iterations']} solves "
+              f"({sol.control['solves_on_scene_grid']} on {sp:g} d), "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
     if not runs:
         return
     fig, ax = plt.subplots(2, 2, figsize=(12, 8))
-    for k, (angle, d) in enumerate(runs.items()):
+    shown = [q for q in (FIG3_TARGETS[0], FIG3_TARGETS[-1]) if q in runs]
+    for k, q in enumerate(shown):
+        d = runs[q]
         X, Z = np.meshgrid(d["x"], d["z"])
         cs = ax[0, k].contourf(X, Z, np.log10(np.maximum(d["v"], 1e-30)), levels=24,
                                cmap="viridis")
         ax[0, k].invert_yaxis()
+        th = d["scalars"]["control"]["theta_deg"]
         ax[0, k].set(xlabel="x / d", ylabel="z / d",
-                     title=f"log10 v, theta = {angle} deg, Q* = {d['scalars']['Q_star']:.3g}")
+                     title=f"log10 v, Q* = {q} (theta = {th:.3f} deg)")
         fig.colorbar(cs, ax=ax[0, k])
+    for q, d in runs.items():
         pr = d["profiles"]
+        th = d["scalars"]["control"]["theta_deg"]
         ax[1, 0].semilogx(np.where(pr["v_wall"] > 0, pr["v_wall"], np.nan), pr["z"],
-                          label=f"{angle} deg")
-        ax[1, 1].plot(pr["x"], pr["v_surf"], label=f"{angle} deg")
+                          label=f"Q* = {q} ({th:.2f} deg)")
+        ax[1, 1].plot(pr["x"], pr["v_surf"], label=f"Q* = {q}")
     ax[1, 0].invert_yaxis()
     ax[1, 0].set(xlabel="v_wall = v(x = 1 d)", ylabel="z / d")
     ax[1, 1].set(xlabel="x / d", ylabel="v_surf = v(x, 0)")
     for a in ax[1]:
         a.grid(alpha=0.3, which="both")
-        a.legend()
+        a.legend(fontsize=8)
+    fig.suptitle(f"W = 142 d, H = 140 d, {sp:g} d grid, flow-rate control")
     fig.tight_layout()
     fig.savefig(FIG / "fig3.png", dpi=100)
     plt.close(fig)
-    record["fig3"] = {a: d["scalars"] for a, d in runs.items()}
+    record["fig3"] = {q: d["scalars"] for q, d in runs.items()}
 
 
 def theta_sweep(W: float, spacing: float, thetas, H: float = 20.0):
