@@ -29,6 +29,16 @@ _FIELDSPLIT = {
 PRESETS["fieldsplit_hypre"] = dict(_FIELDSPLIT, fieldsplit_v_pc_type="hypre",
                                    fieldsplit_v_pc_hypre_type="boomeramg")
 PRESETS["fieldsplit_gamg"] = dict(_FIELDSPLIT, fieldsplit_v_pc_type="gamg")
+# The same as fieldsplit_hypre, but the g block (the Schur complement's preconditioning matrix)
+# is gathered onto one rank by PCTELESCOPE and pyamg runs on the whole of it, instead of on each
+# rank's diagonal block (block Jacobi, the default of ngfpetsc.amg.PyAMGPC). On one rank the two
+# are the same method.
+PRESETS["fieldsplit_hypre_telescope"] = dict(
+    PRESETS["fieldsplit_hypre"], fieldsplit_g_pc_type="telescope",
+    fieldsplit_g_pc_telescope_reduction_factor=1,   # set to the rank count by the solver
+    fieldsplit_g_telescope_ksp_type="preonly", fieldsplit_g_telescope_pc_type="python",
+    fieldsplit_g_telescope_pc_python_type="ngfpetsc.amg.PyAMGPC")
+del PRESETS["fieldsplit_hypre_telescope"]["fieldsplit_g_pc_python_type"]
 
 
 def is_fieldsplit(name: str) -> bool:

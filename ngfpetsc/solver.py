@@ -178,7 +178,10 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
     problem.merit_linesearch = phase == "newton" and \
         _opt("-ngf_linesearch", "merit", str) != "none"
     label = label + ("[ptc] " if ptc else "")
-    with OptionsScope(defaults, preset(sc.solver["preset"]), sc.solver["options"]) as scope:
+    chosen = dict(preset(sc.solver["preset"]))
+    if "fieldsplit_g_pc_telescope_reduction_factor" in chosen:   # gather onto one rank
+        chosen["fieldsplit_g_pc_telescope_reduction_factor"] = gr.da.getComm().getSize()
+    with OptionsScope(defaults, chosen, sc.solver["options"]) as scope:
         snes = PETSc.SNES().create(comm=gr.da.getComm())
         # no setDM: SNESVI (RSLS) rewires the DM it is given to reduced-size vectors
         F = gr.da.createGlobalVec()

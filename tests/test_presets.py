@@ -12,7 +12,7 @@ import pytest
 from conftest import read_summary, run_cli, scene, solved
 from ngfpetsc.quantities import interp_x
 
-PRESETS = ["fieldsplit_hypre", "fieldsplit_gamg"]
+PRESETS = ["fieldsplit_hypre", "fieldsplit_gamg", "fieldsplit_hypre_telescope"]
 
 
 def key_numbers(sol, u):

@@ -39,7 +39,7 @@ GRIDS = {   # name: (scene file, --set assignments)
     "w142_0.5": (PAPER / "fig3_w142_theta23.7.toml", []),
     "w142_0.25": (PAPER / "fig3_w142_theta23.7.toml", ["geometry.spacing=0.25"]),
 }
-PRESETS = ("lu", "fieldsplit_hypre", "fieldsplit_gamg")
+PRESETS = ("lu", "fieldsplit_hypre", "fieldsplit_gamg", "fieldsplit_hypre_telescope")
 QUICK_GRIDS = ("w19_0.5", "w19_0.25", "w19_0.125")
 EVENTS = ("ngfResidual", "ngfJacobian", "PCSetUp", "KSPSolve", "SNESSolve")
 
