@@ -24,7 +24,7 @@ APP_OPTIONS = {
     "-ngf_ptc_dtau0 <10>": "first pseudo-time step, in units of the Jacobian diagonal",
     "-ngf_ptc_power <2>": "SER exponent: dtau grows like (residual ratio)^power",
     "-ngf_continuation <auto|none>": "continuation in theta when a direct solve fails",
-    "-ngf_depth_continuation <auto|none>": "solve shallower layers first for H > 20 d",
+    "-ngf_depth_continuation <auto|always|none>": "solve shallower layers first (auto: deep static bulk)",
     "-ngf_grid_sequence <auto|none>": "solve coarser grids first and interpolate (auto)",
     "-ngf_precheck_monitor": "print the step lengths chosen by the pre-check (domain, merit)",
     "-ngf_linesearch <merit|none>": "row-scaled backtracking in the pre-check (none: PETSc's own)",

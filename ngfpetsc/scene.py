@@ -132,9 +132,12 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                             "friction walls: 'vi' = SNESVI (vinewtonrsls, bound v_wall >= 0); "
                             "'semismooth' = min(c ell, R) rows with newtonls; 'auto' = vi with the "
                             "lu presets, semismooth with the fieldsplit presets"),
-        "depth_continuation": (str, "none", _one_of("auto", "none"),
-                               "'auto': layers deeper than 20 d are solved at 20, 40, 80, ... d "
-                               "first, the creeping tail extended each time"),
+        "depth_continuation": (str, "auto", _one_of("auto", "always", "none"),
+                               "'auto': when the width-averaged column says the flow is confined "
+                               "to the top of a deep layer (H >= 2.5 H_1, H_1 = max(20 d, twice the "
+                               "depth where the column velocity falls to 1e-3 of the surface "
+                               "value)), layers H_1, 2 H_1, ... are solved first, the creeping "
+                               "tail extended each time; 'always': from 20 d for any H > 20 d"),
         "iterates": (str, "auto", _one_of("auto", "physical", "extended"),
                      "'physical': Newton steps are shortened to keep mu < mu_2 (and g > 0); "
                      "'extended': iterates may cross mu_2 (pole-free fluidity rows); 'auto': "

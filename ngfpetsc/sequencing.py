@@ -106,8 +106,8 @@ def extend_depth(short: Grid, Xs: PETSc.Vec, deep: Grid, margin: float = 3.0) ->
     slope_g = np.minimum((lg[j0] - lg[ja]) / (m * dz), 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         lv0, lva = np.log(v[j0]), np.log(v[ja])
-    flowing = (v[j0] > 0) & (v[ja] > 0)
-    slope_v = np.where(flowing, np.minimum((lv0 - lva) / (m * dz), 0.0), 0.0)
+        flowing = (v[j0] > 0) & (v[ja] > 0)
+        slope_v = np.where(flowing, np.minimum((lv0 - lva) / (m * dz), 0.0), 0.0)
     (xs, ys), (xm, ym) = deep.da.getCorners()
     jj = ys + np.arange(ym)
     keep = jj <= j0

@@ -341,8 +341,9 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     records, total, total_ksp, continued = [], 0, 0, []
     prev = None
     depths = [g.H]
-    if X0 is None and mms is None and _opt("-ngf_depth_continuation", scene.solver["depth_continuation"], str) == "auto":
-        depths = depth_steps(g.H, plan[0][1])
+    if X0 is None and mms is None:
+        depths = depth_plan(scene, plan[0][1],
+                            _opt("-ngf_depth_continuation", scene.solver["depth_continuation"], str))
     stages = [(plan[0], H, None) for H in depths[:-1]] + [(lv, g.H, None) for lv in plan]
     steps = local_eps_steps(scene.effects.local_eps) if scene.effects.rheology == "local" else []
     if X0 is None and mms is None and steps:
@@ -393,6 +394,47 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     if not sol.converged and len(records) < len(stages):
         sol.reason += f" (at stage {len(records)} of {len(stages)})"
     return sol
+
+
+DEPTH_RATIO = 2.5
+"""Continuation in depth ('auto') only when H >= DEPTH_RATIO H_1 (see :func:`depth_plan`)."""
+
+
+def depth_plan(scene: Scene, dz: float, mode: str = "auto") -> list[float]:
+    """Layer depths to solve in turn: [H] without continuation, else [H_1, 2 H_1, ..., H].
+
+    'auto' estimates the depth of the flowing layer from the width-averaged column (0.6 of the
+    wall drag, as the retry guess): z_f, where the column velocity falls to 1e-3 of its surface
+    value; H_1 = max(20 d, 2 z_f). Narrow deep channels, whose flow sits on top of a static
+    bulk, then start from a layer that holds the whole flow (W = 19, H = 140 and 300 at 28 deg:
+    z_f = 23 d; converged in 6 Newton iterations on the last stage, where the direct solve
+    stagnated in the static tail next to the stuck wall), while wide channels flowing through
+    most of their depth (W = 142, H = 140: z_f = 35 to 56 d) are solved directly: their shallow
+    layers are a different, harder flow. 'always': H_1 = 20 d for any H > 20 d; 'none': [H].
+
+    >>> from ngfpetsc.scene import scene_from_dict
+    >>> sc = scene_from_dict({"geometry": {"W": 19.0, "H": 140.0, "spacing": 1.0},
+    ...                       "control": {"theta_deg": 28.0}})
+    >>> depth_plan(sc, 1.0)
+    [47.0, 94.0, 140.0]
+    >>> depth_plan(sc.replace(**{"geometry.W": 142.0}), 1.0)
+    [140.0]
+    """
+    g, m = scene.geometry, scene.material
+    if mode == "none" or g.H <= 20.0:
+        return [g.H]
+    if mode == "always":
+        return depth_steps(g.H, dz)
+    drag = {"friction": 0.6 * scene.effects.mu_w, "frictionless": 0.0,
+            "no_slip": m.mu_s}[scene.effects.walls] / g.W
+    z = (np.arange(int(round(g.H / dz))) + 0.5) * dz
+    v, _ = column_profile(z, dz, g.H, scene.theta, m, wall_drag=drag)
+    below = v < 1e-3 * v[0]
+    z_f = z[np.argmax(below)] if below.any() else g.H
+    first = max(20.0, 2.0 * z_f)
+    if g.H < DEPTH_RATIO * first:
+        return [g.H]
+    return depth_steps(g.H, dz, first=first)
 
 
 GUESS_RETRIES = (0.6,)

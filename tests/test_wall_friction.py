@@ -95,3 +95,22 @@ def test_theta_continuation_reaches_the_target_angle():
     direct = solved(sc, )[1]
     assert np.allclose(gather_state(grid, sol.X)[..., V], direct[..., V], rtol=1e-7,
                        atol=1e-9 * direct[..., V].max())
+
+
+def test_deep_narrow_layer_keeps_its_creeping_tail():
+    # W = 19 at 28 deg flows in the top ~25 d; below, the creeping tail decays exponentially
+    # (v ~ exp(-z / lambda)) down to the floor: at H = 140 it spans 40 decades. The floor acts
+    # on the tail like sinh((H - z) / lambda), a relative change of order exp(-2 (H - z) /
+    # lambda) < 1e-20 for z <= 100 d and H >= 140 d, so the H = 140 and H = 300 solutions must
+    # agree there to the solver's precision: rows converge to 1e-9 relative each, and the tail
+    # is built from about 100 rows, so 1e-7 relative at every node (not flushed to zero).
+    a, ua = solved(scene(W=19.0, H=140.0, spacing=1.0, theta=28.0))
+    b, ub = solved(scene(W=19.0, H=300.0, spacing=1.0, theta=28.0))
+    for sol in (a, b):
+        assert sol.pointwise_error < 1e-9 and sol.problem.physical(sol.problem.patch(sol.X))
+    va, vb = ua[:100, :, V], ub[:100, :, V]
+    centre = ua[:, 9, V]
+    assert centre.min() > 0 and np.log10(centre[0] / centre[-1]) > 30
+    assert np.array_equal(va == 0, vb == 0)                  # the same stuck wall nodes
+    flowing = vb > 0
+    assert np.all(np.abs(va - vb)[flowing] <= 1e-7 * vb[flowing])
