@@ -269,6 +269,28 @@ class HeapFlowProblem:
         local = float(err.max()) if err.size else 0.0
         return comm.allreduce(local, op=_max())
 
+    def worst_row(self, X: PETSc.Vec) -> dict:
+        """Where the pointwise error of X is largest (all ranks): field, x, z, error, mu/mu_2, g.
+
+        Rows outside the physical domain (g not finite, mu >= mu_2) count as error inf."""
+        p, _ = self.evaluate(X)
+        R, A = self.merit_rows(p), p.owned_rows(p.R_abs)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            err = np.abs(R) / np.maximum(A, np.finfo(float).tiny)
+            mu_ratio = (p.mu / self.material.mu_2).reshape(p.ym, p.xm)
+        g = p.g[p.own].reshape(p.ym, p.xm)
+        bad = ~np.isfinite(g) | ~(g > 0) | ~(mu_ratio < 1.0)
+        err = np.where(np.isfinite(err), err, np.inf)
+        err[bad] = np.inf
+        best = None
+        if err.size:
+            j, i, k = np.unravel_index(int(np.argmax(err)), err.shape)
+            best = {"error": float(err[j, i, k]), "field": "vg"[k],
+                    "x": float(self.grid.x[p.xs + i]), "z": float(self.grid.z[p.ys + j]),
+                    "mu_over_mu2": float(mu_ratio[j, i]), "g": float(g[j, i])}
+        rows = [r for r in X.getComm().tompi4py().allgather(best) if r is not None]
+        return max(rows, key=lambda r: r["error"]) if rows else {}
+
     def snap_to_bound(self, X: PETSc.Vec) -> int:
         """Set to exactly 0 the wall velocities that SNESVI (RSLS) treats as active.
 

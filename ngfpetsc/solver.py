@@ -555,7 +555,28 @@ def _continue_theta(scene: Scene, problem: HeapFlowProblem, verbose: bool, first
 
 
 def failure_message(sol: Solution) -> str:
-    """One line saying why a solve did not converge, with what to try."""
-    return (f"the steady solve did not converge ({sol.reason} after {sol.snes_its} Newton "
-            f"iterations, pointwise residual {sol.pointwise_error:.2e}); try "
-            "-snes_linesearch_monitor, a coarser grid, or -ngf_max_it")
+    """Why a solve did not converge: where the worst row sits, the likely cause, what to try.
+
+    Collective (every rank must call it)."""
+    msg = (f"the steady solve did not converge ({sol.reason} after {sol.snes_its} Newton "
+           f"iterations, pointwise residual {sol.pointwise_error:.2e})")
+    if sol.problem is not None and sol.X is not None:
+        w = sol.problem.worst_row(sol.X)
+        if w:
+            where = "outside the physical domain" if not math.isfinite(w["error"]) else \
+                f"pointwise error {w['error']:.2g}"
+            msg += (f"; worst row: {w['field']} at x = {w['x']:.3g} d, z = {w['z']:.3g} d "
+                    f"({where}, mu/mu_2 = {w['mu_over_mu2']:.3g}, g = {w['g']:.2g})")
+    sc = sol.scene
+    hints = []
+    h = max(sc.geometry.dx, sc.geometry.dz)
+    if sc.effects.rheology == "nonlocal" and 0 < 2.0 * sc.material.A < h:
+        hints.append(f"the spacing {h:g} d is coarser than twice the non-local length A d = "
+                     f"{sc.material.A:g} d, so the fluidity's boundary layers (width about A d) "
+                     "fall inside one cell: refine, or for A -> 0 use rheology = 'local'")
+    if sc.effects.walls == "no_slip":
+        hints.append("no-slip walls carry a shear band of width about A d and a corner "
+                     "singularity at the free surface (docs/robustness.md): a known hard case")
+    if not hints:
+        hints.append("try -ngf_precheck_monitor -snes_linesearch_monitor, or -ngf_max_it")
+    return msg + ". " + "; ".join(hints)
