@@ -9,17 +9,25 @@ All functions act on rank-0 numpy arrays ``v[j, i]`` at ``(x[i], z[j])`` (x on t
   (``1.5 v_0 - 0.5 v_1``, second order); ``v_max = v_surf(W/2)``; ``v_max_prime = v_max / W^1.5``.
 * ``h_flow = Q_star / v_max``.
 * ``v_wall(z) = v(1, z)`` and ``v_center(z) = v(W/2, z)``, linear interpolation in x.
-* ``lambda``: least-squares slope of ``ln v_center`` against z over the fit window
-  ``[z_top, z_bottom]``. Default window: z_top is the depth at which the centre-line stress
-  ratio first falls below mu_s (the top of the creeping zone, where g_loc = 0), z_bottom =
-  H - max(3, H/10): the bottom tenth of the layer (at least 3 d) is left out, because the rough
-  floor (v = 0) bends the tail down there. Windows shorter than 1 d give no lambda.
+* ``lambda``: -1 / (least-squares slope of ``ln v_center`` against z) over the fit window
+  ``[z_top, min(z_top + LAMBDA_WINDOW, z_floor)]``: z_top is the depth at which the centre-line
+  stress ratio first falls below mu_s (the top of the creeping zone, where g_loc = 0), and the
+  window is LAMBDA_WINDOW = 5 d long (about 2.5 lambda). z_floor = H - max(3, H/10): the floor
+  (v = 0) bends the tail down in the bottom tenth (at least 3 d), which is left out. A window
+  of fixed length matters: the tail is not exactly exponential (the local decay length falls
+  from 2.05 d just below z_top to 1.4 d 30 d deeper, W = 19, H = 60), so a window reaching
+  down to the floor measured mostly the depth of the layer; with the fixed window lambda of
+  W = 19, H = 60 is 2.00 +- 0.03 d from 23 to 30 deg (Q* from 0.42 to 28). Windows shorter
+  than 1 d give no lambda.
   ``lambda_local_spread`` is the relative spread of the local decay length -1/(d ln v/dz) inside
   the window, a measure of how exponential the tail really is.
 """
 from __future__ import annotations
 
 import numpy as np
+
+LAMBDA_WINDOW = 5.0
+"""Length (in d) of the fit window of lambda below the top of the creeping zone."""
 
 
 def interp_x(x: np.ndarray, field: np.ndarray, x0: float) -> np.ndarray:
@@ -61,7 +69,7 @@ def default_window(z: np.ndarray, mu_center: np.ndarray, mu_s: float,
     """Fit window of lambda (see module docstring)."""
     creeping = np.flatnonzero(mu_center < mu_s)
     z_top = float(z[creeping[0]]) if creeping.size else float(H)
-    z_bottom = H - max(3.0, 0.1 * H)
+    z_bottom = min(H - max(3.0, 0.1 * H), z_top + LAMBDA_WINDOW)
     return z_top, max(z_bottom, z_top)
 
 

@@ -341,58 +341,71 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     records, total, total_ksp, continued = [], 0, 0, []
     prev = None
     depths = [g.H]
+    depth_mode = _opt("-ngf_depth_continuation", scene.solver["depth_continuation"], str)
     if X0 is None and mms is None:
-        depths = depth_plan(scene, plan[0][1],
-                            _opt("-ngf_depth_continuation", scene.solver["depth_continuation"], str))
-    stages = [(plan[0], H, None) for H in depths[:-1]] + [(lv, g.H, None) for lv in plan]
+        depths = depth_plan(scene, plan[0][1], depth_mode)
     steps = local_eps_steps(scene.effects.local_eps) if scene.effects.rheology == "local" else []
-    if X0 is None and mms is None and steps:
-        # grid levels at the first eps, then the eps continuation on the scene's grid
-        stages = [(lv, g.H, steps[0]) for lv in plan] + [(plan[-1], g.H, e) for e in steps[1:]] \
-            + [(plan[-1], g.H, None)]
-    for k, ((dx, dz), H, eps) in enumerate(stages):
-        changes = {}
-        if (dx, dz) != (g.dx, g.dz):
-            changes["geometry.spacing"] = [dx, dz]
-        if H != g.H:
-            changes["geometry.H"] = H
-        if eps is not None:
-            changes["effects.local_eps"] = eps
-        sc = scene.replace(**changes) if changes else scene
-        grid = create_grid(g.W, H, dx, dz, comm=comm)
-        problem = HeapFlowProblem(sc, grid, mms=mms)
-        if prev is not None and (prev.grid.nx, prev.grid.nz, prev.grid.H) == (grid.nx, grid.nz, H):
-            X = prev.X.copy()                  # same grid, another parameter (local_eps)
-        elif prev is not None and prev.grid.H < H:
-            X = make_feasible(problem, extend_depth(prev.grid, prev.X, grid))
-        elif prev is not None:
-            X = make_feasible(problem, prolong(prev.grid, prev.X, grid))
-        elif X0 is not None:
-            X = X0.copy()
-        elif mms is not None:
-            from .mms import initial_guess as mms_guess
-            X = mms_guess(mms, grid)
-        else:
-            X = initial_guess(problem)
-        if verbose and len(stages) > 1:
-            PETSc.Sys.Print(f"  stage {k + 1}/{len(stages)}: H = {H:g}, spacing {dx:g} x {dz:g}, "
-                            f"{grid.dofs} unknowns")
-        sol = _solve_level(problem, X, verbose, allow_continuation=(k == 0 and mms is None))
-        total += sol.snes_its
-        total_ksp += sol.ksp_its
-        continued += [dict(c, stage=k + 1) for c in sol.continuation]
-        records.append({"H": H, "spacing": [dx, dz], "dofs": grid.dofs, "snes_its": sol.snes_its,
-                        "ksp_its": sol.ksp_its, "converged": sol.converged,
-                        "wall_time_s": sol.wall_time_s})
-        if not sol.converged:
+    while True:
+        stages = [(plan[0], H, None) for H in depths[:-1]] + [(lv, g.H, None) for lv in plan]
+        if X0 is None and mms is None and steps:
+            # grid levels at the first eps, then the eps continuation on the scene's grid
+            stages = [(lv, g.H, steps[0]) for lv in plan] \
+                + [(plan[-1], g.H, e) for e in steps[1:]] + [(plan[-1], g.H, None)]
+        prev = None
+        n_before = len(records)
+        for k, ((dx, dz), H, eps) in enumerate(stages):
+            changes = {}
+            if (dx, dz) != (g.dx, g.dz):
+                changes["geometry.spacing"] = [dx, dz]
+            if H != g.H:
+                changes["geometry.H"] = H
+            if eps is not None:
+                changes["effects.local_eps"] = eps
+            sc = scene.replace(**changes) if changes else scene
+            grid = create_grid(g.W, H, dx, dz, comm=comm)
+            problem = HeapFlowProblem(sc, grid, mms=mms)
+            if prev is not None and (prev.grid.nx, prev.grid.nz, prev.grid.H) == (grid.nx, grid.nz, H):
+                X = prev.X.copy()                  # same grid, another parameter (local_eps)
+            elif prev is not None and prev.grid.H < H:
+                X = make_feasible(problem, extend_depth(prev.grid, prev.X, grid))
+            elif prev is not None:
+                X = make_feasible(problem, prolong(prev.grid, prev.X, grid))
+            elif X0 is not None:
+                X = X0.copy()
+            elif mms is not None:
+                from .mms import initial_guess as mms_guess
+                X = mms_guess(mms, grid)
+            else:
+                X = initial_guess(problem)
+            if verbose and len(stages) > 1:
+                PETSc.Sys.Print(f"  stage {k + 1}/{len(stages)}: H = {H:g}, spacing {dx:g} x {dz:g}, "
+                                f"{grid.dofs} unknowns")
+            sol = _solve_level(problem, X, verbose, allow_continuation=(k == 0 and mms is None))
+            total += sol.snes_its
+            total_ksp += sol.ksp_its
+            continued += [dict(c, stage=k + 1) for c in sol.continuation]
+            records.append({"H": H, "spacing": [dx, dz], "dofs": grid.dofs, "snes_its": sol.snes_its,
+                            "ksp_its": sol.ksp_its, "converged": sol.converged,
+                            "wall_time_s": sol.wall_time_s})
+            if not sol.converged:
+                break
+            prev = sol
+        failed_first = not sol.converged and len(records) == n_before + 1
+        if not (failed_first and depths == [g.H] and depth_mode == "auto" and g.H > 20.0
+                and X0 is None and mms is None and not steps):
             break
-        prev = sol
+        # The direct solve of a deep layer failed: continuation in depth from 20 d instead
+        # (W = 19, H = 60 at 24 deg: the direct solve stalls, 20 -> 40 -> 60 d converges).
+        if verbose:
+            PETSc.Sys.Print(f"  direct solve failed ({sol.reason}); continuation in depth")
+        records[-1]["abandoned"] = True
+        depths = depth_steps(g.H, plan[0][1])
     sol.levels = records
     sol.continuation = continued
     sol.snes_its_total, sol.ksp_its_total = total + warm_its, total_ksp + warm_ksp
     sol.wall_time_s = time.perf_counter() - t0
-    if not sol.converged and len(records) < len(stages):
-        sol.reason += f" (at stage {len(records)} of {len(stages)})"
+    if not sol.converged and len(records) - n_before < len(stages):
+        sol.reason += f" (at stage {len(records) - n_before} of {len(stages)})"
     return sol
 
 
