@@ -9,13 +9,16 @@
 * fig3: W = 142, H = 140, 0.5 d (``--quick``: 1 d), Q* = 4.4, 15, 40 and 91 with theta found
   by flow-rate control (``runs/paper/fig3_w142_Q*.toml``): log10 v contours for 4.4 and 91,
   v_wall(z) and v_surf(x) for all four.
-* fig4: tan(theta) against Q' and v'_max against Q' for W = 19 (0.25 d), theta from 22 to
-  30 deg (a sweep, warm-started); W = 142 is in docs/validation.md's open list.
-* fig5: h/d and lambda/d against Q' for W = 19 (the fig4 sweep); lambda/d against W/d for
-  W = 12, 19, 38, 71, 142 at 1 d, 24 deg, H = max(20, W), with a fitted power law and the
+* fig4: tan(theta) against Q' and v'_max against Q' for W = 19 (0.25 d, H = 20, theta from 22
+  to 30 deg) and W = 142 (1 d, H = 140, 21.75 to 26 deg), warm-started sweeps, with the four
+  0.5 d flow-rate-controlled W = 142 runs of fig3 as markers; the largest differences between
+  the two curves go to figures.json (``fig4_collapse``).
+* fig5: h/d and lambda/d against Q' for W = 19 (the fig4 sweep, and lambda again with H = 60,
+  where the floor is far from the fit window); lambda/d against W/d for W = 12, 19, 38, 71, 142
+  at 1 d, 24 deg, H = max(20, W), with a fitted power law (and its standard error) and the
   W^(1/4) reference.
 
-``--quick`` uses 0.25 d for fig2 and 1 d for fig3. Progress and the total time are printed; the numbers behind
+``--quick`` uses 0.25 d for fig2, 1 d for fig3 and three W = 142 angles for fig4. Progress and the total time are printed; the numbers behind
 every figure go to ``docs/figures/figures.json``.
 """
 from __future__ import annotations
@@ -170,29 +173,73 @@ def theta_sweep(W: float, spacing: float, thetas, H: float = 20.0):
     return rows
 
 
-def fig4_5(record: dict):
+W19_THETAS = [30.0, 29.0, 28.0, 27.0, 26.0, 25.0, 24.0, 23.0, 22.5, 22.0]
+W142_THETAS = [26.0, 25.0, 24.0, 23.5, 23.0, 22.5, 22.0, 21.75]
+
+
+def collapse(a: list[dict], b: list[dict]) -> dict:
+    """Largest differences between two Fig. 4 curves over their common range of Q'.
+
+    tan(theta) and ln v'_max of curve b are interpolated linearly in ln Q' onto the points of
+    curve a that lie inside b's range of Q'."""
+    qa = np.log([r["Q_prime"] for r in a])
+    qb = np.log([r["Q_prime"] for r in b])
+    order = np.argsort(qb)
+    inside = (qa >= qb.min()) & (qa <= qb.max())
+    if not inside.any():
+        return {}
+    ta = np.tan(np.radians([r["theta_deg"] for r in a]))[inside]
+    tb = np.interp(qa[inside], qb[order], np.tan(np.radians([r["theta_deg"] for r in b]))[order])
+    va = np.log([r["v_max_prime"] for r in a])[inside]
+    vb = np.interp(qa[inside], qb[order], np.log([r["v_max_prime"] for r in b])[order])
+    return {"Q_prime_range": [float(np.exp(qa[inside].min())), float(np.exp(qa[inside].max()))],
+            "points": int(inside.sum()),
+            "max_abs_diff_tan_theta": float(np.max(np.abs(ta - tb))),
+            "max_rel_diff_tan_theta": float(np.max(np.abs(ta / tb - 1))),
+            "max_rel_diff_v_max_prime": float(np.max(np.abs(np.exp(va - vb) - 1)))}
+
+
+def fig4_5(record: dict, quick: bool):
     import matplotlib.pyplot as plt
-    rows = theta_sweep(19.0, 0.25, [30.0, 29.0, 28.0, 27.0, 26.0, 25.0, 24.0, 23.0, 22.5, 22.0])
-    record["sweep_w19"] = rows
-    Qp = np.array([r["Q_prime"] for r in rows])
+    rows = theta_sweep(19.0, 0.25, W19_THETAS)
+    deep = theta_sweep(19.0, 0.5, W19_THETAS, H=60.0)       # lambda away from the floor
+    wide = theta_sweep(142.0, 1.0, W142_THETAS[::3] if quick else W142_THETAS, H=140.0)
+    record["sweep_w19"], record["sweep_w19_H60"], record["sweep_w142"] = rows, deep, wide
+    record["fig4_collapse"] = collapse(rows, wide)
+    fig3 = record.get("fig3")
+    if fig3 is None:
+        path = FIG / "figures.json"
+        fig3 = json.loads(path.read_text()).get("fig3", {}) if path.exists() else {}
+    fig3 = [v for v in fig3.values() if "control" in v]
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    ax[0].semilogx(Qp, [math.tan(math.radians(r["theta_deg"])) for r in rows], "o-", label="W = 19")
+    for label, rr, style in (("W = 19, 0.25 d", rows, "o-"), ("W = 142, H = 140, 1 d", wide, "s-")):
+        Qp = [r["Q_prime"] for r in rr]
+        ax[0].semilogx(Qp, [math.tan(math.radians(r["theta_deg"])) for r in rr], style, label=label)
+        ax[1].loglog(Qp, [r["v_max_prime"] for r in rr], style, label=label)
+    if fig3:
+        Qp = [r["Q_prime"] for r in fig3]
+        ax[0].semilogx(Qp, [math.tan(math.radians(r["control"]["theta_deg"])) for r in fig3],
+                       "k^", label="W = 142, 0.5 d (Fig. 3 runs)")
+        ax[1].loglog(Qp, [r["v_max_prime"] for r in fig3], "k^", label="W = 142, 0.5 d (Fig. 3)")
     ax[0].set(xlabel="Q' = Q* / W^(5/2)", ylabel="tan(theta)")
-    ax[1].loglog(Qp, [r["v_max_prime"] for r in rows], "o-", label="W = 19")
     ax[1].set(xlabel="Q'", ylabel="v'_max = v_max / W^(3/2)")
     for a in ax:
         a.grid(alpha=0.3, which="both")
-        a.legend()
+        a.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(FIG / "fig4.png", dpi=110)
     plt.close(fig)
     # fig5 a: h and lambda against Q'
-    lam = np.array([r["lambda"] if r["lambda"] else np.nan for r in rows])
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    ax[0].semilogx(Qp, [r["h_flow"] for r in rows], "o-", label="h / d")
-    ax[0].semilogx(Qp, lam, "s-", label="lambda / d")
+    ax[0].semilogx([r["Q_prime"] for r in rows], [r["h_flow"] for r in rows], "o-",
+                   label="h / d (H = 20)")
+    for label, rr, style in (("lambda / d (H = 20)", rows, "s--"), ("lambda / d (H = 60)", deep, "s-")):
+        ax[0].semilogx([r["Q_prime"] for r in rr],
+                       [r["lambda"] if r["lambda"] else np.nan for r in rr], style, label=label)
+    lam = np.array([r["lambda"] for r in deep if r["lambda"]])
+    record["lambda_vs_Q_W19_H60"] = {"mean": float(lam.mean()),
+                                     "relative_spread": float((lam.max() - lam.min()) / lam.mean())}
     ax[0].set(xlabel="Q'", title="W = 19")
-    ax[0].legend()
     # fig5 b: lambda against W
     widths = [12.0, 19.0, 38.0, 71.0, 142.0]
     lw = []
@@ -202,9 +249,11 @@ def fig4_5(record: dict):
     record["lambda_vs_W"] = {"W": widths, "lambda": lw, "theta_deg": 24.0, "spacing": 1.0,
                              "H": [max(20.0, w) for w in widths]}
     ok = [(w, l) for w, l in zip(widths, lw) if l]
-    if len(ok) >= 2:
-        p, c = np.polyfit(np.log([w for w, _ in ok]), np.log([l for _, l in ok]), 1)
-        record["lambda_vs_W"]["fit_exponent"] = p
+    if len(ok) >= 3:
+        (p, c), cov = np.polyfit(np.log([w for w, _ in ok]), np.log([l for _, l in ok]), 1,
+                                 cov=True)
+        record["lambda_vs_W"]["fit_exponent"] = float(p)
+        record["lambda_vs_W"]["fit_exponent_stderr"] = float(np.sqrt(cov[0, 0]))
         ww = np.geomspace(min(widths), max(widths), 50)
         ax[1].loglog(ww, np.exp(c) * ww**p, "-", label=f"fit: W^{p:.2f}")
         ax[1].loglog(ww, ok[0][1] * (ww / ok[0][0]) ** 0.25, "--", label="W^(1/4)")
@@ -234,7 +283,7 @@ def main():
     if "fig3" in todo:
         fig3(a.quick, record)
     if todo & {"fig4", "fig5"}:
-        fig4_5(record)
+        fig4_5(record, a.quick)
     path = FIG / "figures.json"
     old = json.loads(path.read_text()) if path.exists() else {}
     old.update(record)           # --only keeps the numbers of the other figures
