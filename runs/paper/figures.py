@@ -15,7 +15,7 @@
   the two curves go to figures.json (``fig4_collapse``).
 * fig5: h/d and lambda/d against Q' for W = 19 (the fig4 sweep, and lambda again with H = 60,
   where the floor is far from the fit window); lambda/d against W/d for W = 12, 19, 38, 71, 142
-  at 1 d, 24 deg, H = max(20, W), with a fitted power law (and its standard error) and the
+  at 1 d, 24 deg, H = max(60, W), with a fitted power law (and its standard error) and the
   W^(1/4) reference.
 
 ``--quick`` uses 0.25 d for fig2, 1 d for fig3 and three W = 142 angles for fig4. Progress and the total time are printed; the numbers behind
@@ -37,6 +37,13 @@ FIG = ROOT / "docs" / "figures"
 sys.path.insert(0, str(ROOT))
 
 
+def savefig(fig, path: Path, dpi: int):
+    """Write a figure atomically (an interrupted run never leaves a truncated PNG)."""
+    from ngfpetsc.output import atomic_path
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
+
+
 def solve_scene(scene, X0=None):
     from ngfpetsc.output import collect
     from ngfpetsc.solver import solve
@@ -44,6 +51,28 @@ def solve_scene(scene, X0=None):
     if not sol.converged:
         raise RuntimeError(f"{scene.name}: {sol.reason}")
     return sol, collect(sol)
+
+
+def cutoff_depth(z, v_wall, ratio: float = 1e-6):
+    """First depth where v_wall falls below ratio times its top value (None if it never does)."""
+    below = np.flatnonzero(v_wall < ratio * v_wall[0])
+    return float(z[below[0]]) if below.size else None
+
+
+def fig2_comparisons(runs: dict) -> dict:
+    """The numbers docs/validation.md quotes: steady against dynamic on v_wall, and the depth at
+    which each model's v_wall drops below 1e-6 of its surface value (the local cut-off)."""
+    out = {}
+    st = runs.get("steady NGF")
+    dyn = next((d for k, d in runs.items() if k.startswith("dynamic")), None)
+    if st is not None and dyn is not None:
+        a, b = st["profiles"]["v_wall"], dyn["profiles"]["v_wall"]
+        out["dynamic_vs_steady_max_abs_diff_v_wall_over_max"] = float(np.max(np.abs(b - a)) / a.max())
+        out["dynamic_vs_steady_Q_star_rel_diff"] = dyn["scalars"]["Q_star"] / st["scalars"]["Q_star"] - 1
+    for k, d in runs.items():
+        out[f"depth_v_wall_below_1e-6_of_surface [{k}]"] = cutoff_depth(d["profiles"]["z"],
+                                                                       d["profiles"]["v_wall"])
+    return out
 
 
 def fig2(quick: bool, record: dict):
@@ -88,9 +117,11 @@ def fig2(quick: bool, record: dict):
             a.grid(alpha=0.3)
         ax[2].set_xlim(left=1e-8)
         fig.tight_layout()
-        fig.savefig(FIG / f"fig2_theta{angle}.png", dpi=110)
+        savefig(fig, FIG / f"fig2_theta{angle}.png", 110)
         plt.close(fig)
-        record[f"fig2_theta{angle}"] = {k: runs[k]["scalars"] for k in runs}
+        rec = {k: runs[k]["scalars"] for k in runs}
+        rec["comparisons"] = fig2_comparisons(runs)
+        record[f"fig2_theta{angle}"] = rec
 
 
 FIG3_TARGETS = ("4.4", "15", "40", "91")
@@ -151,9 +182,29 @@ def fig3(quick: bool, record: dict):
         a.legend(fontsize=8)
     fig.suptitle(f"W = 142 d, H = 140 d, {sp:g} d grid, flow-rate control")
     fig.tight_layout()
-    fig.savefig(FIG / "fig3.png", dpi=100)
+    savefig(fig, FIG / "fig3.png", 100)
     plt.close(fig)
     record["fig3"] = {q: d["scalars"] for q, d in runs.items()}
+
+
+LAMBDA_WINDOWS = (5.0, 10.0, 20.0)
+
+
+def lambda_by_window(d: dict, H: float) -> dict:
+    """lambda fitted over [z_top, z_top + L] (L of LAMBDA_WINDOWS, floor margin kept), with
+    z_top the top of the creeping zone (the start of the default window): how much the decay
+    length depends on the window, i.e. how far the tail is from exponential."""
+    lo = (d["scalars"].get("lambda_window") or [None])[0]
+    if lo is None:
+        return {}
+    z, vc = d["profiles"]["z"], d["profiles"]["v_center"]
+    floor = H - max(3.0, 0.1 * H)
+    out = {}
+    for L in LAMBDA_WINDOWS:
+        sel = (z >= lo) & (z <= min(lo + L, floor)) & (vc > 0)
+        if sel.sum() >= 3 and lo + L <= floor:
+            out[f"{L:g}"] = float(-1.0 / np.polyfit(z[sel], np.log(vc[sel]), 1)[0])
+    return out
 
 
 def theta_sweep(W: float, spacing: float, thetas, H: float = 20.0):
@@ -167,7 +218,8 @@ def theta_sweep(W: float, spacing: float, thetas, H: float = 20.0):
         X = sol.X
         s = d["scalars"]
         rows.append({"theta_deg": th, **{k: s[k] for k in ("Q_star", "Q_prime", "v_max",
-                                                            "v_max_prime", "h_flow", "lambda")}})
+                                                            "v_max_prime", "h_flow", "lambda")},
+                     "lambda_by_window": lambda_by_window(d, H)})
         print(f"  sweep W = {W:g}: theta = {th} -> Q* = {s['Q_star']:.4g}, lambda = {s['lambda']} "
               f"({time.perf_counter() - t0:.1f} s)", flush=True)
     return rows
@@ -227,7 +279,7 @@ def fig4_5(record: dict, quick: bool):
         a.grid(alpha=0.3, which="both")
         a.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(FIG / "fig4.png", dpi=110)
+    savefig(fig, FIG / "fig4.png", 110)
     plt.close(fig)
     # fig5 a: h and lambda against Q'
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
@@ -242,12 +294,22 @@ def fig4_5(record: dict, quick: bool):
     ax[0].set(xlabel="Q'", title="W = 19")
     # fig5 b: lambda against W
     widths = [12.0, 19.0, 38.0, 71.0, 142.0]
-    lw = []
-    for W in widths:          # H = max(20, W): the tail must lie well above the floor
-        r = theta_sweep(W, 1.0, [24.0], H=max(20.0, W))[0]
+    lw, lw_rows = [], []
+    for W in widths:          # H = max(60, W): every fit window lies well above the floor
+        r = theta_sweep(W, 1.0, [24.0], H=max(60.0, W))[0]
         lw.append(r["lambda"])
+        lw_rows.append(r)
     record["lambda_vs_W"] = {"W": widths, "lambda": lw, "theta_deg": 24.0, "spacing": 1.0,
-                             "H": [max(20.0, w) for w in widths]}
+                             "H": [max(60.0, w) for w in widths]}
+    by_window = record["lambda_vs_W"]["by_window"] = {}
+    for L in LAMBDA_WINDOWS:       # the exponent's dependence on the fit window
+        pts = [(w, r["lambda_by_window"].get(f"{L:g}")) for w, r in zip(widths, lw_rows)]
+        pts = [(w, l) for w, l in pts if l]
+        if len(pts) >= 3:
+            (pL, _), covL = np.polyfit(np.log([w for w, _ in pts]), np.log([l for _, l in pts]),
+                                       1, cov=True)
+            by_window[f"{L:g}"] = {"W": [w for w, _ in pts], "lambda": [l for _, l in pts],
+                                   "exponent": float(pL), "stderr": float(np.sqrt(covL[0, 0]))}
     ok = [(w, l) for w, l in zip(widths, lw) if l]
     if len(ok) >= 3:
         (p, c), cov = np.polyfit(np.log([w for w, _ in ok]), np.log([l for _, l in ok]), 1,
@@ -263,7 +325,7 @@ def fig4_5(record: dict, quick: bool):
         a.grid(alpha=0.3, which="both")
         a.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(FIG / "fig5.png", dpi=110)
+    savefig(fig, FIG / "fig5.png", 110)
     plt.close(fig)
 
 
@@ -278,16 +340,25 @@ def main():
     t0 = time.perf_counter()
     record: dict = {}
     todo = set(a.only.split(","))
-    if "fig2" in todo:
-        fig2(a.quick, record)
-    if "fig3" in todo:
-        fig3(a.quick, record)
-    if todo & {"fig4", "fig5"}:
-        fig4_5(record, a.quick)
     path = FIG / "figures.json"
     old = json.loads(path.read_text()) if path.exists() else {}
-    old.update(record)           # --only keeps the numbers of the other figures
-    path.write_text(json.dumps(old, indent=2, default=float) + "\n")
+
+    def save():                   # after every figure: a later failure keeps what was made
+        from ngfpetsc.output import atomic_path
+        old.update(record)        # --only keeps the numbers of the other figures
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(old, indent=2, default=float) + "\n")
+
+    for name, make in (("fig2", lambda: fig2(a.quick, record)),
+                       ("fig3", lambda: fig3(a.quick, record)),
+                       ("fig4,fig5", lambda: fig4_5(record, a.quick))):
+        if todo & set(name.split(",")):
+            t1 = time.perf_counter()
+            print(f"{name}: started", flush=True)
+            make()
+            save()
+            print(f"{name}: done in {time.perf_counter() - t1:.0f} s "
+                  f"(total {time.perf_counter() - t0:.0f} s)", flush=True)
     print(f"figures written to {FIG} in {time.perf_counter() - t0:.0f} s")
 
 
