@@ -4,8 +4,9 @@
 
 Case ``w19``: the paper scene W = 19, H = 20, theta = 28.0 deg (``runs/paper/fig2_theta28.0``)
 at spacings 1.9 x 2, 1, 0.5, 0.25, 0.125, 0.0625 d, and at the paper's 0.125 d with
-``pointwise_rtol`` 1e-3 ... 1e-9. Case ``w142``: ``runs/paper/fig3_w142_theta23.7`` at 1 and
-0.5 d (0.25 d, 640k unknowns, does not fit the LU of this machine in minutes).
+``pointwise_rtol`` 1e-3 ... 1e-9. Case ``w142``: ``runs/paper/fig3_w142_theta23.7`` at 1, 2/3, 0.5,
+0.4, 1/3 and 0.25 d (the spacings 2/k that divide both W and H; 2 d is coarser than twice the
+non-local length and does not converge), tolerances at the paper's 0.5 d.
 
 Each level is one ``ngfpetsc run`` process. Errors are taken against the finest level:
 
@@ -13,7 +14,7 @@ Each level is one ``ngfpetsc run`` process. Errors are taken against the finest 
 * v_wall(z) (x = 1 d): the max-norm over the surface layer z <= 5 d relative to v_wall(0),
   and the max relative error over the creeping tail (the lambda fit window of the finest
   level), the reference interpolated in ln v to the level's nodes;
-* the observed order from successive levels, p = log2(e_k / e_{k+1}) for halved spacings.
+* the observed order from successive levels, p = ln(e_k / e_{k+1}) / ln(h_k / h_{k+1}).
 
 Writes ``runs/accuracy/results/<case>.json``, ``<case>.md`` and ``<case>.png`` (error against
 solve time, one curve per quantity), each atomically.
@@ -34,7 +35,9 @@ ROOT = Path(__file__).resolve().parents[2]
 CASES = {
     "w19": (ROOT / "runs/paper/fig2_theta28.0.toml",
             [[1.9, 2.0], 1.0, 0.5, 0.25, 0.125, 0.0625], 0.125),
-    "w142": (ROOT / "runs/paper/fig3_w142_theta23.7.toml", [1.0, 0.5], 0.5),
+    # spacings dividing both W = 142 and H = 140 (2 / k); 2 d is coarser than 2 A d and fails
+    "w142": (ROOT / "runs/paper/fig3_w142_theta23.7.toml", [1.0, 2 / 3, 0.5, 0.4, 1 / 3, 0.25],
+             0.5),
 }
 TOLERANCES = [1e-3, 1e-5, 1e-7, 1e-9]
 
@@ -179,7 +182,8 @@ def main():
     fine = [r for r in grid_rows if r.get("converged") and not isinstance(r["spacing"], list)]
     if len(fine) >= 2:
         q1, q2 = fine[-2]["Q_star"], fine[-1]["Q_star"]
-        q_rich = q2 + (q2 - q1) / 3.0
+        ratio = float(fine[-2]["spacing"]) / float(fine[-1]["spacing"])
+        q_rich = q2 + (q2 - q1) / (ratio**2 - 1.0)
         for r in grid_rows:
             if r.get("converged"):
                 r["err_Q_star_richardson"] = abs(r["Q_star"] / q_rich - 1.0)
@@ -187,8 +191,9 @@ def main():
     for a_, b_ in zip(conv, conv[1:]):
         for key in ("Q_star", "v_wall_tail"):
             ea, eb = a_.get(f"err_{key}"), b_.get(f"err_{key}")
-            if ea and eb:
-                b_[f"order_{key}"] = math.log2(ea / eb)
+            ha, hb = (max(np.atleast_1d(r["spacing"])) for r in (a_, b_))
+            if ea and eb and ha != hb:
+                b_[f"order_{key}"] = math.log(ea / eb) / math.log(ha / hb)
     strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]  # noqa: E731
     title = f"{a.case}: reference = finest grid ({ref['spacing']} d)"
     write_atomic(out / f"{a.case}.json", json.dumps({"grids": strip(grid_rows),

@@ -92,9 +92,20 @@ def fig2(quick: bool, record: dict):
             try:
                 sol, d = solve_scene(base.replace(**sets) if sets else base)
             except RuntimeError as exc:         # plot what converged, say what did not
-                print(f"  fig2 theta = {angle}: {label}: not converged ({exc}); left out",
+                if not label.startswith("local"):
+                    print(f"  fig2 theta = {angle}: {label}: not converged ({exc}); left out",
+                          flush=True)
+                    continue
+                # the eps continuation of the local law fails at 26.1 deg on 0.5 d: 1 d instead
+                print(f"  fig2 theta = {angle}: {label}: not converged ({exc}); trying 1 d",
                       flush=True)
-                continue
+                label = "local rheology (1 d)"
+                try:
+                    sol, d = solve_scene(base.replace(**dict(sets, **{"geometry.spacing": 1.0})))
+                except RuntimeError as exc2:
+                    print(f"  fig2 theta = {angle}: {label}: not converged ({exc2}); left out",
+                          flush=True)
+                    continue
             runs[label] = d
             print(f"  fig2 theta = {angle}: {label}: Q* = {d['scalars']['Q_star']:.5g} "
                   f"({time.perf_counter() - t0:.1f} s)", flush=True)
