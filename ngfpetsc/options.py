@@ -22,6 +22,7 @@ APP_OPTIONS = {
     "-ngf_max_it <300>": "Newton iterations allowed per solve, all phases (also -snes_max_it)",
     "-ngf_globalization <auto|newton|ptc>": "merit line search Newton, pseudo-transient, or both",
     "-ngf_ptc_dtau0 <10>": "first pseudo-time step, in units of the Jacobian diagonal",
+    "-ngf_warm_ptc_dtau0 <1000>": "first pseudo-time step of a warm start (sweeps, flow-rate control)",
     "-ngf_ptc_power <2>": "SER exponent: dtau grows like (residual ratio)^power",
     "-ngf_continuation <auto|none>": "continuation in theta when a direct solve fails",
     "-ngf_depth_continuation <auto|always|none>": "solve shallower layers first (auto: deep static bulk)",

@@ -152,7 +152,8 @@ PTC_STALL_WINDOW = 60   # a PTC phase whose scaled residual fell less than 2x in
 
 
 def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = "",
-            phase: str = "newton", max_it: int | None = None) -> Solution:
+            phase: str = "newton", max_it: int | None = None,
+            dtau0: float | None = None) -> Solution:
     """One SNES solve from X (updated in place).
 
     ``phase = "newton"``: Newton with the row-scaled merit line search of
@@ -161,7 +162,8 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
     residual has not halved over ``STALL_WINDOW`` iterations.
     ``phase = "ptc"``: pseudo-transient continuation (``ngfpetsc.pseudo_transient``), full steps
     within the physical domain; stopped when the scaled residual has not halved over
-    ``PTC_STALL_WINDOW`` iterations.
+    ``PTC_STALL_WINDOW`` iterations. ``dtau0``: its first pseudo-time step (default
+    ``-ngf_ptc_dtau0``, 10).
     """
     sc, gr = problem.scene, problem.grid
     tol = _opt("-ngf_pointwise_rtol", float(sc.solver["pointwise_rtol"]), float)
@@ -173,7 +175,8 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
     history: list = []
     ptc = None
     if phase == "ptc":
-        ptc = SER(dtau=_opt("-ngf_ptc_dtau0", 10.0, float), power=_opt("-ngf_ptc_power", 2.0, float))
+        ptc = SER(dtau=dtau0 if dtau0 is not None else _opt("-ngf_ptc_dtau0", 10.0, float),
+                  power=_opt("-ngf_ptc_power", 2.0, float))
     problem.ptc_shift = ptc.shift if ptc else 0.0
     problem.merit_linesearch = phase == "newton" and \
         _opt("-ngf_linesearch", "merit", str) != "none"
@@ -254,6 +257,13 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
 
 
 NEWTON_PHASE_MAX_IT = 40
+WARM_PTC_DTAU0 = 1000.0
+"""First pseudo-time step of a warm start. From the solution at a neighbouring angle the merit
+line search takes steps of 0.01 (the near-onset sensitivity of the local source, see
+docs/numerics.md) and PTC from dtau 10 needs 95 iterations; from dtau 1000: W = 142, H = 140,
+1 d, 24 -> 23.5 deg, 17 iterations (6.6 s against 28.6 s for the cold solve); 22.5 -> 22 deg,
+22 (8.5 s against 28 s); W = 19, 0.25 d, 28 -> 27 deg, 10 (1.1 s against 0.9 s cold)."""
+WARM_MAX_IT = 60
 
 
 def _globalized(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = "") -> Solution:
@@ -313,15 +323,15 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     sequence = _opt("-ngf_grid_sequence", scene.solver["grid_sequence"], str)
     warm_its = warm_ksp = 0
     if X0 is not None and mms is None and sequence == "auto":
-        # A warm start (sweeps, flow-rate control) gets one Newton phase; if that fails, a cold
-        # solve with grid sequencing is cheaper than pseudo-time from the warm state (W = 19,
-        # 0.25 d, theta +- 1 deg: 1.2 s cold against 10 to 14 s of PTC from the neighbour).
+        # A warm start (sweeps, flow-rate control) gets pseudo-transient continuation with a
+        # large first step, WARM_PTC_DTAU0; if that fails, a cold solve with grid sequencing.
         t_warm = time.perf_counter()
         grid = create_grid(g.W, g.H, g.dx, g.dz, comm=comm)
         problem = HeapFlowProblem(scene, grid)
         X = X0.copy()
-        sol = _newton(problem, X, verbose, label="[warm start] ", phase="newton",
-                      max_it=min(NEWTON_PHASE_MAX_IT, _opt("-ngf_max_it", int(scene.solver["max_it"]), int)))
+        sol = _newton(problem, X, verbose, label="[warm start] ", phase="ptc",
+                      max_it=min(WARM_MAX_IT, _opt("-ngf_max_it", int(scene.solver["max_it"]), int)),
+                      dtau0=_opt("-ngf_warm_ptc_dtau0", WARM_PTC_DTAU0, float))
         if sol.converged:
             sol.levels = [{"H": g.H, "spacing": [g.dx, g.dz], "dofs": grid.dofs,
                            "snes_its": sol.snes_its, "ksp_its": sol.ksp_its, "converged": True,
