@@ -37,6 +37,12 @@ from .solver import Solution, solve
 FINE_SECANT_STEPS = 6
 
 
+def angle_range(m) -> tuple[float, float]:
+    """(yield angle, steepest angle searched) in deg: tan = mu_s and mu_s + 0.9 (mu_2 - mu_s)."""
+    return (math.degrees(math.atan(m.mu_s)),
+            math.degrees(math.atan(m.mu_s + 0.9 * (m.mu_2 - m.mu_s))))
+
+
 def flow_rate(sol: Solution) -> float:
     """Q* of a solution (collective; the value is broadcast to every rank)."""
     if sol.static:
@@ -66,8 +72,8 @@ def estimate_angle(scene: Scene, target: float, drag_factor: float = 0.6) -> flo
             (m.mu_s if scene.effects.walls == "no_slip" else 0.0)) / g.W
     dz = min(g.dz, 0.25)
     z = (np.arange(int(round(g.H / dz))) + 0.5) * dz
-    lo = math.degrees(math.atan(m.mu_s)) + 1e-3
-    hi = math.degrees(math.atan(m.mu_s + 0.9 * (m.mu_2 - m.mu_s)))
+    lo, hi = angle_range(m)
+    lo += 1e-3
     for _ in range(50):
         mid = 0.5 * (lo + hi)
         v, _ = column_profile(z, dz, g.H, math.radians(mid), m, wall_drag=drag)
@@ -84,25 +90,26 @@ def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
     g = scene.geometry
     plan = levels(g.W, g.H, g.dx, g.dz, coarsest=1.0)
     history: list = []
-    if len(plan) == 1 or scene.solver.get("grid_sequence", "auto") != "auto":
-        return _finish(scene, _bracket_search(scene, rtol, max_solves, history, verbose), rtol,
-                       history)
-    coarse = scene.replace(**{"geometry.spacing": list(plan[0])})
-    if verbose:
-        PETSc.Sys.Print(f"  flow-rate control: search on the {plan[0][0]:g} x {plan[0][1]:g} d "
-                        "grid first")
-    b = _bracket_search(coarse, max(rtol, 1e-3), max_solves, history, verbose)
-    theta0, slope = b[0], _slope(history)
-    if b[2] is None or not math.isfinite(slope) or slope <= 0:
-        return _finish(scene, _bracket_search(scene, rtol, max_solves, history, verbose), rtol,
-                       history)
-    result = _secant(scene, theta0, slope, rtol, history, verbose)
+    result = None
+    if len(plan) > 1 and scene.solver.get("grid_sequence", "auto") == "auto":
+        coarse = scene.replace(**{"geometry.spacing": list(plan[0])})
+        if verbose:
+            PETSc.Sys.Print(f"  flow-rate control: search on the {plan[0][0]:g} x "
+                            f"{plan[0][1]:g} d grid first")
+        b = _bracket_search(coarse, max(rtol, 1e-3), max_solves, history, verbose)
+        slope = _slope(history)
+        theta = b[0]
+        if b[2] is not None and slope > 0:          # (nan fails the test too)
+            result = _secant(scene, theta, slope, rtol, history, verbose)
+            fine = [h for h in history if h["spacing"] == [g.dx, g.dz]]
+            if result is None and fine:             # fall back from the best fine angle
+                theta = min(fine, key=lambda h: abs(math.log(max(h["Q_star"], 1e-300)
+                                                             / scene.Q_star)))["theta_deg"]
+            if result is None:
+                result = _bracket_search(scene, rtol, max_solves, history, verbose,
+                                         theta=theta, step=0.1)
     if result is None:
-        best = min((h for h in history if h["spacing"] == [g.dx, g.dz]),
-                   key=lambda h: abs(math.log(max(h["Q_star"], 1e-300) / scene.Q_star)),
-                   default={"theta_deg": theta0})
-        result = _bracket_search(scene, rtol, max_solves, history, verbose,
-                                 theta=best["theta_deg"], step=0.1)
+        result = _bracket_search(scene, rtol, max_solves, history, verbose)
     return _finish(scene, result, rtol, history)
 
 
@@ -134,9 +141,8 @@ def _slope(history: list) -> float:
 def _secant(scene: Scene, theta: float, slope: float, rtol: float, history: list,
             verbose: bool):
     """Secant steps on ln(Q*/target) from a coarse-grid angle and slope; None on trouble."""
-    m, target = scene.material, scene.Q_star
-    lo = math.degrees(math.atan(m.mu_s))
-    hi = math.degrees(math.atan(m.mu_s + 0.9 * (m.mu_2 - m.mu_s)))
+    target = scene.Q_star
+    lo, hi = angle_range(scene.material)
     sol = None
     prev = None
     for _ in range(FINE_SECANT_STEPS):
@@ -176,9 +182,7 @@ def _bracket_search(scene: Scene, rtol: float, max_solves: int, history: list, v
                     theta: float | None = None, step: float = 0.5):
     """Steps 1 and 2 of the module docstring on the scene's grid; returns (theta, Q*, sol)."""
     target = scene.Q_star
-    m = scene.material
-    lo_deg = math.degrees(math.atan(m.mu_s))
-    hi_cap = math.degrees(math.atan(m.mu_s + 0.9 * (m.mu_2 - m.mu_s)))
+    lo_deg, hi_cap = angle_range(scene.material)
     n0 = len(history)
 
     def evaluate(theta_deg, X0=None):

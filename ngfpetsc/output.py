@@ -146,6 +146,12 @@ def atomic_path(path: Path, suffix: str = ""):
             os.unlink(tmp)
 
 
+def savefig(fig, path: Path, dpi: int = 110):
+    """Write a matplotlib figure atomically (an interrupted run never leaves a truncated PNG)."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format="png")
+
+
 def _json_default(o):
     if isinstance(o, np.generic):
         return o.item()

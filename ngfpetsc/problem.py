@@ -254,14 +254,17 @@ class HeapFlowProblem:
             y[frozen, 0] = ell[frozen]
         return X.getComm().tompi4py().allreduce(bool(frozen.any()), op=_lor())
     # --- diagnostics -----------------------------------------------------------------------
+    def row_errors(self, p: Patch) -> np.ndarray:
+        """|F_i| / (sum of |terms| of row i) on the owned rows (ym, xm, 2), VI-aware."""
+        return np.abs(self.merit_rows(p)) / np.maximum(p.owned_rows(p.R_abs), np.finfo(float).tiny)
+
     def pointwise_error(self, X: PETSc.Vec) -> float:
         """max_i |F_i| / (sum of |terms| of row i) over all ranks; VI-aware on friction walls.
 
         A wall row with v = 0 (sticking, at its bound) only violates if F_i < 0.
         """
         p, _ = self.evaluate(X)
-        R, A = self.merit_rows(p), p.owned_rows(p.R_abs)
-        err = np.abs(R) / np.maximum(A, np.finfo(float).tiny)
+        err = self.row_errors(p)
         comm = X.getComm().tompi4py()
         self.last_scaled_norm = math.sqrt(comm.allreduce(float(np.sum(err**2)), op=_sum()))
         if not self.physical(p):   # never converged outside the physical bounds
@@ -274,9 +277,8 @@ class HeapFlowProblem:
 
         Rows outside the physical domain (g not finite, mu >= mu_2) count as error inf."""
         p, _ = self.evaluate(X)
-        R, A = self.merit_rows(p), p.owned_rows(p.R_abs)
         with np.errstate(invalid="ignore", divide="ignore"):
-            err = np.abs(R) / np.maximum(A, np.finfo(float).tiny)
+            err = self.row_errors(p)
             mu_ratio = (p.mu / self.material.mu_2).reshape(p.ym, p.xm)
         g = p.g[p.own].reshape(p.ym, p.xm)
         bad = ~np.isfinite(g) | ~(g > 0) | ~(mu_ratio < 1.0)

@@ -153,9 +153,8 @@ def plot(rows: list[dict], path: Path):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    from ngfpetsc.output import atomic_path
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120)
+    from ngfpetsc.output import savefig
+    savefig(fig, path, dpi=120)
     plt.close(fig)
 
 

@@ -38,10 +38,8 @@ sys.path.insert(0, str(ROOT))
 
 
 def savefig(fig, path: Path, dpi: int):
-    """Write a figure atomically (an interrupted run never leaves a truncated PNG)."""
-    from ngfpetsc.output import atomic_path
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi)
+    from ngfpetsc.output import savefig as save_atomic
+    save_atomic(fig, path, dpi)
 
 
 def solve_scene(scene, X0=None):
@@ -201,6 +199,18 @@ def fig3(quick: bool, record: dict):
 LAMBDA_WINDOWS = (5.0, 10.0, 20.0)
 
 
+def power_fit(ws, ls) -> dict | None:
+    """Least-squares l = exp(c) w^p over the points with l given (at least 3): the exponent p,
+    its standard error, c, and the points used; None with fewer points."""
+    pts = [(w, l) for w, l in zip(ws, ls) if l]
+    if len(pts) < 3:
+        return None
+    w, lam = zip(*pts)
+    (p, c), cov = np.polyfit(np.log(w), np.log(lam), 1, cov=True)
+    return {"W": list(w), "lambda": list(lam), "exponent": float(p),
+            "stderr": float(np.sqrt(cov[0, 0])), "log_prefactor": float(c)}
+
+
 def lambda_by_window(d: dict, H: float) -> dict:
     """lambda fitted over [z_top, z_top + L] (L of LAMBDA_WINDOWS, floor margin kept), with
     z_top the top of the creeping zone (the start of the default window): how much the decay
@@ -314,22 +324,17 @@ def fig4_5(record: dict, quick: bool):
                              "H": [max(60.0, w) for w in widths]}
     by_window = record["lambda_vs_W"]["by_window"] = {}
     for L in LAMBDA_WINDOWS:       # the exponent's dependence on the fit window
-        pts = [(w, r["lambda_by_window"].get(f"{L:g}")) for w, r in zip(widths, lw_rows)]
-        pts = [(w, l) for w, l in pts if l]
-        if len(pts) >= 3:
-            (pL, _), covL = np.polyfit(np.log([w for w, _ in pts]), np.log([l for _, l in pts]),
-                                       1, cov=True)
-            by_window[f"{L:g}"] = {"W": [w for w, _ in pts], "lambda": [l for _, l in pts],
-                                   "exponent": float(pL), "stderr": float(np.sqrt(covL[0, 0]))}
-    ok = [(w, l) for w, l in zip(widths, lw) if l]
-    if len(ok) >= 3:
-        (p, c), cov = np.polyfit(np.log([w for w, _ in ok]), np.log([l for _, l in ok]), 1,
-                                 cov=True)
-        record["lambda_vs_W"]["fit_exponent"] = float(p)
-        record["lambda_vs_W"]["fit_exponent_stderr"] = float(np.sqrt(cov[0, 0]))
+        fit = power_fit(widths, [r["lambda_by_window"].get(f"{L:g}") for r in lw_rows])
+        if fit:
+            by_window[f"{L:g}"] = {k: fit[k] for k in ("W", "lambda", "exponent", "stderr")}
+    fit = power_fit(widths, lw)
+    if fit:
+        p, c = fit["exponent"], fit["log_prefactor"]
+        record["lambda_vs_W"]["fit_exponent"] = p
+        record["lambda_vs_W"]["fit_exponent_stderr"] = fit["stderr"]
         ww = np.geomspace(min(widths), max(widths), 50)
         ax[1].loglog(ww, np.exp(c) * ww**p, "-", label=f"fit: W^{p:.2f}")
-        ax[1].loglog(ww, ok[0][1] * (ww / ok[0][0]) ** 0.25, "--", label="W^(1/4)")
+        ax[1].loglog(ww, fit["lambda"][0] * (ww / fit["W"][0]) ** 0.25, "--", label="W^(1/4)")
     ax[1].loglog(widths, lw, "o", label="NGF, 24 deg, 1 d")
     ax[1].set(xlabel="W / d", ylabel="lambda / d")
     for a in ax:
