@@ -72,22 +72,76 @@ def local_fluidity(p: Patch, m: rh.Material, eps: float, coo: JacobianCOO | None
     mu = p.mu
     P = p.P_node[own]
     area = p.area(own)
-    q = mu - m.mu_s
-    if eps > 0:
-        root = np.sqrt(q * q + eps * eps)
-        s, ds = 0.5 * (q + root), 0.5 * (1.0 + q / root)
-    else:
-        s, ds = np.maximum(q, 0.0), (q > 0).astype(float)
+    s, ds = smooth_excess(mu - m.mu_s, eps)
     c = np.sqrt(P) * m.I_0
     M = m.mu_s + s
     r = m.mu_2 - mu
     first, second = area * r * g, area * c * s / M
-    p.add_nodal(G, own, first - second, size=np.abs(first) + np.abs(second))
+    # the row's scale includes |d second / d ln mu|: next to the kink (|mu - mu_s| < eps) the
+    # source changes mu_s / eps times faster than its size, and the rounding of mu there
+    # (1e-16 relative, more where |grad v| cancels) alone leaves a residual of 1e-9 of the terms
+    sensitivity = area * c * ds * m.mu_s / M**2 * mu
+    p.add_nodal(G, own, first - second, size=np.abs(first) + np.abs(second) + sensitivity)
     if coo is None:
         return
     row = 2 * own + G
     coo.add(row, row, area * r)
     add_through_mu(p, coo, row, area * (-g - c * ds * m.mu_s / M**2))
+
+
+def smooth_excess(q: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
+    """``s = (q + sqrt(q^2 + eps^2)) / 2``, the smoothed (q)_+, and ds/dq, without cancellation.
+
+    For q < 0 the textbook form subtracts two numbers of size |q| to get s ~ eps^2 / (4 |q|):
+    at eps = 1e-4 and q = -0.38 it keeps 8 digits, and that rounding was the floor (1e-9) of
+    the local law's residual. Here s = eps^2 / (2 (r - q)) for q < 0 (r = sqrt(q^2 + eps^2),
+    the same number since (q + r)(r - q) = eps^2), and ds/dq = (1 + q / r) / 2 = s / r.
+    eps = 0 gives the kink itself, (q)_+ and its one-sided derivative.
+
+    >>> s, ds = smooth_excess(np.array([-0.38, 0.0, 0.2]), 1e-4)
+    >>> float(s[0]) == 1e-8 / (2 * (np.hypot(0.38, 1e-4) + 0.38)), float(s[1]), round(float(s[2]), 6)
+    (True, 5e-05, 0.2)
+    """
+    if eps <= 0:
+        return np.maximum(q, 0.0), (q > 0).astype(float)
+    r = np.sqrt(q * q + eps * eps)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(q >= 0, 0.5 * (q + r), eps * eps / (2.0 * (r - q)))
+    return s, s / r
+
+
+def local_fluidity_root(gdot: np.ndarray, P: np.ndarray, m: rh.Material, eps: float,
+                        iters: int = 64) -> np.ndarray:
+    """The g that zeroes the ``local_fluidity`` row for a given shear rate gdot = |grad v|.
+
+    With mu = gdot / g the row says ``gdot = Gamma(mu) = mu sqrt(P) I_0 S(mu) / (mu_2 - mu)``,
+    S(mu) = s / (mu_s + s). Gamma rises from 0 at mu = 0 to infinity at mu = mu_2, so every
+    gdot >= 0 has exactly one root mu in [0, mu_2), found here by bisection (``iters`` halvings
+    of [0, mu_2]: the root to about 1e-19), and g = sqrt(P) I_0 S(mu) / (mu_2 - mu) (> 0 even
+    where gdot = 0). Vectorised over nodes.
+
+    >>> m = rh.Material()
+    >>> g = local_fluidity_root(np.array([0.0, 1e-3, 1.0]), np.array([4.0, 4.0, 4.0]), m, 1e-4)
+    >>> bool(np.all(g > 0)), bool(np.all(np.diff(g) > 0))
+    (True, True)
+    >>> mu = 1.0 / g[2]                         # flowing: the mu(I) law, I = gdot / sqrt(P)
+    >>> I = 0.5                                 # (the regularisation changes it by eps^2 / q^2)
+    >>> abs(mu - (m.mu_s + (m.mu_2 - m.mu_s) * I / (m.I_0 + I))) < 1e-6
+    True
+    """
+    c = np.sqrt(P) * m.I_0
+
+    def S(mu):
+        s = smooth_excess(mu - m.mu_s, eps)[0]
+        return s / (m.mu_s + s)
+
+    lo, hi = np.zeros_like(gdot), np.full_like(gdot, m.mu_2)
+    for _ in range(iters):          # a loop over halvings, vectorised over the nodes
+        mid = 0.5 * (lo + hi)
+        over = mid * c * S(mid) > gdot * (m.mu_2 - mid)
+        hi, lo = np.where(over, mid, hi), np.where(over, lo, mid)
+    mu = 0.5 * (lo + hi)
+    return c * S(mu) / (m.mu_2 - mu)
 
 
 def dynamic_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):

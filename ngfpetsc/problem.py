@@ -28,12 +28,21 @@ from petsc4py import PETSc
 
 from . import fluidity, momentum, wall_friction
 from .assembly import Patch, insert_jacobian
-from .grid import G, Grid
+from .grid import G, V, Grid, state_from_fields
 from .scene import Scene
 
 VI_ACTIVE_TOL = 1e-8   # PETSc's RSLS: |x - bound| <= 1e-8 with F pushing outwards is "active"
 
 _EVENTS = {name: PETSc.Log.Event(f"ngf{name}") for name in ("Residual", "Jacobian", "Precheck")}
+
+
+WALL_CREEP_FACTOR = 100.0
+"""The smoothed wall law of the local rheology is viscous below the slip velocity
+delta = WALL_CREEP_FACTOR eps^2 (in sqrt(G d)). The regularised bulk creeps at about 2.5 eps^2
+where it is rigid in the exact law (measured, W = 19, 0.25 d), so a wall next to rigid
+material sits well inside the viscous branch (no degenerate stick/slip), and the wall's error
+is O(eps^2) like the bulk's: delta = eps gave first-order convergence in eps and let the
+stuck wall region slide at up to 1e-4."""
 
 
 class HeapFlowProblem:
@@ -56,7 +65,13 @@ class HeapFlowProblem:
             terms.append(partial(fluidity.local_fluidity, m=m, eps=float(eff.local_eps)))
         else:
             terms.append(partial(fluidity.local_relaxation, m=m))
-        if eff.walls == "friction":
+        # the local law's rigid zones make the exact wall complementarity degenerate: there the
+        # wall law is smoothed on the bulk's creep scale (``wall_friction.regularised_coulomb``)
+        smooth_wall = eff.walls == "friction" and eff.rheology == "local" and eff.local_eps > 0
+        if smooth_wall:
+            terms.append(partial(wall_friction.regularised_coulomb, mu_w=eff.mu_w,
+                                 delta=WALL_CREEP_FACTOR * float(eff.local_eps) ** 2))
+        elif eff.walls == "friction":
             terms.append(partial(wall_friction.coulomb_traction, mu_w=eff.mu_w))
         if mms is not None:
             from .mms import manufactured_source
@@ -72,15 +87,19 @@ class HeapFlowProblem:
         if self.dynamic:
             comp = "semismooth"      # TS's implicit steps run plain newtonls (no bounds)
         semismooth = comp == "semismooth"
-        if eff.walls == "friction" and semismooth:
+        exact_wall = eff.walls == "friction" and not smooth_wall
+        if exact_wall and semismooth:
             terms.append(wall_friction.semismooth_complementarity)
         self.terms = terms
-        self.uses_vi = eff.walls == "friction" and not semismooth
-        self.complementarity = eff.walls == "friction"
+        self.uses_vi = exact_wall and not semismooth
+        self.complementarity = exact_wall
         mode = scene.solver.get("iterates", "auto")
         if mode == "auto":
             mode = "extended" if eff.walls == "no_slip" else "physical"
         self.keep_physical = mode == "physical"
+        self.eliminate_g = (eff.rheology == "local" and eff.local_eps > 0 and not self.dynamic
+                            and mms is None
+                            and PETSc.Options().getBool("ngf_eliminate_g", True))
         self.monitor_precheck = PETSc.Options().getBool("ngf_precheck_monitor", False)
         self.merit_linesearch = True   # set per phase by solver._newton
         self.last_step = 1.0           # the step length the last pre-check chose
@@ -168,6 +187,9 @@ class HeapFlowProblem:
             alpha = 1.0
             for _ in range(max_halvings):
                 T.waxpy(-alpha, Y, X)
+                if self.eliminate_g:
+                    self._project(T)
+                    self.eliminate_fluidity(T)
                 ok = comm.allreduce(self.step_ok(self.patch(T)), op=_land())
                 if ok:
                     break
@@ -175,10 +197,18 @@ class HeapFlowProblem:
             alpha_domain = alpha
             if self.merit_linesearch:
                 alpha = self._backtrack(X, Y, T, alpha, comm)
+            alpha_taken = alpha
+            if self.eliminate_g:        # SNES takes X - Y: make that the eliminated point
+                T.waxpy(-alpha, Y, X)
+                self._project(T)
+                self.eliminate_fluidity(T)
+                Y.waxpy(-1.0, T, X)
+                changed = True
+                alpha = 1.0
             T.destroy()
-            self.last_step = alpha
+            self.last_step = alpha_taken
             if self.monitor_precheck:
-                PETSc.Sys.Print(f"    pre-check: domain {alpha_domain:.3g}, step {alpha:.3g}")
+                PETSc.Sys.Print(f"    pre-check: domain {alpha_domain:.3g}, step {alpha_taken:.3g}")
             if alpha < 1.0:
                 Y.scale(alpha)
                 return True
@@ -205,6 +235,26 @@ class HeapFlowProblem:
             wall = (i == 0) | (i == self.grid.nx)
             a[:, wall, 0] = np.maximum(a[:, wall, 0], 0.0)
 
+    def eliminate_fluidity(self, T: PETSc.Vec):
+        """Local rheology: put every g on the root of its own row for the v of T (v kept).
+
+        The local law's g row at a node involves only that node's g and its shear rate, and it
+        has exactly one root (``fluidity.local_fluidity_root``). Solving it after each step
+        eliminates g: the Newton iteration becomes Newton on the velocity alone, never at a
+        state with g far from the law (a tiny g where mu > mu_s, say) that the coupled
+        linearisation describes badly.
+        """
+        p = self.patch(T)
+        a = T.getArray().reshape(p.ym, p.xm, 2)
+        own = p.own
+        v = p.v[own]
+        if not np.all(np.isfinite(v)):
+            return
+        g = fluidity.local_fluidity_root(p.gradient.s, p.P_node[own], self.material,
+                                         float(self.scene.effects.local_eps))
+        ell, lng = state_from_fields(v, g)
+        a[..., V], a[..., G] = ell.reshape(p.ym, p.xm), lng.reshape(p.ym, p.xm)
+
     def _backtrack(self, X, Y, T, alpha: float, comm, max_steps: int = 30) -> float:
         """Armijo backtracking on the row-scaled merit, from the largest step in the domain.
 
@@ -217,6 +267,8 @@ class HeapFlowProblem:
         def phi(a):
             T.waxpy(-a, Y, X)
             self._project(T)
+            if self.eliminate_g:
+                self.eliminate_fluidity(T)
             p, _ = self.evaluate(T)
             ok = self.step_ok(p)
             local = float(np.sum((self.merit_rows(p) * D) ** 2)) if ok else math.inf

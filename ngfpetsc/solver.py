@@ -28,6 +28,7 @@ from .options import BASE, OptionsScope, preset
 from .problem import HeapFlowProblem
 from .pseudo_transient import SER
 from .scene import Scene
+from .fluidity import smooth_excess
 from .sequencing import depth_steps, extend_depth, levels, prolong
 
 _REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
@@ -89,8 +90,7 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
             "no_slip": m.mu_s}[walls] / gr.W
     v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m, wall_drag=drag)
     if sc.effects.rheology == "local":      # static zones: the regularised law's creep at mu = 0
-        eps, q = float(sc.effects.local_eps), -m.mu_s
-        s_eps = 0.5 * (q + np.hypot(q, eps))
+        s_eps = smooth_excess(np.array(-m.mu_s), float(sc.effects.local_eps))[0]
         creep = np.sqrt(m.phi * np.cos(sc.theta) * gr.z) * m.I_0 * s_eps / ((m.mu_s + s_eps) * m.mu_2)
         g1 = np.maximum(g1, creep)
     g1 = np.maximum(g1, 1e-12 * max(float(g1.max()), 1e-300))  # and never exactly 0
@@ -149,6 +149,13 @@ STALL_STEP = 1e-3   # a merit line search that keeps choosing shorter steps than
 STALL_COUNT = 4
 STALL_WINDOW = 10   # ... and so has a Newton phase whose scaled residual fell less than 2x in 10
 PTC_STALL_WINDOW = 60   # a PTC phase whose scaled residual fell less than 2x in 60 iterations
+LOCAL_STALL_WINDOW = 30
+"""The local law's Newton phase (g eliminated) is allowed 30 iterations to halve its residual:
+each step moves the yield surface only by about eps, and at eps <= 3e-4 on 0.125 d the merit
+search takes steps of 0.1 for 20 to 40 iterations before the quadratic phase."""
+LOCAL_PTC_DTAU0 = 0.1
+"""First pseudo-time step of the local law's PTC phase: W = 19, 0.125 d, eps = 1e-2 converges
+in 60 PTC iterations from 0.1 and diverges (v of -1e3) from 1 and from 10."""
 
 
 def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = "",
@@ -175,7 +182,9 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
     history: list = []
     ptc = None
     if phase == "ptc":
-        ptc = SER(dtau=dtau0 if dtau0 is not None else _opt("-ngf_ptc_dtau0", 10.0, float),
+        if dtau0 is None:
+            dtau0 = _opt("-ngf_ptc_dtau0", LOCAL_PTC_DTAU0 if problem.eliminate_g else 10.0, float)
+        ptc = SER(dtau=dtau0,
                   power=_opt("-ngf_ptc_power", 2.0, float))
     problem.ptc_shift = ptc.shift if ptc else 0.0
     problem.merit_linesearch = phase == "newton" and \
@@ -199,6 +208,7 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
         snes.setLineSearchPreCheck(problem.precheck)
         max_it = snes.getTolerances()[3]
         stalled = [0]
+        window = LOCAL_STALL_WINDOW if problem.eliminate_g else STALL_WINDOW
 
         def converged(snes, it, norms):
             fnorm = norms[2]
@@ -226,12 +236,14 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
                 stalled[0] = stalled[0] + 1 if problem.last_step < STALL_STEP else 0
                 if stalled[0] >= STALL_COUNT:
                     return PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
-                if it >= STALL_WINDOW and \
-                        entry["scaled_norm"] > 0.5 * history[-1 - STALL_WINDOW]["scaled_norm"]:
+                if it >= window and \
+                        entry["scaled_norm"] > 0.5 * history[-1 - window]["scaled_norm"]:
                     return PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
             return PETSc.SNES.ConvergedReason.ITERATING
 
         snes.setConvergenceTest(converged)
+        if problem.eliminate_g:
+            problem.eliminate_fluidity(X)
         t0 = time.perf_counter()
         snes.solve(None, X)
         wall = time.perf_counter() - t0
@@ -257,6 +269,7 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
 
 
 NEWTON_PHASE_MAX_IT = 40
+LOCAL_NEWTON_MAX_IT = 80
 WARM_PTC_DTAU0 = 1000.0
 """First pseudo-time step of a warm start. From the solution at a neighbouring angle the merit
 line search takes steps of 0.01 (the near-onset sensitivity of the local source, see
@@ -279,7 +292,8 @@ def _globalized(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: st
     max_it = _opt("-ngf_max_it", int(problem.scene.solver["max_it"]), int)
     start = X.copy()
     first = _newton(problem, X, verbose, label, phase="newton",
-                    max_it=min(NEWTON_PHASE_MAX_IT, max_it))
+                    max_it=min(LOCAL_NEWTON_MAX_IT if problem.eliminate_g else NEWTON_PHASE_MAX_IT,
+                               max_it))
     if first.converged:
         start.destroy()
         return first
@@ -354,13 +368,13 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     depth_mode = _opt("-ngf_depth_continuation", scene.solver["depth_continuation"], str)
     if X0 is None and mms is None:
         depths = depth_plan(scene, plan[0][1], depth_mode)
-    steps = local_eps_steps(scene.effects.local_eps) if scene.effects.rheology == "local" else []
+    eps_target = float(scene.effects.local_eps)
+    steps = X0 is None and mms is None and scene.effects.rheology == "local" \
+        and eps_target < LOCAL_EPS_FIRST
     while True:
         stages = [(plan[0], H, None) for H in depths[:-1]] + [(lv, g.H, None) for lv in plan]
-        if X0 is None and mms is None and steps:
-            # grid levels at the first eps, then the eps continuation on the scene's grid
-            stages = [(lv, g.H, steps[0]) for lv in plan] \
-                + [(plan[-1], g.H, e) for e in steps[1:]] + [(plan[-1], g.H, None)]
+        if steps:     # grid levels at the first eps, then (below) the eps continuation
+            stages = [(lv, g.H, LOCAL_EPS_FIRST) for lv in plan]
         prev = None
         n_before = len(records)
         for k, ((dx, dz), H, eps) in enumerate(stages):
@@ -410,6 +424,11 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
             PETSc.Sys.Print(f"  direct solve failed ({sol.reason}); continuation in depth")
         records[-1]["abandoned"] = True
         depths = depth_steps(g.H, plan[0][1])
+    if steps and sol.converged:
+        sol, eps_records = _continue_local_eps(scene, sol, verbose, n_stage=len(records))
+        records += eps_records
+        total += sum(r["snes_its"] for r in eps_records)
+        total_ksp += sum(r["ksp_its"] for r in eps_records)
     sol.levels = records
     sol.continuation = continued
     sol.snes_its_total, sol.ksp_its_total = total + warm_its, total_ksp + warm_ksp
@@ -469,25 +488,65 @@ channels (W = 142, H = 140 at 23 deg) converge only from such a guess, while W =
 converges only from the full drag, hence a retry rather than a new default."""
 
 
-def local_eps_steps(target: float, first: float = 1e-2, factor: float = 0.5) -> list[float]:
-    """Continuation in the local rheology's regularisation: first, first*factor, ... above target.
+LOCAL_EPS_FIRST = 1e-2
+"""The local law's grid levels run at this eps; the scene's eps is reached by continuation."""
+LOCAL_EPS_RATIOS = (0.5, 0.71, 0.84, 0.92, 0.96)
+"""eps ratios of one continuation step, tried in turn after a failed step (and kept once one
+works). Halving eps moves every node within a few eps of mu_s across the smoothed kink; a
+Newton step from there changes those nodes' viscosity by orders of magnitude and the merit
+search cuts it to 0.1 or 0.01. W = 19, 0.125 d, 28 deg, eps 5e-3 -> 2.5e-3: 30 Newton
+iterations at steps of 0.01 without converging; 5e-3 -> 4e-3: full steps, merit down 10x per
+iteration."""
 
-    From the column guess Newton converges for eps = 1e-2 but not for 1e-3 and below, and a
-    coarse solution at small eps is a poor start on a finer grid: the grid levels run at the
-    first eps, then each smaller eps on the scene's grid is warm-started from the previous.
 
-    >>> local_eps_steps(1e-4)
-    [0.01, 0.005, 0.0025, 0.00125, 0.000625, 0.0003125, 0.00015625]
-    >>> local_eps_steps(0.05), local_eps_steps(0.0)
-    ([], [])
+def local_eps_plan(target: float, ratio: float, first: float = LOCAL_EPS_FIRST) -> list[float]:
+    """The eps values from ``first`` down to ``target`` at a constant ratio (the last one exact).
+
+    >>> local_eps_plan(1e-4, 0.5)
+    [0.005, 0.0025, 0.00125, 0.000625, 0.0003125, 0.00015625, 0.0001]
+    >>> local_eps_plan(2e-3, 0.71)[-1], local_eps_plan(0.05, 0.5)
+    (0.002, [])
     """
-    if target <= 0:          # the exact law: no continuation (it needs g > 0 everywhere anyway)
-        return []
     out, e = [], first
-    while e > target * (1 + 1e-9):
+    while e * ratio > target * (1 + 1e-9):
+        e *= ratio
         out.append(round(e, 12))
-        e *= factor
-    return out
+    return out + [target] if first > target else []
+
+
+def _continue_local_eps(scene: Scene, sol: Solution, verbose: bool, n_stage: int):
+    """Continuation of the local law from eps = ``LOCAL_EPS_FIRST`` to the scene's eps, on the
+    scene's grid, each eps warm-started from the previous one; a failed step is retried from
+    the last solution with the next, gentler ratio of ``LOCAL_EPS_RATIOS``. Returns the last
+    solution (converged or not) and one record per attempted eps."""
+    target = float(scene.effects.local_eps)
+    records, eps_done, k = [], LOCAL_EPS_FIRST, 0
+    while eps_done > target * (1 + 1e-9):
+        eps = max(target, round(eps_done * LOCAL_EPS_RATIOS[k], 12))
+        sc = scene.replace(**{"effects.local_eps": eps}) if eps != target else scene
+        problem = HeapFlowProblem(sc, sol.grid)
+        X = sol.X.copy()
+        if verbose:
+            PETSc.Sys.Print(f"  stage {n_stage + len(records) + 1}: local_eps = {eps:.4g} "
+                            f"(ratio {eps / eps_done:.2f})")
+        trial = _newton(problem, X, verbose, label="", phase="newton",
+                        max_it=LOCAL_NEWTON_MAX_IT)
+        records.append({"H": sc.geometry.H, "spacing": [sc.geometry.dx, sc.geometry.dz],
+                        "dofs": sol.grid.dofs, "local_eps": eps, "snes_its": trial.snes_its,
+                        "ksp_its": trial.ksp_its, "converged": trial.converged,
+                        "wall_time_s": trial.wall_time_s})
+        if trial.converged:
+            sol, eps_done = trial, eps
+            continue
+        if k + 1 == len(LOCAL_EPS_RATIOS):
+            trial.reason += f" (local_eps continuation stopped at {eps_done:.3g})"
+            return trial, records
+        X.destroy()
+        k += 1
+        if verbose:
+            PETSc.Sys.Print(f"  local_eps = {eps:.4g} failed ({trial.reason}); again with the "
+                            f"ratio {LOCAL_EPS_RATIOS[k]:.2f}")
+    return sol, records
 
 
 def _solve_level(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,

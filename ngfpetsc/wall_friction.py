@@ -50,6 +50,28 @@ def coulomb_traction(p: Patch, mu_w: float, coo: JacobianCOO | None = None):
     p.add_nodal(V, nodes, mu_w * p.P_node[nodes] * p.grid.dz)
 
 
+def regularised_coulomb(p: Patch, mu_w: float, delta: float, coo: JacobianCOO | None = None):
+    """Smoothed Coulomb traction ``mu_w P dz v / sqrt(v^2 + delta^2)`` on each wall node.
+
+    Used with the local rheology, whose rigid zones make the exact complementarity degenerate:
+    below the flow cut-off the regularised bulk creeps (v ~ eps^2) and the wall there sits at
+    v ~ 0 *and* at the traction limit mu_w P at once, so the stick/slip set is undetermined
+    and Newton converges linearly at best (measured: steps of 0.01, stalls at eps ~ 1e-3 on
+    0.25 d). Here the wall slips viscously below the velocity ``delta`` and by Coulomb above
+    it: the row is smooth, needs no bounds, and differs from Coulomb by O(delta^2 / v^2)
+    wherever the wall slips at v >> delta. ``HeapFlowProblem`` sets delta = 100 local_eps^2
+    (``problem.WALL_CREEP_FACTOR``).
+    """
+    nodes = wall_nodes(p)
+    v = p.v[nodes]
+    scale = mu_w * p.P_node[nodes] * p.grid.dz
+    root = np.sqrt(v * v + delta * delta)
+    p.add_nodal(V, nodes, scale * v / root)
+    if coo is not None:
+        rows = 2 * nodes + V
+        coo.add(rows, rows, scale * delta * delta / root**3)
+
+
 def no_slip(p: Patch, coo: JacobianCOO | None = None):
     """Replace the wall velocity rows by ``(P dz/dx) ell = 0`` (scaled like their neighbours)."""
     nodes = wall_nodes(p)

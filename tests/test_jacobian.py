@@ -20,6 +20,8 @@ CASES = {
     "no-slip, non-local": dict(walls="no_slip"),
     "frictionless, local (A = 0)": dict(walls="frictionless", effects={"rheology": "local"},
                                         theta=25.0),
+    "friction, local (smoothed wall law)": dict(walls="friction", theta=28.0,
+                                                effects={"rheology": "local", "local_eps": 1e-2}),
     "anisotropic cells dx = 4 dz": dict(walls="friction", spacing=[1.0, 0.25], W=6.0),
 }
 
