@@ -81,7 +81,8 @@ def collect(sol) -> dict | None:
     walls = None
     if sc.effects.walls == "friction" and not sol.static:
         P = sc.material.phi * math.cos(sc.theta) * z
-        walls = {side: qty.wall_state(z, v[:, i], Rv[:, i], sc.effects.mu_w, P, gr.dz)
+        delta = sol.problem.wall_slip_delta if sol.problem is not None else 0.0
+        walls = {side: qty.wall_state(z, v[:, i], Rv[:, i], sc.effects.mu_w, P, gr.dz, delta)
                  for side, i in (("left", 0), ("right", gr.nx))}
     bounds = {
         "min_v": float(v.min()),

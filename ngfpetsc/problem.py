@@ -68,9 +68,10 @@ class HeapFlowProblem:
         # the local law's rigid zones make the exact wall complementarity degenerate: there the
         # wall law is smoothed on the bulk's creep scale (``wall_friction.regularised_coulomb``)
         smooth_wall = eff.walls == "friction" and eff.rheology == "local" and eff.local_eps > 0
+        self.wall_slip_delta = WALL_CREEP_FACTOR * float(eff.local_eps) ** 2 if smooth_wall else 0.0
         if smooth_wall:
             terms.append(partial(wall_friction.regularised_coulomb, mu_w=eff.mu_w,
-                                 delta=WALL_CREEP_FACTOR * float(eff.local_eps) ** 2))
+                                 delta=self.wall_slip_delta))
         elif eff.walls == "friction":
             terms.append(partial(wall_friction.coulomb_traction, mu_w=eff.mu_w))
         if mms is not None:

@@ -69,14 +69,13 @@ def test_steeper_than_mu_2_has_no_steady_state():
         solve(scene(W=4.0, H=5.0, spacing=0.5, theta=33.0), verbose=False)
 
 
-def test_local_rheology_with_static_zones_converges_as_eps_is_made_smaller():
+def test_local_rheology_with_static_zones_converges_as_eps_squared():
     # Friction walls, A = 0: the deep layer and the stuck wall region are static (g = 0 in
-    # the exact law). The regularisation changes the solution by O(eps^2) in the bulk
-    # (fluidity.local_fluidity) and by O(eps) at the walls, whose law is viscous below the
-    # slip velocity eps (wall_friction.regularised_coulomb). Successive differences of Q*
-    # between eps = 1e-3, 10^-3.5, 1e-4 must therefore shrink by a ratio between that of a
-    # first-order error, (e1 - e2) / (e2 - e3) = 3.16, and that of a second-order one, 10
-    # (10 % margin on either side for higher-order terms).
+    # the exact law). The regularised law (fluidity.local_fluidity) and the smoothed wall law
+    # (wall_friction.regularised_coulomb, viscous below the slip velocity 100 eps^2) change the
+    # solution by O(eps^2), so successive differences of Q* between eps = 1e-3, 10^-3.5, 1e-4
+    # must shrink by the ratio (e1^2 - e2^2) / (e2^2 - e3^2) = 10 (30 % allowed: higher-order
+    # terms).
     from ngfpetsc.flow_control import flow_rate
     eps = [1e-3, 10**-3.5, 1e-4]
     Q, sols = [], []
@@ -86,9 +85,8 @@ def test_local_rheology_with_static_zones_converges_as_eps_is_made_smaller():
         Q.append(flow_rate(sol))
         sols.append((sol, u))
     d1, d2 = abs(Q[0] - Q[1]), abs(Q[1] - Q[2])
-    first = (eps[0] - eps[1]) / (eps[1] - eps[2])
-    second = (eps[0]**2 - eps[1]**2) / (eps[1]**2 - eps[2]**2)
-    assert 0.9 * first < d1 / d2 < 1.1 * second
+    expected = (eps[0]**2 - eps[1]**2) / (eps[1]**2 - eps[2]**2)
+    assert abs(d1 / d2 / expected - 1) < 0.3
     assert d2 / Q[2] < 1e-3
     # no creep mechanism in the local law: next to the (stuck) wall, where mu < mu_s, the
     # local velocity falls off far faster with depth than the non-local creeping tail

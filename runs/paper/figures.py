@@ -4,8 +4,8 @@
 
 * fig2: W = 19, H = 20, 0.125 d, theta = 26.1 and 28.0 deg (``runs/paper/fig2_theta*.toml``):
   v contours of the steady form; v_wall(z) linear and semi-log for the steady form, the
-  dynamic form (TS to 1000 t_0) and the local rheology (A = 0, ``local_eps`` = 1e-4, on a
-  0.5 d grid: at 0.125 d the eps continuation stops near 1e-3, see docs/usage.md).
+  dynamic form (TS to 1000 t_0) and the local rheology (A = 0, ``local_eps`` = 1e-4, same
+  grid; if it did not converge, the grid twice as coarse is tried and the label says so).
 * fig3: W = 142, H = 140, 0.5 d (``--quick``: 1 d), Q* = 4.4, 15, 40 and 91 with theta found
   by flow-rate control (``runs/paper/fig3_w142_Q*.toml``): log10 v contours for 4.4 and 91,
   v_wall(z) and v_surf(x) for all four.
@@ -81,11 +81,10 @@ def fig2(quick: bool, record: dict):
         base = load_scene(ROOT / "runs" / "paper" / f"fig2_theta{angle}.toml",
                           [f"geometry.spacing={sp}"])
         runs = {}
+        local = {"effects.rheology": "local", "material.A": None}
         for label, sets in (("steady NGF", {}),
                             ("dynamic NGF (1000 t_0)", {"effects.form": "dynamic"}),
-                            ("local rheology (0.5 d)", {"effects.rheology": "local",
-                                                        "material.A": None,
-                                                        "geometry.spacing": 0.5})):
+                            (f"local rheology (eps = {base.effects.local_eps:g})", local)):
             t0 = time.perf_counter()
             try:
                 sol, d = solve_scene(base.replace(**sets) if sets else base)
@@ -94,12 +93,11 @@ def fig2(quick: bool, record: dict):
                     print(f"  fig2 theta = {angle}: {label}: not converged ({exc}); left out",
                           flush=True)
                     continue
-                # the eps continuation of the local law fails at 26.1 deg on 0.5 d: 1 d instead
-                print(f"  fig2 theta = {angle}: {label}: not converged ({exc}); trying 1 d",
-                      flush=True)
-                label = "local rheology (1 d)"
+                print(f"  fig2 theta = {angle}: {label}: not converged ({exc}); trying "
+                      f"{2 * sp:g} d", flush=True)
+                label += f", {2 * sp:g} d"
                 try:
-                    sol, d = solve_scene(base.replace(**dict(sets, **{"geometry.spacing": 1.0})))
+                    sol, d = solve_scene(base.replace(**dict(sets, **{"geometry.spacing": 2 * sp})))
                 except RuntimeError as exc2:
                     print(f"  fig2 theta = {angle}: {label}: not converged ({exc2}); left out",
                           flush=True)

@@ -1,0 +1,129 @@
+"""The local rheology's regularisation study: does the result depend on eps as eps -> 0?
+
+    python runs/paper/local_eps.py [--spacing 0.25] [--theta 28.0] [--eps 1.6e-3,...,5e-5]
+
+The local law (``effects.rheology = "local"``, A = 0) is solved with the smoothed kink
+``s = ((mu - mu_s) + sqrt((mu - mu_s)^2 + eps^2)) / 2`` in the bulk and the smoothed Coulomb
+wall law, viscous below the slip velocity 100 eps^2 (docs/model.md). Both change the solution
+by O(eps^2), so the differences of Q* between successive eps (halved each time) should shrink
+by 4. For each eps the script prints and writes Q*, v_max, the depth where v_wall falls below
+1e-6 of its surface value, the difference from the next smaller eps and the observed order
+``log2(d_k / d_{k+1})``; the last row's distance from the Richardson value (order 2) is the
+regularisation error left at the smallest eps. Results go to ``runs/paper/results/
+local_eps.{json,md}`` and the semi-log v_wall profiles to ``docs/figures/local_eps.png``.
+W = 19, H = 20 (the Fig. 2 scene). About 4 min at 0.25 d.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+DEFAULT_EPS = (1.6e-3, 8e-4, 4e-4, 2e-4, 1e-4, 5e-5)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--spacing", type=float, default=0.25)
+    ap.add_argument("--theta", type=float, default=28.0)
+    ap.add_argument("--eps", default=",".join(f"{e:g}" for e in DEFAULT_EPS))
+    args = ap.parse_args(argv)
+    from ngfpetsc.output import atomic_path, collect, savefig
+    from ngfpetsc.scene import load_scene
+    from ngfpetsc.solver import solve
+    from figures import cutoff_depth
+
+    eps_list = sorted((float(e) for e in args.eps.split(",")), reverse=True)
+    t_all = time.perf_counter()
+    rows, profiles = [], []
+    for k, eps in enumerate(eps_list):
+        sc = load_scene(ROOT / "runs" / "paper" / "fig2_theta28.0.toml",
+                        ["effects.rheology=local", f"geometry.spacing={args.spacing}",
+                         f"control.theta_deg={args.theta}", f"effects.local_eps={eps}"])
+        t0 = time.perf_counter()
+        sol = solve(sc, verbose=False)
+        d = collect(sol)
+        row = {"eps": eps, "converged": sol.converged, "newton_its": sol.snes_its_total,
+               "time_s": time.perf_counter() - t0}
+        if sol.converged:
+            z, vw = d["profiles"]["z"], d["profiles"]["v_wall"]
+            row.update(Q_star=d["scalars"]["Q_star"], v_max=d["scalars"]["v_max"],
+                       cutoff_depth_1e6=cutoff_depth(z, vw), min_g=d["bounds"]["min_g"])
+            profiles.append((eps, z, vw))
+        rows.append(row)
+        print(f"  eps {k + 1}/{len(eps_list)} = {eps:.3g}: "
+              + (f"Q* = {row['Q_star']:.7f}, cut-off {row['cutoff_depth_1e6']} d, "
+                 if sol.converged else f"NOT CONVERGED ({sol.reason}), ")
+              + f"{row['newton_its']} Newton its, {row['time_s']:.1f} s", flush=True)
+    ok = [r for r in rows if r["converged"]]
+    for a, b in zip(ok, ok[1:]):
+        a["dQ_to_next"] = a["Q_star"] - b["Q_star"]
+    for a, b in zip(ok, ok[1:]):
+        if "dQ_to_next" in b and b["dQ_to_next"] != 0:
+            a["observed_order"] = math.log(abs(a["dQ_to_next"] / b["dQ_to_next"])) \
+                / math.log(a["eps"] / b["eps"])
+    summary = {"spacing": args.spacing, "theta_deg": args.theta, "rows": rows,
+               "total_time_s": time.perf_counter() - t_all}
+    if len(ok) >= 2:
+        e1, e2 = ok[-2]["eps"], ok[-1]["eps"]
+        q1, q2 = ok[-2]["Q_star"], ok[-1]["Q_star"]
+        q0 = q2 + (q2 - q1) * e2**2 / (e1**2 - e2**2)       # Richardson, order 2 in eps
+        summary["Q_star_extrapolated"] = q0
+        summary["regularisation_error_at_smallest_eps"] = abs(q2 - q0) / abs(q0)
+    out = ROOT / "runs" / "paper" / "results"
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "local_eps.json") as p:
+        p.write_text(json.dumps(summary, indent=2))
+    lines = ["| eps | Q* | Q*(eps) - Q*(next eps) | observed order | cut-off depth (1e-6) | "
+             "Newton its | time (s) |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if not r["converged"]:
+            lines.append(f"| {r['eps']:.3g} | not converged | | | | {r['newton_its']} | "
+                         f"{r['time_s']:.1f} |")
+            continue
+        lines.append(f"| {r['eps']:.3g} | {r['Q_star']:.7f} | {r.get('dQ_to_next', float('nan')):.3e} | "
+                     f"{r.get('observed_order', float('nan')):.2f} | {r['cutoff_depth_1e6']} | "
+                     f"{r['newton_its']} | {r['time_s']:.1f} |")
+    with atomic_path(out / "local_eps.md") as p:
+        p.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    if "Q_star_extrapolated" in summary:
+        print(f"Q* extrapolated to eps = 0: {summary['Q_star_extrapolated']:.7f}; the smallest eps "
+              f"is {summary['regularisation_error_at_smallest_eps']:.2e} from it (relative)")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4.2))
+    for eps, z, vw in profiles:
+        ax[0].semilogx(np.where(vw > 0, vw, np.nan), z, label=f"eps = {eps:.3g}")
+    ax[0].invert_yaxis()
+    ax[0].set(xlabel="v_wall / sqrt(G d)", ylabel="z / d",
+              title=f"local rheology, W = 19, {args.spacing:g} d, {args.theta:g} deg")
+    ax[0].set_xlim(left=1e-10)
+    ax[0].legend(fontsize=8)
+    ax[0].grid(alpha=0.3)
+    pairs = [(r["eps"], abs(r["dQ_to_next"])) for r in ok if "dQ_to_next" in r]
+    if pairs:
+        e, dq = np.array(pairs).T
+        ax[1].loglog(e, dq, "o-", label="|Q*(eps) - Q*(eps / 2)|")
+        ax[1].loglog(e, dq[-1] * (e / e[-1])**2, "k--", lw=0.8, label="slope 2")
+        ax[1].set(xlabel="eps", ylabel="change of Q*", title="regularisation error")
+        ax[1].legend(fontsize=8)
+        ax[1].grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    savefig(fig, ROOT / "docs" / "figures" / "local_eps.png")
+    plt.close(fig)
+    print(f"total {summary['total_time_s']:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

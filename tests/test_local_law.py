@@ -1,0 +1,62 @@
+"""The pieces of the regularised local law: the smoothed kink, the exact g root, the smoothed wall."""
+from decimal import Decimal, getcontext
+
+import numpy as np
+
+from conftest import scene, solved
+from ngfpetsc import fluidity
+from ngfpetsc.grid import fields_from_state, state_from_fields
+from ngfpetsc.problem import HeapFlowProblem
+from ngfpetsc.rheology import Material
+
+
+def test_smoothed_kink_keeps_full_precision_in_rigid_zones():
+    # s = (q + sqrt(q^2 + eps^2)) / 2 against 50-digit decimal arithmetic. Below the kink the
+    # textbook form cancels (|q| / s = 4 q^2 / eps^2 ~ 6e7 at eps = 1e-4, q = -0.38, so about
+    # 1e-16 * 6e7 relative); the stable form must be within a few ulps everywhere.
+    getcontext().prec = 50
+    eps = 1e-4
+    q = np.array([-0.38, -0.1, -1e-3, -1e-5, 0.0, 1e-5, 1e-3, 0.26])
+    s, ds = fluidity.smooth_excess(q, eps)
+    exact = np.array([float((Decimal(x) + (Decimal(x)**2 + Decimal(eps)**2).sqrt()) / 2) for x in q])
+    assert np.max(np.abs(s / exact - 1)) < 1e-15
+    naive = 0.5 * (q + np.sqrt(q * q + eps * eps))
+    assert abs(naive[0] / exact[0] - 1) > 1e-10          # what the stable form avoids
+    d_exact = np.array([float((1 + Decimal(x) / (Decimal(x)**2 + Decimal(eps)**2).sqrt()) / 2)
+                        for x in q])
+    assert np.max(np.abs(ds / d_exact - 1)) < 1e-14
+
+
+def test_fluidity_root_zeroes_every_g_row():
+    # After elimination every g row of the local law is zero to rounding (relative to the row's
+    # scale), whatever the velocity field: here a converged solution with v perturbed by 5 %.
+    sc = scene(W=6.0, H=6.0, spacing=0.5, theta=28.0,
+               effects={"rheology": "local", "local_eps": 1e-3})
+    sol, _ = solved(sc)
+    X = sol.X.copy()
+    gr = sol.grid
+    a = X.getArray().reshape(gr.nz, gr.nx + 1, 2)
+    v, g = fields_from_state(a[..., 0], a[..., 1])
+    x, z = np.meshgrid(gr.x, gr.z)
+    a[..., 0], a[..., 1] = state_from_fields(v * (1 + 0.05 * np.sin(1.7 * x + 0.4 * z)), g)
+    problem = HeapFlowProblem(sc, gr)
+    p, _ = problem.evaluate(X)
+    before = problem.row_errors(p)[..., 1].max()
+    problem.eliminate_fluidity(X)
+    p, _ = problem.evaluate(X)
+    after = problem.row_errors(p)[..., 1].max()
+    assert before > 1e-3
+    assert after < 1e-13
+    v_after, _ = fields_from_state(*np.moveaxis(X.getArray().reshape(gr.nz, gr.nx + 1, 2), -1, 0))
+    assert np.allclose(v_after, v * (1 + 0.05 * np.sin(1.7 * x + 0.4 * z)), rtol=1e-14, atol=0)
+
+
+def test_fluidity_root_is_the_mu_of_I_law_where_the_layer_flows():
+    # Far above the kink the root is g = gdot / mu(I), I = gdot / sqrt(P), up to eps^2 / q^2.
+    m = Material()
+    P = np.array([0.5, 2.0, 8.0])
+    I = np.array([0.05, 0.3, 2.0])
+    gdot = I * np.sqrt(P)
+    g = fluidity.local_fluidity_root(gdot, P, m, eps=1e-6)
+    mu = m.mu_s + m.dmu * I / (m.I_0 + I)
+    assert np.max(np.abs(g * mu / gdot - 1)) < 1e-9
