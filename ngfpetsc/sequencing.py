@@ -25,15 +25,32 @@ def levels(W: float, H: float, dx: float, dz: float, coarsest: float = 0.5) -> l
     [(0.5, 0.5), (0.25, 0.25), (0.125, 0.125)]
     >>> levels(4.0, 5.0, 0.5, 0.5)
     [(0.5, 0.5)]
+
+    Where doubling stops short of ``coarsest`` (0.4 d on W = 142: 0.8 d does not divide 142),
+    the grid at ``coarsest`` itself goes first when it fits: ``prolong`` interpolates between
+    any two grids, and a cold start on the fine grid costs far more (W = 142, H = 140 at 0.4 d:
+    99 Newton iterations and 515 s cold).
+
+    >>> levels(142.0, 140.0, 0.4, 0.4, coarsest=1.0)
+    [(1.0, 1.0), (0.4, 0.4)]
+    >>> levels(142.0, 140.0, 1 / 3, 1 / 3, coarsest=1.0)[:2]
+    [(1.0, 1.0), (0.6666666666666666, 0.6666666666666666)]
     """
+    def fits(cx, cz):
+        nx, nz = W / cx, H / cz
+        whole = abs(nx - round(nx)) < 1e-9 * nx and abs(nz - round(nz)) < 1e-9 * nz
+        return whole and round(nx) >= 8 and round(nz) >= 8
+
     out = [(dx, dz)]
     while True:
         cx, cz = 2 * out[0][0], 2 * out[0][1]
-        nx, nz = W / cx, H / cz
-        whole = abs(nx - round(nx)) < 1e-9 * nx and abs(nz - round(nz)) < 1e-9 * nz
-        if not whole or round(nx) < 8 or round(nz) < 8 or max(cx, cz) > coarsest:
-            return out
+        if not fits(cx, cz) or max(cx, cz) > coarsest:
+            break
         out.insert(0, (cx, cz))
+    f = coarsest / max(out[0])
+    if f >= 1.5 and fits(out[0][0] * f, out[0][1] * f):
+        out.insert(0, (out[0][0] * f, out[0][1] * f))
+    return out
 
 
 def _gather_all(grid: Grid, X: PETSc.Vec) -> np.ndarray:
