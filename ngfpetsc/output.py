@@ -77,7 +77,8 @@ def collect(sol) -> dict | None:
         prof = {"z": z, "v_wall": np.zeros(gr.nz), "v_center": np.zeros(gr.nz), "x": x,
                 "v_surf": np.zeros(gr.nx + 1)}
     else:
-        scal, prof = qty.summarize(x, z, gr.dz, gr.H, v, mu, sc.material.mu_s, window)
+        scal, prof = qty.summarize(x, z, gr.dz, gr.H, v, mu, sc.material.mu_s, window,
+                                   creeping_tail=sc.effects.rheology != "local")
     walls = None
     if sc.effects.walls == "friction" and not sol.static:
         P = sc.material.phi * math.cos(sc.theta) * z

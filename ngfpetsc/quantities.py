@@ -73,8 +73,12 @@ def default_window(z: np.ndarray, mu_center: np.ndarray, mu_s: float,
     return z_top, max(z_bottom, z_top)
 
 
-def summarize(x, z, dz, H, v, mu, mu_s, window=None) -> tuple[dict, dict]:
-    """Scalars for summary.json and the profiles for fields.h5."""
+def summarize(x, z, dz, H, v, mu, mu_s, window=None, creeping_tail: bool = True) -> tuple[dict, dict]:
+    """Scalars for summary.json and the profiles for fields.h5.
+
+    ``creeping_tail = False`` (the local rheology, which has none: below its cut-off only the
+    regularisation's creep is left) reports lambda and its fit as None instead of fitting it.
+    """
     W = float(x[-1] - x[0])
     v_surf = surface_profile(v)
     v_max = float(np.interp(0.5 * W, x, v_surf))
@@ -90,7 +94,8 @@ def summarize(x, z, dz, H, v, mu, mu_s, window=None) -> tuple[dict, dict]:
         "v_max_prime": v_max / W**1.5,
         "h_flow": Q / v_max if v_max > 0 else None,
     }
-    out.update(decay_length(z, v_center, win))
+    fit = decay_length(z, v_center, win)
+    out.update(fit if creeping_tail else dict.fromkeys(fit))
     profiles = {"z": z, "v_wall": v_wall, "v_center": v_center, "x": x, "v_surf": v_surf}
     return out, profiles
 
