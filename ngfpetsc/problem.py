@@ -178,6 +178,8 @@ class HeapFlowProblem:
            2-norm of F is blind to rows whose terms are 1e-20 (PETSc's ``bt`` on that norm
            rejects good Newton steps near the free surface and accepts useless ones in the
            tail). ``-ngf_linesearch none`` leaves step 3 out (then choose a PETSc line search).
+        4. Local law (``eliminate_g``): every trial point has its g put on the root of its row
+           (:meth:`eliminate_fluidity`), and Y is replaced by X - (the chosen trial point).
 
         Returns True when Y was changed.
         """
@@ -187,10 +189,10 @@ class HeapFlowProblem:
             T = X.duplicate()
             alpha = 1.0
             for _ in range(max_halvings):
-                T.waxpy(-alpha, Y, X)
                 if self.eliminate_g:
-                    self._project(T)
-                    self.eliminate_fluidity(T)
+                    self._trial(T, X, Y, alpha)
+                else:
+                    T.waxpy(-alpha, Y, X)
                 ok = comm.allreduce(self.step_ok(self.patch(T)), op=_land())
                 if ok:
                     break
@@ -200,12 +202,9 @@ class HeapFlowProblem:
                 alpha = self._backtrack(X, Y, T, alpha, comm)
             alpha_taken = alpha
             if self.eliminate_g:        # SNES takes X - Y: make that the eliminated point
-                T.waxpy(-alpha, Y, X)
-                self._project(T)
-                self.eliminate_fluidity(T)
+                self._trial(T, X, Y, alpha)
                 Y.waxpy(-1.0, T, X)
-                changed = True
-                alpha = 1.0
+                changed, alpha = True, 1.0
             T.destroy()
             self.last_step = alpha_taken
             if self.monitor_precheck:
@@ -235,6 +234,14 @@ class HeapFlowProblem:
             i = xs + np.arange(xm)
             wall = (i == 0) | (i == self.grid.nx)
             a[:, wall, 0] = np.maximum(a[:, wall, 0], 0.0)
+
+    def _trial(self, T: PETSc.Vec, X: PETSc.Vec, Y: PETSc.Vec, a: float):
+        """T = X - a Y, projected onto the wall bounds (VI) and, for the local law, with every g
+        on the root of its row (:meth:`eliminate_fluidity`)."""
+        T.waxpy(-a, Y, X)
+        self._project(T)
+        if self.eliminate_g:
+            self.eliminate_fluidity(T)
 
     def eliminate_fluidity(self, T: PETSc.Vec):
         """Local rheology: put every g on the root of its own row for the v of T (v kept).
@@ -266,10 +273,7 @@ class HeapFlowProblem:
         D = 1.0 / np.maximum(p0.owned_rows(p0.R_abs), np.finfo(float).tiny)
 
         def phi(a):
-            T.waxpy(-a, Y, X)
-            self._project(T)
-            if self.eliminate_g:
-                self.eliminate_fluidity(T)
+            self._trial(T, X, Y, a)
             p, _ = self.evaluate(T)
             ok = self.step_ok(p)
             local = float(np.sum((self.merit_rows(p) * D) ** 2)) if ok else math.inf
