@@ -86,12 +86,14 @@ def test_no_steady_state_is_a_clear_error(small_scene, tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def test_two_ranks_give_the_summary_of_one(small_scene, tmp_path):
+@pytest.mark.parametrize("extra", [[], ["--set", "effects.rheology=local"]],
+                         ids=["non-local", "local law (g eliminated, smoothed walls)"])
+def test_two_ranks_give_the_summary_of_one(small_scene, tmp_path, extra):
     runs = {}
     for n in (1, 2):
         out = tmp_path / f"n{n}"
-        r = run_cli(["run", str(small_scene), "--out", str(out), "--no-plot", "-ngf_quiet"],
-                    ranks=n)
+        r = run_cli(["run", str(small_scene), "--out", str(out), "--no-plot", "-ngf_quiet"]
+                    + extra, ranks=n)
         assert r.returncode == 0, r.stderr
         runs[n] = read_summary(out)
     assert runs[2]["solver"]["n_ranks"] == 2
