@@ -58,8 +58,9 @@ def cutoff_depth(z, v_wall, ratio: float = 1e-6):
 
 
 def fig2_comparisons(runs: dict) -> dict:
-    """The numbers docs/validation.md quotes: steady against dynamic on v_wall, and the depth at
-    which each model's v_wall drops below 1e-6 of its surface value (the local cut-off)."""
+    """The numbers docs/validation.md quotes: steady against dynamic on v_wall, and the depths at
+    which each model's v_wall drops below 1e-4 and 1e-6 of its surface value (the local
+    cut-off; the regularised local law leaves a creep floor near 1e-6)."""
     out = {}
     st = runs.get("steady NGF")
     dyn = next((d for k, d in runs.items() if k.startswith("dynamic")), None)
@@ -68,8 +69,9 @@ def fig2_comparisons(runs: dict) -> dict:
         out["dynamic_vs_steady_max_abs_diff_v_wall_over_max"] = float(np.max(np.abs(b - a)) / a.max())
         out["dynamic_vs_steady_Q_star_rel_diff"] = dyn["scalars"]["Q_star"] / st["scalars"]["Q_star"] - 1
     for k, d in runs.items():
-        out[f"depth_v_wall_below_1e-6_of_surface [{k}]"] = cutoff_depth(d["profiles"]["z"],
-                                                                       d["profiles"]["v_wall"])
+        for ratio in (1e-4, 1e-6):   # 1e-4: above the local law's creep floor (about 1e-6)
+            out[f"depth_v_wall_below_{ratio:.0e}_of_surface [{k}]"] = cutoff_depth(
+                d["profiles"]["z"], d["profiles"]["v_wall"], ratio)
     return out
 
 
