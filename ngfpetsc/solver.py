@@ -656,10 +656,10 @@ def failure_message(sol: Solution) -> str:
         hints.append(f"the spacing {h:g} d is coarser than twice the non-local length A d = "
                      f"{sc.material.A:g} d, so the fluidity's boundary layers (width about A d) "
                      "fall inside one cell: refine, or for A -> 0 use rheology = 'local'")
-    if sc.effects.rheology == "local" and sc.effects.walls == "friction":
-        hints.append("the regularised local law with friction walls converges on 1 d and 0.5 d "
-                     "grids but its eps continuation can stop on finer ones (docs/robustness.md): "
-                     "try a coarser grid or a larger effects.local_eps")
+    if sc.effects.rheology == "local" and "local_eps continuation stopped" in sol.reason:
+        hints.append("the continuation of the regularised local law in eps stalled even at the "
+                     "gentlest ratio (docs/numerics.md, 'The local law'): a larger "
+                     "effects.local_eps, whose error is O(eps^2), or a coarser grid")
     if sc.effects.walls == "no_slip":
         hints.append("no-slip walls carry a shear band of width about A d and a corner "
                      "singularity at the free surface (docs/robustness.md): a known hard case")
