@@ -23,12 +23,12 @@ import numpy as np
 from petsc4py import PETSc
 
 from .column import column_profile
+from .fluidity import smooth_excess
 from .grid import G, V, Grid, create_grid, fields_from_state, state_from_fields
 from .options import BASE, OptionsScope, preset
 from .problem import HeapFlowProblem
 from .pseudo_transient import SER
 from .scene import Scene
-from .fluidity import smooth_excess
 from .sequencing import depth_steps, extend_depth, levels, prolong
 
 _REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
@@ -388,9 +388,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
             sc = scene.replace(**changes) if changes else scene
             grid = create_grid(g.W, H, dx, dz, comm=comm)
             problem = HeapFlowProblem(sc, grid, mms=mms)
-            if prev is not None and (prev.grid.nx, prev.grid.nz, prev.grid.H) == (grid.nx, grid.nz, H):
-                X = prev.X.copy()                  # same grid, another parameter (local_eps)
-            elif prev is not None and prev.grid.H < H:
+            if prev is not None and prev.grid.H < H:
                 X = make_feasible(problem, extend_depth(prev.grid, prev.X, grid))
             elif prev is not None:
                 X = make_feasible(problem, prolong(prev.grid, prev.X, grid))
@@ -497,21 +495,6 @@ Newton step from there changes those nodes' viscosity by orders of magnitude and
 search cuts it to 0.1 or 0.01. W = 19, 0.125 d, 28 deg, eps 5e-3 -> 2.5e-3: 30 Newton
 iterations at steps of 0.01 without converging; 5e-3 -> 4e-3: full steps, merit down 10x per
 iteration."""
-
-
-def local_eps_plan(target: float, ratio: float, first: float = LOCAL_EPS_FIRST) -> list[float]:
-    """The eps values from ``first`` down to ``target`` at a constant ratio (the last one exact).
-
-    >>> local_eps_plan(1e-4, 0.5)
-    [0.005, 0.0025, 0.00125, 0.000625, 0.0003125, 0.00015625, 0.0001]
-    >>> local_eps_plan(2e-3, 0.71)[-1], local_eps_plan(0.05, 0.5)
-    (0.002, [])
-    """
-    out, e = [], first
-    while e * ratio > target * (1 + 1e-9):
-        e *= ratio
-        out.append(round(e, 12))
-    return out + [target] if first > target else []
 
 
 def _continue_local_eps(scene: Scene, sol: Solution, verbose: bool, n_stage: int):
