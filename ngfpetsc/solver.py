@@ -1,17 +1,24 @@
 """Newton (SNES) and SNESVI solves of a scene, with initial guess and continuation.
 
 * Friction walls: ``vinewtonrsls`` (reduced-space active set) with the bound v_wall >= 0;
-  frictionless and no-slip walls: plain ``newtonls``. ``-snes_type`` overrides.
-* Line search ``bt`` behind a pre-check that shortens the Newton step until the full step keeps
-  g > 0 and mu < mu_2 everywhere (``HeapFlowProblem.precheck``); a residual evaluated outside
-  that domain is NaN, so no line search can accept such a point.
+  frictionless and no-slip walls, the semismooth wall rows of the field-split presets and the
+  smoothed wall law of the local rheology: plain ``newtonls``. ``-snes_type`` overrides.
+* Globalisation (``_globalized``): Newton with PETSc's ``basic`` line search behind the
+  pre-check ``HeapFlowProblem.precheck`` (steps kept inside g > 0, mu < mu_2, then a row-scaled
+  merit backtracking), and pseudo-transient continuation when that stalls. A residual evaluated
+  outside the domain is NaN.
 * Convergence is judged row by row: max_i |F_i| / (sum of |terms| of row i) < pointwise_rtol,
   so rows of the creeping tail, whose terms are 30 decades below the surface rows, converge
   relative to their own size (a global 2-norm would not see them).
 * Initial guess: the x-invariant column (``ngfpetsc.column``) at the same angle, on the coarsest
   grid of a grid sequence (``ngfpetsc.sequencing``); each finer grid starts from the interpolated
-  coarser solution. If the coarsest solve fails on friction walls: continuation in mu_w from 0
-  (``solver.continuation = "auto"``).
+  coarser solution. Narrow deep channels are solved by continuation in depth (``depth_plan``).
+  A failed cold start on friction walls is retried from the column with 0.6 of the wall drag,
+  then by continuation in theta from a steeper angle.
+* The local rheology runs its grid levels at eps = ``LOCAL_EPS_FIRST`` and reaches the scene's
+  eps by an adaptive continuation (``_continue_local_eps``), with g eliminated at every step.
+* Warm starts (``X0``: sweeps, flow-rate control) run pseudo-transient continuation from a large
+  first step on the scene's grid, and fall back to a cold solve.
 """
 from __future__ import annotations
 
