@@ -100,8 +100,7 @@ def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
         slope = _slope(history)
         theta = b[0]
         if b[2] is not None and slope > 0:          # (nan fails the test too)
-            result = _secant(scene, theta, slope, rtol, history, verbose,
-                             start=interpolated_start(scene, theta, b[2]))
+            result = _secant(scene, theta, slope, rtol, history, verbose, coarse=b[2])
             fine = [h for h in history if h["spacing"] == [g.dx, g.dz]]
             if result is None and fine:             # fall back from the best fine angle
                 theta = min(fine, key=lambda h: abs(math.log(max(h["Q_star"], 1e-300)
@@ -114,9 +113,10 @@ def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
     return _finish(scene, result, rtol, history)
 
 
-def _evaluate(scene: Scene, theta_deg: float, history: list, verbose: bool, X0=None):
+def _evaluate(scene: Scene, theta_deg: float, history: list, verbose: bool, X0=None,
+              coarse=None):
     target = scene.Q_star
-    sol = solve(scene.at_angle(theta_deg), X0=X0, verbose=False)
+    sol = solve(scene.at_angle(theta_deg), X0=X0, verbose=False, coarse=coarse)
     if not sol.converged:
         raise NoFlowError(f"control.Q_star: the solve at theta = {theta_deg:.4f} deg did not "
                           f"converge ({sol.reason}) while searching for Q* = {target:g}")
@@ -139,34 +139,22 @@ def _slope(history: list) -> float:
         (pts[1]["theta_deg"] - pts[0]["theta_deg"])
 
 
-def interpolated_start(scene: Scene, theta: float, coarse: Solution):
-    """The coarse-grid solution at ``theta`` interpolated onto the scene's grid, as a warm start.
-
-    The first scene-grid solve of the secant steps used to start cold, and so solved the
-    coarse grid a second time at the same angle (W = 142, H = 140, 0.5 d: 86 s of a flow-rate
-    search's 170 to 230 s).
-    """
-    from .grid import create_grid
-    from .problem import HeapFlowProblem
-    from .sequencing import prolong
-    from .solver import make_feasible
-    g = scene.geometry
-    grid = create_grid(g.W, g.H, g.dx, g.dz, comm=coarse.grid.da.getComm())
-    problem = HeapFlowProblem(scene.at_angle(theta), grid)
-    return make_feasible(problem, prolong(coarse.grid, coarse.X, grid))
-
-
 def _secant(scene: Scene, theta: float, slope: float, rtol: float, history: list,
-            verbose: bool, start=None):
+            verbose: bool, coarse: Solution | None = None):
     """Secant steps on ln(Q*/target) from a coarse-grid angle and slope; None on trouble.
-    ``start``: the first solve's initial state on the scene's grid (None: a cold solve)."""
+
+    ``coarse``: the coarse-grid solution at ``theta``, from which the first solve starts
+    (``solver.solve(coarse=...)``; a cold start would solve the coarse grid again, 86 s of a
+    W = 142, H = 140, 0.5 d search of 170 to 230 s)."""
     target = scene.Q_star
     lo, hi = angle_range(scene.material)
     sol = None
     prev = None
     for _ in range(FINE_SECANT_STEPS):
         try:
-            sol, q = _evaluate(scene, theta, history, verbose, X0=start if sol is None else sol.X)
+            sol, q = _evaluate(scene, theta, history, verbose,
+                               X0=None if sol is None else sol.X,
+                               coarse=coarse if sol is None else None)
         except NoFlowError:
             return None
         f = math.log(q / target) if q > 0 else -10.0

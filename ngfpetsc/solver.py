@@ -319,11 +319,15 @@ def _globalized(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: st
 
 
 def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = True,
-          comm=None) -> Solution:
+          comm=None, coarse: Solution | None = None) -> Solution:
     """Solve the steady problem of ``scene``; raises :class:`NoFlowError` where none exists.
 
     Without ``X0`` (and ``solver.grid_sequence = "auto"``) the solve runs on the grid sequence of
-    ``ngfpetsc.sequencing.levels``, each level started from the previous one. Returns the
+    ``ngfpetsc.sequencing.levels``, each level started from the previous one; ``coarse``, a
+    converged solution of the same scene on a coarser grid, stands for those levels (the
+    scene's grid then starts from it interpolated, as the last level of a sequence would:
+    W = 142, H = 140, 0.5 d from 1 d: 11 Newton iterations, against 25 for the same start
+    taken as a warm start ``X0``). Returns the
     :class:`Solution` on the scene's grid, or, when a stage fails, that stage's unconverged
     solution (``converged`` False; the caller decides whether that is an error). ``levels``
     records every stage.
@@ -366,14 +370,14 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
         X.destroy()
         X0 = None
     plan = [(g.dx, g.dz)]
-    if sequence == "auto" and X0 is None and mms is None:
+    if sequence == "auto" and X0 is None and mms is None and coarse is None:
         plan = levels(g.W, g.H, g.dx, g.dz, coarsest=1.0)
     t0 = time.perf_counter()
     records, total, total_ksp, continued = [], 0, 0, []
     prev = None
     depths = [g.H]
     depth_mode = _opt("-ngf_depth_continuation", scene.solver["depth_continuation"], str)
-    if X0 is None and mms is None:
+    if X0 is None and mms is None and coarse is None:
         depths = depth_plan(scene, plan[0][1], depth_mode)
     eps_target = float(scene.effects.local_eps)
     steps = X0 is None and mms is None and scene.effects.rheology == "local" \
@@ -382,7 +386,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
         stages = [(plan[0], H, None) for H in depths[:-1]] + [(lv, g.H, None) for lv in plan]
         if steps:     # grid levels at the first eps, then (below) the eps continuation
             stages = [(lv, g.H, LOCAL_EPS_FIRST) for lv in plan]
-        prev = None
+        prev, coarse = coarse, None     # a given coarse solution serves the first pass only
         n_before = len(records)
         for k, ((dx, dz), H, eps) in enumerate(stages):
             changes = {}
