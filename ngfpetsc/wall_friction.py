@@ -8,6 +8,8 @@
   The wall row is the half-cell balance plus the full sliding traction, ``R_v += mu_w P dz``.
   In the VI convention (bound v >= 0, residual = gradient of dissipation) a slipping node has
   R_v = 0 and a sticking node (v = 0) R_v >= 0, and then tau_w = mu_w P - R_v / dz <= mu_w P.
+  With the regularised local rheology the complementarity is replaced by the smooth
+  ``regularised_coulomb`` (viscous below a slip velocity 100 local_eps^2, Coulomb above).
 * ``frictionless``: tau_w = 0 (nothing to add: the half cell has no flux through the wall).
 * ``no_slip``: v_wall = 0, imposed by replacing the wall rows with ``scale * ell``.
 
