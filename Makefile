@@ -1,5 +1,5 @@
 # Convenience targets; each one goes through ./dev, which installs what is missing first.
-.PHONY: run test figures figures-quick bench split-study accuracy stress
+.PHONY: run test figures figures-quick bench split-study accuracy stress local-eps
 
 run:            ## solve the W = 19, theta = 28 deg paper case
 	./dev run
@@ -17,3 +17,5 @@ accuracy:       ## error against cost (runs/accuracy/results/)
 	./dev study accuracy
 stress:         ## the robustness matrix (runs/stress/results/)
 	./dev study matrix
+local-eps:      ## the local rheology's eps study (runs/paper/results/, docs/figures/local_eps.png)
+	./dev study local_eps

@@ -33,9 +33,10 @@ DEFAULT_EPS = (1.6e-3, 8e-4, 4e-4, 2e-4, 1e-4, 5e-5)
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--spacing", type=float, default=0.25)
-    ap.add_argument("--theta", type=float, default=28.0)
-    ap.add_argument("--eps", default=",".join(f"{e:g}" for e in DEFAULT_EPS))
+    ap.add_argument("--spacing", type=float, default=0.25, help="grid spacing in d (0.25)")
+    ap.add_argument("--theta", type=float, default=28.0, help="inclination in deg (28)")
+    ap.add_argument("--eps", default=",".join(f"{e:g}" for e in DEFAULT_EPS),
+                    help="comma-separated local_eps values, halved from one to the next")
     args = ap.parse_args(argv)
     from ngfpetsc.output import atomic_path, collect, savefig
     from ngfpetsc.scene import load_scene
