@@ -358,9 +358,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
                       max_it=min(WARM_MAX_IT, _opt("-ngf_max_it", int(scene.solver["max_it"]), int)),
                       dtau0=_opt("-ngf_warm_ptc_dtau0", WARM_PTC_DTAU0, float))
         if sol.converged:
-            sol.levels = [{"H": g.H, "spacing": [g.dx, g.dz], "dofs": grid.dofs,
-                           "snes_its": sol.snes_its, "ksp_its": sol.ksp_its, "converged": True,
-                           "wall_time_s": sol.wall_time_s, "warm_start": True}]
+            sol.levels = [_stage_record(sol, g.H, [g.dx, g.dz], warm_start=True)]
             sol.snes_its_total, sol.ksp_its_total = sol.snes_its, sol.ksp_its
             sol.wall_time_s = time.perf_counter() - t_warm
             return sol
@@ -417,9 +415,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
             total += sol.snes_its
             total_ksp += sol.ksp_its
             continued += [dict(c, stage=k + 1) for c in sol.continuation]
-            records.append({"H": H, "spacing": [dx, dz], "dofs": grid.dofs, "snes_its": sol.snes_its,
-                            "ksp_its": sol.ksp_its, "converged": sol.converged,
-                            "wall_time_s": sol.wall_time_s})
+            records.append(_stage_record(sol, H, [dx, dz]))
             if not sol.converged:
                 break
             prev = sol
@@ -445,6 +441,13 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     if not sol.converged and len(records) - n_before < len(stages):
         sol.reason += f" (at stage {len(records) - n_before} of {len(stages)})"
     return sol
+
+
+def _stage_record(sol: Solution, H: float, spacing: list, **extra) -> dict:
+    """One entry of ``Solution.levels``: the grid, iterations and time of one solve stage."""
+    return {"H": H, "spacing": spacing, "dofs": sol.grid.dofs, "snes_its": sol.snes_its,
+            "ksp_its": sol.ksp_its, "converged": sol.converged, "wall_time_s": sol.wall_time_s,
+            **extra}
 
 
 DEPTH_RATIO = 2.5
@@ -525,10 +528,8 @@ def _continue_local_eps(scene: Scene, sol: Solution, verbose: bool, n_stage: int
                             f"(ratio {eps / eps_done:.2f})")
         trial = _newton(problem, X, verbose, label="", phase="newton",
                         max_it=LOCAL_NEWTON_MAX_IT)
-        records.append({"H": sc.geometry.H, "spacing": [sc.geometry.dx, sc.geometry.dz],
-                        "dofs": sol.grid.dofs, "local_eps": eps, "snes_its": trial.snes_its,
-                        "ksp_its": trial.ksp_its, "converged": trial.converged,
-                        "wall_time_s": trial.wall_time_s})
+        records.append(_stage_record(trial, sc.geometry.H, [sc.geometry.dx, sc.geometry.dz],
+                                     local_eps=eps))
         if trial.converged:
             sol, eps_done = trial, eps
             continue
