@@ -87,9 +87,9 @@ class JacobianCOO:
     def chain_state(self, ell: np.ndarray, g: np.ndarray):
         """Terms give d/dv and d/dg; the unknowns are ell = v / g and ln g (chain rule).
 
-        With v = ell exp(ln g) and g = exp(ln g)::
+        With v = ell h(g) and g = exp(ln g) (``grid.fields_from_state``)::
 
-            dR/d ell = g dR/dv,     dR/d ln g = v dR/dv + g dR/dg
+            dR/d ell = h(g) dR/dv,     dR/d ln g = ell g h'(g) dR/dv + g dR/dg
 
         so each v column also feeds the ln g column of the same node.
         """
@@ -166,8 +166,8 @@ class Patch:
     def gradient(self) -> Gradient:
         """Second-order nodal grad v on owned nodes.
 
-        Central differences inside; one-sided 3-point differences on the walls (x) and in the
-        top row (z, nodes at dz/2, 3dz/2, 5dz/2); in the bottom row the floor value v(H) = 0
+        Central differences inside (v_x = 0 on the symmetry line of a mirrored grid); one-sided
+        3-point differences on the walls (x) and in the top row (z, nodes at dz/2, 3dz/2, 5dz/2); in the bottom row the floor value v(H) = 0
         at distance dz/2 closes the 3-point formula (weights -1/3, -1, 4/3 over dz).
         """
         gr, own = self.grid, self.own
@@ -182,6 +182,9 @@ class Patch:
         wx[:, left] = np.array([[-3.0], [4.0], [-1.0]]) / (2 * dx)
         ox[:, right] = np.array([[0.0], [-1.0], [-2.0]])
         wx[:, right] = np.array([[3.0], [-4.0], [1.0]]) / (2 * dx)
+        centre = gr.is_centre(i)           # symmetry line: v_x = 0 (v_{i+1} = v_{i-1})
+        ox[:, centre] = 0.0
+        wx[:, centre] = 0.0
         oz = np.stack([-one, 0 * one, one])
         wz = np.stack([-one, 0 * one, one]) / (2 * dz)
         top, bottom = j == 0, j == gr.nz - 1

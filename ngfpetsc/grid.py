@@ -81,13 +81,22 @@ def state_from_fields(v, g):
 
 @dataclass(frozen=True)
 class Grid:
-    """Geometry of the discretisation plus the DMDA that distributes it."""
+    """Geometry of the discretisation plus the DMDA that distributes it.
+
+    ``mirror``: only the half width x <= W/2 is stored and solved. The node column
+    i = nx / 2 lies on the centre line, a symmetry line (no flux through it, dv/dx = 0 there);
+    like a wall column it owns a half cell. A mirror-symmetric scene (equal walls) has a
+    symmetric discrete solution, whose half is the solution of the half-width problem:
+    the equations of the columns i < nx / 2 are the same, and those of the centre column are
+    half of the full-width ones. ``nx``, ``x`` and :meth:`gather` always describe the full width.
+    """
 
     W: float
     H: float
-    nx: int  # number of x intervals (Nx); nodes i = 0..nx
+    nx: int  # number of x intervals (Nx) across the full width; nodes i = 0..nx
     nz: int  # number of z cells; nodes j = 0..nz-1
     da: PETSc.DMDA
+    mirror: bool = False
 
     @property
     def dx(self) -> float:
@@ -98,8 +107,14 @@ class Grid:
         return self.H / self.nz
 
     @property
+    def ncols(self) -> int:
+        """Node columns stored in the DMDA: nx + 1, or nx / 2 + 1 on a mirrored grid."""
+        return self.nx // 2 + 1 if self.mirror else self.nx + 1
+
+    @property
     def x(self) -> np.ndarray:
-        """Node abscissae, shape (nx + 1,)."""
+        """Node abscissae of the full width, shape (nx + 1,); the stored columns are the first
+        ``ncols`` of them."""
         return np.linspace(0.0, self.W, self.nx + 1)
 
     @property
@@ -107,39 +122,81 @@ class Grid:
         """Node depths (cell centres), shape (nz,)."""
         return (np.arange(self.nz) + 0.5) * self.dz
 
-    def cv_width(self, i):
-        """Width of the control volume of node column i (dx/2 on the walls)."""
+    def is_wall(self, i):
+        """True for the node columns on a side wall (x = 0, and x = W unless mirrored)."""
         i = np.asarray(i)
-        return np.where((i == 0) | (i == self.nx), 0.5 * self.dx, self.dx)
+        return (i == 0) | (i == self.nx)
+
+    def is_centre(self, i):
+        """True for the symmetry column x = W/2 of a mirrored grid."""
+        i = np.asarray(i)
+        return np.logical_and(self.mirror, i == self.nx // 2)
+
+    def cv_width(self, i):
+        """Width of the control volume of node column i (dx/2 on the walls and on the
+        symmetry line)."""
+        i = np.asarray(i)
+        half = self.is_wall(i) | self.is_centre(i)
+        return np.where(half, 0.5 * self.dx, self.dx)
 
     @property
     def dofs(self) -> int:
-        return 2 * (self.nx + 1) * self.nz
+        """Unknowns of the stored (solved) grid."""
+        return 2 * self.ncols * self.nz
+
+    def gather(self, vec: PETSc.Vec, to_all: bool = False):
+        """A DMDA vector as a full-width array of shape (nz, nx + 1, 2): on rank 0 (None on the
+        others), or on every rank with ``to_all``. A mirrored grid's half is reflected about
+        x = W/2. Collective."""
+        nat = self.da.createNaturalVec()
+        self.da.globalToNatural(vec, nat)
+        scatter, seq = (PETSc.Scatter.toAll if to_all else PETSc.Scatter.toZero)(nat)
+        scatter.scatter(nat, seq, addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        out = None
+        if to_all or self.da.getComm().getRank() == 0:
+            out = seq.getArray().reshape(self.nz, self.ncols, 2).copy()
+            if self.mirror:
+                out = np.concatenate([out, out[:, -2::-1]], axis=1)
+        for obj in (scatter, seq, nat):
+            obj.destroy()
+        return out
 
 
-def create_grid(W: float, H: float, dx: float, dz: float, comm=None) -> Grid:
-    """Build the DMDA for a W x H channel with spacings (dx, dz).
+def can_mirror(W: float, dx: float) -> bool:
+    """A node lies on the centre line x = W/2 (W/dx even), so the half width can be solved."""
+    return int(round(W / dx)) % 2 == 0
 
-    Every rank must own at least 2 node columns and 2 node rows (the one-sided boundary
+
+def create_grid(W: float, H: float, dx: float, dz: float, comm=None,
+                mirror: bool = False) -> Grid:
+    """Build the DMDA for a W x H channel with spacings (dx, dz); ``mirror``: the half width.
+
+    The sizes are read back from the DMDA after ``setFromOptions`` (``-da_refine`` changes
+    them). Every rank must own at least 2 node columns and 2 node rows (the one-sided boundary
     gradients reach 2 nodes in); the error says how many ranks fit.
     """
     comm = comm or PETSc.COMM_WORLD
     nx = int(round(W / dx))
     nz = int(round(H / dz))
+    if mirror and nx % 2:
+        raise ValueError(f"a mirrored grid needs an even W/dx (got {W:g}/{dx:g} = {nx})")
+    ncols = nx // 2 + 1 if mirror else nx + 1
     da = PETSc.DMDA().create(
-        dim=2, dof=2, sizes=(nx + 1, nz), stencil_type=PETSc.DMDA.StencilType.STAR,
+        dim=2, dof=2, sizes=(ncols, nz), stencil_type=PETSc.DMDA.StencilType.STAR,
         stencil_width=2, boundary_type=(PETSc.DM.BoundaryType.NONE,) * 2, comm=comm,
         setup=False)
     da.setFromOptions()
     da.setUp()
     for f, name in enumerate(FIELDS):
         da.setFieldName(f, name)
+    cols, nz = da.getSizes()[:2]
+    nx = 2 * (cols - 1) if mirror else cols - 1
     (xs, xe), (ys, ye) = da.getRanges()
     small = comm.tompi4py().allreduce(min(xe - xs, ye - ys), op=_mpi_min())
     if small < 2:
-        raise ValueError(f"grid of {nx + 1} x {nz} nodes is too small for {comm.getSize()} ranks: "
+        raise ValueError(f"grid of {cols} x {nz} nodes is too small for {comm.getSize()} ranks: "
                          "every rank needs at least 2 node columns and rows")
-    return Grid(W=W, H=H, nx=nx, nz=nz, da=da)
+    return Grid(W=W, H=H, nx=nx, nz=nz, da=da, mirror=mirror)
 
 
 def _mpi_min():

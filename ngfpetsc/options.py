@@ -29,7 +29,7 @@ APP_OPTIONS = {
     "-ngf_depth_continuation <auto|always|none>": "solve shallower layers first (auto: deep static bulk)",
     "-ngf_grid_sequence <auto|none>": "solve coarser grids first and interpolate (auto)",
     "-ngf_precheck_monitor": "print the step lengths chosen by the pre-check (domain, merit)",
-    "-ngf_linesearch <merit|none>": "row-scaled backtracking in the pre-check (none: PETSc's own)",
+    "-ngf_linesearch <merit|scaled|none>": "pre-check backtracking: Armijo on the row-scaled or the plain norm (merit), the row-scaled alone (scaled), none (PETSc's own)",
     "-ngf_quiet": "do not print the Newton progress lines",
 }
 

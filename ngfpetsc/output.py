@@ -30,17 +30,8 @@ SURFACE_NOTE = "v_surf is v at z = 0, extrapolated from the two top node rows (s
 
 
 def gather(grid, vec: PETSc.Vec):
-    """A DMDA vector as a rank-0 array of shape (nz, nx + 1, 2) (None on other ranks)."""
-    nat = grid.da.createNaturalVec()
-    grid.da.globalToNatural(vec, nat)
-    scatter, seq = PETSc.Scatter.toZero(nat)
-    scatter.scatter(nat, seq, addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-    out = None
-    if grid.da.getComm().getRank() == 0:
-        out = seq.getArray().reshape(grid.nz, grid.nx + 1, 2).copy()
-    for obj in (scatter, seq, nat):
-        obj.destroy()
-    return out
+    """A DMDA vector as a rank-0 full-width array (nz, nx + 1, 2) (None on other ranks)."""
+    return grid.gather(vec)
 
 
 def gather_state(grid, X: PETSc.Vec):

@@ -81,10 +81,9 @@ class HeapFlowProblem:
             terms.append(partial(fluidity.pole_free_weight, m=m))
         if eff.walls == "no_slip":
             terms.append(wall_friction.no_slip)
-        from .presets import is_fieldsplit
         comp = scene.solver.get("complementarity", "auto")
         if comp == "auto":
-            comp = "semismooth" if is_fieldsplit(scene.solver.get("preset", "lu")) else "vi"
+            comp = "semismooth"
         if self.dynamic:
             comp = "semismooth"      # TS's implicit steps run plain newtonls (no bounds)
         semismooth = comp == "semismooth"
@@ -103,6 +102,7 @@ class HeapFlowProblem:
                             and PETSc.Options().getBool("ngf_eliminate_g", True))
         self.monitor_precheck = PETSc.Options().getBool("ngf_precheck_monitor", False)
         self.merit_linesearch = True   # set per phase by solver._newton
+        self.accept_plain = PETSc.Options().getString("ngf_linesearch", "merit") != "scaled"
         self.last_step = 1.0           # the step length the last pre-check chose
         self.ptc_shift = 0.0        # pseudo-transient shift 1/dtau (see solver._newton)
         self._local = grid.da.createLocalVec()
@@ -220,7 +220,7 @@ class HeapFlowProblem:
         R = p.owned_rows(p.R).copy()
         if self.complementarity:
             i = p.xs + np.arange(p.xm)
-            wall = (i == 0) | (i == self.grid.nx)
+            wall = self.grid.is_wall(i)
             Rv = R[..., 0]
             at_bound = wall[None, :] & (p.ell[p.own].reshape(p.ym, p.xm) <= 0)
             Rv[at_bound] = np.minimum(Rv[at_bound], 0.0)
@@ -232,7 +232,7 @@ class HeapFlowProblem:
             (xs, _), (xm, ym) = self.grid.da.getCorners()
             a = T.getArray().reshape(ym, xm, 2)
             i = xs + np.arange(xm)
-            wall = (i == 0) | (i == self.grid.nx)
+            wall = self.grid.is_wall(i)
             a[:, wall, 0] = np.maximum(a[:, wall, 0], 0.0)
 
     def _trial(self, T: PETSc.Vec, X: PETSc.Vec, Y: PETSc.Vec, a: float):
@@ -264,28 +264,41 @@ class HeapFlowProblem:
         a[..., V], a[..., G] = ell.reshape(p.ym, p.xm), lng.reshape(p.ym, p.xm)
 
     def _backtrack(self, X, Y, T, alpha: float, comm, max_steps: int = 30) -> float:
-        """Armijo backtracking on the row-scaled merit, from the largest step in the domain.
+        """Armijo backtracking from the largest step in the domain, on two merits at once.
 
-        (Accepting a step when *either* this merit or the plain ||F||^2 decreases was tried:
-        it helps some warm starts and breaks the wide channels; see docs/numerics.md.)
+        A step is accepted when *either* merit satisfies the Armijo condition: the row-scaled
+        ``||D r||^2`` (D = 1 / R_abs(X), frozen: every row relative to its own size, which sees
+        the creeping tail) or the plain ``||r||^2`` (which sees the flowing layer, where the
+        Newton step does its work). Each alone lets the other part of the domain veto good
+        steps: the scaled merit alone took 32 Newton iterations on W = 19, 1 d (12 with both)
+        and 215 on W = 19, H = 60 (20 with both); the plain norm alone stalled the deep cases
+        (docs/numerics.md). The Newton direction descends on both (any fixed diagonal
+        scaling). ``self.accept_plain = False`` restores the scaled merit alone.
         """
         p0, _ = self.evaluate(X)
         D = 1.0 / np.maximum(p0.owned_rows(p0.R_abs), np.finfo(float).tiny)
+
+        def merits(rows, ok):
+            local = (float(np.sum((rows * D) ** 2)), float(np.sum(rows ** 2))) if ok else \
+                (math.inf, math.inf)
+            if not comm.allreduce(ok, op=_land()):
+                return math.inf, math.inf
+            return tuple(comm.allreduce(x, op=_sum()) for x in local)
 
         def phi(a):
             self._trial(T, X, Y, a)
             p, _ = self.evaluate(T)
             ok = self.step_ok(p)
-            local = float(np.sum((self.merit_rows(p) * D) ** 2)) if ok else math.inf
-            return comm.allreduce(local, op=_sum()) if comm.allreduce(ok, op=_land()) else math.inf
+            return merits(self.merit_rows(p) if ok else None, ok)
 
-        phi0 = comm.allreduce(float(np.sum((self.merit_rows(p0) * D) ** 2)), op=_sum())
+        phi0, plain0 = merits(self.merit_rows(p0), True)
         best_a, best = alpha, math.inf
         for _ in range(max_steps):
-            f = phi(alpha)
+            f, plain = phi(alpha)
             if f < best:
                 best_a, best = alpha, f
-            if f <= (1.0 - 2e-4 * alpha) * phi0:
+            armijo = 1.0 - 2e-4 * alpha
+            if f <= armijo * phi0 or (self.accept_plain and plain <= armijo * plain0):
                 return alpha
             # quadratic through phi0, slope -2 phi0 (Newton direction) and phi(alpha)
             curv = (f - phi0 + 2.0 * phi0 * alpha) / alpha**2 if math.isfinite(f) else math.inf
@@ -303,7 +316,7 @@ class HeapFlowProblem:
         """
         p, _ = self.evaluate(X)
         i = p.i[p.own]
-        wall = (i == 0) | (i == self.grid.nx)
+        wall = self.grid.is_wall(i)
         ell = p.ell[p.own]
         frozen = wall & (ell > 0) & (ell <= VI_ACTIVE_TOL) & (p.R[2 * p.own] > 0)
         if frozen.any():
@@ -358,7 +371,7 @@ class HeapFlowProblem:
         """
         p, _ = self.evaluate(X)
         i = p.i[p.own]
-        wall = (i == 0) | (i == self.grid.nx)
+        wall = self.grid.is_wall(i)
         ell = p.ell[p.own]
         R = p.R[2 * p.own]
         snap = wall & (ell > 0) & (ell <= VI_ACTIVE_TOL) & (R > 0)
@@ -376,7 +389,7 @@ class HeapFlowProblem:
         return D
 
     def bounds(self):
-        return wall_friction.lower_bounds(self.grid.da)
+        return wall_friction.lower_bounds(self.grid)
 
 
 def _lor():

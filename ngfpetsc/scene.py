@@ -80,6 +80,11 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
         "H": (NUMBER, None, _positive, "depth of the layer from free surface to floor, in d (required)"),
         "spacing": ("spacing", None, _spacing,
                     "grid spacing in d: a number, or [dx, dz] for anisotropic cells (required)"),
+        "symmetry": (str, "auto", _one_of("auto", "none"),
+                     "'auto': the scene is mirror-symmetric about x = W/2 (equal walls), so only "
+                     "x <= W/2 is solved, with a symmetry line at the centre, on every grid "
+                     "whose W/dx is even (the outputs cover the full width); 'none': the full "
+                     "width"),
     },
     "material": {
         "mu_s": (NUMBER, 0.3819, _positive, "static yield stress ratio"),
@@ -130,8 +135,8 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                          "'auto': if the direct solve fails, continue from frictionless walls"),
         "complementarity": (str, "auto", _one_of("auto", "vi", "semismooth"),
                             "friction walls: 'vi' = SNESVI (vinewtonrsls, bound v_wall >= 0); "
-                            "'semismooth' = min(c ell, R) rows with newtonls; 'auto' = vi with the "
-                            "lu presets, semismooth with the fieldsplit presets"),
+                            "'semismooth' = min(c ell, R) rows with newtonls (fixed sparsity: "
+                            "the factorisation's symbolic phase is reused); 'auto' = semismooth"),
         "depth_continuation": (str, "auto", _one_of("auto", "always", "none"),
                                "'auto': when the width-averaged column says the flow is confined "
                                "to the top of a deep layer (H >= 2.5 H_1, H_1 = max(20 d, twice the "
@@ -175,6 +180,7 @@ class Geometry:
     H: float
     dx: float
     dz: float
+    symmetry: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -331,7 +337,8 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
 
     return Scene(
         name=name,
-        geometry=Geometry(W=float(g["W"]), H=float(g["H"]), dx=dx, dz=dz),
+        geometry=Geometry(W=float(g["W"]), H=float(g["H"]), dx=dx, dz=dz,
+                          symmetry=g["symmetry"]),
         material=Material(**{k: float(v) for k, v in m.items()}),
         effects=Effects(rheology=e["rheology"], form=e["form"], walls=e["walls"],
                         mu_w=float(e.get("mu_w", 0.0)), t0=float(e["t0"]),

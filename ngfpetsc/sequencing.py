@@ -53,18 +53,6 @@ def levels(W: float, H: float, dx: float, dz: float, coarsest: float = 0.5) -> l
     return out
 
 
-def _gather_all(grid: Grid, X: PETSc.Vec) -> np.ndarray:
-    """Whole field on every rank, shape (nz, nx + 1, 2) (the coarse grid is small)."""
-    nat = grid.da.createNaturalVec()
-    grid.da.globalToNatural(X, nat)
-    scatter, seq = PETSc.Scatter.toAll(nat)
-    scatter.scatter(nat, seq, addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-    out = seq.getArray().reshape(grid.nz, grid.nx + 1, 2).copy()
-    for obj in (scatter, seq, nat):
-        obj.destroy()
-    return out
-
-
 def prolong(coarse: Grid, Xc: PETSc.Vec, fine: Grid) -> PETSc.Vec:
     """Interpolate a coarse solution onto the owned part of a new global vector of ``fine``.
 
@@ -73,7 +61,7 @@ def prolong(coarse: Grid, Xc: PETSc.Vec, fine: Grid) -> PETSc.Vec:
     new node (the fine-grid start then has pointwise error 1 in the whole tail and Newton
     crawls), while ell = v / h(g) is O(1) and smooth and v = ell h(g) follows g's decay.
     """
-    u = _gather_all(coarse, Xc)
+    u = coarse.gather(Xc, to_all=True)
     ell, lg = u[..., V], u[..., G]
     z_ext = np.concatenate([[0.0], coarse.z, [coarse.H]])
     ell_ext = np.vstack([1.5 * ell[0] - 0.5 * ell[1], ell, np.zeros(coarse.nx + 1)])
@@ -112,7 +100,7 @@ def extend_depth(short: Grid, Xs: PETSc.Vec, deep: Grid, margin: float = 3.0) ->
     the exponential creeping tail carried on into the new depth. Wall nodes that stick (v = 0)
     stay at 0.
     """
-    u = _gather_all(short, Xs)
+    u = short.gather(Xs, to_all=True)
     dz = short.dz
     m = max(2, int(round(margin / dz)))
     j0 = max(short.nz - 1 - m, m)

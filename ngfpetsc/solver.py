@@ -31,8 +31,9 @@ from petsc4py import PETSc
 
 from .column import column_profile
 from .fluidity import smooth_excess
-from .grid import G, V, Grid, create_grid, fields_from_state, state_from_fields
+from .grid import G, V, Grid, can_mirror, create_grid, fields_from_state, state_from_fields
 from .options import BASE, OptionsScope, preset
+from .presets import is_fieldsplit
 from .problem import HeapFlowProblem
 from .pseudo_transient import SER
 from .scene import Scene
@@ -133,6 +134,15 @@ def make_feasible(problem: HeapFlowProblem, X: PETSc.Vec) -> PETSc.Vec:
                        np.finfo(float).tiny).reshape(p.ym, p.xm)
     a[..., V], a[..., G] = state_from_fields(v, np.maximum(g, g_min))   # v kept, g raised
     return X
+
+
+def scene_grid(scene: Scene, H: float, dx: float, dz: float, comm=None, mms=None) -> Grid:
+    """The grid of one solve stage: the half width (``Grid.mirror``) where the scene allows it
+    (``geometry.symmetry = "auto"``, W/dx even; not for manufactured solutions, which need not
+    be symmetric), else the full width."""
+    W = scene.geometry.W
+    mirror = mms is None and scene.geometry.symmetry == "auto" and can_mirror(W, dx)
+    return create_grid(W, H, dx, dz, comm=comm, mirror=mirror)
 
 
 def _mpi_max():
@@ -338,7 +348,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     g = scene.geometry
     m = scene.material
     if mms is None and math.tan(scene.theta) <= m.mu_s:
-        grid = create_grid(g.W, g.H, g.dx, g.dz, comm=comm)
+        grid = scene_grid(scene, g.H, g.dx, g.dz, comm)
         return Solution(scene=scene, grid=grid, X=None, problem=None, converged=True,
                         reason="STATIC: tan(theta) <= mu_s, no part of the layer yields",
                         static=True)
@@ -347,11 +357,13 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     verbose = verbose and not PETSc.Options().getBool("-ngf_quiet", False)
     sequence = _opt("-ngf_grid_sequence", scene.solver["grid_sequence"], str)
     warm_its = warm_ksp = 0
+    if X0 is not None and X0.getSize() != scene_grid(scene, g.H, g.dx, g.dz, comm, mms).dofs:
+        X0 = None        # a start from another grid layout: solve cold
     if X0 is not None and mms is None and sequence == "auto":
         # A warm start (sweeps, flow-rate control) gets pseudo-transient continuation with a
         # large first step, WARM_PTC_DTAU0; if that fails, a cold solve with grid sequencing.
         t_warm = time.perf_counter()
-        grid = create_grid(g.W, g.H, g.dx, g.dz, comm=comm)
+        grid = scene_grid(scene, g.H, g.dx, g.dz, comm)
         problem = HeapFlowProblem(scene, grid)
         X = X0.copy()
         sol = _newton(problem, X, verbose, label="[warm start] ", phase="ptc",
@@ -395,7 +407,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
             if eps is not None:
                 changes["effects.local_eps"] = eps
             sc = scene.replace(**changes) if changes else scene
-            grid = create_grid(g.W, H, dx, dz, comm=comm)
+            grid = scene_grid(scene, H, dx, dz, comm, mms=mms)
             problem = HeapFlowProblem(sc, grid, mms=mms)
             if prev is not None and prev.grid.H < H:
                 X = make_feasible(problem, extend_depth(prev.grid, prev.X, grid))
@@ -552,6 +564,10 @@ def _solve_level(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,
     t0 = time.perf_counter()
     backup = X.copy()
     sol = _globalized(problem, X, verbose)
+    if not sol.converged and problem.complementarity and not problem.uses_vi \
+            and scene.solver.get("complementarity", "auto") == "auto" \
+            and not is_fieldsplit(scene.solver["preset"]):
+        sol = _vi_fallback(problem, backup, X, sol, verbose)
     if not sol.converged and allow_continuation and scene.effects.walls == "friction":
         for factor in GUESS_RETRIES:
             if verbose:
@@ -579,6 +595,40 @@ def _solve_level(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,
     backup.destroy()
     sol.wall_time_s = time.perf_counter() - t0
     return sol
+
+
+def _vi_fallback(problem: HeapFlowProblem, start: PETSc.Vec, X: PETSc.Vec, failed: Solution,
+                 verbose: bool) -> Solution:
+    """The same stage again from ``start`` with SNESVI (RSLS) and the row-scaled merit alone.
+
+    The default, semismooth wall rows with the two-merit line search, is the faster pair
+    (fixed sparsity; W = 19 at 1 d in 10 Newton iterations instead of 32), but on a wall that
+    sticks almost everywhere (mu_w = 1, W = 19, 0.25 d) it stalls where the active-set method
+    with the scaled merit converges. Same discrete solution either way (tested)."""
+    if verbose:
+        PETSc.Sys.Print(f"  solve failed ({failed.reason}); again with SNESVI and the "
+                        "row-scaled merit")
+    vi = HeapFlowProblem(problem.scene.replace(**{"solver.complementarity": "vi"}), problem.grid)
+    vi.accept_plain = False
+    Xv = start.copy()
+    sol = _globalized(vi, Xv, verbose, label="[vi] ")
+    sol.snes_its += failed.snes_its
+    sol.ksp_its += failed.ksp_its
+    sol.phases = failed.phases + sol.phases
+    sol.history = failed.history + sol.history
+    sol.scene = problem.scene
+    if sol.converged:
+        Xv.copy(X)
+    Xv.destroy()
+    sol.X = X
+    return sol if sol.converged else _keep_reason(failed, sol)
+
+
+def _keep_reason(failed: Solution, retry: Solution) -> Solution:
+    """A failed retry reports the first attempt's state, with the iterations of both."""
+    failed.snes_its, failed.ksp_its = retry.snes_its, retry.ksp_its
+    failed.phases, failed.history = retry.phases, retry.history
+    return failed
 
 
 def _continue_theta(scene: Scene, problem: HeapFlowProblem, verbose: bool, first: Solution,

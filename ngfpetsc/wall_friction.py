@@ -28,8 +28,7 @@ from .grid import V
 
 def wall_nodes(p: Patch) -> np.ndarray:
     """Owned nodes on either side wall."""
-    i = p.i[p.own]
-    return p.own[(i == 0) | (i == p.grid.nx)]
+    return p.own[p.grid.is_wall(p.i[p.own])]
 
 
 def add_ell_row(p: Patch, coo: JacobianCOO, rows: np.ndarray, nodes: np.ndarray, c: np.ndarray):
@@ -105,15 +104,14 @@ def semismooth_complementarity(p: Patch, coo: JacobianCOO | None = None):
         add_ell_row(p, coo, rows[stick], nodes[stick], c[stick])
 
 
-def lower_bounds(da: PETSc.DMDA) -> tuple[PETSc.Vec, PETSc.Vec]:
+def lower_bounds(grid) -> tuple[PETSc.Vec, PETSc.Vec]:
     """SNESVI bounds: v >= 0 on wall nodes, everything else free (exact +-PETSc.INFINITY)."""
+    da = grid.da
     lo = da.createGlobalVec()
     hi = da.createGlobalVec()
     lo.set(PETSc.NINFINITY)
     hi.set(PETSc.INFINITY)
     (xs, ys), (xm, ym) = da.getCorners()
     a = lo.getArray().reshape(ym, xm, 2)
-    mx = da.getSizes()[0]
-    i = xs + np.arange(xm)
-    a[:, (i == 0) | (i == mx - 1), V] = 0.0
+    a[:, grid.is_wall(xs + np.arange(xm)), V] = 0.0
     return lo, hi

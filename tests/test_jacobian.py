@@ -29,8 +29,8 @@ CASES = {
 def perturbed(sol, amp=0.02):
     X = sol.X.copy()
     gr = sol.grid
-    x, z = np.meshgrid(gr.x, gr.z)
-    a = X.getArray().reshape(gr.nz, gr.nx + 1, 2)
+    x, z = np.meshgrid(gr.x[:gr.ncols], gr.z)
+    a = X.getArray().reshape(gr.nz, gr.ncols, 2)
     v, g = fields_from_state(a[..., 0], a[..., 1])
     v = v * (1 + amp * np.sin(1.3 * x + 0.7 * z))
     g = g * np.exp(amp * np.cos(0.9 * x - 1.1 * z))
@@ -66,7 +66,7 @@ def check(problem, X):
     row_scale = np.abs(Jfd).max(axis=1, keepdims=True)
     err = np.abs(Jd - Jfd) / row_scale
     gr = problem.grid
-    wall = np.zeros((gr.nz, gr.nx + 1, 2), dtype=bool)
+    wall = np.zeros((gr.nz, gr.ncols, 2), dtype=bool)
     wall[:, [0, -1], :] = True
     wall = wall.ravel()
     assert err[wall].max() < 1e-6, f"wall rows: {err[wall].max():.2e}"

@@ -35,9 +35,9 @@ def test_fluidity_root_zeroes_every_g_row():
     sol, _ = solved(sc)
     X = sol.X.copy()
     gr = sol.grid
-    a = X.getArray().reshape(gr.nz, gr.nx + 1, 2)
+    a = X.getArray().reshape(gr.nz, gr.ncols, 2)
     v, g = fields_from_state(a[..., 0], a[..., 1])
-    x, z = np.meshgrid(gr.x, gr.z)
+    x, z = np.meshgrid(gr.x[:gr.ncols], gr.z)
     a[..., 0], a[..., 1] = state_from_fields(v * (1 + 0.05 * np.sin(1.7 * x + 0.4 * z)), g)
     problem = HeapFlowProblem(sc, gr)
     p, _ = problem.evaluate(X)
@@ -47,7 +47,7 @@ def test_fluidity_root_zeroes_every_g_row():
     after = problem.row_errors(p)[..., 1].max()
     assert before > 1e-3
     assert after < 1e-13
-    v_after, _ = fields_from_state(*np.moveaxis(X.getArray().reshape(gr.nz, gr.nx + 1, 2), -1, 0))
+    v_after, _ = fields_from_state(*np.moveaxis(X.getArray().reshape(gr.nz, gr.ncols, 2), -1, 0))
     assert np.allclose(v_after, v * (1 + 0.05 * np.sin(1.7 * x + 0.4 * z)), rtol=1e-14, atol=0)
 
 

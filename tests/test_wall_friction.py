@@ -19,7 +19,9 @@ def test_complementarity_at_every_wall_node_with_stick_and_slip():
     sol, u = solved(sc)
     p, _ = sol.problem.evaluate(sol.X)
     R, S = p.owned_rows(p.R)[..., V], p.owned_rows(p.R_abs)[..., V]
-    for i in (0, sol.grid.nx):
+    for i in (0, sol.grid.nx):       # both walls (a mirrored grid solves only the left one)
+        if i >= sol.grid.ncols:
+            continue
         v, r, s = u[:, i, V], R[:, i], S[:, i]
         assert np.all(v >= 0.0)
         stick = v == 0.0
@@ -33,7 +35,8 @@ def test_complementarity_at_every_wall_node_with_stick_and_slip():
 
 
 def test_walls_are_symmetric_and_slow_the_flow():
-    sc = scene(W=6.0, H=8.0, spacing=0.25, theta=26.0)
+    # the full width, so that the symmetry is the solution's, not the mirrored grid's
+    sc = scene(W=6.0, H=8.0, spacing=0.25, theta=26.0, geometry={"symmetry": "none"})
     _, u = solved(sc)
     v = u[..., V]
     assert np.allclose(v, v[:, ::-1], rtol=1e-8, atol=1e-12 * v.max())
