@@ -105,6 +105,7 @@ class HeapFlowProblem:
         self.accept_plain = PETSc.Options().getString("ngf_linesearch", "merit") != "scaled"
         self.last_step = 1.0           # the step length the last pre-check chose
         self.ptc_shift = 0.0        # pseudo-transient shift 1/dtau (see solver._newton)
+        self._pattern = None        # CSR structure of the Jacobian's triplets (assembly)
         self._local = grid.da.createLocalVec()
         self._n_local = self._local.getSize()
 
@@ -153,7 +154,7 @@ class HeapFlowProblem:
     def jacobian(self, snes, X, J, P):
         with _EVENTS["Jacobian"]:
             p, coo = self.evaluate(X, jacobian=True)
-            insert_jacobian(P, coo, self._n_local)
+            self._pattern = insert_jacobian(P, coo, self._n_local, self._pattern)
             if self.ptc_shift > 0:
                 d = P.getDiagonal()
                 d.abs()

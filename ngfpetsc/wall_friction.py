@@ -100,8 +100,8 @@ def semismooth_complementarity(p: Patch, coo: JacobianCOO | None = None):
     stick = cl < p.R[rows]
     p.R[rows] = np.where(stick, cl, p.R[rows])
     if coo is not None:
-        coo.drop_rows(rows[stick])
-        add_ell_row(p, coo, rows[stick], nodes[stick], c[stick])
+        coo.drop_rows(rows, drop=stick)
+        add_ell_row(p, coo, rows, nodes, np.where(stick, c, 0.0))
 
 
 def lower_bounds(grid) -> tuple[PETSc.Vec, PETSc.Vec]:
