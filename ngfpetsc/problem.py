@@ -274,7 +274,9 @@ class HeapFlowProblem:
         steps: the scaled merit alone took 32 Newton iterations on W = 19, 1 d (12 with both)
         and 215 on W = 19, H = 60 (20 with both); the plain norm alone stalled the deep cases
         (docs/numerics.md). The Newton direction descends on both (any fixed diagonal
-        scaling). ``self.accept_plain = False`` restores the scaled merit alone.
+        scaling). ``self.accept_plain = False`` (``-ngf_linesearch scaled``, and the stages of a
+        solve that start from an interpolated solution: ``solver.LINESEARCH_PLAIN_ON_REFINED``)
+        uses the scaled merit alone.
         """
         p0, _ = self.evaluate(X)
         D = 1.0 / np.maximum(p0.owned_rows(p0.R_abs), np.finfo(float).tiny)

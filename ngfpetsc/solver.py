@@ -409,6 +409,8 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
             sc = scene.replace(**changes) if changes else scene
             grid = scene_grid(scene, H, dx, dz, comm, mms=mms)
             problem = HeapFlowProblem(sc, grid, mms=mms)
+            if prev is not None:     # an interpolated start: judge steps by the scaled merit
+                problem.accept_plain = problem.accept_plain and LINESEARCH_PLAIN_ON_REFINED
             if prev is not None and prev.grid.H < H:
                 X = make_feasible(problem, extend_depth(prev.grid, prev.X, grid))
             elif prev is not None:
@@ -453,6 +455,16 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     if not sol.converged and len(records) - n_before < len(stages):
         sol.reason += f" (at stage {len(records) - n_before} of {len(stages)})"
     return sol
+
+
+LINESEARCH_PLAIN_ON_REFINED = False
+"""Whether the two-merit line search (``HeapFlowProblem._backtrack``) also accepts steps by the
+plain norm on a stage started from a coarser or shallower solution. A cold start misses the
+flowing layer by O(1), which the plain norm measures (W = 19, 1 d: 10 Newton iterations with
+both merits, 32 with the scaled one alone); an interpolated start is already close there and
+wrong only in the tail rows, which only the scaled merit sees: W = 142, H = 140, 0.5 d from
+1 d took 23 iterations with both merits (steps accepted by the plain norm broke the tail, and
+the Newton phase fell back to PTC) and 11 with the scaled merit alone."""
 
 
 def _stage_record(sol: Solution, H: float, spacing: list, **extra) -> dict:
