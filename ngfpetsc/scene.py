@@ -132,7 +132,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                           "'newton': Newton with the row-scaled merit line search; 'ptc': "
                           "pseudo-transient continuation; 'auto': newton, then ptc if it fails"),
         "continuation": (str, "auto", _one_of("auto", "none"),
-                         "'auto': if the direct solve fails, continue from frictionless walls"),
+                         "'auto': if the direct solve fails, continue in theta from a steeper angle"),
         "complementarity": (str, "auto", _one_of("auto", "vi", "semismooth"),
                             "friction walls: 'vi' = SNESVI (vinewtonrsls, bound v_wall >= 0); "
                             "'semismooth' = min(c ell, R) rows with newtonls (fixed sparsity: "

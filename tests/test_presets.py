@@ -1,7 +1,8 @@
 """Field-split presets (AMG on v, pyamg on g) give the solution of the direct solve.
 
-Friction walls with a field-split preset use the semismooth complementarity rows; lu uses
-SNESVI. Both stop at pointwise residual 1e-9, so Q*, v_max and v_wall agree to ~1e-9; asserted
+Friction walls with a field-split preset use the semismooth complementarity rows (on the half
+width); the reference is lu with SNESVI on the full width, an independent treatment of the
+same equations. Both stop at pointwise residual 1e-9, so Q*, v_max and v_wall agree to ~1e-9; asserted
 at the issue's 1e-7.
 """
 import math
@@ -25,7 +26,9 @@ def key_numbers(sol, u):
 
 @pytest.fixture(scope="module")
 def reference():
-    sol, u = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0))
+    sol, u = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0,
+                          solver={"complementarity": "vi"}, geometry={"symmetry": "none"}))
+    assert sol.problem.uses_vi
     return key_numbers(sol, u)
 
 

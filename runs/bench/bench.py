@@ -1,6 +1,6 @@
 """Solver benchmark: presets x grids x ranks, side by side in one run.
 
-    python runs/bench/bench.py [--quick] [--presets lu,fieldsplit_hypre,...] [--ranks 1,2]
+    python runs/bench/bench.py [--quick] [--presets lu,lu_v1,fieldsplit_hypre,...] [--ranks 1,2]
                                [--grids w19_0.5,w142_1] [--timeout 900]
 
 Each configuration is one ``ngfpetsc run`` process (``mpiexec -n R`` for R > 1) with
@@ -40,6 +40,12 @@ GRIDS = {   # name: (scene file, --set assignments)
     "w142_0.25": (PAPER / "fig3_w142_theta23.7.toml", ["geometry.spacing=0.25"]),
 }
 PRESETS = ("lu", "fieldsplit_hypre", "fieldsplit_gamg", "fieldsplit_hypre_telescope")
+VARIANTS = {   # name: (preset, extra arguments): earlier strategies, measured beside the default
+    # version one's solution strategy on today's code: SNESVI (RSLS) wall bounds, the row-scaled
+    # merit alone, the full width (its slower Jacobian assembly is not reproduced)
+    "lu_v1": ("lu", ["--set", "solver.complementarity=vi", "--set", "geometry.symmetry=none",
+                     "-ngf_linesearch", "scaled"]),
+}
 QUICK_GRIDS = ("w19_0.5", "w19_0.25", "w19_0.125")
 EVENTS = ("ngfResidual", "ngfJacobian", "PCSetUp", "KSPSolve", "SNESSolve")
 
@@ -67,9 +73,10 @@ def run_one(grid: str, preset: str, ranks: int, out_root: Path, timeout: float) 
         shutil.rmtree(out)
     out.mkdir(parents=True)
     log = out / "log_view.txt"
+    base, extra = VARIANTS.get(preset, (preset, []))
     cmd = [sys.executable, "-m", "ngfpetsc", "run", str(scene), "--out", str(out / "o"),
-           "--no-plot", "-ngf_quiet", "--set", f"solver.preset={preset}",
-           "-log_view", f":{log}"] + [a for s in sets for a in ("--set", s)]
+           "--no-plot", "-ngf_quiet", "--set", f"solver.preset={base}",
+           "-log_view", f":{log}"] + [a for s in sets for a in ("--set", s)] + extra
     if ranks > 1:
         cmd = [shutil.which("mpiexec") or "mpiexec", "-n", str(ranks)] + cmd
     env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1")
