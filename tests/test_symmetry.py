@@ -33,3 +33,21 @@ def test_odd_intervals_solve_the_full_width():
     # W / dx = 19: no node on the centre line, so the grid cannot be mirrored
     sol, _ = solved(scene(W=19.0, H=5.0, spacing=1.0))
     assert not sol.grid.mirror and sol.grid.ncols == 20
+
+
+def test_grid_sizes_follow_the_dmda_under_da_refine():
+    # -da_refine changes the DMDA in setFromOptions; the Grid must describe the DMDA it holds
+    # (version one cached the requested sizes: 8 x 10 while the DMDA was 17 x 19)
+    from petsc4py import PETSc
+    from ngfpetsc.grid import create_grid
+    opts = PETSc.Options()
+    opts.setValue("da_refine", 1)
+    try:
+        grid = create_grid(8.0, 10.0, 1.0, 1.0)
+    finally:
+        opts.delValue("da_refine")
+    cols, rows = grid.da.getSizes()[:2]
+    assert (cols, rows) == (17, 19)
+    assert grid.nx == 16 and grid.nz == rows
+    assert grid.ncols == cols
+    assert grid.dofs == grid.da.createGlobalVec().getSize()
