@@ -119,7 +119,7 @@ class CSRPattern:
     Every assembly on a given problem collects the same triplets in the same order (terms
     zero what they replace instead of removing it), so sorting them into CSR order, the
     costly part, is done once: later assemblies only sum the values into place
-    (``np.bincount``), 3x faster than building a scipy matrix each time.
+    (``np.bincount``) instead of building and sorting a scipy matrix each time.
     """
 
     def __init__(self, rows: np.ndarray, cols: np.ndarray, n_local: int):
@@ -192,8 +192,9 @@ class Patch:
         """Second-order nodal grad v on owned nodes.
 
         Central differences inside (v_x = 0 on the symmetry line of a mirrored grid); one-sided
-        3-point differences on the walls (x) and in the top row (z, nodes at dz/2, 3dz/2, 5dz/2); in the bottom row the floor value v(H) = 0
-        at distance dz/2 closes the 3-point formula (weights -1/3, -1, 4/3 over dz).
+        3-point differences on the walls (x) and in the top row (z, nodes at dz/2, 3dz/2,
+        5dz/2); in the bottom row the floor value v(H) = 0 at distance dz/2 closes the 3-point
+        formula (weights -1/3, -1, 4/3 over dz).
         """
         gr, own = self.grid, self.own
         i, j = self.i[own], self.j[own]

@@ -48,7 +48,9 @@ stuck wall region slide at up to 1e-4."""
 class HeapFlowProblem:
     """Residual, Jacobian, bounds and domain checks for one scene on one grid."""
 
-    def __init__(self, scene: Scene, grid: Grid, mms=None):
+    def __init__(self, scene: Scene, grid: Grid, mms=None, accept_plain: bool | None = None):
+        """``accept_plain``: whether the line search also accepts steps by the plain norm
+        (:meth:`_backtrack`); None reads ``-ngf_linesearch`` (``scaled``: no)."""
         self.scene, self.grid = scene, grid
         m, eff = scene.material, scene.effects
         self.material = m
@@ -102,7 +104,9 @@ class HeapFlowProblem:
                             and PETSc.Options().getBool("ngf_eliminate_g", True))
         self.monitor_precheck = PETSc.Options().getBool("ngf_precheck_monitor", False)
         self.merit_linesearch = True   # set per phase by solver._newton
-        self.accept_plain = PETSc.Options().getString("ngf_linesearch", "merit") != "scaled"
+        if accept_plain is None:
+            accept_plain = PETSc.Options().getString("ngf_linesearch", "merit") != "scaled"
+        self.accept_plain = accept_plain
         self.last_step = 1.0           # the step length the last pre-check chose
         self.ptc_shift = 0.0        # pseudo-transient shift 1/dtau (see solver._newton)
         self._pattern = None        # CSR structure of the Jacobian's triplets (assembly)
@@ -271,10 +275,10 @@ class HeapFlowProblem:
         ``||D r||^2`` (D = 1 / R_abs(X), frozen: every row relative to its own size, which sees
         the creeping tail) or the plain ``||r||^2`` (which sees the flowing layer, where the
         Newton step does its work). Each alone lets the other part of the domain veto good
-        steps: the scaled merit alone took 32 Newton iterations on W = 19, 1 d (12 with both)
-        and 215 on W = 19, H = 60 (20 with both); the plain norm alone stalled the deep cases
+        steps: the scaled merit alone took 32 Newton iterations on W = 19, 1 d (10 with both)
+        and 215 on W = 19, H = 60 (14 with both); the plain norm alone stalled the deep cases
         (docs/numerics.md). The Newton direction descends on both (any fixed diagonal
-        scaling). ``self.accept_plain = False`` (``-ngf_linesearch scaled``, and the stages of a
+        scaling). ``accept_plain = False`` (``-ngf_linesearch scaled``, and the stages of a
         solve that start from an interpolated solution: ``solver.LINESEARCH_PLAIN_ON_REFINED``)
         uses the scaled merit alone.
         """

@@ -357,13 +357,13 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     verbose = verbose and not PETSc.Options().getBool("-ngf_quiet", False)
     sequence = _opt("-ngf_grid_sequence", scene.solver["grid_sequence"], str)
     warm_its = warm_ksp = 0
-    if X0 is not None and X0.getSize() != scene_grid(scene, g.H, g.dx, g.dz, comm, mms).dofs:
+    grid = scene_grid(scene, g.H, g.dx, g.dz, comm, mms) if X0 is not None else None
+    if X0 is not None and X0.getSize() != grid.dofs:
         X0 = None        # a start from another grid layout: solve cold
     if X0 is not None and mms is None and sequence == "auto":
         # A warm start (sweeps, flow-rate control) gets pseudo-transient continuation with a
         # large first step, WARM_PTC_DTAU0; if that fails, a cold solve with grid sequencing.
         t_warm = time.perf_counter()
-        grid = scene_grid(scene, g.H, g.dx, g.dz, comm)
         problem = HeapFlowProblem(scene, grid)
         X = X0.copy()
         sol = _newton(problem, X, verbose, label="[warm start] ", phase="ptc",
@@ -408,9 +408,9 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
                 changes["effects.local_eps"] = eps
             sc = scene.replace(**changes) if changes else scene
             grid = scene_grid(scene, H, dx, dz, comm, mms=mms)
-            problem = HeapFlowProblem(sc, grid, mms=mms)
-            if prev is not None:     # an interpolated start: judge steps by the scaled merit
-                problem.accept_plain = problem.accept_plain and LINESEARCH_PLAIN_ON_REFINED
+            # an interpolated start: steps are judged by the scaled merit alone
+            refined = prev is not None and not LINESEARCH_PLAIN_ON_REFINED
+            problem = HeapFlowProblem(sc, grid, mms=mms, accept_plain=False if refined else None)
             if prev is not None and prev.grid.H < H:
                 X = make_feasible(problem, extend_depth(prev.grid, prev.X, grid))
             elif prev is not None:
@@ -620,8 +620,8 @@ def _vi_fallback(problem: HeapFlowProblem, start: PETSc.Vec, X: PETSc.Vec, faile
     if verbose:
         PETSc.Sys.Print(f"  solve failed ({failed.reason}); again with SNESVI and the "
                         "row-scaled merit")
-    vi = HeapFlowProblem(problem.scene.replace(**{"solver.complementarity": "vi"}), problem.grid)
-    vi.accept_plain = False
+    vi = HeapFlowProblem(problem.scene.replace(**{"solver.complementarity": "vi"}), problem.grid,
+                         accept_plain=False)
     Xv = start.copy()
     sol = _globalized(vi, Xv, verbose, label="[vi] ")
     sol.snes_its += failed.snes_its
