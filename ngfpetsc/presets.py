@@ -9,6 +9,15 @@ PRESETS: dict[str, dict] = {
     "lu": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
     # PETSc's own sparse LU (one rank only).
     "lu_petsc": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_ordering_type": "nd"},
+    # Geometric multigrid on the coupled Jacobian (ngfpetsc.multigrid): Galerkin coarse
+    # operators, ILU(0) smoothing on the interleaved (v, g) points, row scaling.
+    # Grids of at most 5000 points are factorised instead (-pc_gmg_direct_points). Inexact
+    # Newton: GMRES to 1e-4 of the preconditioned residual, which is row-scaled (left
+    # preconditioning): W = 142, H = 140, 0.5 d took the same 11 Newton steps as with 1e-8
+    # and half the Krylov iterations; 1e-2 and Eisenstat-Walker took 90 Newton steps.
+    "mg": {"ksp_type": "gmres", "ksp_gmres_restart": 100, "ksp_rtol": 1e-4, "ksp_atol": 1e-50,
+           "ksp_max_it": 500, "pc_type": "python",
+           "pc_python_type": "ngfpetsc.multigrid.GalerkinMG"},
 }
 
 _FIELDSPLIT = {
@@ -43,3 +52,9 @@ del PRESETS["fieldsplit_hypre_telescope"]["fieldsplit_g_pc_python_type"]
 
 def is_fieldsplit(name: str) -> bool:
     return name.startswith("fieldsplit")
+
+
+def reduced_space_ok(name: str) -> bool:
+    """Whether the preset's preconditioner works on SNESVI's reduced-space matrices (LU does;
+    the geometric multigrid is built on the whole grid)."""
+    return PRESETS[name].get("pc_python_type") != "ngfpetsc.multigrid.GalerkinMG"

@@ -371,17 +371,19 @@ class HeapFlowProblem:
         return max(rows, key=lambda r: r["error"]) if rows else {}
 
     def snap_to_bound(self, X: PETSc.Vec) -> int:
-        """Set to exactly 0 the wall velocities that SNESVI (RSLS) treats as active.
+        """Set to exactly 0 the wall velocities that sit on the bound up to round-off.
 
-        RSLS calls a bounded unknown active when it is within 1e-8 of its bound and its residual
-        is positive, and then never moves it again. Returns how many were set (all ranks).
+        SNESVI (RSLS) calls a bounded unknown active when it is within 1e-8 of its bound and
+        its residual is positive, and then never moves it again; the semismooth rows
+        min(v, F) = 0 leave v = +-(linear solver's error) on a sticking wall. Both are put on
+        the bound (and negative ones always). Returns how many were set (all ranks).
         """
         p, _ = self.evaluate(X)
         i = p.i[p.own]
         wall = self.grid.is_wall(i)
         ell = p.ell[p.own]
         R = p.R[2 * p.own]
-        snap = wall & (ell > 0) & (ell <= VI_ACTIVE_TOL) & (R > 0)
+        snap = wall & (((ell > 0) & (ell <= VI_ACTIVE_TOL) & (R > 0)) | (ell < 0))
         a = X.getArray().reshape(-1, 2)
         a[snap, 0] = 0.0
         return X.getComm().tompi4py().allreduce(int(snap.sum()))

@@ -121,7 +121,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                    "control; not together with theta_deg)"),
     },
     "solver": {
-        "preset": (str, "lu", lambda x: _one_of(*PRESETS)(x),
+        "preset": (str, "mg", lambda x: _one_of(*PRESETS)(x),
                    "named PETSc option set (ngfpetsc.presets.PRESETS)"),
         "options": (dict, {}, None,
                     "raw PETSc options, key without the leading '-' (they win over the preset)"),

@@ -32,8 +32,9 @@ from petsc4py import PETSc
 from .column import column_profile
 from .fluidity import smooth_excess
 from .grid import G, V, Grid, can_mirror, create_grid, fields_from_state, state_from_fields
+from .multigrid import attach_grid
 from .options import BASE, OptionsScope, preset
-from .presets import is_fieldsplit
+from .presets import is_fieldsplit, reduced_space_ok
 from .problem import HeapFlowProblem
 from .pseudo_transient import SER
 from .scene import Scene
@@ -101,6 +102,10 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
         s_eps = smooth_excess(np.array(-m.mu_s), float(sc.effects.local_eps))[0]
         creep = np.sqrt(m.phi * np.cos(sc.theta) * gr.z) * m.I_0 * s_eps / ((m.mu_s + s_eps) * m.mu_2)
         g1 = np.maximum(g1, creep)
+    # Floored at 1e-12 max g: below that the guess's tail rows are wrong (pointwise error 1
+    # below z = 90 d on W = 142, H = 140, 1 d), yet the exact column tail there gave a slower
+    # cold solve (137 Newton iterations against 56: the first steps are cut to 1e-8 by the
+    # domain check instead of 0.06).
     g1 = np.maximum(g1, 1e-12 * max(float(g1.max()), 1e-300))  # and never exactly 0
     X = gr.da.createGlobalVec()
     (xs, ys), (xm, ym) = gr.da.getCorners()
@@ -207,7 +212,10 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
     problem.merit_linesearch = phase == "newton" and \
         _opt("-ngf_linesearch", "merit", str) != "none"
     label = label + ("[ptc] " if ptc else "")
-    chosen = dict(preset(sc.solver["preset"]))
+    name = sc.solver["preset"]
+    if problem.uses_vi and not reduced_space_ok(name):
+        name = "lu"     # SNESVI's reduced-space matrices are not on the multigrid's grid
+    chosen = dict(preset(name))
     if "fieldsplit_g_pc_telescope_reduction_factor" in chosen:   # gather onto one rank
         chosen["fieldsplit_g_pc_telescope_reduction_factor"] = gr.da.getComm().getSize()
     with OptionsScope(defaults, chosen, sc.solver["options"]) as scope:
@@ -219,6 +227,7 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
         snes.setJacobian(problem.jacobian, J)
         snes.setFromOptions()
         _name_fields(snes, gr)
+        attach_grid(snes.getKSP().getPC(), gr.da)
         if snes.getType().startswith("vi"):
             lo, hi = problem.bounds()
             snes.setVariableBounds(lo, hi)
@@ -233,7 +242,8 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
                 return PETSc.SNES.ConvergedReason.DIVERGED_FNORM_NAN
             err = problem.pointwise_error(snes.getSolution())
             entry = {"it": it, "fnorm": fnorm, "pointwise": err,
-                     "scaled_norm": problem.last_scaled_norm}
+                     "scaled_norm": problem.last_scaled_norm,
+                     "ksp_its": snes.getLinearSolveIterations()}   # cumulative
             if ptc:
                 entry["dtau"] = ptc.dtau
                 problem.ptc_shift = 1.0 / ptc.update(problem.last_scaled_norm)
@@ -265,8 +275,10 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
         snes.solve(None, X)
         wall = time.perf_counter() - t0
         code = snes.getConvergedReason()
-        if code > 0 and problem.uses_vi and problem.snap_to_bound(X):
-            # RSLS freezes wall nodes within 1e-8 of the bound; put them on it and re-check
+        if code > 0 and problem.complementarity and problem.snap_to_bound(X):
+            # RSLS freezes wall nodes within 1e-8 of the bound, and the semismooth rows meet
+            # v >= 0 only to the linear solver's accuracy (-1e-177 after an inexact Krylov
+            # solve); put them on the bound and re-check
             history.append({"it": history[-1]["it"] if history else 0, "fnorm": math.nan,
                             "pointwise": problem.pointwise_error(X), "snapped": True})
             if history[-1]["pointwise"] >= tol:
@@ -470,8 +482,23 @@ the Newton phase fell back to PTC) and 11 with the scaled merit alone."""
 def _stage_record(sol: Solution, H: float, spacing: list, **extra) -> dict:
     """One entry of ``Solution.levels``: the grid, iterations and time of one solve stage."""
     return {"H": H, "spacing": spacing, "dofs": sol.grid.dofs, "snes_its": sol.snes_its,
-            "ksp_its": sol.ksp_its, "converged": sol.converged, "wall_time_s": sol.wall_time_s,
-            **extra}
+            "ksp_its": sol.ksp_its, "ksp_per_step": _ksp_per_step(sol.history),
+            "converged": sol.converged, "wall_time_s": sol.wall_time_s, **extra}
+
+
+def _ksp_per_step(history: list) -> list[int]:
+    """Krylov iterations of each Newton step of a stage, from the cumulative counts that the
+    convergence test records (a new SNES, phase or retry starts again from 0 at it = 0)."""
+    out, last = [], 0
+    for h in history:
+        if "ksp_its" not in h:
+            continue
+        if h["it"] == 0:
+            last = h["ksp_its"]
+            continue
+        out.append(h["ksp_its"] - last)
+        last = h["ksp_its"]
+    return out
 
 
 DEPTH_RATIO = 2.5

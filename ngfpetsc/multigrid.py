@@ -1,0 +1,278 @@
+"""Geometric multigrid for the coupled (v, g) Jacobian: PCMG with Galerkin coarse operators.
+
+``-pc_type python -pc_python_type ngfpetsc.multigrid.GalerkinMG`` (preset ``mg``). The
+preconditioner applied to a Jacobian J is one V-cycle of PCMG on the row-scaled matrix
+D J, D = diag(1 / max_j |J_ij|)::
+
+    M^-1 r = MG(D J)^-1 (D r)
+
+* Row scaling: the fluidity rows scale with g, which spans twenty decades across a deep layer;
+  unscaled, ILU meets zero pivots and the Galerkin products weigh the tail rows by 1e-20.
+* Interpolation: linear, tensor product kron(P_z, P_x) acting on both fields of a point alike
+  (the DMDA's interleaved (v, g) ordering), built here because PETSc's DMDA coarsening needs
+  an even number of intervals in every direction (140 cell-centred rows: 139 intervals).
+  Every other node is kept; the first and last node of each direction are always kept, so the
+  walls, the symmetry column, the surface row and the floor row are coarse nodes.
+* Coarse operators: Galerkin, P^T (D J) P (``-pc_mg_galerkin both`` of the inner PCMG), so the
+  coefficient P/g and the v-g coupling through mu = |grad v| / g survive coarsening.
+* Smoother: one Richardson sweep of ILU(0) (block Jacobi + ILU(0) across ranks) before and
+  after the coarse correction: the v-g coupling is local to a point, which ILU on the
+  interleaved ordering resolves on every level. MUMPS LU on the coarsest level.
+
+The inner PCMG has the options prefix of this PC followed by ``gmg_``: every PCMG option is
+reachable, e.g. ``-gmg_mg_levels_ksp_max_it 2`` or ``-gmg_pc_mg_cycle_type w``. Own options
+(under this PC's prefix):
+
+* ``-pc_gmg_coarse_points <1500>``: coarsen until a level has at most this many points;
+* ``-pc_gmg_direct_points <5000>``: a grid of at most this many points is factorised (LU).
+
+The grid comes from :func:`attach_grid` (the SNES has no DM, see ``solver._newton``). Needs the
+semismooth wall rows: SNESVI's reduced-space matrices are not on the grid.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from petsc4py import PETSc
+
+COARSE_POINTS = 1500
+DIRECT_POINTS = 5000
+"""Grids of at most this many points are solved by the coarse solver (MUMPS LU) directly."""
+
+LEVEL_DEFAULTS = {
+    "pc_mg_galerkin": "both",
+    "mg_levels_ksp_type": "richardson",
+    "mg_levels_ksp_max_it": 1,
+    "mg_levels_pc_type": "bjacobi",
+    "mg_levels_sub_pc_type": "ilu",
+    "mg_coarse_ksp_type": "preonly",
+    "mg_coarse_pc_type": "lu",
+    "mg_coarse_pc_factor_mat_solver_type": "mumps",
+}
+
+
+def coarse_subset(n: int) -> np.ndarray:
+    """Indices of the nodes of a line of n nodes kept on the next coarser level: every other
+    node, and always the last one.
+
+    >>> coarse_subset(5).tolist(), coarse_subset(6).tolist()
+    ([0, 2, 4], [0, 2, 4, 5])
+    """
+    keep = np.arange(0, n, 2)
+    return keep if keep[-1] == n - 1 else np.append(keep, n - 1)
+
+
+def interpolation_1d(coords: np.ndarray, keep: np.ndarray):
+    """Linear interpolation from the kept nodes of a line of nodes at ``coords``.
+
+    Returns (left, right, w): fine node k = (1 - w_k) coarse[left_k] + w_k coarse[right_k], with
+    coarse indices into ``keep``. The coordinates matter below the finest level, where the
+    last interval of a line can be shorter than the others.
+
+    >>> l, r, w = interpolation_1d(np.arange(6.0), coarse_subset(6))
+    >>> l.tolist(), r.tolist(), w.tolist()
+    ([0, 0, 1, 1, 2, 2], [1, 1, 2, 2, 3, 3], [0.0, 0.5, 0.0, 0.5, 0.0, 1.0])
+    >>> interpolation_1d(np.array([0.0, 2.0, 4.0, 5.0]), np.array([0, 2, 3]))[2].tolist()
+    [0.0, 0.5, 0.0, 1.0]
+    """
+    n = len(coords)
+    left = np.clip(np.searchsorted(keep, np.arange(n), side="right") - 1, 0, len(keep) - 2)
+    right = left + 1
+    xl, xr = coords[keep[left]], coords[keep[right]]
+    return left, right, (coords - xl) / (xr - xl)
+
+
+def dmda_numbering(sizes_x, sizes_y) -> np.ndarray:
+    """PETSc's global point numbering of a 2-D DMDA-like layout: array (ny, nx) of indices.
+
+    Rank (rx, ry) = rx + px ry owns columns sizes_x[rx] and rows sizes_y[ry], numbered row by
+    row after all lower ranks.
+
+    >>> dmda_numbering([2, 1], [1, 1]).tolist()
+    [[0, 1, 2], [3, 4, 5]]
+    >>> dmda_numbering([1, 1], [2]).tolist()
+    [[0, 2], [1, 3]]
+    """
+    sx, sy = np.asarray(sizes_x), np.asarray(sizes_y)
+    x0, y0 = np.concatenate([[0], np.cumsum(sx)]), np.concatenate([[0], np.cumsum(sy)])
+    owned = np.outer(sy, sx).ravel()                      # points per rank, rank = rx + px ry
+    offset = np.concatenate([[0], np.cumsum(owned)])[:-1].reshape(len(sy), len(sx))
+    rx = np.repeat(np.arange(len(sx)), sx)                # rank column of every x node
+    ry = np.repeat(np.arange(len(sy)), sy)
+    i, j = np.arange(x0[-1]), np.arange(y0[-1])
+    local = (j - y0[ry])[:, None] * sx[rx][None, :] + (i - x0[rx])[None, :]
+    return offset[ry[:, None], rx[None, :]] + local
+
+
+class Level:
+    """One grid level: its node coordinates per direction (in finest-grid node spacings) and
+    how its points are distributed over the ranks."""
+
+    def __init__(self, sizes_x, sizes_y, rank_x: int, rank_y: int, x=None, y=None):
+        self.sizes_x, self.sizes_y = np.asarray(sizes_x), np.asarray(sizes_y)
+        self.rank_x, self.rank_y = rank_x, rank_y
+        self.numbering = dmda_numbering(sizes_x, sizes_y)
+        self.nx, self.ny = int(self.sizes_x.sum()), int(self.sizes_y.sum())
+        self.x = np.arange(float(self.nx)) if x is None else x
+        self.y = np.arange(float(self.ny)) if y is None else y
+
+    @property
+    def points(self) -> int:
+        return self.nx * self.ny
+
+    def owned(self):
+        """(first, end) of this rank's columns and rows."""
+        x0, y0 = np.concatenate([[0], np.cumsum(self.sizes_x)]), \
+            np.concatenate([[0], np.cumsum(self.sizes_y)])
+        return (x0[self.rank_x], x0[self.rank_x + 1]), (y0[self.rank_y], y0[self.rank_y + 1])
+
+    def coarsen(self):
+        """The next coarser level (nodes kept by :func:`coarse_subset`, each on the rank that
+        owns it here) and the index arrays of the kept columns and rows."""
+        kx, ky = coarse_subset(self.nx), coarse_subset(self.ny)
+        bx = np.concatenate([[0], np.cumsum(self.sizes_x)])
+        by = np.concatenate([[0], np.cumsum(self.sizes_y)])
+        cx = np.histogram(kx, bins=bx)[0]
+        cy = np.histogram(ky, bins=by)[0]
+        return Level(cx, cy, self.rank_x, self.rank_y, self.x[kx], self.y[ky]), kx, ky
+
+
+def prolongation(fine: Level, coarse: Level, kx, ky, comm, dof: int = 2) -> PETSc.Mat:
+    """The interpolation matrix from ``coarse`` to ``fine`` (rows: this rank's fine points in
+    PETSc ordering, ``dof`` unknowns each, interleaved)."""
+    lx, rx, wx = interpolation_1d(fine.x, kx)
+    lz, rz, wz = interpolation_1d(fine.y, ky)
+    (xs, xe), (ys, ye) = fine.owned()
+    i, j = np.arange(xs, xe), np.arange(ys, ye)
+    cols, vals = [], []
+    for cz, wgt_z in ((lz[j], 1.0 - wz[j]), (rz[j], wz[j])):
+        for cx_, wgt_x in ((lx[i], 1.0 - wx[i]), (rx[i], wx[i])):
+            cols.append(coarse.numbering[cz[:, None], cx_[None, :]].ravel())
+            vals.append(np.outer(wgt_z, wgt_x).ravel())
+    npts = (xe - xs) * (ye - ys)
+    rows = np.tile(np.arange(npts), 4)
+    cols, vals = np.concatenate(cols), np.concatenate(vals)
+    keep = vals != 0.0
+    pts = sp.csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(npts, coarse.points))
+    P = sp.kron(pts, sp.identity(dof), format="csr")
+    P.sort_indices()
+    (cxs, cxe), (cys, cye) = coarse.owned()
+    n_coarse = (cxe - cxs) * (cye - cys) * dof
+    M = PETSc.Mat().createAIJ(size=((npts * dof, fine.points * dof),
+                                    (n_coarse, coarse.points * dof)),
+                              csr=(P.indptr.astype(PETSc.IntType),
+                                   P.indices.astype(PETSc.IntType), P.data), comm=comm)
+    M.assemble()
+    return M
+
+
+def hierarchy(da: PETSc.DMDA, coarse_points: int = COARSE_POINTS):
+    """Interpolation matrices of the grid of ``da``, coarsest first."""
+    comm = da.getComm()
+    lx, ly = da.getOwnershipRanges()[:2]
+    px, py = len(lx), len(ly)
+    rank = comm.getRank()
+    level = Level(lx, ly, rank % px, rank // px)
+    mats = []
+    while level.points > coarse_points and min(level.nx, level.ny) > 3:
+        coarse, kx, ky = level.coarsen()
+        mats.append(prolongation(level, coarse, kx, ky, comm, dof=da.getDof()))
+        level = coarse
+    return mats[::-1]
+
+
+def row_scale(A: PETSc.Mat, d: PETSc.Vec) -> None:
+    """d_i = 1 / max_j |A_ij| (1 for an empty row)."""
+    ai, _, av = A.getValuesCSR()
+    big = np.zeros(len(ai) - 1)
+    nonempty = np.diff(ai) > 0
+    big[nonempty] = np.maximum.reduceat(np.abs(av), ai[:-1][nonempty])
+    big[big == 0.0] = 1.0
+    d.getArray()[:] = 1.0 / big
+
+
+class GalerkinMG:
+    """petsc4py Python-PC context: one V-cycle of Galerkin PCMG on the row-scaled operator."""
+
+    def __init__(self):
+        self.da = None
+        self.inner = None
+        self.As = None
+
+    def setFromOptions(self, pc):
+        opts = PETSc.Options(pc.getOptionsPrefix())
+        self.coarse_points = opts.getInt("pc_gmg_coarse_points", COARSE_POINTS)
+        self.direct_points = opts.getInt("pc_gmg_direct_points", DIRECT_POINTS)
+
+    def setUp(self, pc):
+        if self.da is None:
+            raise RuntimeError("ngfpetsc.multigrid.GalerkinMG needs the grid: call attach_grid")
+        if not hasattr(self, "coarse_points"):
+            self.setFromOptions(pc)
+        _, A = pc.getOperators()
+        if A.getSize()[0] != self.da.getDof() * np.prod(self.da.getSizes()):
+            raise RuntimeError("ngfpetsc.multigrid.GalerkinMG: the operator is not on the grid "
+                               "(SNESVI's reduced space?); use solver.complementarity = "
+                               "'semismooth' or an LU preset")
+        if self.As is None:
+            self.As = A.duplicate(copy=True)
+            self.d = A.createVecLeft()
+        else:
+            A.copy(self.As, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        row_scale(A, self.d)
+        self.As.diagonalScale(L=self.d)
+        if self.inner is None:
+            self.inner = self._build(pc)
+        else:
+            self.inner.setOperators(self.As, self.As)
+            self.inner.setUp()
+
+    def _build(self, pc) -> PETSc.PC:
+        prefix = (pc.getOptionsPrefix() or "") + "gmg_"
+        opts = PETSc.Options()
+        inserted = [k for k in LEVEL_DEFAULTS if not opts.hasName(prefix + k)]
+        for key in inserted:
+            opts.setValue(prefix + key, str(LEVEL_DEFAULTS[key]))
+        points = int(np.prod(self.da.getSizes()))
+        mats = hierarchy(self.da, self.coarse_points) if points > self.direct_points else []
+        inner = PETSc.PC().create(comm=pc.getComm())
+        if mats:
+            inner.setOptionsPrefix(prefix)
+            inner.setType(PETSc.PC.Type.MG)
+            inner.setMGLevels(len(mats) + 1)
+            for level, P in enumerate(mats, start=1):
+                inner.setMGInterpolation(level, P)
+        else:   # a grid no larger than a coarsest level: its coarse solve alone
+            inner.setOptionsPrefix(prefix + "mg_coarse_")
+            inner.setType(PETSc.PC.Type.LU)
+        inner.setOperators(self.As, self.As)
+        inner.setFromOptions()
+        inner.setUp()   # the level solvers read their options here
+        for key in inserted:
+            opts.delValue(prefix + key)
+        self.levels = len(mats) + 1
+        return inner
+
+    def apply(self, pc, x, y):
+        t = x.copy()
+        t.pointwiseMult(t, self.d)
+        self.inner.apply(t, y)
+        t.destroy()
+
+    def view(self, pc, viewer):
+        viewer.printfASCII(f"  Galerkin PCMG on the row-scaled operator, {self.levels} levels\n")
+        if self.inner is not None:
+            self.inner.view(viewer)
+
+    def destroy(self, pc):
+        for obj in (self.inner, self.As):
+            if obj is not None:
+                obj.destroy()
+
+
+def attach_grid(pc: PETSc.PC, da: PETSc.DMDA) -> None:
+    """Give a GalerkinMG preconditioner (if ``pc`` is one) the DMDA its hierarchy is built on."""
+    if pc.getType() == PETSc.PC.Type.PYTHON:
+        ctx = pc.getPythonContext()
+        if isinstance(ctx, GalerkinMG):
+            ctx.da = da

@@ -1,0 +1,129 @@
+"""The geometric multigrid preset (``ngfpetsc.multigrid``).
+
+* The hand-built point numbering is PETSc's DMDA ordering (checked against the DMDA's own
+  application ordering, on 1 and 3 ranks).
+* The interpolation is exact for functions bilinear in (x, z) - what linear interpolation
+  between kept nodes must reproduce - on every level, for both fields alike.
+* The multigrid preset, forced onto a grid small enough for the test (``-pc_gmg_direct_points
+  0``), solves the same discrete equations as lu: Q*, v_max, v_wall agree to the convergence
+  tolerance (asserted at 1e-7, as for the other presets), and Krylov iterations really ran.
+"""
+import math
+
+import numpy as np
+import pytest
+from petsc4py import PETSc
+
+from conftest import read_summary, run_cli, scene, solved
+from ngfpetsc.multigrid import Level, coarse_subset, dmda_numbering, hierarchy, interpolation_1d
+from test_presets import key_numbers
+
+
+def test_coarse_subset_keeps_both_ends():
+    for n in range(2, 40):
+        keep = coarse_subset(n)
+        assert keep[0] == 0 and keep[-1] == n - 1
+        assert np.all(np.diff(keep) >= 1) and np.all(np.diff(keep) <= 2)
+
+
+def test_linear_interpolation_is_exact_for_linear_functions():
+    for n in (5, 6, 17, 140):
+        for x in (np.arange(float(n)), np.cumsum(np.linspace(1.0, 2.0, n))):   # uneven too
+            keep = coarse_subset(n)
+            left, right, w = interpolation_1d(x, keep)
+            f = 3.0 - 0.25 * x[keep]
+            assert np.allclose((1 - w) * f[left] + w * f[right], 3.0 - 0.25 * x)
+
+
+NUMBERING_CHECK = """
+import numpy as np
+from petsc4py import PETSc
+from ngfpetsc.multigrid import dmda_numbering
+ok = True
+for sizes in [(37, 23), (72, 140), (5, 9)]:
+    da = PETSc.DMDA().create(dim=2, dof=2, sizes=sizes, stencil_width=2, comm=PETSc.COMM_WORLD)
+    lx, ly = da.getOwnershipRanges()[:2]
+    n = sizes[0] * sizes[1]
+    petsc = da.getAO().app2petsc(2 * np.arange(n, dtype=PETSc.IntType)) // 2
+    ok &= bool(np.array_equal(petsc.reshape(sizes[1], sizes[0]), dmda_numbering(lx, ly)))
+    da.destroy()
+ok = PETSc.COMM_WORLD.tompi4py().allreduce(ok, op=__import__("mpi4py.MPI").MPI.LAND)
+PETSc.Sys.Print("numbering", "ok" if ok else "WRONG")
+"""
+
+
+@pytest.mark.parametrize("ranks", [1, 3])
+def test_numbering_is_the_dmda_ordering(ranks, tmp_path):
+    script = tmp_path / "check.py"
+    script.write_text(NUMBERING_CHECK)
+    import shutil
+    import subprocess
+    import sys
+    from conftest import cli_env
+    cmd = [sys.executable, str(script)]
+    if ranks > 1:
+        mpiexec = shutil.which("mpiexec")
+        if mpiexec is None:
+            pytest.skip("mpiexec not available")
+        cmd = [mpiexec, "-n", str(ranks)] + cmd
+    r = subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "numbering ok" in r.stdout
+
+
+def test_interpolation_reproduces_bilinear_fields():
+    """P applied to the coarse samples of a + b i + c j + e i j (per field) gives the fine
+    samples exactly, on every level (one rank)."""
+    da = PETSc.DMDA().create(dim=2, dof=2, sizes=(23, 30), stencil_width=2, comm=PETSc.COMM_SELF)
+    mats = hierarchy(da, coarse_points=20)
+    assert len(mats) >= 3
+    level = Level(*[np.asarray(s) for s in da.getOwnershipRanges()[:2]], 0, 0)
+    fine_levels = [level]
+    for _ in mats:
+        level = level.coarsen()[0]
+        fine_levels.append(level)
+    # coordinates (fine-grid node indices) of each level's nodes
+    xs, zs = [np.arange(23.0)], [np.arange(30.0)]
+    for _ in mats:
+        xs.append(xs[-1][coarse_subset(len(xs[-1]))])
+        zs.append(zs[-1][coarse_subset(len(zs[-1]))])
+
+    def sample(x, z):
+        X, Z = np.meshgrid(x, z)
+        f = np.stack([1.0 + 0.3 * X - 0.2 * Z + 0.01 * X * Z, -2.0 + X * Z], axis=-1)
+        return f.ravel()
+
+    for k, P in enumerate(mats[::-1]):          # finest interpolation first
+        c, f = P.createVecRight(), P.createVecLeft()
+        c.getArray()[:] = sample(xs[k + 1], zs[k + 1])
+        P.mult(c, f)
+        assert np.allclose(f.getArray(), sample(xs[k], zs[k]), rtol=0, atol=1e-12)
+    da.destroy()
+
+
+MG = {"preset": "mg", "options": {"pc_gmg_direct_points": 0, "pc_gmg_coarse_points": 40}}
+
+
+def test_multigrid_preset_matches_lu():
+    ref, ur = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0, solver={"preset": "lu"}))
+    sol, u = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0, solver=MG))
+    got, want = key_numbers(sol, u), key_numbers(ref, ur)
+    for k, r in want.items():
+        assert math.isclose(got[k], r, rel_tol=1e-7), (k, got[k], r)
+    assert sol.ksp_its > 2 * sol.snes_its         # a Krylov method really ran
+    assert np.all(u[:, 0, 0] >= 0.0)              # the wall bound holds exactly
+
+
+def test_multigrid_preset_on_two_ranks(small_scene, tmp_path):
+    out = {}
+    for name, (ranks, args) in {"lu1": (1, ["--set", "solver.preset=lu"]),
+                                "mg2": (2, ["--set", "solver.preset=mg",
+                                            "-pc_gmg_direct_points", "0",
+                                            "-pc_gmg_coarse_points", "40"])}.items():
+        r = run_cli(["run", str(small_scene), "--out", str(tmp_path / name), "--no-plot",
+                     "-ngf_quiet", *args], ranks=ranks)
+        assert r.returncode == 0, r.stderr
+        out[name] = read_summary(tmp_path / name)
+    assert out["mg2"]["solver"]["ksp_its_total"] > 2 * out["mg2"]["solver"]["snes_its_total"]
+    for k in ("Q_star", "v_max", "h_flow"):
+        assert math.isclose(out["mg2"][k], out["lu1"][k], rel_tol=1e-7), k
