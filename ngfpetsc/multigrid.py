@@ -198,6 +198,7 @@ class GalerkinMG:
         self.da = None
         self.inner = None
         self.As = None
+        self.direct = False
 
     def setFromOptions(self, pc):
         opts = PETSc.Options(pc.getOptionsPrefix())
@@ -214,27 +215,32 @@ class GalerkinMG:
             raise RuntimeError("ngfpetsc.multigrid.GalerkinMG: the operator is not on the grid "
                                "(SNESVI's reduced space?); use solver.complementarity = "
                                "'semismooth' or an LU preset")
-        if self.As is None:
-            self.As = A.duplicate(copy=True)
-            self.d = A.createVecLeft()
-        else:
-            A.copy(self.As, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-        row_scale(A, self.d)
-        self.As.diagonalScale(L=self.d)
         if self.inner is None:
-            self.inner = self._build(pc)
+            self.direct = int(np.prod(self.da.getSizes())) <= self.direct_points
+        if self.direct:        # LU needs no row scaling (it pivots): factor A itself
+            operator = A
         else:
-            self.inner.setOperators(self.As, self.As)
+            if self.As is None:
+                self.As = A.duplicate(copy=True)
+                self.d = A.createVecLeft()
+            else:
+                A.copy(self.As, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+            row_scale(A, self.d)
+            self.As.diagonalScale(L=self.d)
+            operator = self.As
+        if self.inner is None:
+            self.inner = self._build(pc, operator)
+        else:
+            self.inner.setOperators(operator, operator)
             self.inner.setUp()
 
-    def _build(self, pc) -> PETSc.PC:
+    def _build(self, pc, operator: PETSc.Mat) -> PETSc.PC:
         prefix = (pc.getOptionsPrefix() or "") + "gmg_"
         opts = PETSc.Options()
         inserted = [k for k in LEVEL_DEFAULTS if not opts.hasName(prefix + k)]
         for key in inserted:
             opts.setValue(prefix + key, str(LEVEL_DEFAULTS[key]))
-        points = int(np.prod(self.da.getSizes()))
-        mats = hierarchy(self.da, self.coarse_points) if points > self.direct_points else []
+        mats = [] if self.direct else hierarchy(self.da, self.coarse_points)
         inner = PETSc.PC().create(comm=pc.getComm())
         if mats:
             inner.setOptionsPrefix(prefix)
@@ -243,9 +249,10 @@ class GalerkinMG:
             for level, P in enumerate(mats, start=1):
                 inner.setMGInterpolation(level, P)
         else:   # a grid no larger than a coarsest level: its coarse solve alone
+            self.direct = True
             inner.setOptionsPrefix(prefix + "mg_coarse_")
             inner.setType(PETSc.PC.Type.LU)
-        inner.setOperators(self.As, self.As)
+        inner.setOperators(operator, operator)
         inner.setFromOptions()
         inner.setUp()   # the level solvers read their options here
         for key in inserted:
@@ -254,13 +261,17 @@ class GalerkinMG:
         return inner
 
     def apply(self, pc, x, y):
+        if self.direct:
+            self.inner.apply(x, y)
+            return
         t = x.copy()
         t.pointwiseMult(t, self.d)
         self.inner.apply(t, y)
         t.destroy()
 
     def view(self, pc, viewer):
-        viewer.printfASCII(f"  Galerkin PCMG on the row-scaled operator, {self.levels} levels\n")
+        viewer.printfASCII("  LU (a grid at most -pc_gmg_direct_points)\n" if self.direct else
+                           f"  Galerkin PCMG on the row-scaled operator, {self.levels} levels\n")
         if self.inner is not None:
             self.inner.view(viewer)
 

@@ -1,7 +1,7 @@
 """Solver benchmark: presets x grids x ranks, side by side in one run.
 
-    python runs/bench/bench.py [--quick] [--presets lu,lu_v1,fieldsplit_hypre,...] [--ranks 1,2]
-                               [--grids w19_0.5,w142_1] [--timeout 900]
+    python runs/bench/bench.py [--quick] [--presets mg,lu,lu_v1,fieldsplit_hypre,...] [--ranks 1,2]
+                               [--grids w19_0.5,w142_1] [--timeout 900] [--append]
 
 Each configuration is one ``ngfpetsc run`` process (``mpiexec -n R`` for R > 1) with
 ``-log_view`` written to a file. From its ``summary.json`` and the log the benchmark takes:
@@ -38,8 +38,9 @@ GRIDS = {   # name: (scene file, --set assignments)
     "w142_1": (PAPER / "fig3_w142_theta23.7.toml", ["geometry.spacing=1.0"]),
     "w142_0.5": (PAPER / "fig3_w142_theta23.7.toml", []),
     "w142_0.25": (PAPER / "fig3_w142_theta23.7.toml", ["geometry.spacing=0.25"]),
+    "w142_0.125": (PAPER / "fig3_w142_theta23.7.toml", ["geometry.spacing=0.125"]),
 }
-PRESETS = ("lu", "fieldsplit_hypre", "fieldsplit_gamg", "fieldsplit_hypre_telescope")
+PRESETS = ("mg", "lu", "fieldsplit_hypre", "fieldsplit_gamg", "fieldsplit_hypre_telescope")
 VARIANTS = {   # name: (preset, extra arguments): earlier strategies, measured beside the default
     # version one's solution strategy on today's code: SNESVI (RSLS) wall bounds, the row-scaled
     # merit alone, the full width (its slower Jacobian assembly is not reproduced)
@@ -104,6 +105,10 @@ def run_one(grid: str, preset: str, ranks: int, out_root: Path, timeout: float) 
         })
         if sv["snes_its_total"]:
             row["ksp_per_newton"] = round(sv["ksp_its_total"] / sv["snes_its_total"], 1)
+        row["finest_s"] = finest.get("wall_time_s")
+        # Krylov iterations of every Newton step, per level (min, max): the flatness target
+        row["ksp_per_step"] = [[min(lv["ksp_per_step"]), max(lv["ksp_per_step"])]
+                               for lv in sv.get("levels", []) if lv.get("ksp_per_step")]
     except (OSError, ValueError, KeyError):
         row.update({"converged": False, "reason": (err or "").strip().splitlines()[-1:] or ["?"]})
     row.update({k: v for k, v in log_events(log).items()})
@@ -125,14 +130,18 @@ def markdown(rows: list[dict]) -> str:
     cols = [("grid", "s"), ("preset", "s"), ("ranks", "d"), ("dofs", "d"), ("converged", ""),
             ("newton_finest", "d"), ("newton_total", "d"), ("ksp_per_newton", ".1f"),
             ("ngfResidual", ".2f"), ("ngfJacobian", ".2f"), ("PCSetUp", ".2f"),
-            ("KSPSolve", ".2f"), ("solve_s", ".2f"), ("peak_rss_mb", ".0f"), ("time_vs_lu", ".2f"),
-            ("speedup_vs_1_rank", ".2f"), ("Q_star", ".6g")]
+            ("KSPSolve", ".2f"), ("finest_s", ".2f"), ("solve_s", ".2f"), ("peak_rss_mb", ".0f"),
+            ("time_vs_lu", ".2f"),
+            ("speedup_vs_1_rank", ".2f"), ("ksp_per_step", "steps"), ("Q_star", ".10g")]
     head = "| " + " | ".join(c for c, _ in cols) + " |\n|" + "---|" * len(cols) + "\n"
     body = ""
     for r in rows:
         cells = []
         for c, f in cols:
             x = r.get(c)
+            if f == "steps":    # per level: min-max Krylov iterations of a Newton step
+                cells.append(", ".join(f"{a}-{b}" for a, b in x) if x else "")
+                continue
             cells.append("" if x is None else (format(x, f) if f else str(x)))
         body += "| " + " | ".join(cells) + " |\n"
     return head + body
@@ -145,20 +154,23 @@ def write_atomic(path: Path, text: str):
 
 
 def plot(rows: list[dict], path: Path):
+    """Log-log: solve time and peak memory per rank against unknowns, per preset and ranks."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for (preset, ranks) in sorted({(r["preset"], r["ranks"]) for r in rows}):
-        pts = [(r["dofs"], r["solve_s"]) for r in rows
-               if r["preset"] == preset and r["ranks"] == ranks and r.get("converged")]
-        if pts:
-            pts.sort()
-            ax.loglog(*zip(*pts), "o-", label=f"{preset}, {ranks} rank(s)")
-    ax.set_xlabel("unknowns")
-    ax.set_ylabel("solve time [s]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+        for ax, key in zip(axes, ("solve_s", "peak_rss_mb")):
+            pts = sorted((r["dofs"], r[key]) for r in rows if r["preset"] == preset
+                         and r["ranks"] == ranks and r.get("converged") and r.get(key))
+            if pts:
+                ax.loglog(*zip(*pts), "o-" if ranks == 1 else "s--",
+                          label=f"{preset}, {ranks} rank(s)")
+    for ax, label in zip(axes, ("solve time [s]", "peak memory per rank [MB]")):
+        ax.set_xlabel("unknowns solved (half width where mirrored)")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=7)
     fig.tight_layout()
     from ngfpetsc.output import savefig
     savefig(fig, path, dpi=120)
@@ -173,6 +185,8 @@ def main():
     ap.add_argument("--ranks", default="1,2")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per configuration")
     ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "results"))
+    ap.add_argument("--append", action="store_true",
+                    help="keep the other configurations of an existing bench.json in --out")
     a = ap.parse_args()
     grids = a.grids.split(",") if a.grids else (QUICK_GRIDS if a.quick else tuple(GRIDS))
     unknown = [g for g in grids if g not in GRIDS]
@@ -182,6 +196,10 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     configs = [(g, p, int(n)) for g in grids for n in a.ranks.split(",") for p in a.presets.split(",")]
     rows, t0 = [], time.perf_counter()
+    if a.append and (out / "bench.json").exists():
+        keys = set(configs)
+        rows = [r for r in json.loads((out / "bench.json").read_text())
+                if (r["grid"], r["preset"], r["ranks"]) not in keys]
     for k, (g, p, n) in enumerate(configs):
         row = run_one(g, p, n, out, a.timeout)
         rows.append(row)
