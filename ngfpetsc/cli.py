@@ -108,18 +108,40 @@ def main(argv: list[str] | None = None) -> int:
     petsc4py.init([sys.argv[0]] + petsc_args + (["-options_left"] if report_left else []))
     from petsc4py import PETSc
 
-    from .column import NoFlowError
+    from . import interrupt
     from .options import help_text, mark_app_options_used
-    from .solver import failure_message, solve
 
+    interrupt.install()
     mark_app_options_used()
     rank = PETSc.COMM_WORLD.getRank()
     if PETSc.Options().hasName("-help"):
         PETSc.Sys.Print(USAGE + "\n" + help_text() + "\n")
         if scene is None:
             return 0
-    out_dir = Path(out or scene.output.get("dir") or Path("results") / scene.name)
+    out_dir = Path(out or scene.output.get("dir") or Path("results") / scene.name).resolve()
+    if sets and out is None and scene.output.get("dir") and rank == 0:
+        print(f"ngfpetsc: warning: --set changed the scene, but its output.dir is fixed: "
+              f"{out_dir} is overwritten with this run (give --out DIR to keep both)",
+              file=sys.stderr)
 
+    from .sizing import too_big
+    refusal = too_big(scene, PETSc.COMM_WORLD.getSize())
+    if refusal and not PETSc.Options().getBool("ngf_skip_size_check", False):
+        return fail(2, refusal)
+    try:
+        return _run(scene, scene_path, out_dir, no_plot, rank, fail)
+    except KeyboardInterrupt:
+        return fail(130, "interrupted (Ctrl-C): the unfinished solve wrote nothing; files "
+                         "already written are complete")
+
+
+def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> int:
+    """Solve the scene (or its sweep) and write the results; returns the exit status."""
+    from petsc4py import PETSc
+
+    from .column import NoFlowError
+    from .scene import SceneError
+    from .solver import failure_message, solve
     control = (f"theta = {scene.theta_deg:g} deg" if scene.Q_star is None
                else f"target Q* = {scene.Q_star:g} (theta found by the solver)")
     PETSc.Sys.Print(f"ngfpetsc: {scene_path}: W = {scene.geometry.W:g}, H = {scene.geometry.H:g}, "

@@ -28,6 +28,7 @@ import time
 import numpy as np
 from petsc4py import PETSc
 
+from . import interrupt
 from .grid import G
 from .problem import HeapFlowProblem
 
@@ -86,6 +87,9 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
     report = {"last": time.perf_counter()}
 
     def monitor(ts, step, t, U):
+        if interrupt.requested(ts.getComm()):
+            ts.setConvergedReason(PETSc.TS.ConvergedReason.DIVERGED_STEP_REJECTED)
+            return
         now = time.perf_counter()
         if verbose and (now - report["last"] > 2.0 or t >= t_end):
             report["last"] = now
@@ -96,6 +100,7 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
     ts.setFromOptions()
     start = time.perf_counter()
     ts.solve(X)
+    interrupt.check(ts.getComm())
     wall = time.perf_counter() - start
     # distance from a steady state: the g rows' rate at the end
     rate.lng_dot, rate.shift = None, 0.0

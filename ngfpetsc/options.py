@@ -31,6 +31,7 @@ APP_OPTIONS = {
     "-ngf_precheck_monitor": "print the step lengths chosen by the pre-check (domain, merit)",
     "-ngf_linesearch <merit|scaled|none>": "pre-check backtracking: Armijo on the row-scaled or the plain norm (merit), the row-scaled alone (scaled), none (PETSc's own)",
     "-ngf_quiet": "do not print the Newton progress lines",
+    "-ngf_skip_size_check": "run even when the memory estimate exceeds this machine's memory",
 }
 
 

@@ -224,14 +224,20 @@ def write_results(sol, out_dir: Path, plot: bool = True) -> dict | None:
             (out_dir / name).unlink(missing_ok=True)
         write_summary(out_dir / "summary.json", summary)
         return summary
+    written = set()
     if opts.get("fields", True):
         write_fields(out_dir / "fields.h5", data)
+        written.add("fields.h5")
     if opts.get("xdmf", True):
         write_xdmf(out_dir / "fields.xdmf", data)
+        written.update(("fields.xdmf", "fields_mesh.h5"))
     if plot and opts.get("plot", True):
         from .plotting import flow_figure
         with atomic_path(out_dir / "flow.png") as tmp:
             flow_figure(sol.scene, data, tmp)
+        written.add("flow.png")
+    for name in set(RESULT_FILES) - written:    # an earlier run's file is not this run's
+        (out_dir / name).unlink(missing_ok=True)
     write_summary(out_dir / "summary.json", summary)   # last: its presence means "complete"
     return summary
 

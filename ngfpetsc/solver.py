@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from petsc4py import PETSc
 
+from . import interrupt
 from .column import column_profile
 from .fluidity import smooth_excess
 from .grid import G, V, Grid, can_mirror, create_grid, fields_from_state, state_from_fields
@@ -42,6 +43,10 @@ from .sequencing import depth_steps, extend_depth, levels, prolong
 
 _REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
             if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)}
+
+
+class OptionError(ValueError):
+    """A PETSc option that would change the equations the scene asks for."""
 
 
 def reason_name(code: int) -> str:
@@ -70,6 +75,14 @@ class Solution:
     ksp_its_total: int = 0
     phases: list = field(default_factory=list)
     dynamic: dict | None = None
+    factor_code: int = 0     # MUMPS INFOG(1) of a failed factorisation (0: none failed)
+
+    @property
+    def factor_error(self) -> str | None:
+        if not self.factor_code:
+            return None
+        what = MUMPS_MEANING.get(self.factor_code, "see the MUMPS manual")
+        return f"the MUMPS factorisation failed (INFOG(1) = {self.factor_code}: {what})"
 
 
 def _opt(name, default, kind):
@@ -180,10 +193,66 @@ LOCAL_PTC_DTAU0 = 0.1
 in 60 PTC iterations from 0.1 and diverges (v of -1e3) from 1 and from 10."""
 
 
+MUMPS_WORKSPACE_ERRORS = {-8, -9, -11, -12, -14, -15, -17, -20}
+"""INFOG(1) values of a MUMPS factorisation whose working space was estimated too small
+(numerical pivoting added fill: W = 30, H = 30, 0.25 d on 3 ranks stopped with -8)."""
+MUMPS_WORKSPACE_RETRIES = (100, 400)   # -mat_mumps_icntl_14: percent added to the estimate
+
+
 def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = "",
             phase: str = "newton", max_it: int | None = None,
             dtau0: float | None = None) -> Solution:
-    """One SNES solve from X (updated in place).
+    """:func:`_newton_once`, again from the same start with more MUMPS working space
+    (``MUMPS_WORKSPACE_RETRIES``) when a factorisation ran out of it."""
+    start = X.copy()
+    sol = _newton_once(problem, X, verbose, label, phase, max_it, dtau0)
+    for pct in MUMPS_WORKSPACE_RETRIES:
+        if sol.converged or sol.factor_code not in MUMPS_WORKSPACE_ERRORS:
+            break
+        if verbose:
+            PETSc.Sys.Print(f"  {label}{sol.factor_error}; again with -mat_mumps_icntl_14 {pct}")
+        start.copy(X)
+        its, kits = sol.snes_its, sol.ksp_its
+        sol = _newton_once(problem, X, verbose, label, phase, max_it, dtau0,
+                           extra={"mat_mumps_icntl_14": pct,
+                                  "gmg_mg_coarse_mat_mumps_icntl_14": pct})
+        sol.snes_its += its
+        sol.ksp_its += kits
+    start.destroy()
+    return sol
+
+
+def _factor_code(snes: PETSc.SNES) -> int:
+    """INFOG(1) of the MUMPS factorisation behind the SNES's preconditioner (0: none, or no
+    MUMPS factor in use). Collective."""
+    pc = snes.getKSP().getPC()
+    if pc.getType() == PETSc.PC.Type.PYTHON:
+        ctx = pc.getPythonContext()
+        inner = getattr(ctx, "inner", None)
+        if inner is None:
+            return 0
+        pc = inner if getattr(ctx, "direct", False) else inner.getMGCoarseSolve().getPC()
+    try:
+        if pc.getType() != PETSc.PC.Type.LU or pc.getFactorSolverType() != "mumps":
+            return 0
+        return int(pc.getFactorMatrix().getMumpsInfog(1))
+    except PETSc.Error:
+        return 0
+
+
+MUMPS_MEANING = {-8: "integer workspace too small", -9: "real workspace too small",
+                 -10: "numerically singular matrix", -13: "memory allocation failed",
+                 -11: "real workspace too small for the solution",
+                 -12: "real workspace too small for the iterative refinement",
+                 -14: "integer workspace too small for the solution",
+                 -15: "integer workspace too small for the iterative refinement",
+                 -17: "internal send buffer too small", -20: "internal receive buffer too small"}
+
+
+def _newton_once(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = "",
+                 phase: str = "newton", max_it: int | None = None,
+                 dtau0: float | None = None, extra: dict | None = None) -> Solution:
+    """One SNES solve from X (updated in place); ``extra``: options over the preset's.
 
     ``phase = "newton"``: Newton with the row-scaled merit line search of
     ``HeapFlowProblem.precheck``; stops early (DIVERGED_LINE_SEARCH) when the search has chosen
@@ -218,7 +287,7 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
     chosen = dict(preset(name))
     if "fieldsplit_g_pc_telescope_reduction_factor" in chosen:   # gather onto one rank
         chosen["fieldsplit_g_pc_telescope_reduction_factor"] = gr.da.getComm().getSize()
-    with OptionsScope(defaults, chosen, sc.solver["options"]) as scope:
+    with OptionsScope(defaults, chosen, extra or {}, sc.solver["options"]) as scope:
         snes = PETSc.SNES().create(comm=gr.da.getComm())
         # no setDM: SNESVI (RSLS) rewires the DM it is given to reduced-size vectors
         F = gr.da.createGlobalVec()
@@ -231,12 +300,20 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
         if snes.getType().startswith("vi"):
             lo, hi = problem.bounds()
             snes.setVariableBounds(lo, hi)
+        elif problem.uses_vi:
+            raise OptionError(
+                f"-snes_type {snes.getType()}: solver.complementarity = 'vi' needs a "
+                "variational-inequality SNES (vinewtonrsls, vinewtonssls); "
+                f"{snes.getType()} would drop the wall bound v >= 0. Leave -snes_type out, or "
+                "use solver.complementarity = 'semismooth'")
         snes.setLineSearchPreCheck(problem.precheck)
         max_it = snes.getTolerances()[3]
         stalled = [0]
         window = LOCAL_STALL_WINDOW if problem.eliminate_g else STALL_WINDOW
 
         def converged(snes, it, norms):
+            if interrupt.requested(snes.getComm()):
+                return PETSc.SNES.ConvergedReason.DIVERGED_FUNCTION_DOMAIN  # see interrupt.check
             fnorm = norms[2]
             if not math.isfinite(fnorm):
                 return PETSc.SNES.ConvergedReason.DIVERGED_FNORM_NAN
@@ -273,6 +350,7 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
             problem.eliminate_fluidity(X)
         t0 = time.perf_counter()
         snes.solve(None, X)
+        interrupt.check(snes.getComm())
         wall = time.perf_counter() - t0
         code = snes.getConvergedReason()
         if code > 0 and problem.complementarity and problem.snap_to_bound(X):
@@ -283,6 +361,7 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
                             "pointwise": problem.pointwise_error(X), "snapped": True})
             if history[-1]["pointwise"] >= tol:
                 code = PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
+        factor = _factor_code(snes) if code < 0 else 0
         sol = Solution(scene=sc, grid=gr, X=X, problem=problem, converged=code > 0,
                        reason=reason_name(code), snes_its=snes.getIterationNumber(),
                        ksp_its=snes.getLinearSolveIterations(), wall_time_s=wall,
@@ -290,6 +369,7 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
                        history=history, options=scope.in_force(),
                        phases=[{"phase": phase, "its": snes.getIterationNumber(),
                                 "converged": code > 0, "reason": reason_name(code)}])
+        sol.factor_code = factor
         snes.destroy()
         F.destroy()
         J.destroy()
@@ -726,6 +806,10 @@ def failure_message(sol: Solution) -> str:
     Collective (every rank must call it)."""
     msg = (f"the steady solve did not converge ({sol.reason} after {sol.snes_its} Newton "
            f"iterations, pointwise residual {sol.pointwise_error:.2e})")
+    if sol.factor_error:      # a linear-algebra failure, not the discretisation's
+        return (f"{msg}: {sol.factor_error}, also with -mat_mumps_icntl_14 "
+                f"{MUMPS_WORKSPACE_RETRIES[-1]}; try a larger -mat_mumps_icntl_14, another "
+                "rank count, or solver.preset = 'mg'")
     if sol.problem is not None and sol.X is not None:
         w = sol.problem.worst_row(sol.X)
         if w:

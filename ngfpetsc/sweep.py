@@ -9,19 +9,27 @@ every value in turn:
 * progress is printed as ``point k/n``, with the elapsed time and an estimate of the time left;
 * after every point ``sweep.json`` and ``sweep.csv`` are rewritten atomically, and the point's
   own outputs go to ``points/<k>/``;
-* a restarted sweep reads ``sweep.json`` and skips the values already done (same key, same value,
-  converged), so an interrupted sweep loses at most the point it was on.
+* a restarted sweep reads ``sweep.json`` and skips a point already done only when it converged
+  and its record (:func:`fingerprint`: the point's whole scene, the ngfpetsc version and the
+  PETSc options that can change the answer) is the one this run would produce; any other
+  point is recomputed, and the message names what changed. An interrupted sweep loses at
+  most the point it was on;
+* a point whose angle admits no steady flow (tan theta >= mu_2) is refused before any solve,
+  naming it; a point that fails at solve time becomes a row with ``converged = false``.
 """
 from __future__ import annotations
 
 import csv
 import io
 import json
+import math
 import time
 from pathlib import Path
 
 from petsc4py import PETSc
 
+from . import __version__
+from .column import NoFlowError
 from .output import atomic_path, write_results
 from .scene import Scene, SceneError
 
@@ -39,9 +47,54 @@ def point_scenes(scene: Scene) -> list[Scene]:
     out = []
     for k, value in enumerate(values):
         try:
-            out.append(scene.replace(**changes, **{key: value}))
+            sc = scene.replace(**changes, **{key: value})
         except SceneError as exc:
             raise SceneError(f"sweep.values[{k}] = {value!r}: {exc}") from None
+        if sc.theta_deg is not None and math.tan(sc.theta) >= sc.material.mu_2:
+            raise SceneError(f"sweep.values[{k}] = {value!r}: tan(theta) = {math.tan(sc.theta):.4f}"
+                             f" >= mu_2 = {sc.material.mu_2:g}: no steady flow exists at "
+                             f"theta = {sc.theta_deg:g} deg")
+        out.append(sc)
+    return out
+
+
+DIAGNOSTIC_OPTIONS = ("monitor", "view", "log", "help", "options_left", "ngf_quiet", "info",
+                      "malloc", "draw", "converged_reason", "test_jacobian")
+"""PETSc options containing one of these only report; every other option given to the run
+counts as one that can change the answer (the conservative side)."""
+
+
+def fingerprint(sc: Scene) -> dict:
+    """What produced a point's result: its scene (every key but ``output.dir``), the ngfpetsc
+    version, and the PETSc options in the database that can change the answer."""
+    data = json.loads(json.dumps(sc.data))
+    data.get("output", {}).pop("dir", None)
+    opts = {k: v for k, v in PETSc.Options().getAll().items()
+            if not any(word in k for word in DIAGNOSTIC_OPTIONS)}
+    return {"scene": data, "ngfpetsc": __version__, "petsc_options": dict(sorted(opts.items()))}
+
+
+def _flat(d, prefix=""):
+    out = {}
+    for k, v in (d or {}).items():
+        if isinstance(v, dict) and k != "options":
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def changed_keys(old: dict | None, new: dict) -> list[str]:
+    """Readable differences between two fingerprints ('a.b: 1 -> 2')."""
+    if not old:
+        return ["no record of what produced it"]
+    a, b = _flat(old.get("scene")), _flat(new["scene"])
+    out = [f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in sorted(set(a) | set(b))
+           if a.get(k) != b.get(k)]
+    if old.get("ngfpetsc") != new["ngfpetsc"]:
+        out.append(f"ngfpetsc {old.get('ngfpetsc')} -> {new['ngfpetsc']}")
+    if old.get("petsc_options") != new["petsc_options"]:
+        out.append(f"PETSc options {old.get('petsc_options')} -> {new['petsc_options']}")
     return out
 
 
@@ -53,6 +106,15 @@ def _done_rows(path: Path, key: str) -> dict:
     if data.get("key") != key:
         return {}
     return {json.dumps(r["value"]): r for r in data.get("rows", []) if r.get("converged")}
+
+
+def _remove_points_beyond(points_dir: Path, n: int):
+    """An earlier, longer sweep's point directories k >= n are not part of this sweep."""
+    import shutil
+    if points_dir.is_dir():
+        for d in points_dir.iterdir():
+            if d.is_dir() and d.name.isdigit() and int(d.name) >= n:
+                shutil.rmtree(d)
 
 
 def _write_table(out_dir: Path, key: str, rows: list[dict]):
@@ -77,6 +139,7 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
     out_dir = Path(out_dir)
     if rank == 0:
         out_dir.mkdir(parents=True, exist_ok=True)
+        _remove_points_beyond(out_dir / "points", len(points))
     done = PETSc.COMM_WORLD.tompi4py().bcast(
         _done_rows(out_dir / "sweep.json", key) if rank == 0 else None, root=0)
     warm_ok = not key.startswith("geometry.")
@@ -84,7 +147,8 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
     n = len(points)
     for k, (value, sc) in enumerate(zip(scene.data["sweep"]["values"], points)):
         tag = json.dumps(value)
-        if tag in done:
+        record = fingerprint(sc)
+        if tag in done and done[tag].get("fingerprint") == record and done[tag].get("point") == k:
             PETSc.Sys.Print(f"sweep point {k + 1}/{n}: {key} = {value}: done before, skipped")
             rows.append(done[tag])
             prev = None
@@ -92,24 +156,41 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
         elapsed = time.perf_counter() - t0
         left = "" if computed == 0 else \
             f", about {elapsed / computed * (n - k):.0f} s left"
+        again = ""
+        if tag in done:
+            again = "; the earlier result is recomputed, its run differs: " + \
+                "; ".join(changed_keys(done[tag].get("fingerprint"), record))
         PETSc.Sys.Print(f"sweep point {k + 1}/{n}: {key} = {value} "
-                        f"({elapsed:.0f} s elapsed{left})")
+                        f"({elapsed:.0f} s elapsed{left}){again}")
         X0 = prev.X if (warm_ok and prev is not None and prev.converged and not prev.static) else None
-        if sc.Q_star is not None:
-            sol = solve_flow_rate(sc, verbose=False)
-        else:
-            sol = solve(sc, X0=X0, verbose=False)
+        try:
+            if sc.Q_star is not None:
+                sol = solve_flow_rate(sc, verbose=False)
+            else:
+                sol = solve(sc, X0=X0, verbose=False)
+        except NoFlowError as exc:      # a failed point is a row, not the end of the sweep
+            PETSc.Sys.Print(f"sweep point {k + 1}/{n}: no steady flow: {exc}")
+            rows.append({"value": value, "converged": False, "reason": f"no steady flow: {exc}",
+                         "point": k, "fingerprint": record})
+            if rank == 0:
+                _write_table(out_dir, key, rows)
+            computed += 1
+            prev = None
+            continue
         computed += 1
         summary = write_results(sol, out_dir / "points" / f"{k:03d}", plot=plot)
         row = None
         if rank == 0:
             row = {c: summary.get(c) for c in COLUMNS if c in summary}
             row.update({"value": value, "converged": bool(sol.converged), "reason": sol.reason,
-                        "snes_its": int(sol.snes_its_total), "wall_time_s": sol.wall_time_s})
+                        "snes_its": int(sol.snes_its_total), "wall_time_s": sol.wall_time_s,
+                        "point": k, "fingerprint": record})
         rows.append(PETSc.COMM_WORLD.tompi4py().bcast(row, root=0))
         if rank == 0:
             _write_table(out_dir, key, rows)
         prev = sol
+    if rank == 0:          # also when every point was skipped: the table is this sweep's
+        _write_table(out_dir, key, rows)
     PETSc.Sys.Print(f"sweep: {n} points ({computed} computed) in "
                     f"{time.perf_counter() - t0:.1f} s; table {out_dir / 'sweep.csv'}")
     return rows

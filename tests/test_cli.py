@@ -136,3 +136,28 @@ def test_unresolved_grid_fails_with_the_reason_and_no_fields(small_scene, tmp_pa
     s = read_summary(out)
     assert s["solver"]["converged"] is False and s["Q_star"] is None
     assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
+
+
+def test_a_reused_directory_holds_only_this_runs_outputs(small_scene, tmp_path):
+    """Issue: --no-plot into an earlier run's directory left its flow.png beside the new
+    summary (a theta 28 picture beside a theta 30 summary)."""
+    out = tmp_path / "out"
+    assert run_cli(["run", str(small_scene), "--out", str(out)]).returncode == 0
+    assert (out / "flow.png").exists()
+    r = run_cli(["run", str(small_scene), "--out", str(out), "--no-plot",
+                 "--set", "control.theta_deg=27.0"])
+    assert r.returncode == 0, r.stderr
+    assert not (out / "flow.png").exists()
+    assert read_summary(out)["theta_deg"] == 27.0
+    assert f"wrote {out.resolve()}/" in r.stdout           # absolute path
+
+
+def test_set_on_a_scene_with_a_fixed_output_dir_warns(tmp_path):
+    scene_file = tmp_path / "s.toml"
+    scene_file.write_text(SMALL_SCENE + '\n[output]\ndir = "fixed"\n')
+    r = run_cli(["run", str(scene_file), "--no-plot", "--set", "control.theta_deg=27.0"],
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "warning: --set changed the scene, but its output.dir is fixed" in r.stderr
+    assert str((tmp_path / "fixed").resolve()) in r.stderr
+    assert read_summary(tmp_path / "fixed")["theta_deg"] == 27.0

@@ -54,3 +54,47 @@ def test_bad_sweep_value_names_the_point(tmp_path):
     r = run_cli(["run", str(p), "--out", str(tmp_path / "o")])
     assert r.returncode == 2 and "sweep.values[1] = 95.0: control.theta_deg" in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_a_changed_scene_recomputes_the_points_and_says_why(tmp_path):
+    """Issue: re-running a finished sweep with other scene keys printed '0 computed' and kept
+    the old rows (wrong answers, exit 0)."""
+    r1, t1 = run(tmp_path, "[25.0, 26.0]")
+    p = tmp_path / "sweep.toml"
+    r2 = run_cli(["run", str(p), "--out", str(tmp_path / "sw"), "--no-plot",
+                  "--set", "geometry.spacing=1", "--set", "effects.mu_w=0.5"])
+    assert r2.returncode == 0, r2.stderr
+    assert "done before" not in r2.stdout and "(2 computed)" in r2.stdout
+    assert "geometry.spacing: 0.5 -> 1" in r2.stdout and "effects.mu_w: 0.32 -> 0.5" in r2.stdout
+    t2 = json.loads((tmp_path / "sw" / "sweep.json").read_text())
+    for old, new in zip(t1["rows"], t2["rows"]):
+        assert new["Q_star"] != old["Q_star"]
+        assert new["fingerprint"]["scene"]["effects"]["mu_w"] == 0.5
+    s = json.loads((tmp_path / "sw" / "points" / "001" / "summary.json").read_text())
+    assert s["scene"]["effects"]["mu_w"] == 0.5 and s["spacing"] == [1.0, 1.0]
+    # an option that changes the answer counts too; a monitor does not
+    r3 = run_cli(["run", str(p), "--out", str(tmp_path / "sw"), "--no-plot",
+                  "--set", "geometry.spacing=1", "--set", "effects.mu_w=0.5", "-snes_monitor"])
+    assert r3.stdout.count("done before, skipped") == 2
+    r4 = run_cli(["run", str(p), "--out", str(tmp_path / "sw"), "--no-plot",
+                  "--set", "geometry.spacing=1", "--set", "effects.mu_w=0.5",
+                  "-ngf_pointwise_rtol", "1e-6"])
+    assert "done before" not in r4.stdout and "ngf_pointwise_rtol" in r4.stdout
+
+
+def test_a_shorter_sweep_leaves_no_points_of_the_longer_one(tmp_path):
+    run(tmp_path, "[25.0, 26.0, 27.0]")
+    _, t = run(tmp_path, "[25.0, 26.0]")
+    assert len(t["rows"]) == 2
+    assert sorted(d.name for d in (tmp_path / "sw" / "points").iterdir()) == ["000", "001"]
+
+
+def test_a_no_flow_point_is_refused_before_any_solve(tmp_path):
+    """Issue: a point at 40 deg crashed the sweep (NoFlowError traceback, exit 1) after the
+    earlier points were solved."""
+    p = tmp_path / "sweep.toml"
+    p.write_text(SWEEP.format(values="[25.0, 40.0]"))
+    r = run_cli(["run", str(p), "--out", str(tmp_path / "o")])
+    assert r.returncode == 2, r.stderr
+    assert "sweep.values[1] = 40.0: tan(theta) = 0.8391 >= mu_2" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "o").exists()

@@ -117,3 +117,26 @@ def test_deep_narrow_layer_keeps_its_creeping_tail():
     assert np.array_equal(va == 0, vb == 0)                  # the same stuck wall nodes
     flowing = vb > 0
     assert np.all(np.abs(va - vb)[flowing] <= 1e-7 * vb[flowing])
+
+
+def test_an_option_that_drops_the_wall_bound_is_refused(small_scene, tmp_path):
+    """Issue: -snes_type newtonls under SNESVI walls dropped v >= 0 and reported converged
+    (min v_wall = -0.0037, Q* 0.1 % high, exit 0). Now a one-line error naming the option."""
+    from conftest import run_cli
+    r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "o"), "--no-plot",
+                 "--set", "solver.complementarity=vi", "-snes_type", "newtonls"])
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert "-snes_type newtonls: solver.complementarity = 'vi' needs" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "o" / "fields.h5").exists()
+
+
+def test_semismooth_walls_never_report_a_negative_wall_velocity():
+    """After an inexact (Krylov) solve the semismooth rows leave v_wall = -1e-177 on sticking
+    nodes; the result puts them on the bound and re-checks the residual."""
+    sc = scene(W=6.0, H=8.0, spacing=0.25, theta=28.0,
+               solver={"preset": "mg", "options": {"pc_gmg_direct_points": 0,
+                                                    "pc_gmg_coarse_points": 40}})
+    sol, u = solved(sc)
+    assert not sol.problem.uses_vi and sol.ksp_its > sol.snes_its
+    assert np.all(u[:, 0, V] >= 0.0) and np.any(u[:, 0, V] == 0.0)

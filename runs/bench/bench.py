@@ -154,22 +154,32 @@ def write_atomic(path: Path, text: str):
 
 
 def plot(rows: list[dict], path: Path):
-    """Log-log: solve time and peak memory per rank against unknowns, per preset and ranks."""
+    """Log-log: solve time and peak memory per rank against unknowns, per preset and ranks;
+    lines join the W = 142 grids, the W = 19 grid is an open marker of the same colour."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for (preset, ranks) in sorted({(r["preset"], r["ranks"]) for r in rows}):
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    configs = sorted({(r["preset"], r["ranks"]) for r in rows})
+    for c, (preset, ranks) in enumerate(configs):
+        colour = colours[c % len(colours)]
         for ax, key in zip(axes, ("solve_s", "peak_rss_mb")):
-            pts = sorted((r["dofs"], r[key]) for r in rows if r["preset"] == preset
-                         and r["ranks"] == ranks and r.get("converged") and r.get(key))
-            if pts:
-                ax.loglog(*zip(*pts), "o-" if ranks == 1 else "s--",
+            ok = [r for r in rows if r["preset"] == preset and r["ranks"] == ranks
+                  and r.get("converged") and r.get(key)]
+            wide = sorted((r["dofs"], r[key]) for r in ok if r["grid"].startswith("w142"))
+            narrow = [(r["dofs"], r[key]) for r in ok if not r["grid"].startswith("w142")]
+            if wide:
+                ax.loglog(*zip(*wide), "o-" if ranks == 1 else "s--", color=colour,
                           label=f"{preset}, {ranks} rank(s)")
+            if narrow:
+                ax.loglog(*zip(*narrow), "o" if ranks == 1 else "s", mfc="none", color=colour)
     for ax, label in zip(axes, ("solve time [s]", "peak memory per rank [MB]")):
         ax.set_xlabel("unknowns solved (half width where mirrored)")
         ax.set_ylabel(label)
         ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_title("W = 142, H = 140 at 1, 0.5, 0.25, 0.125 d (lines); W = 19 at 0.125 d (open)",
+                      fontsize=8)
     axes[0].legend(fontsize=7)
     fig.tight_layout()
     from ngfpetsc.output import savefig
@@ -187,7 +197,14 @@ def main():
     ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "results"))
     ap.add_argument("--append", action="store_true",
                     help="keep the other configurations of an existing bench.json in --out")
+    ap.add_argument("--replot", action="store_true",
+                    help="only rewrite bench.md and bench.png from bench.json in --out")
     a = ap.parse_args()
+    if a.replot:
+        rows = json.loads((Path(a.out) / "bench.json").read_text())
+        write_atomic(Path(a.out) / "bench.md", markdown(rows))
+        plot(rows, Path(a.out) / "bench.png")
+        return
     grids = a.grids.split(",") if a.grids else (QUICK_GRIDS if a.quick else tuple(GRIDS))
     unknown = [g for g in grids if g not in GRIDS]
     if unknown:

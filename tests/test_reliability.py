@@ -1,0 +1,43 @@
+"""Everyday-use guards: Ctrl-C, the pre-flight size check."""
+import signal
+import subprocess
+import sys
+import time
+
+from conftest import ROOT, cli_env, run_cli
+
+WIDE = ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"
+
+
+def test_ctrl_c_stops_a_solve_quickly_and_writes_nothing(tmp_path):
+    """Issue: SIGINT to a running W = 142 solve was ignored through many Newton steps."""
+    out = tmp_path / "o"
+    p = subprocess.Popen([sys.executable, "-m", "ngfpetsc", "run", str(WIDE), "--out", str(out),
+                          "--set", "geometry.spacing=1", "--no-plot"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=cli_env(), cwd=ROOT)
+    for line in p.stdout:                     # wait until Newton is running
+        if "newton   3" in line:
+            break
+    t0 = time.perf_counter()
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    waited = time.perf_counter() - t0
+    assert p.returncode == 130, err
+    assert waited < 2.0, waited
+    assert "interrupted (Ctrl-C)" in err and "Traceback" not in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_run_that_cannot_fit_is_refused_before_anything_is_built(tmp_path):
+    """Issue: W = H = 1000 at 0.01 d (1e10 unknowns) started Newton on a 2M-unknown level."""
+    scene = tmp_path / "huge.toml"
+    scene.write_text("[geometry]\nW = 1000.0\nH = 1000.0\nspacing = 0.01\n\n"
+                     "[control]\ntheta_deg = 25.0\n")
+    t0 = time.perf_counter()
+    r = run_cli(["run", str(scene), "--out", str(tmp_path / "o")])
+    assert r.returncode == 2, r.stderr
+    assert time.perf_counter() - t0 < 20
+    assert "geometry: 1e+10 unknowns need about" in r.stderr and "this machine has" in r.stderr
+    assert "-ngf_skip_size_check" in r.stderr
+    assert not (tmp_path / "o").exists()
