@@ -118,8 +118,19 @@ def _evaluate(scene: Scene, theta_deg: float, history: list, verbose: bool, X0=N
     target = scene.Q_star
     sol = solve(scene.at_angle(theta_deg), X0=X0, verbose=False, coarse=coarse)
     if not sol.converged:
-        raise NoFlowError(f"control.Q_star: the solve at theta = {theta_deg:.4f} deg did not "
-                          f"converge ({sol.reason}) while searching for Q* = {target:g}")
+        msg = (f"control.Q_star: the solve at theta = {theta_deg:.4f} deg did not converge "
+               f"({sol.reason}) while searching for Q* = {target:g}")
+        flowing = [h for h in history if h["Q_star"] > 0]
+        if flowing:
+            low = min(flowing, key=lambda h: h["Q_star"])
+            msg += (f"; the smallest Q* reached is {low['Q_star']:.3g} (theta = "
+                    f"{low['theta_deg']:.4f} deg, {low['spacing'][0]:g} d grid)")
+            if target < low["Q_star"]:
+                yield_deg = angle_range(scene.material)[0]
+                msg += (f": the target lies below it, within {theta_deg - yield_deg:.3g} deg of "
+                        f"the yield angle ({yield_deg:.4f} deg, tan = mu_s), where the whole "
+                        "layer creeps and the solver does not converge on this grid")
+        raise NoFlowError(msg)
     q = flow_rate(sol)
     g = scene.geometry
     history.append({"theta_deg": theta_deg, "Q_star": q, "snes_its": sol.snes_its_total,

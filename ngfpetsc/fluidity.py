@@ -206,9 +206,13 @@ def add_through_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_dmu: np.ndar
     g = p.g[p.own]
     coo.add(rows, rows, -dR_dmu * p.mu / g)
     grad = p.gradient
-    inv = np.divide(1.0, grad.s * g, out=np.zeros_like(grad.s), where=grad.s > 0)
+    sg = grad.s * g
+    inv = np.divide(1.0, sg, out=np.zeros_like(grad.s), where=sg > 1e-280)
+    tiny = (grad.s > 0) & ~(sg > 1e-280)   # s g ~ g^2 underflows: a creeping tail near yield
     for nb, w, comp in ((grad.nbx, grad.wx, grad.vx), (grad.nbz, grad.wz, grad.vz)):
-        coo.add(rows[None, :], 2 * nb + V, (dR_dmu * comp * inv)[None, :] * w)
+        d = dR_dmu * comp * inv
+        d[tiny] = dR_dmu[tiny] * ((comp[tiny] / grad.s[tiny]) / g[tiny])   # in a safe order
+        coo.add(rows[None, :], 2 * nb + V, d[None, :] * w)
 
 
 def pole_free_weight(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):

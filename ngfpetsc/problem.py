@@ -36,6 +36,14 @@ VI_ACTIVE_TOL = 1e-8   # PETSc's RSLS: |x - bound| <= 1e-8 with F pushing outwar
 _EVENTS = {name: PETSc.Log.Event(f"ngf{name}") for name in ("Residual", "Jacobian", "Precheck")}
 
 
+G_FLOOR = 1e-250
+"""Smallest fluidity at which the residual and Jacobian are evaluated: the shear flux
+(P/g) grad v overflows for g below about 1e-307 (and inf * 0 = NaN). A trial point with a
+smaller g at any node is outside the domain like g <= 0. (Flow-rate control at Q* = 1e-6 on
+W = 19, 0.25 d started Newton from g = 1e-308 and ended in DIVERGED_FNORM_NAN.) The deepest
+converged tail of the robustness matrix, W = 19, H = 300, reaches g = 1e-94
+(runs/stress/results/matrix.md); extrapolating its decay, the floor lies near H = 800."""
+
 WALL_CREEP_FACTOR = 100.0
 """The smoothed wall law of the local rheology is viscous below the slip velocity
 delta = WALL_CREEP_FACTOR eps^2 (in sqrt(G d)). The regularised bulk creeps at about 2.5 eps^2
@@ -130,12 +138,14 @@ class HeapFlowProblem:
         return p, coo
 
     def in_domain(self, p: Patch) -> bool:
-        """Local check that the residual is defined: 0 < g < inf on owned nodes.
+        """Local check that the residual is defined in floating point: G_FLOOR <= g < inf on
+        owned nodes, v finite.
 
         (mu < mu_2 is not needed during the iteration: see ``fluidity.pole_free_weight``.)
         """
         g = p.g[p.own]
-        return bool(np.all(g > 0) and np.all(np.isfinite(g)) and np.all(np.isfinite(p.v[p.own])))
+        return bool(np.all(g >= G_FLOOR) and np.all(np.isfinite(g))
+                    and np.all(np.isfinite(p.v[p.own])))
 
     def step_ok(self, p: Patch) -> bool:
         """What the pre-check demands of a trial point (``solver.iterates``)."""

@@ -15,8 +15,9 @@ from .grid import can_mirror
 
 BASELINE_BYTES = 0.2e9          # python, numpy, PETSc, MPI: about 150 to 200 MB per rank
 BYTES_PER_UNKNOWN = {"lu": 9.0e3, "lu_petsc": 9.0e3, "mg": 4.5e3}
-"""Measured: mg 1448 MB at 319200 unknowns (0.25 d); lu 5.9 GB at 637k on the full width in
-version one. Presets not listed use the mg figure."""
+"""Measured (``runs/bench/results/bench.md``, one rank): mg 5210 MB at 1274560 unknowns
+(0.125 d) and 1397 MB at 319200 (0.25 d); lu 2495 MB at 319200. Presets not listed use the mg
+figure."""
 
 
 def unknowns(scene) -> int:

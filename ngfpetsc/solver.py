@@ -36,7 +36,7 @@ from .grid import G, V, Grid, can_mirror, create_grid, fields_from_state, state_
 from .multigrid import attach_grid
 from .options import BASE, OptionsScope, preset
 from .presets import is_fieldsplit, reduced_space_ok
-from .problem import HeapFlowProblem
+from .problem import G_FLOOR, HeapFlowProblem
 from .pseudo_transient import SER
 from .scene import Scene
 from .sequencing import depth_steps, extend_depth, levels, prolong
@@ -111,6 +111,8 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
     drag = {"friction": sc.effects.mu_w * drag_factor, "frictionless": 0.0,
             "no_slip": m.mu_s}[walls] / gr.W
     v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m, wall_drag=drag)
+    if not g1.any():    # the drag stops the whole column (just above yield): no drag instead
+        v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m)
     if sc.effects.rheology == "local":      # static zones: the regularised law's creep at mu = 0
         s_eps = smooth_excess(np.array(-m.mu_s), float(sc.effects.local_eps))[0]
         creep = np.sqrt(m.phi * np.cos(sc.theta) * gr.z) * m.I_0 * s_eps / ((m.mu_s + s_eps) * m.mu_2)
@@ -119,7 +121,7 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
     # below z = 90 d on W = 142, H = 140, 1 d), yet the exact column tail there gave a slower
     # cold solve (137 Newton iterations against 56: the first steps are cut to 1e-8 by the
     # domain check instead of 0.06).
-    g1 = np.maximum(g1, 1e-12 * max(float(g1.max()), 1e-300))  # and never exactly 0
+    g1 = np.maximum(g1, max(1e-12 * float(g1.max()), G_FLOOR))  # inside the domain
     X = gr.da.createGlobalVec()
     (xs, ys), (xm, ym) = gr.da.getCorners()
     a = X.getArray().reshape(ym, xm, 2)
@@ -143,13 +145,14 @@ def make_feasible(problem: HeapFlowProblem, X: PETSc.Vec) -> PETSc.Vec:
     Applied to guesses and to interpolated solutions alike, so it must not floor g: a creeping
     tail of a solution legitimately reaches g = 1e-30 and below (an earlier floor of 1e-12 max g
     here cut the interpolated W = 142, H = 140 tail at z = 98 d, and the fine grid then spent
-    40 Newton iterations rebuilding it). Only g <= 0 (a guess's exact zero) becomes tiny > 0.
+    40 Newton iterations rebuilding it). Only g below the residual's floating-point domain
+    (``problem.G_FLOOR``, a guess's exact zero) is raised to it.
     """
     p = problem.patch(X)
     a = X.getArray().reshape(p.ym, p.xm, 2)
     v, g = fields_from_state(a[..., V], a[..., G])
     g_min = np.maximum(p.gradient.s / (0.95 * problem.material.mu_2),
-                       np.finfo(float).tiny).reshape(p.ym, p.xm)
+                       G_FLOOR).reshape(p.ym, p.xm)
     a[..., V], a[..., G] = state_from_fields(v, np.maximum(g, g_min))   # v kept, g raised
     return X
 
@@ -223,9 +226,12 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
 
 
 def _factor_code(snes: PETSc.SNES) -> int:
-    """INFOG(1) of the MUMPS factorisation behind the SNES's preconditioner (0: none, or no
-    MUMPS factor in use). Collective."""
-    pc = snes.getKSP().getPC()
+    return factor_code(snes.getKSP().getPC())
+
+
+def factor_code(pc: PETSc.PC) -> int:
+    """INFOG(1) of the MUMPS factorisation behind a preconditioner: an LU PC, or the direct or
+    coarsest solve of the multigrid preset (0: no MUMPS factor in use, or it succeeded)."""
     if pc.getType() == PETSc.PC.Type.PYTHON:
         ctx = pc.getPythonContext()
         inner = getattr(ctx, "inner", None)

@@ -60,3 +60,18 @@ def test_fine_grid_search_starts_from_the_coarse_grid_angle():
     assert sol.control["solves_on_scene_grid"] == spacings.count([0.5, 0.5])
     again, _ = solved(scene(W=8.0, H=8.0, spacing=0.5, theta=sol.control["theta_deg"]))
     assert math.isclose(flow_rate(again), q, rel_tol=1e-7)
+
+
+def test_a_target_below_what_converges_gets_the_smallest_rate_reached(tmp_path):
+    """Issue: control.Q_star = 1e-6 on W = 19, H = 20 ended in DIVERGED_FNORM_NAN. The NaN came
+    from the guess (a column stopped entirely by the wall drag: g at the floor, 1e-308) and
+    from |grad v| g underflowing in the Jacobian; now the search reports how far it got."""
+    from conftest import ROOT, run_cli
+    scene = tmp_path / "q.toml"
+    text = (ROOT / "runs" / "paper" / "fig2_theta28.0.toml").read_text()
+    scene.write_text(text.replace("theta_deg = 28.0", "Q_star = 1e-6"))
+    r = run_cli(["run", str(scene), "--out", str(tmp_path / "o"), "--no-plot",
+                 "--set", "geometry.spacing=1"])
+    assert r.returncode == 4, r.stderr
+    assert "NAN" not in r.stderr and "RuntimeWarning" not in r.stderr
+    assert "the smallest Q* reached is" in r.stderr and "yield angle" in r.stderr

@@ -41,3 +41,28 @@ def test_a_run_that_cannot_fit_is_refused_before_anything_is_built(tmp_path):
     assert "geometry: 1e+10 unknowns need about" in r.stderr and "this machine has" in r.stderr
     assert "-ngf_skip_size_check" in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_a_failed_mumps_factorisation_is_reported_as_what_it_is():
+    """Issue: a MUMPS failure (INFOG(1) = -8 on 3 ranks) was reported as a grid problem."""
+    import numpy as np
+    from petsc4py import PETSc
+    from ngfpetsc.solver import MUMPS_MEANING, factor_code
+    A = PETSc.Mat().createAIJ([4, 4], nnz=1, comm=PETSc.COMM_SELF)
+    for i in range(3):                        # row 3 empty: structurally singular
+        A.setValue(i, i, 1.0 + i)
+    A.setValue(3, 3, 0.0)
+    A.assemble()
+    ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
+    ksp.setOperators(A)
+    ksp.setType("preonly")
+    pc = ksp.getPC()
+    pc.setType("lu")
+    pc.setFactorSolverType("mumps")
+    b, x = A.createVecs()
+    b.set(1.0)
+    ksp.solve(b, x)
+    assert ksp.getConvergedReason() < 0
+    code = factor_code(pc)
+    assert code == -10 and "singular" in MUMPS_MEANING[code]
+    assert not np.all(np.isfinite(x.getArray())) or ksp.getConvergedReason() < 0

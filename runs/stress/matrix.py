@@ -59,6 +59,17 @@ CASES = [
     ("paper W19 28.0 deg, 3 ranks", [], 3),
     ("W142 H140 1 d 24 deg, 2 ranks", ["geometry.W=142", "geometry.H=140", "geometry.spacing=1.0",
                                        "control.theta_deg=24"], 2),
+    # rank counts beyond 2 (more ranks than cores: oversubscribed, for the answer, not the time)
+    ("paper W19 28.0 deg, 4 ranks", [], 4),
+    ("W30 H30 0.25 d 27.5 deg, 3 ranks", ["geometry.W=30", "geometry.H=30",
+                                          "geometry.spacing=0.25", "control.theta_deg=27.5"], 3),
+    ("W30 H30 0.25 d 26.5 deg full width lu, 3 ranks",
+     ["geometry.W=30", "geometry.H=30", "geometry.spacing=0.25", "control.theta_deg=26.5",
+      "geometry.symmetry=none", "solver.preset=lu"], 3),
+    ("deep H80, 3 ranks", ["geometry.H=80", "geometry.spacing=1.0"], 3),
+    ("mu_w = 1.0, 4 ranks", ["effects.mu_w=1.0", "geometry.spacing=0.25"], 4),
+    ("W142 H140 1 d 24 deg, 4 ranks", ["geometry.W=142", "geometry.H=140", "geometry.spacing=1.0",
+                                       "control.theta_deg=24"], 4),
 ]
 QUICK = {"paper W19 28.0 deg", "near onset W10 22.0 deg 1 d", "narrow W5", "coarse 2 d",
          "deep H60", "deep H80"}
