@@ -290,6 +290,10 @@ def _newton_once(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: s
     name = sc.solver["preset"]
     if problem.uses_vi and not reduced_space_ok(name):
         name = "lu"     # SNESVI's reduced-space matrices are not on the multigrid's grid
+    if problem.eliminate_g and not reduced_space_ok(name):
+        # the local law's eps continuation needs exact Newton steps: with the multigrid
+        # (GMRES to 1e-4, also to 1e-10) it stopped at eps = 0.0092 on W = 19, 0.125 d, 28 deg
+        name = "lu"
     chosen = dict(preset(name))
     if "fieldsplit_g_pc_telescope_reduction_factor" in chosen:   # gather onto one rank
         chosen["fieldsplit_g_pc_telescope_reduction_factor"] = gr.da.getComm().getSize()

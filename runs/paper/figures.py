@@ -104,6 +104,8 @@ def fig2(quick: bool, record: dict):
                     print(f"  fig2 theta = {angle}: {label}: not converged ({exc2}); left out",
                           flush=True)
                     continue
+            d["scalars"]["wall_time_s"] = round(time.perf_counter() - t0, 2)
+            d["scalars"]["newton_total"] = int(sol.snes_its_total)
             runs[label] = d
             print(f"  fig2 theta = {angle}: {label}: Q* = {d['scalars']['Q_star']:.5g} "
                   f"({time.perf_counter() - t0:.1f} s)", flush=True)
@@ -359,6 +361,12 @@ def main():
     path = FIG / "figures.json"
     old = json.loads(path.read_text()) if path.exists() else {}
 
+    timing = {"mode": "quick" if a.quick else "full", "ranks": 1}
+    whole = todo >= {"fig2", "fig3", "fig4", "fig5"}
+    # wall time per figure group (one process, this machine); a partial run (--only) keeps
+    # the record of the last whole run and files its own times apart
+    record["timing_s" if whole else "timing_s_partial"] = timing
+
     def save():                   # after every figure: a later failure keeps what was made
         from ngfpetsc.output import atomic_path
         old.update(record)        # --only keeps the numbers of the other figures
@@ -372,9 +380,13 @@ def main():
             t1 = time.perf_counter()
             print(f"{name}: started", flush=True)
             make()
+            timing[name] = round(time.perf_counter() - t1, 1)
             save()
             print(f"{name}: done in {time.perf_counter() - t1:.0f} s "
                   f"(total {time.perf_counter() - t0:.0f} s)", flush=True)
+    if whole:
+        timing["total"] = round(time.perf_counter() - t0, 1)
+        save()
     print(f"figures written to {FIG} in {time.perf_counter() - t0:.0f} s")
 
 
