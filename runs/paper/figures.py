@@ -391,4 +391,11 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    from ngfpetsc import interrupt
+    interrupt.install()     # Ctrl-C stops at the next Newton step (the files written stay whole)
+    try:
+        main()
+    except KeyboardInterrupt:
+        print("figures: interrupted (Ctrl-C); the figures written so far are complete",
+              file=sys.stderr)
+        sys.exit(130)
