@@ -16,6 +16,9 @@ Modules, one job each:
 * ``dynamic``       the dynamic form under PETSc TS
 * ``flow_control``, ``sweep``   flow-rate control and parameter sweeps
 * ``amg``           pyamg as a PETSc Python preconditioner
+* ``multigrid``     geometric multigrid on the coupled Jacobian (the default preset ``mg``)
+* ``interrupt``     Ctrl-C that stops a run at the next Newton iteration or time step
+* ``sizing``        the pre-flight estimate of unknowns and memory
 """
 import os as _os
 

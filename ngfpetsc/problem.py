@@ -14,7 +14,11 @@ local_fluidity         (mu_2 - mu) g - sqrt(P) I_0 s / (mu_s + s)   rheology = "
 dynamic_relaxation     k(mu) g + b mu g^2 / sqrt(P)                 effects.form = "dynamic"
 FluidityRate           t_0 dg/dt (zero except inside ngfpetsc.dynamic)  effects.form = "dynamic"
 coulomb_traction       mu_w P on the walls (+ SNESVI bound v >= 0)  effects.walls = "friction"
+regularised_coulomb    mu_w P v / sqrt(v^2 + delta^2) on the walls  friction walls, local law
+semismooth_            wall v rows replaced by min(c ell, R)        friction walls (default;
+complementarity                                                     not with complementarity "vi")
 manufactured_source    MMS sources                                  ``mms=`` (verification only)
+pole_free_weight       every g row times (mu_2 - mu)^2              all but the local law
 no_slip                v_wall = 0 (row replacement, last)           effects.walls = "no_slip"
 =====================  ===========================================  ==============================
 """
