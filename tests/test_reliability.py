@@ -66,3 +66,26 @@ def test_a_failed_mumps_factorisation_is_reported_as_what_it_is():
     code = factor_code(pc)
     assert code == -10 and "singular" in MUMPS_MEANING[code]
     assert not np.all(np.isfinite(x.getArray())) or ksp.getConvergedReason() < 0
+
+
+def test_ctrl_c_in_a_sweep_keeps_the_finished_points(tmp_path):
+    scene = tmp_path / "sweep.toml"
+    scene.write_text(WIDE.read_text().replace("[output]", "[sweep]\nkey = \"control.theta_deg\"\n"
+                                               "values = [23.7, 24.0]\n\n[output]"))
+    out = tmp_path / "sw"
+    p = subprocess.Popen([sys.executable, "-m", "ngfpetsc", "run", str(scene), "--out", str(out),
+                          "--set", "geometry.spacing=1", "--no-plot"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=cli_env(), cwd=ROOT)
+    for line in p.stdout:                     # the second point has started
+        if "sweep point 2/2" in line:
+            break
+    time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    import json
+    table = json.loads((out / "sweep.json").read_text())
+    assert [r["value"] for r in table["rows"]] == [23.7] and table["rows"][0]["converged"]
+    assert (out / "points" / "000" / "summary.json").exists()
+    assert not (out / "points" / "001").exists()
