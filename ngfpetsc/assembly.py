@@ -63,8 +63,9 @@ class JacobianCOO:
     def add(self, rows, cols, vals):
         rows, cols, vals = np.broadcast_arrays(rows, cols, vals)
         keep = self._owned[rows.ravel() // 2]
-        self.rows.append(rows.ravel()[keep])
-        self.cols.append(cols.ravel()[keep])
+        # local indices fit 32 bits; the triplets are the assembly's largest arrays
+        self.rows.append(rows.ravel()[keep].astype(np.int32))
+        self.cols.append(cols.ravel()[keep].astype(np.int32))
         self.vals.append(vals.ravel()[keep])
 
     def drop_rows(self, rows, drop=None):
@@ -108,7 +109,7 @@ class JacobianCOO:
 
     def triplets(self):
         if not self.rows:
-            empty = np.zeros(0, dtype=np.int64)
+            empty = np.zeros(0, dtype=np.int32)
             return empty, empty, np.zeros(0)
         return tuple(np.concatenate(a) for a in (self.rows, self.cols, self.vals))
 
@@ -124,7 +125,9 @@ class CSRPattern:
 
     def __init__(self, rows: np.ndarray, cols: np.ndarray, n_local: int):
         key = rows.astype(np.int64) * n_local + cols
-        uniq, self.position = np.unique(key, return_inverse=True)
+        uniq, position = np.unique(key, return_inverse=True)
+        self.position = position.astype(np.int32)
+        del key, position
         self.rows, self.cols, self.nnz = rows, cols, uniq.size
         counts = np.bincount(uniq // n_local, minlength=n_local)
         self.indptr = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
