@@ -15,9 +15,9 @@ from .grid import can_mirror
 
 BASELINE_BYTES = 0.2e9          # python, numpy, PETSc, MPI: about 150 to 200 MB per rank
 BYTES_PER_UNKNOWN = {"lu": 9.0e3, "lu_petsc": 9.0e3, "mg": 4.5e3}
-"""Measured (``runs/bench/results/bench.md``, one rank): mg 5210 MB at 1274560 unknowns
-(0.125 d) and 1397 MB at 319200 (0.25 d); lu 2495 MB at 319200. Presets not listed use the mg
-figure."""
+"""Measured (``runs/bench/results/bench.md``, one rank): mg 4379 MB at 1274560 unknowns
+(0.125 d, 3.4 kB each) and 1178 MB at 319200 (0.25 d); lu 2225 MB at 319200 (7.0 kB each,
+growing with the size). Rounded up; presets not listed use the mg figure."""
 
 
 def unknowns(scene) -> int:
