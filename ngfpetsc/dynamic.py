@@ -126,20 +126,18 @@ def _max():
     return MPI.MAX
 
 
-def solve_dynamic(scene, verbose: bool = True, comm=None):
+def solve_dynamic(scene, solve_steady, verbose: bool = True, comm=None):
     """The dynamic form's state at t_end t_0, started from the steady-form solution.
 
-    Returns the Solution of the dynamic problem (``X`` the end state) with
-    ``dynamic = {the relax report, steady_form: {Q_star, v_max}}``; the steady-form solution
-    comes first and is solved with every robustness measure of ``solver.solve``.
+    ``solve_steady(scene, verbose=, comm=)`` solves the steady form first (``solver.solve``
+    passes itself, with every robustness measure). Returns the Solution of the dynamic problem
+    (``X`` the end state) with ``dynamic = {the relax report, steady_form: {Q_star, ...}}``.
     """
-    from .flow_control import flow_rate
-    from .solver import solve
     steady_scene = scene.replace(**{"effects.form": "steady"})
-    steady = solve(steady_scene, verbose=verbose, comm=comm)
+    steady = solve_steady(steady_scene, verbose=verbose, comm=comm)
     if not steady.converged or steady.static:
         return steady
-    q_steady = flow_rate(steady)
+    q_steady = steady.flow_rate()
     problem = HeapFlowProblem(scene, steady.grid)
     X = steady.X.copy()
     if verbose:
@@ -148,7 +146,7 @@ def solve_dynamic(scene, verbose: bool = True, comm=None):
     report = relax(problem, X, verbose=verbose)
     steady.problem, steady.X, steady.scene = problem, X, scene
     steady.pointwise_error = problem.pointwise_error(X)
-    q_dyn = flow_rate(steady)
+    q_dyn = steady.flow_rate()
     report["steady_form"] = {"Q_star": q_steady,
                              "Q_star_relative_difference": q_dyn / q_steady - 1.0}
     steady.dynamic = report

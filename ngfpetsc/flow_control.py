@@ -29,7 +29,6 @@ import math
 from petsc4py import PETSc
 
 from .column import NoFlowError
-from .output import gather_state
 from .scene import Scene
 from .sequencing import levels
 from .solver import Solution, solve
@@ -41,19 +40,6 @@ def angle_range(m) -> tuple[float, float]:
     """(yield angle, steepest angle searched) in deg: tan = mu_s and mu_s + 0.9 (mu_2 - mu_s)."""
     return (math.degrees(math.atan(m.mu_s)),
             math.degrees(math.atan(m.mu_s + 0.9 * (m.mu_2 - m.mu_s))))
-
-
-def flow_rate(sol: Solution) -> float:
-    """Q* of a solution (collective; the value is broadcast to every rank)."""
-    if sol.static:
-        return 0.0
-    u = gather_state(sol.grid, sol.X)
-    comm = sol.grid.da.getComm().tompi4py()
-    q = None
-    if comm.Get_rank() == 0:
-        from .quantities import flow_rate as q_of
-        q = q_of(sol.grid.x, sol.grid.dz, u[..., 0])
-    return comm.bcast(q, root=0)
 
 
 def estimate_angle(scene: Scene, target: float, drag_factor: float = 0.6) -> float:
@@ -131,7 +117,7 @@ def _evaluate(scene: Scene, theta_deg: float, history: list, verbose: bool, X0=N
                         f"the yield angle ({yield_deg:.4f} deg, tan = mu_s), where the whole "
                         "layer creeps and the solver does not converge on this grid")
         raise NoFlowError(msg)
-    q = flow_rate(sol)
+    q = sol.flow_rate()
     g = scene.geometry
     history.append({"theta_deg": theta_deg, "Q_star": q, "snes_its": sol.snes_its_total,
                     "spacing": [g.dx, g.dz], "wall_time_s": sol.wall_time_s})

@@ -38,6 +38,7 @@ from .options import BASE, OptionsScope, preset
 from .presets import is_fieldsplit, reduced_space_ok
 from .problem import G_FLOOR, HeapFlowProblem
 from .pseudo_transient import SER
+from .quantities import flow_rate as flow_rate_of
 from .scene import Scene
 from .sequencing import depth_steps, extend_depth, levels, prolong
 
@@ -76,6 +77,17 @@ class Solution:
     phases: list = field(default_factory=list)
     dynamic: dict | None = None
     factor_code: int = 0     # MUMPS INFOG(1) of a failed factorisation (0: none failed)
+
+    def flow_rate(self) -> float:
+        """Q* = (1/W) integral of v over the cross-section (collective; every rank gets it)."""
+        if self.static:
+            return 0.0
+        u = self.grid.gather(self.X)
+        q = None
+        if u is not None:
+            v, _ = fields_from_state(u[..., V], u[..., G])
+            q = flow_rate_of(self.grid.x, self.grid.dz, v)
+        return self.grid.da.getComm().tompi4py().bcast(q, root=0)
 
     @property
     def factor_error(self) -> str | None:
@@ -445,8 +457,8 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     records every stage.
     """
     if scene.effects.form == "dynamic" and mms is None:
-        from .dynamic import solve_dynamic
-        return solve_dynamic(scene, verbose=verbose, comm=comm)
+        from .dynamic import solve_dynamic     # (dynamic does not import this module)
+        return solve_dynamic(scene, solve, verbose=verbose, comm=comm)
     g = scene.geometry
     m = scene.material
     if mms is None and math.tan(scene.theta) <= m.mu_s:

@@ -37,10 +37,9 @@ def test_dynamic_form_does_not_depend_on_t0(relaxed):
 
 
 def test_dynamic_and_steady_forms_differ_but_stay_close(relaxed):
-    from ngfpetsc.flow_control import flow_rate
     sol, _ = relaxed[1.0]
     steady, _ = solved(scene(W=6.0, H=8.0, spacing=0.5, theta=28.0))
-    rel = flow_rate(sol) / flow_rate(steady) - 1.0
+    rel = sol.flow_rate() / steady.flow_rate() - 1.0
     assert rel == pytest.approx(sol.dynamic["steady_form"]["Q_star_relative_difference"], abs=1e-9)
     # two different laws (k(mu) g + b mu g^2 / sqrt(P) versus c(mu) (g - g_loc)) with the same
     # homogeneous flowing solution g_loc: close, but not equal

@@ -5,7 +5,7 @@ import pytest
 
 from conftest import run_cli, scene, solved
 from ngfpetsc.column import NoFlowError
-from ngfpetsc.flow_control import flow_rate, solve_flow_rate
+from ngfpetsc.flow_control import solve_flow_rate
 from ngfpetsc.scene import SceneError, scene_from_dict
 
 
@@ -14,13 +14,13 @@ def test_target_flow_rate_is_hit_and_consistent_with_angle_control():
                           "control": {"Q_star": 0.4}})
     sol = solve_flow_rate(sc, verbose=False)
     assert sol.converged
-    q = flow_rate(sol)
+    q = sol.flow_rate()
     assert abs(q / 0.4 - 1) < 1e-4
     theta = sol.control["theta_deg"]
     assert sol.scene.theta_deg == theta and sol.control["iterations"] >= 3
     # an independent angle-controlled solve at the angle found gives the same flow rate
     again, _ = solved(scene(W=6.0, H=8.0, spacing=0.5, theta=theta))
-    assert math.isclose(flow_rate(again), q, rel_tol=1e-7)
+    assert math.isclose(again.flow_rate(), q, rel_tol=1e-7)
 
 
 def test_unreachable_target_stops_with_a_reason():
@@ -53,13 +53,13 @@ def test_fine_grid_search_starts_from_the_coarse_grid_angle():
                           "control": {"Q_star": 0.8}})
     sol = solve_flow_rate(sc, verbose=False)
     assert sol.converged
-    q = flow_rate(sol)
+    q = sol.flow_rate()
     assert abs(q / 0.8 - 1) < 1e-4
     spacings = [h["spacing"] for h in sol.control["history"]]
     assert spacings[0] == [1.0, 1.0] and spacings[-1] == [0.5, 0.5]
     assert sol.control["solves_on_scene_grid"] == spacings.count([0.5, 0.5])
     again, _ = solved(scene(W=8.0, H=8.0, spacing=0.5, theta=sol.control["theta_deg"]))
-    assert math.isclose(flow_rate(again), q, rel_tol=1e-7)
+    assert math.isclose(again.flow_rate(), q, rel_tol=1e-7)
 
 
 def test_a_target_below_what_converges_gets_the_smallest_rate_reached(tmp_path):

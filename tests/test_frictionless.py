@@ -76,13 +76,12 @@ def test_local_rheology_with_static_zones_converges_as_eps_squared():
     # solution by O(eps^2), so successive differences of Q* between eps = 1e-3, 10^-3.5, 1e-4
     # must shrink by the ratio (e1^2 - e2^2) / (e2^2 - e3^2) = 10 (30 % allowed: higher-order
     # terms).
-    from ngfpetsc.flow_control import flow_rate
     eps = [1e-3, 10**-3.5, 1e-4]
     Q, sols = [], []
     for e in eps:
         sol, u = solved(scene(W=19.0, H=20.0, spacing=1.0, theta=28.0,
                               effects={"rheology": "local", "local_eps": e}))
-        Q.append(flow_rate(sol))
+        Q.append(sol.flow_rate())
         sols.append((sol, u))
     d1, d2 = abs(Q[0] - Q[1]), abs(Q[1] - Q[2])
     expected = (eps[0]**2 - eps[1]**2) / (eps[1]**2 - eps[2]**2)
