@@ -6,7 +6,8 @@ import pytest
 from conftest import ROOT
 from ngfpetsc.scene import SCHEMA
 
-PAGES = ("model.md", "numerics.md", "usage.md", "verification.md", "robustness.md", "solvers.md", "accuracy.md", "validation.md")
+PAGES = ("model.md", "numerics.md", "usage.md", "verification.md", "robustness.md", "solvers.md",
+         "accuracy.md", "validation.md", "architecture.md")
 
 
 @pytest.mark.parametrize("page", PAGES)
