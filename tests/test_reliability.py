@@ -9,16 +9,22 @@ from conftest import ROOT, cli_env, run_cli
 WIDE = ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"
 
 
-def test_ctrl_c_stops_a_solve_quickly_and_writes_nothing(tmp_path):
-    """Issue: SIGINT to a running W = 142 solve was ignored through many Newton steps."""
-    out = tmp_path / "o"
-    p = subprocess.Popen([sys.executable, "-m", "ngfpetsc", "run", str(WIDE), "--out", str(out),
+def start_until(scene, out, marker: str) -> subprocess.Popen:
+    """Start ``ngfpetsc run scene`` at 1 d and return once its output shows ``marker``."""
+    p = subprocess.Popen([sys.executable, "-m", "ngfpetsc", "run", str(scene), "--out", str(out),
                           "--set", "geometry.spacing=1", "--no-plot"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          env=cli_env(), cwd=ROOT)
-    for line in p.stdout:                     # wait until Newton is running
-        if "newton   3" in line:
+    for line in p.stdout:
+        if marker in line:
             break
+    return p
+
+
+def test_ctrl_c_stops_a_solve_quickly_and_writes_nothing(tmp_path):
+    """Issue: SIGINT to a running W = 142 solve was ignored through many Newton steps."""
+    out = tmp_path / "o"
+    p = start_until(WIDE, out, "newton   3")       # Newton is running
     t0 = time.perf_counter()
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
@@ -73,13 +79,7 @@ def test_ctrl_c_in_a_sweep_keeps_the_finished_points(tmp_path):
     scene.write_text(WIDE.read_text().replace("[output]", "[sweep]\nkey = \"control.theta_deg\"\n"
                                                "values = [23.7, 24.0]\n\n[output]"))
     out = tmp_path / "sw"
-    p = subprocess.Popen([sys.executable, "-m", "ngfpetsc", "run", str(scene), "--out", str(out),
-                          "--set", "geometry.spacing=1", "--no-plot"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         env=cli_env(), cwd=ROOT)
-    for line in p.stdout:                     # the second point has started
-        if "sweep point 2/2" in line:
-            break
+    p = start_until(scene, out, "sweep point 2/2")   # the second point has started
     time.sleep(0.5)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
