@@ -281,6 +281,16 @@ class GalerkinMG:
                 obj.destroy()
 
 
+def factorise_instead(da: PETSc.DMDA, scene_options: dict | None = None) -> bool:
+    """Whether a grid is small enough (``-pc_gmg_direct_points``: the command line, else the
+    scene's ``solver.options``, else DIRECT_POINTS) that the solver should use a plain LU solve
+    instead of this preconditioner inside GMRES: the same factorisation, without the Krylov
+    iteration and the Python calls around it."""
+    limit = int((scene_options or {}).get("pc_gmg_direct_points", DIRECT_POINTS))
+    limit = PETSc.Options().getInt("pc_gmg_direct_points", limit)
+    return int(np.prod(da.getSizes())) <= limit
+
+
 def attach_grid(pc: PETSc.PC, da: PETSc.DMDA) -> None:
     """Give a GalerkinMG preconditioner (if ``pc`` is one) the DMDA its hierarchy is built on."""
     if pc.getType() == PETSc.PC.Type.PYTHON:

@@ -33,7 +33,7 @@ from . import interrupt
 from .column import column_profile
 from .fluidity import smooth_excess
 from .grid import G, V, Grid, can_mirror, create_grid, fields_from_state, state_from_fields
-from .multigrid import attach_grid
+from .multigrid import attach_grid, factorise_instead
 from .options import BASE, OptionsScope, preset
 from .presets import is_fieldsplit, reduced_space_ok
 from .problem import G_FLOOR, HeapFlowProblem
@@ -302,6 +302,8 @@ def _newton_once(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: s
     name = sc.solver["preset"]
     if problem.uses_vi and not reduced_space_ok(name):
         name = "lu"     # SNESVI's reduced-space matrices are not on the multigrid's grid
+    if not reduced_space_ok(name) and factorise_instead(gr.da, sc.solver["options"]):
+        name = "lu"     # a grid the multigrid would factorise anyway: LU without GMRES
     if problem.eliminate_g and not reduced_space_ok(name):
         # the local law's eps continuation needs exact Newton steps: with the multigrid
         # (GMRES to 1e-4, also to 1e-10) it stopped at eps = 0.0092 on W = 19, 0.125 d, 28 deg
