@@ -202,6 +202,8 @@ def main():
     a = ap.parse_args()
     if a.replot:
         rows = json.loads((Path(a.out) / "bench.json").read_text())
+        add_ratios(rows)
+        write_atomic(Path(a.out) / "bench.json", json.dumps(rows, indent=2) + "\n")
         write_atomic(Path(a.out) / "bench.md", markdown(rows))
         plot(rows, Path(a.out) / "bench.png")
         return
