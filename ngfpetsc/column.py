@@ -22,6 +22,15 @@ class NoFlowError(RuntimeError):
     """Raised when the scene admits no steady flowing state (the message says why)."""
 
 
+def require_steady_flow(theta: float, m: rh.Material) -> float:
+    """tan(theta), or :class:`NoFlowError` when tan(theta) >= mu_2 (no steady state exists)."""
+    t = math.tan(theta)
+    if t >= m.mu_2:
+        raise NoFlowError(f"tan(theta) = {t:.4f} >= mu_2 = {m.mu_2:g}: no steady flow exists, "
+                          "the layer accelerates without bound")
+    return t
+
+
 def column_profile(z: np.ndarray, dz: float, H: float, theta: float, m: rh.Material,
                    wall_drag: float = 0.0):
     """Return (v, g) on cell centres ``z`` for frictionless walls (``wall_drag = 0``).
@@ -34,10 +43,7 @@ def column_profile(z: np.ndarray, dz: float, H: float, theta: float, m: rh.Mater
     Raises :class:`NoFlowError` for tan(theta) >= mu_2 (no steady state: mu would exceed mu_2)
     and returns zeros for tan(theta) <= mu_s (static: nothing yields).
     """
-    t = math.tan(theta)
-    if t >= m.mu_2:
-        raise NoFlowError(f"tan(theta) = {t:.4f} >= mu_2 = {m.mu_2:g}: no steady flow exists, "
-                          "the layer accelerates without bound")
+    t = require_steady_flow(theta, m)
     n = z.size
     if t <= m.mu_s:
         return np.zeros(n), np.zeros(n)

@@ -162,6 +162,15 @@ class Grid:
         return out
 
 
+def gather_fields(grid: Grid, X: PETSc.Vec):
+    """:meth:`Grid.gather` of a state vector, as the physical fields [v, g] (from the stored
+    ell, ln g): array (nz, nx + 1, 2) on rank 0, None on the others. Collective."""
+    u = grid.gather(X)
+    if u is not None:
+        u[..., V], u[..., G] = fields_from_state(u[..., V], u[..., G])
+    return u
+
+
 def can_mirror(W: float, dx: float) -> bool:
     """A node lies on the centre line x = W/2 (W/dx even), so the half width can be solved."""
     return int(round(W / dx)) % 2 == 0

@@ -23,8 +23,11 @@ The inner PCMG has the options prefix of this PC followed by ``gmg_``: every PCM
 reachable, e.g. ``-gmg_mg_levels_ksp_max_it 2`` or ``-gmg_pc_mg_cycle_type w``. Own options
 (under this PC's prefix):
 
-* ``-pc_gmg_coarse_points <1500>``: coarsen until a level has at most this many points;
-* ``-pc_gmg_direct_points <5000>``: a grid of at most this many points is factorised (LU).
+* ``-pc_gmg_coarse_points <1500>``: coarsen until a level has at most this many points (a grid
+  no larger than that is factorised by the coarse solver alone).
+
+The solver itself runs the ``lu`` preset instead of this one on grids of at most
+``-pc_gmg_direct_points`` (default 5000) points (:func:`factorise_instead`).
 
 The grid comes from :func:`attach_grid` (the SNES has no DM, see ``solver._newton``). Needs the
 semismooth wall rows: SNESVI's reduced-space matrices are not on the grid.
@@ -37,7 +40,7 @@ from petsc4py import PETSc
 
 COARSE_POINTS = 1500
 DIRECT_POINTS = 5000
-"""Grids of at most this many points are solved by the coarse solver (MUMPS LU) directly."""
+"""Grids of at most this many points are solved with the lu preset (:func:`factorise_instead`)."""
 
 LEVEL_DEFAULTS = {
     "pc_mg_galerkin": "both",
@@ -198,12 +201,13 @@ class GalerkinMG:
         self.da = None
         self.inner = None
         self.As = None
-        self.direct = False
+        self.direct = False      # the grid is no larger than a coarsest level: LU alone
+        self.work = None
+        self.mats = []
 
     def setFromOptions(self, pc):
         opts = PETSc.Options(pc.getOptionsPrefix())
         self.coarse_points = opts.getInt("pc_gmg_coarse_points", COARSE_POINTS)
-        self.direct_points = opts.getInt("pc_gmg_direct_points", DIRECT_POINTS)
 
     def setUp(self, pc):
         if self.da is None:
@@ -216,13 +220,14 @@ class GalerkinMG:
                                "(SNESVI's reduced space?); use solver.complementarity = "
                                "'semismooth' or an LU preset")
         if self.inner is None:
-            self.direct = int(np.prod(self.da.getSizes())) <= self.direct_points
+            self.mats = hierarchy(self.da, self.coarse_points)   # none on a small grid
+            self.direct = not self.mats
         if self.direct:        # LU needs no row scaling (it pivots): factor A itself
             operator = A
         else:
             if self.As is None:
                 self.As = A.duplicate(copy=True)
-                self.d = A.createVecLeft()
+                self.d, self.work = A.createVecLeft(), A.createVecLeft()
             else:
                 A.copy(self.As, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
             row_scale(A, self.d)
@@ -240,7 +245,7 @@ class GalerkinMG:
         inserted = [k for k in LEVEL_DEFAULTS if not opts.hasName(prefix + k)]
         for key in inserted:
             opts.setValue(prefix + key, str(LEVEL_DEFAULTS[key]))
-        mats = [] if self.direct else hierarchy(self.da, self.coarse_points)
+        mats = self.mats
         inner = PETSc.PC().create(comm=pc.getComm())
         if mats:
             inner.setOptionsPrefix(prefix)
@@ -249,7 +254,6 @@ class GalerkinMG:
             for level, P in enumerate(mats, start=1):
                 inner.setMGInterpolation(level, P)
         else:   # a grid no larger than a coarsest level: its coarse solve alone
-            self.direct = True
             inner.setOptionsPrefix(prefix + "mg_coarse_")
             inner.setType(PETSc.PC.Type.LU)
         inner.setOperators(operator, operator)
@@ -264,19 +268,17 @@ class GalerkinMG:
         if self.direct:
             self.inner.apply(x, y)
             return
-        t = x.copy()
-        t.pointwiseMult(t, self.d)
-        self.inner.apply(t, y)
-        t.destroy()
+        self.work.pointwiseMult(x, self.d)
+        self.inner.apply(self.work, y)
 
     def view(self, pc, viewer):
-        viewer.printfASCII("  LU (a grid at most -pc_gmg_direct_points)\n" if self.direct else
+        viewer.printfASCII("  LU (a grid no larger than a coarsest level)\n" if self.direct else
                            f"  Galerkin PCMG on the row-scaled operator, {self.levels} levels\n")
         if self.inner is not None:
             self.inner.view(viewer)
 
     def destroy(self, pc):
-        for obj in (self.inner, self.As):
+        for obj in (self.inner, self.As, self.work):
             if obj is not None:
                 obj.destroy()
 

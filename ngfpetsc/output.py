@@ -23,7 +23,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import quantities as qty
-from .grid import G, V, fields_from_state
+from .grid import G, V, gather_fields
 
 RESULT_FILES = ("fields.h5", "fields.xdmf", "fields_mesh.h5", "flow.png")
 SURFACE_NOTE = "v_surf is v at z = 0, extrapolated from the two top node rows (second order)"
@@ -36,10 +36,7 @@ def gather(grid, vec: PETSc.Vec):
 
 def gather_state(grid, X: PETSc.Vec):
     """(nz, nx + 1, 2) array of the physical fields [v, g] on rank 0 (from the stored ell, ln g)."""
-    u = gather(grid, X)
-    if u is not None:
-        u[..., V], u[..., G] = fields_from_state(u[..., V], u[..., G])
-    return u
+    return gather_fields(grid, X)
 
 
 def collect(sol) -> dict | None:

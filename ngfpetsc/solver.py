@@ -30,9 +30,10 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import interrupt
-from .column import column_profile
+from .column import column_profile, require_steady_flow
 from .fluidity import smooth_excess
-from .grid import G, V, Grid, can_mirror, create_grid, fields_from_state, state_from_fields
+from .grid import (G, V, Grid, can_mirror, create_grid, fields_from_state, gather_fields,
+                   state_from_fields)
 from .multigrid import attach_grid, factorise_instead
 from .options import BASE, OptionsScope, preset
 from .presets import is_fieldsplit, reduced_space_ok
@@ -82,11 +83,8 @@ class Solution:
         """Q* = (1/W) integral of v over the cross-section (collective; every rank gets it)."""
         if self.static:
             return 0.0
-        u = self.grid.gather(self.X)
-        q = None
-        if u is not None:
-            v, _ = fields_from_state(u[..., V], u[..., G])
-            q = flow_rate_of(self.grid.x, self.grid.dz, v)
+        u = gather_fields(self.grid, self.X)
+        q = None if u is None else flow_rate_of(self.grid.x, self.grid.dz, u[..., V])
         return self.grid.da.getComm().tompi4py().bcast(q, root=0)
 
     @property
@@ -237,10 +235,6 @@ def _newton(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: str = 
     return sol
 
 
-def _factor_code(snes: PETSc.SNES) -> int:
-    return factor_code(snes.getKSP().getPC())
-
-
 def factor_code(pc: PETSc.PC) -> int:
     """INFOG(1) of the MUMPS factorisation behind a preconditioner: an LU PC, or the direct or
     coarsest solve of the multigrid preset (0: no MUMPS factor in use, or it succeeded)."""
@@ -385,7 +379,7 @@ def _newton_once(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool, label: s
                             "pointwise": problem.pointwise_error(X), "snapped": True})
             if history[-1]["pointwise"] >= tol:
                 code = PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
-        factor = _factor_code(snes) if code < 0 else 0
+        factor = factor_code(snes.getKSP().getPC()) if code < 0 else 0
         sol = Solution(scene=sc, grid=gr, X=X, problem=problem, converged=code > 0,
                        reason=reason_name(code), snes_its=snes.getIterationNumber(),
                        ksp_its=snes.getLinearSolveIterations(), wall_time_s=wall,
@@ -469,7 +463,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
                         reason="STATIC: tan(theta) <= mu_s, no part of the layer yields",
                         static=True)
     if mms is None:
-        column_profile(np.array([0.5]), 1.0, g.H, scene.theta, m)   # raises NoFlowError early
+        require_steady_flow(scene.theta, m)
     verbose = verbose and not PETSc.Options().getBool("-ngf_quiet", False)
     sequence = _opt("-ngf_grid_sequence", scene.solver["grid_sequence"], str)
     warm_its = warm_ksp = 0

@@ -22,14 +22,13 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import time
 from pathlib import Path
 
 from petsc4py import PETSc
 
 from . import __version__
-from .column import NoFlowError
+from .column import NoFlowError, require_steady_flow
 from .output import atomic_path, write_results
 from .scene import Scene, SceneError
 
@@ -50,10 +49,11 @@ def point_scenes(scene: Scene) -> list[Scene]:
             sc = scene.replace(**changes, **{key: value})
         except SceneError as exc:
             raise SceneError(f"sweep.values[{k}] = {value!r}: {exc}") from None
-        if sc.theta_deg is not None and math.tan(sc.theta) >= sc.material.mu_2:
-            raise SceneError(f"sweep.values[{k}] = {value!r}: tan(theta) = {math.tan(sc.theta):.4f}"
-                             f" >= mu_2 = {sc.material.mu_2:g}: no steady flow exists at "
-                             f"theta = {sc.theta_deg:g} deg")
+        if sc.theta_deg is not None:
+            try:
+                require_steady_flow(sc.theta, sc.material)
+            except NoFlowError as exc:
+                raise SceneError(f"sweep.values[{k}] = {value!r}: {exc}") from None
         out.append(sc)
     return out
 
