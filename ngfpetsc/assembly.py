@@ -171,6 +171,20 @@ class Patch:
         """Hydrostatic pressure P = phi cos(theta) z at every local node."""
         return self.phi * np.cos(self.theta) * self.grid.z[self.j]
 
+    @property
+    def inv_sqrt_P_cv(self) -> np.ndarray:
+        """Control-volume average of P^(-1/2) at every local node (the cell [z - dz/2, z + dz/2]).
+
+        ``(2 / (dz sqrt(phi cos theta))) (sqrt(z + dz/2) - sqrt(z - dz/2))``: exact for the
+        singular weight of the dynamic form's b mu g^2 / sqrt(P). The midpoint value
+        1 / sqrt(P(z)) would integrate z^(-1/2) over the top cell with a relative error of
+        1 - 1/sqrt(2) at every spacing, an O(dz^(1/2)) error in g at the free surface.
+        """
+        gr = self.grid
+        z = gr.z[self.j]
+        top, bottom = np.sqrt(np.maximum(z - 0.5 * gr.dz, 0.0)), np.sqrt(z + 0.5 * gr.dz)
+        return 2.0 * (bottom - top) / (gr.dz * np.sqrt(self.phi * np.cos(self.theta)))
+
     def area(self, nodes) -> np.ndarray:
         """Control-volume area of the given nodes."""
         return self.grid.cv_width(self.i[nodes]) * self.grid.dz

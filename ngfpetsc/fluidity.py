@@ -149,21 +149,23 @@ def dynamic_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None)
 
     With ``nonlocal_diffusion`` the g row is ``-(A^2 lap g - k g - b mu g^2 / sqrt(P))``, i.e.
     minus the rate ``t_0 dg/dt`` of the dynamic form; its zeros are the dynamic form's steady
-    states. k = ``rheology.dynamic_rate`` is smooth through mu = mu_s (no kink).
+    states. k = ``rheology.dynamic_rate`` is smooth through mu = mu_s (no kink). The singular
+    weight 1 / sqrt(P) enters as its exact control-volume mean (``Patch.inv_sqrt_P_cv``), so
+    the top row's sink is integrated exactly instead of at the midpoint.
     """
     own = p.own
     g = p.g[own]
     mu = p.mu
-    sq = np.sqrt(p.P_node[own])
+    w = p.inv_sqrt_P_cv[own]                 # the control-volume mean of 1 / sqrt(P)
     area = p.area(own)
     k = rh.dynamic_rate(mu, m)
-    lin, quad = area * k * g, area * m.b * mu * g * g / sq
+    lin, quad = area * k * g, area * m.b * mu * g * g * w
     p.add_nodal(G, own, lin + quad, size=np.abs(lin) + np.abs(quad))
     if coo is None:
         return
     row = 2 * own + G
-    coo.add(row, row, area * (k + 2.0 * m.b * mu * g / sq))
-    add_through_mu(p, coo, row, area * (rh.dynamic_rate_dmu(mu, m) * g + m.b * g * g / sq))
+    coo.add(row, row, area * (k + 2.0 * m.b * mu * g * w))
+    add_through_mu(p, coo, row, area * (rh.dynamic_rate_dmu(mu, m) * g + m.b * g * g * w))
 
 
 class FluidityRate:

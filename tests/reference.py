@@ -46,3 +46,54 @@ def nonlocal_column(z, H, theta, m: rh.Material):
         dg[n] = k**2 / math.sinh(k * H) * (-math.sinh(k * (H - zz)) * I1 + math.sinh(k * zz) * I2)
     v = t * (2.0 / 3.0 * G0 * (H**1.5 - z**1.5) - m.A**2 / c * dg)
     return v, g
+
+
+def column_bvp(H, theta, m: rh.Material, form: str = "steady", tol: float = 1e-10):
+    """Frictionless walls, A > 0, either form, by collocation (scipy.integrate.solve_bvp).
+
+    mu = tan(theta) exactly and g solves, with g'(0) = g'(H) = 0 and P = phi cos(theta) z
+    (SPEC.md section 1)::
+
+        steady:   A^2 g'' = c (g - g_loc),          c = dmu (mu - mu_s) / (mu_2 - mu)
+        dynamic:  A^2 g'' = k g + b mu g^2 / sqrt(P),  k = dmu (mu_s - mu) / (mu_2 - mu)
+
+    (the dynamic form's steady state; b = dmu / I_0). Both have the homogeneous solution
+    g_loc = G0 sqrt(z). The dynamic equation's g^2 / sqrt(P) is singular at z = 0; in the
+    variable s = sqrt(z) both are regular: dg/ds = 2 s g', d(g')/ds = 2 s g''. The solution
+    also carries int_0^z g and int_0^z z g, so that v(z) = mu int_z^H g and
+    Q* = int_0^H v dz = mu int_0^H z g dz. Returns (v(z), g(z), Q*) as callables of z and a
+    float. The trivial root g = 0 of the dynamic form is avoided by starting from g_loc.
+    """
+    from scipy.integrate import solve_bvp
+    t = math.tan(theta)
+    dmu = m.mu_2 - m.mu_s
+    b = dmu / m.I_0
+    c = dmu * (t - m.mu_s) / (m.mu_2 - t)
+    sqrt_pc = math.sqrt(m.phi * math.cos(theta))
+    G0 = m.I_0 * (t - m.mu_s) / (t * (m.mu_2 - t)) * sqrt_pc
+
+    def rhs(s, y):
+        g, dg = y[0], y[1]
+        if form == "steady":
+            d2 = 2.0 * s * c * (g - G0 * s) / m.A**2
+        else:
+            d2 = 2.0 / m.A**2 * (-c * s * g + b * t * g**2 / sqrt_pc)
+        return np.vstack([2.0 * s * dg, d2, 2.0 * s * g, 2.0 * s**3 * g])
+
+    def bc(ya, yb):
+        return np.array([ya[1], yb[1], ya[2], ya[3]])
+
+    s = np.linspace(0.0, math.sqrt(H), 400)
+    guess = np.vstack([G0 * s, np.zeros_like(s), G0 * s**3 * 2 / 3, G0 * s**5 * 2 / 5])
+    res = solve_bvp(rhs, bc, s, guess, tol=tol, max_nodes=200000)
+    if not res.success:
+        raise RuntimeError(f"solve_bvp ({form}): {res.message}")
+    total = res.sol(math.sqrt(H))
+
+    def v(z):
+        return t * (total[2] - res.sol(np.sqrt(np.asarray(z, dtype=float)))[2])
+
+    def g(z):
+        return res.sol(np.sqrt(np.asarray(z, dtype=float)))[0]
+
+    return v, g, float(t * total[3])

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import observed_orders, scene, solved
-from reference import bagnold_velocity, nonlocal_column
+from reference import bagnold_velocity, column_bvp, nonlocal_column
 from ngfpetsc.column import NoFlowError
 from ngfpetsc.solver import solve
 
@@ -45,6 +45,47 @@ def test_nonlocal_column_matches_independent_1d_solution():
     assert np.all(ov > 1.85), ov
     assert np.all(og > 1.5), og
     assert e[-1, 0] < 1e-3
+
+
+def dynamic_column_reference(z, H, theta, m):
+    v, g, _ = column_bvp(H, theta, m, "dynamic")
+    return v(z), g(z)
+
+
+def test_dynamic_form_column_matches_collocation_at_order_two():
+    # The steady state of the dynamic form on the x-invariant column against scipy's
+    # solve_bvp (tests/reference.py). Its sink b mu g^2 / sqrt(P) is singular at the free
+    # surface; with the singular weight averaged exactly over each control volume the scheme
+    # keeps order 2 in v and g (g' = 0 at z = 0 and the weight's integral is exact). With the
+    # midpoint value 1 / sqrt(P) the error in g stalled at 6 to 11 % in the top cell and v
+    # at 0.4 % (orders 0.2).
+    e = column_errors(24.0, (10, 20, 40, 80), dynamic_column_reference,
+                      effects={"form": "dynamic"})
+    ov, og = observed_orders(e[:, 0]), observed_orders(e[:, 1])
+    print("dynamic column errors:", e.tolist(), "orders v:", ov, "g:", og)
+    assert np.all(ov > 1.85), ov
+    assert np.all(og > 1.75), og
+    assert e[-1, 0] < 1e-3
+
+
+def test_steady_and_dynamic_forms_differ_by_the_collocation_offset():
+    # Where both forms have an exact 1-D answer (frictionless walls) the difference of their
+    # flow rates is the model's, not the discretisation's: ngfpetsc's offset Q_dyn / Q_st - 1
+    # on 0.125 d equals the collocation offset to within the grid error of each Q* (about
+    # 1e-4 relative at 0.125 d, order 2 above).
+    H, theta = 10.0, 24.0
+    m = None
+    Q = {}
+    for form in ("steady", "dynamic"):
+        sol, u = solved(scene(W=0.5, H=H, spacing=0.125, theta=theta, walls="frictionless",
+                              effects={"form": form}))
+        m = sol.scene.material
+        Q[form] = u[:, 2, 0].sum() * 0.125
+    exact = {f: column_bvp(H, math.radians(theta), m, f)[2] for f in Q}
+    offset, offset_exact = Q["dynamic"] / Q["steady"] - 1, exact["dynamic"] / exact["steady"] - 1
+    print("Q* offset dynamic vs steady:", offset, "collocation:", offset_exact)
+    assert offset_exact < -0.005                    # the forms do differ (-0.9 % here)
+    assert abs(offset - offset_exact) < 3e-4
 
 
 @pytest.mark.parametrize("walls", ["frictionless", "friction"])
