@@ -84,3 +84,31 @@ def test_eps_continuation_retries_gentler_ratios_then_stops_with_the_reason(monk
     assert "local_eps continuation stopped at 0.01" in sol.reason
     assert np.allclose(np.array(tried) / solver.LOCAL_EPS_FIRST, solver.LOCAL_EPS_RATIOS)
     assert "gentlest ratio" in solver.failure_message(sol)
+
+
+def _scaled(W, eps=None):
+    """Q' and v'_max at 28 deg on a W x W channel with 16 x 16 cells (spacing W / 16)."""
+    from ngfpetsc.output import collect
+    effects = {"rheology": "local", "local_eps": eps} if eps is not None else {}
+    sol, _ = solved(scene(W=W, H=W, spacing=W / 16, theta=28.0, effects=effects))
+    s = collect(sol)["scalars"]
+    return np.array([s["Q_prime"], s["v_max_prime"]])
+
+
+def test_local_rheology_collapses_across_widths_but_ngf_does_not():
+    # The local law has no length scale: with x, z ~ W, P ~ W, v ~ W^(3/2) and g ~ W^(1/2) the
+    # equations map onto themselves, so on grids with the same cells per width Q' = Q* / W^(5/2)
+    # and v'_max = v_max / W^(3/2) are equal at equal tan(theta) (the paper's exact collapse).
+    # Only the wall regularisation breaks it: its slip velocity 100 eps^2 is absolute, not
+    # ~ W^(3/2), so the mismatch must be O(eps^2): about 10x smaller per half decade of eps.
+    gap = {}
+    for eps in (10**-3.5, 1e-4):
+        a, b = _scaled(4.0, eps), _scaled(8.0, eps)
+        gap[eps] = np.abs(b / a - 1)
+    print("local collapse mismatch (Q', v'_max):", gap)
+    assert np.all(gap[1e-4] < 3e-5)
+    ratio = gap[10**-3.5] / gap[1e-4]
+    assert np.all((ratio > 5) & (ratio < 15)), ratio
+    # the non-local law has the length A d: its Q' changes by tens of % between the widths
+    a, b = _scaled(4.0), _scaled(8.0)
+    assert abs(b[0] / a[0] - 1) > 0.1
