@@ -1,0 +1,246 @@
+"""The creep decay length lambda as a function of its fit window.
+
+    python runs/validation/lambda_windows.py [--replot]
+
+The creeping tail is not a single exponential, so lambda = -1 / (slope of ln v against z)
+depends on where it is fitted. This study fits it over a family of windows and reports, per
+window, lambda at W = 19 across flow rates, lambda against W and its power-law exponent:
+
+* solves: W = 12, 19, 38, 71, 142 at 24 deg, 1 d, H = max(60, W) (the Fig. 5 set); W = 19,
+  H = 60, 0.5 d at 23 to 30 deg (Q* from about 0.4 to 27: flow-rate independence); and the
+  earlier version's set, H = max(20, W) at 1 d, for its "z_top to the floor" window;
+* profiles: the centre line v(W/2, z) and the wall profile v(1 d, z) (Jop et al. measured
+  lambda at the wall);
+* windows by velocity decades below the profile's top value v(0): [10^-a, 10^-(a+2)] for
+  a = 2 ... 6 (from just below the flowing layer down to 1e-8), and the windows of fixed length
+  L = 5, 10, 20 d below z_top (the top of the creeping zone, where the centre-line mu falls
+  below mu_s; 5 d is ``ngfpetsc.quantities``' definition); every window stops
+  max(3 d, H / 10) above the floor, whose v = 0 bends the tail;
+* per window: lambda(W = 19, 24 deg), the spread of lambda over the W = 19 angles, and the
+  least-squares exponent p of lambda ~ W^p with its standard error.
+
+Writes ``runs/validation/results/lambda_windows.{json,md,png}`` and copies the figure to
+``docs/figures/lambda_windows.png``.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+OUT = ROOT / "runs" / "validation" / "results"
+WIDTHS = (12.0, 19.0, 38.0, 71.0, 142.0)
+W19_THETAS = (23.0, 24.0, 25.0, 26.0, 27.0, 28.0, 29.0, 30.0)
+DECADES = (2, 3, 4, 5, 6)
+LENGTHS = (5.0, 10.0, 20.0)
+PROFILES = ("center", "wall")
+
+
+def solve(W, H, spacing, theta, X0=None):
+    from ngfpetsc.output import collect
+    from ngfpetsc.quantities import interp_x
+    from ngfpetsc.scene import scene_from_dict
+    from ngfpetsc.solver import solve as ngf_solve
+    sc = scene_from_dict({"geometry": {"W": W, "H": H, "spacing": spacing},
+                          "control": {"theta_deg": theta}})
+    sol = ngf_solve(sc, X0=X0, verbose=False)
+    if not sol.converged:
+        raise RuntimeError(f"W = {W:g}, theta = {theta:g}: {sol.reason}")
+    d = collect(sol)
+    mu_c = interp_x(d["x"], d["mu"], 0.5 * W)
+    creeping = np.flatnonzero(mu_c < sc.material.mu_s)
+    return sol, {"W": W, "H": H, "spacing": spacing, "theta_deg": theta,
+                 "Q_star": d["scalars"]["Q_star"], "z": d["z"],
+                 "center": d["profiles"]["v_center"], "wall": d["profiles"]["v_wall"],
+                 "z_top": float(d["z"][creeping[0]]) if creeping.size else None}
+
+
+def fit(z, v, lo, hi) -> float | None:
+    """-1 / slope of ln v over [lo, hi] (None if fewer than 3 points or under 1 d)."""
+    sel = (z >= lo) & (z <= hi) & (v > 0)
+    if sel.sum() < 3 or hi - lo < 1.0:
+        return None
+    return float(-1.0 / np.polyfit(z[sel], np.log(v[sel]), 1)[0])
+
+
+def windows(run: dict, profile: str) -> dict:
+    """name -> (lo, hi) of every window for one solution's profile."""
+    z, v = run["z"], run[profile]
+    floor = run["H"] - max(3.0, 0.1 * run["H"])
+    out = {}
+    for a in DECADES:
+        below = [np.flatnonzero(v < 10.0**-k * v[0]) for k in (a, a + 2)]
+        if below[0].size and below[1].size and z[below[1][0]] <= floor:
+            out[f"1e-{a}..1e-{a + 2}"] = (float(z[below[0][0]]), float(z[below[1][0]]))
+    if run["z_top"] is not None:
+        for L in LENGTHS:
+            if run["z_top"] + L <= floor:
+                out[f"z_top+{L:g}"] = (run["z_top"], run["z_top"] + L)
+    return out
+
+
+def lambdas(run: dict) -> dict:
+    return {p: {name: {"window": w, "lambda": fit(run["z"], run[p], *w)}
+                for name, w in windows(run, p).items()} for p in PROFILES}
+
+
+def power_fit(ws, ls):
+    pts = [(w, l) for w, l in zip(ws, ls) if l]
+    if len(pts) < 3:
+        return None
+    w, lam = np.array(pts).T
+    (p, c), cov = np.polyfit(np.log(w), np.log(lam), 1, cov=True)
+    quarter = float(np.mean(np.log(lam) - 0.25 * np.log(w)))   # best prefactor at p = 1/4
+    return {"exponent": float(p), "stderr": float(np.sqrt(cov[0, 0])), "log_prefactor": float(c),
+            "points": len(pts), "quarter_log_prefactor": quarter}
+
+
+def study() -> dict:
+    t0 = time.perf_counter()
+    width_runs = []
+    for W in WIDTHS:
+        _, r = solve(W, max(60.0, W), 1.0, 24.0)
+        width_runs.append(r)
+        print(f"W = {W:g}: Q* = {r['Q_star']:.4g}, z_top = {r['z_top']}", flush=True)
+    angle_runs, X = [], None
+    for th in W19_THETAS[::-1]:                      # steep to shallow, warm-started
+        sol, r = solve(19.0, 60.0, 0.5, th, X0=X)
+        X = sol.X
+        angle_runs.append(r)
+        print(f"W = 19, H = 60, theta = {th:g}: Q* = {r['Q_star']:.4g}", flush=True)
+    old_runs = []
+    for W in WIDTHS:                                # the earlier version's depths
+        _, r = solve(W, max(20.0, W), 1.0, 24.0)
+        old_runs.append(r)
+    lam_w = [lambdas(r) for r in width_runs]
+    lam_a = [lambdas(r) for r in angle_runs]
+    names = sorted({n for lw in lam_w + lam_a for p in PROFILES for n in lw[p]},
+                   key=lambda n: (n.startswith("z_top"), n))
+    table = {}
+    for p in PROFILES:
+        for n in names:
+            per_w = [lw[p].get(n, {}).get("lambda") for lw in lam_w]
+            per_a = [la[p].get(n, {}).get("lambda") for la in lam_a]
+            given = [x for x in per_a if x]
+            table[f"{p} {n}"] = {
+                "profile": p, "window": n, "lambda_by_W": per_w,
+                "lambda_W19_by_theta": per_a,
+                "W19_mean": float(np.mean(given)) if given else None,
+                "W19_relative_spread": (float((max(given) - min(given)) / np.mean(given))
+                                        if len(given) > 1 else None),
+                "W19_angles": len(given),
+                "fit": power_fit(WIDTHS, per_w)}
+    # the earlier version's definition: from z_top down to the floor margin, H = max(20, W)
+    old = []
+    for r in old_runs:
+        floor = r["H"] - max(3.0, 0.1 * r["H"])
+        old.append(fit(r["z"], r["center"], r["z_top"], floor) if r["z_top"] is not None else None)
+    return {"widths": list(WIDTHS), "theta_W_deg": 24.0, "W19_thetas": list(W19_THETAS),
+            "W19_Q_star": [r["Q_star"] for r in angle_runs],
+            "table": table, "runs_W": [_profile_record(r) for r in width_runs],
+            "earlier_definition": {"H": [r["H"] for r in old_runs], "lambda": old,
+                                   "fit": power_fit(WIDTHS, old)},
+            "time_s": round(time.perf_counter() - t0, 1)}
+
+
+def _profile_record(r: dict) -> dict:
+    return {k: (r[k].tolist() if isinstance(r[k], np.ndarray) else r[k]) for k in r}
+
+
+def markdown(res: dict) -> str:
+    def f(x, fmt=".2f"):
+        return "" if x is None else format(x, fmt)
+    lines = ["| profile | window | lambda at W = 12, 19, 38, 71, 142 (24 deg) | exponent p +- se "
+             "| W = 19: mean over 23-30 deg (angles) | spread |", "|---|---|---|---|---|---|"]
+    for row in res["table"].values():
+        fit_ = row["fit"]
+        p = f"{fit_['exponent']:.3f} +- {fit_['stderr']:.3f}" if fit_ else ""
+        lines.append(f"| {row['profile']} | {row['window']} | "
+                     + ", ".join(f(x) for x in row["lambda_by_W"]) + f" | {p} | "
+                     f"{f(row['W19_mean'])} ({row['W19_angles']}) | {f(row['W19_relative_spread'], '.1%')} |")
+    old = res["earlier_definition"]
+    p = old["fit"]
+    lines += ["", "Earlier version's definition (centre line, z_top down to the floor margin, "
+              "H = max(20, W) = " + ", ".join(f"{h:g}" for h in old["H"]) + "): lambda = "
+              + ", ".join(f(x) for x in old["lambda"])
+              + (f", exponent {p['exponent']:.3f} +- {p['stderr']:.3f}" if p else "")]
+    return "\n".join(lines) + "\n"
+
+
+def figure(res: dict, path: Path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.4))
+    styles = ["o-", "s--", "^-.", "v:", "D-"]
+    shown = [n for n in ("center 1e-2..1e-4", "center 1e-4..1e-6", "center 1e-6..1e-8",
+                         "center z_top+5", "wall 1e-4..1e-6") if n in res["table"]]
+    W = np.array(res["widths"])
+    for k, name in enumerate(shown):
+        row = res["table"][name]
+        lam = np.array([np.nan if x is None else x for x in row["lambda_by_W"]])
+        p = row["fit"]
+        lab = name + (f": $W^{{{p['exponent']:.2f}}}$" if p else "")
+        ax[0].loglog(W, lam, styles[k % len(styles)], color=f"C{k}", label=lab, ms=5)
+        if p:
+            ww = np.geomspace(W.min(), W.max(), 30)
+            ax[0].loglog(ww, np.exp(p["quarter_log_prefactor"]) * ww**0.25, color=f"C{k}",
+                         lw=0.8, alpha=0.6)
+    from matplotlib.ticker import FixedLocator, NullLocator, ScalarFormatter
+    for axis, ticks in ((ax[0].xaxis, W), (ax[0].yaxis, [1.5, 2, 3, 4, 5])):
+        axis.set_major_locator(FixedLocator(ticks))
+        axis.set_major_formatter(ScalarFormatter())
+        axis.set_minor_locator(NullLocator())
+    ax[0].set(xlabel="$W/d$", ylabel=r"$\lambda/d$",
+              title=r"(a) $\lambda$ against $W$ (thin: fitted $W^{1/4}$)")
+    ax[0].legend(fontsize=7, loc="upper left")
+    ax[0].grid(alpha=0.3, which="both")
+    for k, r in enumerate(res["runs_W"]):
+        z, v = np.array(r["z"]), np.array(r["center"])
+        ax[1].semilogy(z, np.where(v > 0, v / v[0], np.nan), styles[k % 5][1:] or "-",
+                       color=f"C{k}", label=f"W = {r['W']:g}")
+        if r["z_top"] is not None:
+            ax[1].axvspan(r["z_top"], r["z_top"] + 5.0, color=f"C{k}", alpha=0.12)
+    ax[1].set(xlabel="$z/d$", ylabel=r"$v(W/2, z)/v(W/2, 0)$", ylim=(1e-14, 2),
+              title=r"(b) centre line, 24$^\circ$; shaded: $z_{top}$ to $z_{top} + 5d$")
+    ax[1].legend(fontsize=7, loc="upper right")
+    ax[1].grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    from ngfpetsc.output import savefig
+    savefig(fig, path, 110)
+    plt.close(fig)
+
+
+def main():
+    if "--replot" in sys.argv:           # redraw from the committed numbers, no solves
+        res = json.loads((OUT / "lambda_windows.json").read_text())
+        figure(res, OUT / "lambda_windows.png")
+        shutil.copyfile(OUT / "lambda_windows.png", ROOT / "docs" / "figures" / "lambda_windows.png")
+        return
+    res = study()
+    OUT.mkdir(parents=True, exist_ok=True)
+    from ngfpetsc.output import atomic_path
+    with atomic_path(OUT / "lambda_windows.json") as tmp:
+        tmp.write_text(json.dumps(res, indent=1) + "\n")
+    md = markdown(res)
+    with atomic_path(OUT / "lambda_windows.md") as tmp:
+        tmp.write_text(md)
+    figure(res, OUT / "lambda_windows.png")
+    shutil.copyfile(OUT / "lambda_windows.png", ROOT / "docs" / "figures" / "lambda_windows.png")
+    print(md)
+    print(f"lambda_windows: {res['time_s']} s")
+
+
+if __name__ == "__main__":
+    from ngfpetsc import interrupt
+    interrupt.install()
+    try:
+        main()
+    except KeyboardInterrupt:
+        sys.exit(130)
