@@ -1,0 +1,91 @@
+"""The local rheology's grid error on the Fig. 2 scenes, next to its regularisation error.
+
+    python runs/validation/local_grid.py [--spacings 0.5,0.25,0.125]
+
+W = 19, H = 20, mu_w = 0.32, the local law (A = 0) with ``local_eps`` = 1e-4 at 26.1 and
+28.0 deg, on a ladder of spacings. Reported per angle: Q* and v_max per level, successive
+differences, observed orders p = log2(d_k / d_(k+1)), the Richardson limit with the last
+observed order, and the grid error of each level against it (relative). The regularisation
+error at eps = 1e-4 is O(eps^2); ``runs/paper/local_eps.py`` measures it.
+
+Writes ``runs/validation/results/local_grid.{json,md}``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+OUT = ROOT / "runs" / "validation" / "results"
+ANGLES = ("26.1", "28.0")
+
+
+def ladder(values: list[float], spacings: list[float]) -> dict:
+    d = [values[k] - values[k + 1] for k in range(len(values) - 1)]
+    p = [math.log(abs(d[k] / d[k + 1])) / math.log(spacings[k] / spacings[k + 1])
+         for k in range(len(d) - 1)]
+    order = p[-1] if p and 0.3 < p[-1] < 4 else 2.0
+    r = spacings[-2] / spacings[-1]
+    limit = values[-1] + (values[-1] - values[-2]) / (r**order - 1)
+    return {"values": values, "differences": d, "observed_order": p, "order_used": order,
+            "richardson_limit": limit, "relative_error": [v / limit - 1 for v in values]}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--spacings", default="0.5,0.25,0.125")
+    a = ap.parse_args()
+    spacings = [float(s) for s in a.spacings.split(",")]
+    from ngfpetsc.output import atomic_path, collect
+    from ngfpetsc.scene import load_scene
+    from ngfpetsc.solver import solve
+    res = {"spacings": spacings, "local_eps": 1e-4, "angles": {}}
+    for angle in ANGLES:
+        rows = []
+        for sp in spacings:
+            sc = load_scene(ROOT / "runs" / "paper" / f"fig2_theta{angle}.toml",
+                            [f"geometry.spacing={sp}", "effects.rheology=local", "material.A=",
+                             "effects.local_eps=1e-4"])
+            t0 = time.perf_counter()
+            sol = solve(sc, verbose=False)
+            if not sol.converged:
+                raise RuntimeError(f"{angle} deg, {sp} d: {sol.reason}")
+            s = collect(sol)["scalars"]
+            rows.append({"spacing": sp, "Q_star": s["Q_star"], "v_max": s["v_max"],
+                         "newton": int(sol.snes_its_total),
+                         "solve_s": round(time.perf_counter() - t0, 1)})
+            print(f"{angle} deg, {sp:g} d: {json.dumps(rows[-1])}", flush=True)
+        res["angles"][angle] = {"levels": rows,
+                                "Q_star": ladder([r["Q_star"] for r in rows], spacings),
+                                "v_max": ladder([r["v_max"] for r in rows], spacings)}
+    lines = ["| theta | quantity | " + " | ".join(f"{s:g} d" for s in spacings)
+             + " | observed orders | Richardson limit | error of 0.125 d |",
+             "|---" * (len(spacings) + 5) + "|"]
+    for angle, r in res["angles"].items():
+        for q in ("Q_star", "v_max"):
+            L = r[q]
+            lines.append(f"| {angle} | {q} | " + " | ".join(f"{v:.5f}" for v in L["values"])
+                         + " | " + ", ".join(f"{p:.2f}" for p in L["observed_order"])
+                         + f" | {L['richardson_limit']:.5f} | {L['relative_error'][-1]:.2%} |")
+    md = "\n".join(lines) + "\n"
+    OUT.mkdir(parents=True, exist_ok=True)
+    with atomic_path(OUT / "local_grid.json") as tmp:
+        tmp.write_text(json.dumps(res, indent=2) + "\n")
+    with atomic_path(OUT / "local_grid.md") as tmp:
+        tmp.write_text("Local rheology (A = 0, local_eps = 1e-4), W = 19, H = 20, mu_w = 0.32\n\n"
+                       + md)
+    print(md)
+
+
+if __name__ == "__main__":
+    from ngfpetsc import interrupt
+    interrupt.install()
+    try:
+        main()
+    except KeyboardInterrupt:
+        sys.exit(130)
