@@ -108,14 +108,13 @@ def main(argv: list[str] | None = None) -> int:
     petsc4py.init([sys.argv[0]] + petsc_args + (["-options_left"] if report_left else []))
     from petsc4py import PETSc
 
-    from . import interrupt
-    from .options import help_text, mark_app_options_used
+    from . import config, interrupt
 
     interrupt.install()
-    mark_app_options_used()
+    config.mark_used()
     rank = PETSc.COMM_WORLD.getRank()
     if PETSc.Options().hasName("-help"):
-        PETSc.Sys.Print(USAGE + "\n" + help_text() + "\n")
+        PETSc.Sys.Print(USAGE + "\n" + config.help_text() + "\n")
         if scene is None:
             return 0
     out_dir = Path(out or scene.output.get("dir") or Path("results") / scene.name).resolve()
@@ -126,7 +125,11 @@ def main(argv: list[str] | None = None) -> int:
 
     from .sizing import too_big
     refusal = too_big(scene, PETSc.COMM_WORLD.getSize())
-    if refusal and not PETSc.Options().getBool("ngf_skip_size_check", False):
+    try:
+        cfg = config.read(scene.solver)
+    except config.OptionError as exc:
+        return fail(2, str(exc))
+    if refusal and not cfg.skip_size_check:
         return fail(2, refusal)
     try:
         return _run(scene, scene_path, out_dir, no_plot, rank, fail)

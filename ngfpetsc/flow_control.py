@@ -31,7 +31,8 @@ from petsc4py import PETSc
 from .column import NoFlowError
 from .scene import Scene
 from .sequencing import levels
-from .solver import Solution, solve
+from .solution import Solution
+from .solver import solve
 
 FINE_SECANT_STEPS = 6
 

@@ -29,7 +29,7 @@ reachable, e.g. ``-gmg_mg_levels_ksp_max_it 2`` or ``-gmg_pc_mg_cycle_type w``. 
 The solver itself runs the ``lu`` preset instead of this one on grids of at most
 ``-pc_gmg_direct_points`` (default 5000) points (:func:`factorise_instead`).
 
-The grid comes from :func:`attach_grid` (the SNES has no DM, see ``solver._newton``). Needs the
+The grid comes from :func:`attach_grid` (the SNES has no DM, see ``ngfpetsc.newton``). Needs the
 semismooth wall rows: SNESVI's reduced-space matrices are not on the grid.
 """
 from __future__ import annotations

@@ -60,9 +60,13 @@ stuck wall region slide at up to 1e-4."""
 class HeapFlowProblem:
     """Residual, Jacobian, bounds and domain checks for one scene on one grid."""
 
-    def __init__(self, scene: Scene, grid: Grid, mms=None, accept_plain: bool | None = None):
+    def __init__(self, scene: Scene, grid: Grid, mms=None, accept_plain: bool = True,
+                 eliminate_g: bool = True, precheck_monitor: bool = False):
         """``accept_plain``: whether the line search also accepts steps by the plain norm
-        (:meth:`_backtrack`); None reads ``-ngf_linesearch`` (``scaled``: no)."""
+        (:meth:`_backtrack`); ``eliminate_g``: the local law's g put on its row's root after
+        every step (:meth:`eliminate_fluidity`); ``precheck_monitor``: print the step lengths
+        the pre-check chooses. The solver passes them from its configuration
+        (``ngfpetsc.strategy.Strategy.problem``)."""
         self.scene, self.grid = scene, grid
         m, eff = scene.material, scene.effects
         self.material = m
@@ -112,15 +116,12 @@ class HeapFlowProblem:
             mode = "extended" if eff.walls == "no_slip" else "physical"
         self.keep_physical = mode == "physical"
         self.eliminate_g = (eff.rheology == "local" and eff.local_eps > 0 and not self.dynamic
-                            and mms is None
-                            and PETSc.Options().getBool("ngf_eliminate_g", True))
-        self.monitor_precheck = PETSc.Options().getBool("ngf_precheck_monitor", False)
-        self.merit_linesearch = True   # set per phase by solver._newton
-        if accept_plain is None:
-            accept_plain = PETSc.Options().getString("ngf_linesearch", "merit") != "scaled"
+                            and mms is None and eliminate_g)
+        self.monitor_precheck = precheck_monitor
+        self.merit_linesearch = True   # set per phase by ngfpetsc.newton
         self.accept_plain = accept_plain
         self.last_step = 1.0           # the step length the last pre-check chose
-        self.ptc_shift = 0.0        # pseudo-transient shift 1/dtau (see solver._newton)
+        self.ptc_shift = 0.0        # pseudo-transient shift 1/dtau (see ngfpetsc.newton)
         self._pattern = None        # CSR structure of the Jacobian's triplets (assembly)
         self._local = grid.da.createLocalVec()
         self._n_local = self._local.getSize()

@@ -55,6 +55,14 @@ def test_help_lists_application_options(small_scene, tmp_path):
     assert "-ngf_pointwise_rtol" in r.stdout and "-snes_type" in r.stdout
 
 
+def test_a_bad_value_of_an_application_option_stops_with_its_name(small_scene, tmp_path):
+    r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "o"), "--no-plot",
+                 "-ngf_globalization", "fast"])
+    assert r.returncode == 2
+    assert "-ngf_globalization: 'fast' is not one of auto, newton, ptc" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
 BAD = {
     "malformed TOML": ("[geometry\nW = 1", "malformed TOML"),
     "unknown key": (SMALL_SCENE.replace("[control]", "[control]\nspeed = 3"), "control.speed"),

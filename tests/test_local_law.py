@@ -62,27 +62,30 @@ def test_fluidity_root_is_the_mu_of_I_law_where_the_layer_flows():
     assert np.max(np.abs(g * mu / gdot - 1)) < 1e-9
 
 
-def test_eps_continuation_retries_gentler_ratios_then_stops_with_the_reason(monkeypatch):
+def test_eps_continuation_retries_gentler_ratios_then_stops_with_the_reason():
     # Every eps step below the first is made to fail (one Newton iteration allowed): the
     # continuation must try each ratio of LOCAL_EPS_RATIOS once from eps = 1e-2, then stop with
     # a reason and a failure message that say so (not loop, not report success).
-    from ngfpetsc import solver
-    real, tried = solver._newton, []
+    from ngfpetsc import config, solver
+    from ngfpetsc.newton import newton
+    from ngfpetsc.strategy import LOCAL_EPS_FIRST, LOCAL_EPS_RATIOS, Strategy
+    tried = []
 
-    def one_iteration_below_first_eps(problem, X, verbose, label="", phase="newton",
+    def one_iteration_below_first_eps(problem, X, cfg, verbose, label="", phase="newton",
                                       max_it=None, dtau0=None):
         eps = problem.scene.effects.local_eps
-        if eps < solver.LOCAL_EPS_FIRST:
+        if eps < LOCAL_EPS_FIRST:
             tried.append(eps)
             max_it = 1
-        return real(problem, X, verbose, label, phase, max_it=max_it, dtau0=dtau0)
+        return newton(problem, X, cfg, verbose, label, phase, max_it=max_it, dtau0=dtau0)
 
-    monkeypatch.setattr(solver, "_newton", one_iteration_below_first_eps)
-    sol = solver.solve(scene(W=6.0, H=8.0, spacing=0.5, theta=28.0,
-                             effects={"rheology": "local", "local_eps": 1e-4}), verbose=False)
+    sc = scene(W=6.0, H=8.0, spacing=0.5, theta=28.0,
+               effects={"rheology": "local", "local_eps": 1e-4})
+    strategy = Strategy(config.read(sc.solver), newton=one_iteration_below_first_eps)
+    sol = solver.solve(sc, verbose=False, strategy=strategy)
     assert not sol.converged
     assert "local_eps continuation stopped at 0.01" in sol.reason
-    assert np.allclose(np.array(tried) / solver.LOCAL_EPS_FIRST, solver.LOCAL_EPS_RATIOS)
+    assert np.allclose(np.array(tried) / LOCAL_EPS_FIRST, LOCAL_EPS_RATIOS)
     assert "gentlest ratio" in solver.failure_message(sol)
 
 

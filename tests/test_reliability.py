@@ -53,7 +53,8 @@ def test_a_failed_mumps_factorisation_is_reported_as_what_it_is():
     """Issue: a MUMPS failure (INFOG(1) = -8 on 3 ranks) was reported as a grid problem."""
     import numpy as np
     from petsc4py import PETSc
-    from ngfpetsc.solver import MUMPS_MEANING, factor_code
+    from ngfpetsc.newton import factor_code
+    from ngfpetsc.solution import MUMPS_MEANING
     A = PETSc.Mat().createAIJ([4, 4], nnz=1, comm=PETSc.COMM_SELF)
     for i in range(3):                        # row 3 empty: structurally singular
         A.setValue(i, i, 1.0 + i)

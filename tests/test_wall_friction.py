@@ -86,13 +86,16 @@ def test_pseudo_transient_and_newton_reach_the_same_solution():
 def test_theta_continuation_reaches_the_target_angle():
     from ngfpetsc.grid import create_grid
     from ngfpetsc.problem import HeapFlowProblem
-    from ngfpetsc.solver import Solution, _continue_theta
+    from ngfpetsc import config
     from ngfpetsc.output import gather_state
+    from ngfpetsc.solution import Solution
+    from ngfpetsc.strategy import Strategy
     sc = scene(W=6.0, H=8.0, spacing=0.5, theta=24.0)
     g = sc.geometry
     grid = create_grid(g.W, g.H, g.dx, g.dz)
     failed = Solution(scene=sc, grid=grid, X=None, problem=None, converged=False, reason="test")
-    sol = _continue_theta(sc, HeapFlowProblem(sc, grid), False, first=failed)
+    sol = Strategy(config.read(sc.solver)).continue_theta(sc, HeapFlowProblem(sc, grid), False,
+                                                         first=failed)
     steps = sol.continuation
     assert steps[0]["theta_deg"] == 28.0 and steps[-1]["theta_deg"] == 24.0 and sol.converged
     direct = solved(sc, )[1]

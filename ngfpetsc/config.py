@@ -1,0 +1,152 @@
+"""The solver configuration of one solve: read once, in one direction, then frozen.
+
+Precedence (lowest first): the code default < the scene's ``solver.*`` key (where the option
+has one) < the command line / PETSC_OPTIONS (``-ngf_<name>``). :func:`read` is the only place
+that looks at ngfpetsc's own options; everything downstream receives the :class:`SolverConfig`
+it returns. ``-help`` (:func:`help_text`) is printed from the same table, so the defaults it
+shows are the ones the code uses.
+
+PETSc's own options (``-snes_*``, ``-ksp_*``, ``-pc_*``) are not part of this: they are layered
+by ``ngfpetsc.options.OptionsScope`` and read by PETSc itself.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any
+
+
+class OptionError(ValueError):
+    """A PETSc option with a value ngfpetsc cannot use (the message names it)."""
+
+
+@dataclass(frozen=True)
+class Option:
+    """One ``-ngf_<name>`` option: its type, default, choices and help line.
+
+    ``scene_key``: the ``solver.*`` key that sets it in a scene (its default is then the
+    scene schema's, ``ngfpetsc.scene.SCHEMA``)."""
+    name: str
+    kind: type
+    help: str
+    default: Any = None
+    scene_key: str | None = None
+    choices: tuple = ()
+    shown_default: str | None = None     # for -help, where the default depends on the law
+
+
+OPTIONS: tuple[Option, ...] = (
+    Option("pointwise_rtol", float, "converged when max_i |F_i| / (sum |terms of row i|) is below",
+           scene_key="pointwise_rtol"),
+    Option("max_it", int, "Newton iterations allowed per solve, all phases (also -snes_max_it)",
+           scene_key="max_it"),
+    Option("globalization", str, "merit line search Newton, pseudo-transient, or both",
+           scene_key="globalization", choices=("auto", "newton", "ptc")),
+    Option("ptc_dtau0", float, "first pseudo-time step, in units of the Jacobian diagonal",
+           shown_default="10; local law 0.1"),
+    Option("ptc_power", float, "SER exponent: dtau grows like (residual ratio)^power", 2.0),
+    Option("warm_ptc_dtau0", float,
+           "first pseudo-time step of a warm start (sweeps, flow-rate control)", 1000.0),
+    Option("linesearch", str, "pre-check backtracking: Armijo on the row-scaled or the plain "
+           "norm (merit), the row-scaled alone (scaled), none (PETSc's own)", "merit",
+           choices=("merit", "scaled", "none")),
+    Option("eliminate_g", bool, "local law: put g on the root of its row after every step",
+           True),
+    Option("precheck_monitor", bool,
+           "print the step lengths chosen by the pre-check (domain, merit)", False),
+    Option("continuation", str, "continuation in theta when a direct solve fails",
+           scene_key="continuation", choices=("auto", "none")),
+    Option("depth_continuation", str, "solve shallower layers first (auto: deep static bulk)",
+           scene_key="depth_continuation", choices=("auto", "always", "none")),
+    Option("grid_sequence", str, "solve coarser grids first and interpolate",
+           scene_key="grid_sequence", choices=("auto", "none")),
+    Option("quiet", bool, "do not print the Newton progress lines", False),
+    Option("skip_size_check", bool,
+           "run even when the memory estimate exceeds this machine's memory", False),
+)
+BY_NAME = {o.name: o for o in OPTIONS}
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """ngfpetsc's solver knobs for one solve, one field per entry of :data:`OPTIONS` (their
+    meaning and defaults are there). Built by :func:`read`.
+
+    ``ptc_dtau0`` None: the default of the law being solved (10; 0.1 for the local law with g
+    eliminated, ``ngfpetsc.newton.LOCAL_PTC_DTAU0``)."""
+    pointwise_rtol: float
+    max_it: int
+    globalization: str
+    ptc_dtau0: float | None
+    ptc_power: float
+    warm_ptc_dtau0: float
+    linesearch: str
+    eliminate_g: bool
+    precheck_monitor: bool
+    continuation: str
+    depth_continuation: str
+    grid_sequence: str
+    quiet: bool
+    skip_size_check: bool
+
+
+def _default(o: Option):
+    if o.scene_key is None:
+        return o.default
+    from .scene import SCHEMA
+    return SCHEMA["solver"][o.scene_key][1]
+
+
+def read(scene_solver: dict | None = None) -> SolverConfig:
+    """The configuration: code defaults < ``scene_solver`` (a scene's ``solver`` section) <
+    ``-ngf_*`` options. Raises :class:`OptionError` for a value outside an option's choices."""
+    from petsc4py import PETSc
+    opts = PETSc.Options()
+    getter = {float: opts.getReal, int: opts.getInt, str: opts.getString, bool: opts.getBool}
+    values = {}
+    for o in OPTIONS:
+        value = _default(o)
+        if o.scene_key is not None and scene_solver is not None and o.scene_key in scene_solver:
+            value = scene_solver[o.scene_key]
+        if opts.hasName("ngf_" + o.name):
+            try:
+                value = getter[o.kind]("ngf_" + o.name)
+            except PETSc.Error:
+                raise OptionError(f"-ngf_{o.name}: expected a {o.kind.__name__} "
+                                  f"(got {opts.getString('ngf_' + o.name)!r})") from None
+        if o.choices and value not in o.choices:
+            raise OptionError(f"-ngf_{o.name}: {value!r} is not one of {', '.join(o.choices)}")
+        values[o.name] = o.kind(value) if value is not None else None
+    return SolverConfig(**values)
+
+
+def _shown(o: Option) -> str:
+    if o.shown_default is not None:
+        return o.shown_default
+    d = _default(o)
+    if o.choices:
+        return "|".join(o.choices) + f" (default {d})"
+    return {True: "1", False: "0"}.get(d, f"{d:g}" if isinstance(d, float) else str(d))
+
+
+def help_text() -> str:
+    """The ``-help`` lines of ngfpetsc's options, with the defaults the code uses."""
+    from .presets import PRESETS
+    lines = ["ngfpetsc options (scene keys solver.* give the same; the command line wins):"]
+    for o in OPTIONS:
+        key = f"-ngf_{o.name} <{_shown(o)}>"
+        scene = f" (scene: solver.{o.scene_key})" if o.scene_key else ""
+        lines.append(f"  {key:44s} {o.help}{scene}")
+    lines += ["  presets (solver.preset): " + ", ".join(PRESETS)]
+    return "\n".join(lines)
+
+
+def mark_used() -> None:
+    """Query every ``-ngf_*`` option once, so that ``-options_left`` never reports one of ours
+    as unused merely because this run took a path that does not read it."""
+    from petsc4py import PETSc
+    opts = PETSc.Options()
+    for o in OPTIONS:
+        opts.hasName("ngf_" + o.name)
+
+
+assert [f.name for f in fields(SolverConfig)] == [o.name for o in OPTIONS]

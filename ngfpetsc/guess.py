@@ -1,0 +1,82 @@
+"""Starting states of a cold solve, and the repair that keeps any start inside the domain.
+
+The guess is built from the x-invariant column (``ngfpetsc.column``): exact for frictionless
+walls, the width-averaged column with the wall drag for friction walls. :func:`make_feasible`
+raises g where a start (a guess, or a solution interpolated from a coarser grid) would put the
+stress ratio at or above mu_2, outside the residual's domain.
+"""
+from __future__ import annotations
+
+import numpy as np
+from petsc4py import PETSc
+
+from .column import column_profile
+from .fluidity import smooth_excess
+from .grid import G, V, fields_from_state, state_from_fields
+from .problem import G_FLOOR, HeapFlowProblem
+
+
+def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
+                  kind: str | None = None) -> PETSc.Vec:
+    """A guess inside the physical domain, built from the x-invariant column.
+
+    * friction walls: the width-averaged column with wall drag drag_factor mu_w / W
+      (``column_profile``; ``ngfpetsc.strategy.GUESS_RETRIES`` tries drag_factor < 1);
+      frictionless: the exact column; no-slip: the column with drag mu_s / W times the
+      parabola 4 x (W - x) / W^2, which vanishes on the walls;
+    * then g is raised wherever the guess would have mu >= 0.95 mu_2 (and kept > 0), so the
+      first residual is evaluated inside the domain.
+
+    ``kind`` (default ``solver.initial_guess``): 'column', or the deliberately poor 'uniform'
+    and 'zero_velocity' starts of the robustness study (the retries always use 'column').
+    """
+    sc, gr = problem.scene, problem.grid
+    m, walls = sc.material, sc.effects.walls
+    drag = {"friction": sc.effects.mu_w * drag_factor, "frictionless": 0.0,
+            "no_slip": m.mu_s}[walls] / gr.W
+    v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m, wall_drag=drag)
+    if not g1.any():    # the drag stops the whole column (just above yield): no drag instead
+        v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m)
+    if sc.effects.rheology == "local":      # static zones: the regularised law's creep at mu = 0
+        s_eps = smooth_excess(np.array(-m.mu_s), float(sc.effects.local_eps))[0]
+        creep = np.sqrt(m.phi * np.cos(sc.theta) * gr.z) * m.I_0 * s_eps / ((m.mu_s + s_eps) * m.mu_2)
+        g1 = np.maximum(g1, creep)
+    # Floored at 1e-12 max g: below that the guess's tail rows are wrong (pointwise error 1
+    # below z = 90 d on W = 142, H = 140, 1 d), yet the exact column tail there gave a slower
+    # cold solve (137 Newton iterations against 56: the first steps are cut to 1e-8 by the
+    # domain check instead of 0.06).
+    g1 = np.maximum(g1, max(1e-12 * float(g1.max()), G_FLOOR))  # inside the domain
+    X = gr.da.createGlobalVec()
+    (xs, ys), (xm, ym) = gr.da.getCorners()
+    a = X.getArray().reshape(ym, xm, 2)
+    shape = np.ones(xm)
+    if walls == "no_slip":
+        x = gr.x[xs:xs + xm]
+        shape = 4.0 * x * (gr.W - x) / gr.W**2
+    kind = kind or sc.solver.get("initial_guess", "column")
+    if kind == "uniform":                  # robustness tests: no structure at all
+        v1, g1 = np.full_like(v1, v1.mean()), np.full_like(g1, g1.mean())
+    elif kind == "zero_velocity":
+        v1 = np.zeros_like(v1)
+    v = v1[ys:ys + ym, None] * shape[None, :]
+    a[..., V], a[..., G] = state_from_fields(v, g1[ys:ys + ym, None] + 0.0 * v)
+    return make_feasible(problem, X)
+
+
+def make_feasible(problem: HeapFlowProblem, X: PETSc.Vec) -> PETSc.Vec:
+    """Raise g where a start has mu >= 0.95 mu_2 (v kept), and nowhere else.
+
+    Applied to guesses and to interpolated solutions alike, so it must not floor g: a creeping
+    tail of a solution legitimately reaches g = 1e-30 and below (an earlier floor of 1e-12 max g
+    here cut the interpolated W = 142, H = 140 tail at z = 98 d, and the fine grid then spent
+    40 Newton iterations rebuilding it). Only g below the residual's floating-point domain
+    (``problem.G_FLOOR``, a guess's exact zero) is raised to it.
+    """
+    p = problem.patch(X)
+    a = X.getArray().reshape(p.ym, p.xm, 2)
+    v, g = fields_from_state(a[..., V], a[..., G])
+    g_min = np.maximum(p.gradient.s / (0.95 * problem.material.mu_2),
+                       G_FLOOR).reshape(p.ym, p.xm)
+    a[..., V], a[..., G] = state_from_fields(v, np.maximum(g, g_min))   # v kept, g raised
+    return X
+

@@ -1,0 +1,260 @@
+"""One nonlinear solve: a PETSc SNES run from a start X on one problem, in one phase.
+
+* ``phase = "newton"``: Newton with PETSc's ``basic`` line search behind the pre-check
+  ``HeapFlowProblem.precheck`` (steps kept inside g > 0, mu < mu_2, then the merit
+  backtracking). Stopped early (DIVERGED_LINE_SEARCH) by :class:`ConvergenceTest` when the
+  search keeps choosing steps shorter than ``STALL_STEP`` or the row-scaled residual has not
+  halved in ``STALL_WINDOW`` iterations.
+* ``phase = "ptc"``: pseudo-transient continuation (``ngfpetsc.pseudo_transient``), full steps
+  inside the physical domain; stopped when the scaled residual has not halved in
+  ``PTC_STALL_WINDOW`` iterations.
+* Convergence is judged row by row: max_i |F_i| / (sum of |terms| of row i) < pointwise_rtol,
+  so rows of the creeping tail, 30 decades below the surface rows, converge relative to their
+  own size.
+* Friction walls with ``solver.complementarity = "vi"``: ``vinewtonrsls`` with the bound
+  v_wall >= 0; every other scene plain ``newtonls``. The SNES has no DM: SNESVI's reduced-space
+  method rewires the DM it is given (docs/numerics.md); the multigrid preset gets the grid from
+  ``multigrid.attach_grid`` and the field split its index sets from :func:`_name_fields`.
+* A MUMPS factorisation that ran out of workspace is retried with more
+  (``MUMPS_WORKSPACE_RETRIES``).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from petsc4py import PETSc
+
+from . import interrupt
+from .config import OptionError, SolverConfig
+from .grid import Grid
+from .multigrid import attach_grid, factorise_instead
+from .options import BASE, OptionsScope, preset
+from .presets import reduced_space_ok
+from .problem import HeapFlowProblem
+from .pseudo_transient import SER
+from .solution import Solution, reason_name
+
+STALL_STEP = 1e-3   # a merit line search that keeps choosing shorter steps than this has stalled
+STALL_COUNT = 4
+STALL_WINDOW = 10   # ... and so has a Newton phase whose scaled residual fell less than 2x in 10
+PTC_STALL_WINDOW = 60   # a PTC phase whose scaled residual fell less than 2x in 60 iterations
+LOCAL_STALL_WINDOW = 30
+"""The local law's Newton phase (g eliminated) is allowed 30 iterations to halve its residual:
+each step moves the yield surface only by about eps, and at eps <= 3e-4 on 0.125 d the merit
+search takes steps of 0.1 for 20 to 40 iterations before the quadratic phase."""
+PTC_DTAU0 = 10.0
+LOCAL_PTC_DTAU0 = 0.1
+"""First pseudo-time step of the local law's PTC phase: W = 19, 0.125 d, eps = 1e-2 converges
+in 60 PTC iterations from 0.1 and diverges (v of -1e3) from 1 and from 10."""
+
+MUMPS_WORKSPACE_ERRORS = {-8, -9, -11, -12, -14, -15, -17, -20}
+"""INFOG(1) values of a MUMPS factorisation whose working space was estimated too small
+(numerical pivoting added fill: W = 30, H = 30, 0.25 d on 3 ranks stopped with -8)."""
+MUMPS_WORKSPACE_RETRIES = (100, 400)   # -mat_mumps_icntl_14: percent added to the estimate
+
+
+def newton(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, verbose: bool,
+           label: str = "", phase: str = "newton", max_it: int | None = None,
+           dtau0: float | None = None) -> Solution:
+    """One SNES solve from X (updated in place), again from the same start with more MUMPS
+    working space (``MUMPS_WORKSPACE_RETRIES``) when a factorisation ran out of it.
+
+    ``max_it`` defaults to ``config.max_it``; ``dtau0`` (PTC's first step) to
+    ``config.ptc_dtau0``, else ``PTC_DTAU0`` (``LOCAL_PTC_DTAU0`` for the local law)."""
+    start = X.copy()
+    sol = _solve_once(problem, X, config, verbose, label, phase, max_it, dtau0)
+    for pct in MUMPS_WORKSPACE_RETRIES:
+        if sol.converged or sol.factor_code not in MUMPS_WORKSPACE_ERRORS:
+            break
+        if verbose:
+            PETSc.Sys.Print(f"  {label}{sol.factor_error}; again with -mat_mumps_icntl_14 {pct}")
+        start.copy(X)
+        its, kits = sol.snes_its, sol.ksp_its
+        sol = _solve_once(problem, X, config, verbose, label, phase, max_it, dtau0,
+                          extra={"mat_mumps_icntl_14": pct,
+                                 "gmg_mg_coarse_mat_mumps_icntl_14": pct})
+        sol.snes_its += its
+        sol.ksp_its += kits
+    start.destroy()
+    return sol
+
+
+def factor_code(pc: PETSc.PC) -> int:
+    """INFOG(1) of the MUMPS factorisation behind a preconditioner: an LU PC, or the direct or
+    coarsest solve of the multigrid preset (0: no MUMPS factor in use, or it succeeded)."""
+    if pc.getType() == PETSc.PC.Type.PYTHON:
+        ctx = pc.getPythonContext()
+        inner = getattr(ctx, "inner", None)
+        if inner is None:
+            return 0
+        pc = inner if getattr(ctx, "direct", False) else inner.getMGCoarseSolve().getPC()
+    try:
+        if pc.getType() != PETSc.PC.Type.LU or pc.getFactorSolverType() != "mumps":
+            return 0
+        return int(pc.getFactorMatrix().getMumpsInfog(1))
+    except PETSc.Error:
+        return 0
+
+
+def linear_solver_options(problem: HeapFlowProblem) -> dict:
+    """The preset's PETSc options for this problem. The multigrid preset gives way to LU where
+    it cannot serve: under SNESVI (its reduced-space matrices are not on the multigrid's grid),
+    on grids it would factorise anyway (at most ``-pc_gmg_direct_points`` points: LU without
+    GMRES around it), and for the local law, whose eps continuation needs exact Newton steps
+    (with GMRES to 1e-4, also to 1e-10, it stopped at eps = 0.0092 on W = 19, 0.125 d)."""
+    sc, gr = problem.scene, problem.grid
+    name = sc.solver["preset"]
+    if not reduced_space_ok(name) and (problem.uses_vi or problem.eliminate_g
+                                       or factorise_instead(gr.da, sc.solver["options"])):
+        name = "lu"
+    chosen = dict(preset(name))
+    if "fieldsplit_g_pc_telescope_reduction_factor" in chosen:   # gather onto one rank
+        chosen["fieldsplit_g_pc_telescope_reduction_factor"] = gr.da.getComm().getSize()
+    return chosen
+
+
+def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, verbose: bool,
+                label: str, phase: str, max_it: int | None, dtau0: float | None,
+                extra: dict | None = None) -> Solution:
+    """One SNES solve from X in ``phase``; ``extra``: options over the preset's."""
+    sc, gr = problem.scene, problem.grid
+    defaults = dict(BASE, snes_type="vinewtonrsls" if problem.uses_vi else "newtonls",
+                    snes_max_it=config.max_it if max_it is None else max_it)
+    ptc = None
+    if phase == "ptc":
+        if dtau0 is None:
+            dtau0 = config.ptc_dtau0 if config.ptc_dtau0 is not None else \
+                (LOCAL_PTC_DTAU0 if problem.eliminate_g else PTC_DTAU0)
+        ptc = SER(dtau=dtau0, power=config.ptc_power)
+    problem.ptc_shift = ptc.shift if ptc else 0.0
+    problem.merit_linesearch = phase == "newton" and config.linesearch != "none"
+    with OptionsScope(defaults, linear_solver_options(problem), extra or {},
+                      sc.solver["options"]) as scope:
+        snes, F, J = _make_snes(problem)
+        test = ConvergenceTest(problem, config.pointwise_rtol, snes.getTolerances()[3], ptc,
+                               label + ("[ptc] " if ptc else ""), verbose)
+        snes.setConvergenceTest(test)
+        if problem.eliminate_g:
+            problem.eliminate_fluidity(X)
+        t0 = time.perf_counter()
+        snes.solve(None, X)
+        interrupt.check(snes.getComm())
+        wall = time.perf_counter() - t0
+        code = _snap_to_bound(problem, X, snes.getConvergedReason(), test.history,
+                              config.pointwise_rtol)
+        history = test.history
+        sol = Solution(scene=sc, grid=gr, X=X, problem=problem, converged=code > 0,
+                       reason=reason_name(code), snes_its=snes.getIterationNumber(),
+                       ksp_its=snes.getLinearSolveIterations(), wall_time_s=wall,
+                       pointwise_error=history[-1]["pointwise"] if history else math.inf,
+                       history=history, options=scope.in_force(),
+                       phases=[{"phase": phase, "its": snes.getIterationNumber(),
+                                "converged": code > 0, "reason": reason_name(code)}])
+        sol.factor_code = factor_code(snes.getKSP().getPC()) if code < 0 else 0
+        for obj in (snes, F, J):
+            obj.destroy()
+    problem.ptc_shift = 0.0
+    return sol
+
+
+def _make_snes(problem: HeapFlowProblem):
+    """The SNES of one solve, configured from the options database in force."""
+    gr = problem.grid
+    snes = PETSc.SNES().create(comm=gr.da.getComm())
+    # no setDM: SNESVI (RSLS) rewires the DM it is given to reduced-size vectors
+    F = gr.da.createGlobalVec()
+    J = gr.da.createMatrix()
+    snes.setFunction(problem.residual, F)
+    snes.setJacobian(problem.jacobian, J)
+    snes.setFromOptions()
+    _name_fields(snes, gr)
+    attach_grid(snes.getKSP().getPC(), gr.da)
+    if snes.getType().startswith("vi"):
+        lo, hi = problem.bounds()
+        snes.setVariableBounds(lo, hi)
+    elif problem.uses_vi:
+        raise OptionError(
+            f"-snes_type {snes.getType()}: solver.complementarity = 'vi' needs a "
+            "variational-inequality SNES (vinewtonrsls, vinewtonssls); "
+            f"{snes.getType()} would drop the wall bound v >= 0. Leave -snes_type out, or "
+            "use solver.complementarity = 'semismooth'")
+    snes.setLineSearchPreCheck(problem.precheck)
+    return snes, F, J
+
+
+def _name_fields(snes: PETSc.SNES, grid: Grid):
+    """Give a fieldsplit PC its two fields by index set (the SNES has no DM)."""
+    pc = snes.getKSP().getPC()
+    if pc.getType() != PETSc.PC.Type.FIELDSPLIT:
+        return
+    start, end = snes.getFunction()[0].getOwnershipRange()
+    comm = grid.da.getComm()
+    isv = PETSc.IS().createStride((end - start) // 2, first=start, step=2, comm=comm)
+    isg = PETSc.IS().createStride((end - start) // 2, first=start + 1, step=2, comm=comm)
+    pc.setFieldSplitIS(("v", isv), ("g", isg))
+
+
+class ConvergenceTest:
+    """SNES convergence test: the pointwise criterion, the stall rules, PTC's step update.
+
+    Records one ``history`` entry per iteration: it, |F|, the pointwise error, the row-scaled
+    norm, the cumulative Krylov iterations (and PTC's dtau)."""
+
+    def __init__(self, problem: HeapFlowProblem, tol: float, max_it: int, ptc: SER | None,
+                 label: str, verbose: bool):
+        self.problem, self.tol, self.max_it, self.ptc = problem, tol, max_it, ptc
+        self.label, self.verbose = label, verbose
+        self.window = LOCAL_STALL_WINDOW if problem.eliminate_g else STALL_WINDOW
+        self.history: list = []
+        self.short_steps = 0
+
+    def __call__(self, snes, it, norms):
+        R = PETSc.SNES.ConvergedReason
+        if interrupt.requested(snes.getComm()):
+            return R.DIVERGED_FUNCTION_DOMAIN          # see interrupt.check
+        fnorm = norms[2]
+        if not math.isfinite(fnorm):
+            return R.DIVERGED_FNORM_NAN
+        problem, ptc = self.problem, self.ptc
+        err = problem.pointwise_error(snes.getSolution())
+        entry = {"it": it, "fnorm": fnorm, "pointwise": err,
+                 "scaled_norm": problem.last_scaled_norm,
+                 "ksp_its": snes.getLinearSolveIterations()}   # cumulative
+        if ptc:
+            entry["dtau"] = ptc.dtau
+            problem.ptc_shift = 1.0 / ptc.update(problem.last_scaled_norm)
+        self.history.append(entry)
+        if self.verbose:
+            extra = f"  dtau {entry['dtau']:8.2e}" if ptc else ""
+            PETSc.Sys.Print(f"  {self.label}newton {it:3d}  |F| {fnorm:9.3e}  "
+                            f"pointwise {err:9.3e}{extra}")
+        if err < self.tol:
+            return R.CONVERGED_FNORM_RELATIVE
+        if it >= self.max_it:
+            return R.DIVERGED_MAX_IT
+        if ptc and self._not_halved(PTC_STALL_WINDOW):
+            return R.DIVERGED_LINE_SEARCH
+        if it > 0 and problem.merit_linesearch:
+            self.short_steps = self.short_steps + 1 if problem.last_step < STALL_STEP else 0
+            if self.short_steps >= STALL_COUNT or self._not_halved(self.window):
+                return R.DIVERGED_LINE_SEARCH
+        return R.ITERATING
+
+    def _not_halved(self, window: int) -> bool:
+        """Whether the scaled residual fell less than 2x over the last ``window`` iterations."""
+        h = self.history
+        return h[-1]["it"] >= window and h[-1]["scaled_norm"] > 0.5 * h[-1 - window]["scaled_norm"]
+
+
+def _snap_to_bound(problem: HeapFlowProblem, X: PETSc.Vec, code: int, history: list,
+                   tol: float) -> int:
+    """Put converged wall nodes on the bound v >= 0 and re-check: RSLS freezes wall nodes
+    within 1e-8 of the bound, and the semismooth rows meet v >= 0 only to the linear solver's
+    accuracy (-1e-177 after an inexact Krylov solve). Returns the (possibly revoked) reason."""
+    if code > 0 and problem.complementarity and problem.snap_to_bound(X):
+        history.append({"it": history[-1]["it"] if history else 0, "fnorm": math.nan,
+                        "pointwise": problem.pointwise_error(X), "snapped": True})
+        if history[-1]["pointwise"] >= tol:
+            return PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
+    return code

@@ -1,0 +1,101 @@
+"""The result of a solve: the state, how it was reached, and why it stopped.
+
+:class:`Solution` is what every solve returns (``ngfpetsc.solver.solve``, one Newton phase of
+``ngfpetsc.newton``, a time integration of ``ngfpetsc.dynamic``): the state X on its grid, the
+problem whose equations it solves, the convergence verdict with PETSc's reason, the iteration
+counts, and the record of the stages and phases that led to it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from petsc4py import PETSc
+
+from .grid import V, Grid, gather_fields
+from .problem import HeapFlowProblem
+from .quantities import flow_rate as flow_rate_of
+from .scene import Scene
+
+_REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
+            if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)}
+
+
+def reason_name(code: int) -> str:
+    """PETSc's name of a SNES converged reason (the number if it has none)."""
+    return _REASONS.get(code, str(code))
+
+
+MUMPS_MEANING = {-8: "integer workspace too small", -9: "real workspace too small",
+                 -10: "numerically singular matrix", -13: "memory allocation failed",
+                 -11: "real workspace too small for the solution",
+                 -12: "real workspace too small for the iterative refinement",
+                 -14: "integer workspace too small for the solution",
+                 -15: "integer workspace too small for the iterative refinement",
+                 -17: "internal send buffer too small", -20: "internal receive buffer too small"}
+"""INFOG(1) codes of MUMPS that a failed solve reports in words."""
+
+
+@dataclass
+class Solution:
+    """A solve's outcome. ``X`` is the state (ell, ln g) on ``grid`` (None when ``static``:
+    tan(theta) <= mu_s, nothing flows); ``snes_its``/``ksp_its`` count this solve, the
+    ``*_total`` fields every stage of ``levels``; ``history`` holds one entry per Newton step
+    (residual norms, pointwise error, cumulative Krylov iterations)."""
+    scene: Scene
+    grid: Grid
+    X: PETSc.Vec | None
+    problem: HeapFlowProblem | None
+    converged: bool
+    reason: str
+    snes_its: int = 0
+    ksp_its: int = 0
+    wall_time_s: float = 0.0
+    pointwise_error: float = 0.0
+    history: list = field(default_factory=list)
+    continuation: list = field(default_factory=list)
+    static: bool = False
+    options: dict = field(default_factory=dict)
+    levels: list = field(default_factory=list)
+    control: dict | None = None
+    snes_its_total: int = 0
+    ksp_its_total: int = 0
+    phases: list = field(default_factory=list)
+    dynamic: dict | None = None
+    factor_code: int = 0     # MUMPS INFOG(1) of a failed factorisation (0: none failed)
+
+    def flow_rate(self) -> float:
+        """Q* = (1/W) integral of v over the cross-section (collective; every rank gets it)."""
+        if self.static:
+            return 0.0
+        u = gather_fields(self.grid, self.X)
+        q = None if u is None else flow_rate_of(self.grid.x, self.grid.dz, u[..., V])
+        return self.grid.da.getComm().tompi4py().bcast(q, root=0)
+
+    @property
+    def factor_error(self) -> str | None:
+        if not self.factor_code:
+            return None
+        what = MUMPS_MEANING.get(self.factor_code, "see the MUMPS manual")
+        return f"the MUMPS factorisation failed (INFOG(1) = {self.factor_code}: {what})"
+
+
+def stage_record(sol: Solution, H: float, spacing: list, **extra) -> dict:
+    """One entry of ``Solution.levels``: the grid, iterations and time of one solve stage."""
+    return {"H": H, "spacing": spacing, "dofs": sol.grid.dofs, "snes_its": sol.snes_its,
+            "ksp_its": sol.ksp_its, "ksp_per_step": ksp_per_step(sol.history),
+            "converged": sol.converged, "wall_time_s": sol.wall_time_s, **extra}
+
+
+def ksp_per_step(history: list) -> list[int]:
+    """Krylov iterations of each Newton step of a stage, from the cumulative counts that the
+    convergence test records (a new SNES, phase or retry starts again from 0 at it = 0)."""
+    out, last = [], 0
+    for h in history:
+        if "ksp_its" not in h:
+            continue
+        if h["it"] == 0:
+            last = h["ksp_its"]
+            continue
+        out.append(h["ksp_its"] - last)
+        last = h["ksp_its"]
+    return out

@@ -1,0 +1,261 @@
+"""How one stage of a solve reaches a solution: globalisation, retries and continuations.
+
+:class:`Strategy` owns the frozen :class:`~ngfpetsc.config.SolverConfig` and the nonlinear
+solve it calls (``newton``, by default :func:`ngfpetsc.newton.newton`; tests inject their own).
+For one problem on one grid it runs, in this order, until one converges:
+
+1. :meth:`Strategy.globalized`: Newton with the merit line search, then pseudo-transient
+   continuation from the same start (``solver.globalization = "auto"``);
+2. friction walls with semismooth rows: the same stage with SNESVI (:meth:`Strategy.vi_fallback`);
+3. a cold start on friction walls: the column guess with less wall drag (``GUESS_RETRIES``);
+4. continuation in theta from a steeper angle (:meth:`Strategy.continue_theta`).
+
+The local law's continuation in eps (:meth:`Strategy.continue_local_eps`) runs after the grid
+levels, on the scene's grid.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from petsc4py import PETSc
+
+from . import newton as newton_module
+from .config import SolverConfig
+from .guess import initial_guess
+from .presets import is_fieldsplit
+from .problem import HeapFlowProblem
+from .scene import Scene
+from .solution import Solution, stage_record
+
+NEWTON_PHASE_MAX_IT = 40
+LOCAL_NEWTON_MAX_IT = 80
+WARM_MAX_IT = 60
+"""Iterations of a warm start's PTC phase (its first step: ``-ngf_warm_ptc_dtau0``, 1000)."""
+GUESS_RETRIES = (0.6,)
+"""Wall-drag factors of the column guess tried after a cold start with the full drag mu_w / W
+failed (friction walls). The width-averaged drag overestimates what the walls carry where they
+stick, and the column then has a flowing layer too thin: the column with 0.6 to 0.7 of the drag
+matches the 2-D flow rate within 2x from W = 19 to 142 (the full drag: within 2x to 5x). Wide
+channels (W = 142, H = 140 at 23 deg) converge only from such a guess, while W = 19, H = 80
+converges only from the full drag, hence a retry rather than a new default."""
+LOCAL_EPS_FIRST = 1e-2
+"""The local law's grid levels run at this eps; the scene's eps is reached by continuation."""
+LOCAL_EPS_RATIOS = (0.5, 0.71, 0.84, 0.92, 0.96)
+"""eps ratios of one continuation step, tried in turn after a failed step (and kept once one
+works). Halving eps moves every node within a few eps of mu_s across the smoothed kink; a
+Newton step from there changes those nodes' viscosity by orders of magnitude and the merit
+search cuts it to 0.1 or 0.01. W = 19, 0.125 d, 28 deg, eps 5e-3 -> 2.5e-3: 30 Newton
+iterations at steps of 0.01 without converging; 5e-3 -> 4e-3: full steps, merit down 10x per
+iteration."""
+THETA_START_OFFSET = 4.0   # theta continuation starts this many degrees steeper
+THETA_MAX_STEPS = 40
+
+
+def _absorb(sol: Solution, earlier: Solution) -> Solution:
+    """``sol`` with the iterations, phases and history of the ``earlier`` attempt prepended."""
+    sol.snes_its += earlier.snes_its
+    sol.ksp_its += earlier.ksp_its
+    sol.phases = earlier.phases + sol.phases
+    sol.history = earlier.history + sol.history
+    return sol
+
+
+class Strategy:
+    """The solution strategy of one solve (see the module docstring)."""
+
+    def __init__(self, config: SolverConfig, newton=newton_module.newton):
+        self.config = config
+        self.newton = newton
+
+    def problem(self, scene: Scene, grid, mms=None, accept_plain: bool | None = None):
+        """The discrete equations of ``scene`` on ``grid``, with this configuration's line
+        search, g elimination and pre-check monitor. ``accept_plain`` None: from
+        ``config.linesearch`` (``scaled``: steps judged by the row-scaled merit alone)."""
+        cfg = self.config
+        if accept_plain is None:
+            accept_plain = cfg.linesearch != "scaled"
+        return HeapFlowProblem(scene, grid, mms=mms, accept_plain=accept_plain,
+                               eliminate_g=cfg.eliminate_g,
+                               precheck_monitor=cfg.precheck_monitor)
+
+    def solve_phase(self, problem, X, verbose, label="", phase="newton", max_it=None,
+                    dtau0=None) -> Solution:
+        return self.newton(problem, X, self.config, verbose, label, phase, max_it, dtau0)
+
+    def globalized(self, problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,
+                   label: str = "") -> Solution:
+        """Solve from X with ``config.globalization``: ``auto`` = Newton with the merit line
+        search (at most ``NEWTON_PHASE_MAX_IT`` iterations, stopped early when it stalls), then
+        pseudo-transient continuation from the same start; ``newton`` or ``ptc``: that phase."""
+        mode = self.config.globalization
+        if mode != "auto":
+            return self.solve_phase(problem, X, verbose, label, phase=mode)
+        start = X.copy()
+        cap = LOCAL_NEWTON_MAX_IT if problem.eliminate_g else NEWTON_PHASE_MAX_IT
+        first = self.solve_phase(problem, X, verbose, label, phase="newton",
+                                 max_it=min(cap, self.config.max_it))
+        if first.converged:
+            start.destroy()
+            return first
+        if verbose:
+            PETSc.Sys.Print(f"  {label}Newton stopped ({first.reason}); pseudo-transient "
+                            "continuation from the same start")
+        start.copy(X)
+        start.destroy()
+        sol = self.solve_phase(problem, X, verbose, label, phase="ptc", max_it=self.config.max_it)
+        sol.wall_time_s += first.wall_time_s
+        return _absorb(sol, first)
+
+    def warm_start(self, problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool) -> Solution:
+        """A start next to the solution (sweeps, flow-rate control): PTC from a large first
+        step, ``config.warm_ptc_dtau0``. From the solution at a neighbouring angle the merit
+        search takes steps of 0.01 and PTC from dtau 10 needs 95 iterations; from 1000:
+        W = 142, H = 140, 1 d, 24 -> 23.5 deg, 17 iterations (6.6 s against 28.6 s cold)."""
+        return self.solve_phase(problem, X, verbose, label="[warm start] ", phase="ptc",
+                                max_it=min(WARM_MAX_IT, self.config.max_it),
+                                dtau0=self.config.warm_ptc_dtau0)
+
+    def solve_level(self, problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,
+                    allow_continuation: bool) -> Solution:
+        """Solve from X; then the SNESVI fallback; on a failed cold start the
+        ``GUESS_RETRIES`` guesses, then continuation in theta from a steeper angle."""
+        scene = problem.scene
+        t0 = time.perf_counter()
+        backup = X.copy()
+        sol = self.globalized(problem, X, verbose)
+        if not sol.converged and problem.complementarity and not problem.uses_vi \
+                and scene.solver.get("complementarity", "auto") == "auto" \
+                and not is_fieldsplit(scene.solver["preset"]):
+            sol = self.vi_fallback(problem, backup, X, sol, verbose)
+        if not sol.converged and allow_continuation and scene.effects.walls == "friction":
+            sol = self._retry_guesses(problem, X, sol, verbose)
+        if not sol.converged and allow_continuation and self.config.continuation == "auto":
+            if verbose:
+                PETSc.Sys.Print(f"  direct solve failed ({sol.reason}); continuation in theta")
+            sol = self.continue_theta(scene, problem, verbose, first=sol)
+        backup.destroy()
+        sol.wall_time_s = time.perf_counter() - t0
+        return sol
+
+    def _retry_guesses(self, problem, X, sol, verbose) -> Solution:
+        for factor in GUESS_RETRIES:
+            if verbose:
+                PETSc.Sys.Print(f"  solve failed ({sol.reason}); again from the column guess "
+                                f"with {factor:g} of the wall drag")
+            Xr = initial_guess(problem, drag_factor=factor, kind="column")
+            sol = _absorb(self.globalized(problem, Xr, verbose), sol)
+            if sol.converged:
+                Xr.copy(X)
+            Xr.destroy()
+            sol.X = X
+            if sol.converged:
+                break
+        return sol
+
+    def vi_fallback(self, problem: HeapFlowProblem, start: PETSc.Vec, X: PETSc.Vec,
+                    failed: Solution, verbose: bool) -> Solution:
+        """The same stage again from ``start`` with SNESVI (RSLS) and the row-scaled merit
+        alone. The default, semismooth wall rows with the two-merit line search, is the faster
+        pair (fixed sparsity; W = 19 at 1 d in 10 Newton iterations instead of 32), but on a
+        wall that sticks almost everywhere (mu_w = 1, W = 19, 0.25 d) it stalls where the
+        active-set method with the scaled merit converges. Same discrete solution (tested)."""
+        if verbose:
+            PETSc.Sys.Print(f"  solve failed ({failed.reason}); again with SNESVI and the "
+                            "row-scaled merit")
+        vi = self.problem(problem.scene.replace(**{"solver.complementarity": "vi"}),
+                          problem.grid, accept_plain=False)
+        Xv = start.copy()
+        sol = _absorb(self.globalized(vi, Xv, verbose, label="[vi] "), failed)
+        sol.scene = problem.scene
+        if sol.converged:
+            Xv.copy(X)
+        Xv.destroy()
+        sol.X = X
+        if sol.converged:
+            return sol
+        # a failed retry reports the first attempt's state, with the iterations of both
+        failed.snes_its, failed.ksp_its = sol.snes_its, sol.ksp_its
+        failed.phases, failed.history = sol.phases, sol.history
+        return failed
+
+    def continue_theta(self, scene: Scene, problem: HeapFlowProblem, verbose: bool,
+                       first: Solution) -> Solution:
+        """Natural-parameter continuation in theta, from a steeper angle down to the target.
+
+        Near the onset of flow the flowing solution sits close to a bifurcation and Newton's
+        basin shrinks; steeper flows converge from the column guess in a few steps. Start at
+        theta + ``THETA_START_OFFSET`` (capped at mu_s + 0.8 dmu), warm-start every step
+        from the last converged one, double the step after a success, halve it after a
+        failure. Returns ``first`` (with the steps recorded) if the target is not reached."""
+        target, m = scene.theta_deg, scene.material
+        top = math.degrees(math.atan(m.mu_s + 0.8 * (m.mu_2 - m.mu_s)))
+        start = min(target + THETA_START_OFFSET, top) if target < top else \
+            max(target - THETA_START_OFFSET, 0.5 * target)
+        its, kits, steps = first.snes_its, first.ksp_its, []
+        theta, X, last = start, None, None
+        step = target - start
+        while len(steps) < THETA_MAX_STEPS:
+            pb = self.problem(scene.replace(**{"control.theta_deg": theta}), problem.grid)
+            Xt = X.copy() if X is not None else initial_guess(pb)
+            sol = self.globalized(pb, Xt, verbose, label=f"[theta={theta:.4g}] ")
+            its += sol.snes_its
+            kits += sol.ksp_its
+            steps.append({"theta_deg": theta, "converged": sol.converged, "its": sol.snes_its})
+            if sol.converged:
+                if X is not None:
+                    X.destroy()
+                X, last = Xt, sol
+                if theta == target:
+                    break
+                step = math.copysign(min(abs(2 * step), abs(target - theta)), target - theta) \
+                    if len(steps) > 1 else target - theta
+                theta = target if abs(target - theta) <= abs(step) else theta + step
+            else:
+                Xt.destroy()
+                if last is None:
+                    break           # even the steep start failed
+                step *= 0.5
+                if abs(step) < 1e-3:
+                    break
+                theta = last.scene.theta_deg + step
+        if last is None or last.scene.theta_deg != target:
+            first.continuation, first.snes_its, first.ksp_its = steps, its, kits
+            return first
+        last.problem = self.problem(scene, problem.grid)
+        last.scene = scene
+        last.snes_its, last.ksp_its, last.continuation = its, kits, steps
+        return last
+
+    def continue_local_eps(self, scene: Scene, sol: Solution, verbose: bool,
+                           n_stage: int) -> tuple[Solution, list]:
+        """The local law from eps = ``LOCAL_EPS_FIRST`` to the scene's eps on the scene's grid,
+        each eps warm-started from the previous one; a failed step is retried from the last
+        solution with the next, gentler ratio of ``LOCAL_EPS_RATIOS``. Returns the last
+        solution (converged or not) and the stage record of every attempted eps."""
+        target = float(scene.effects.local_eps)
+        records, eps_done, k = [], LOCAL_EPS_FIRST, 0
+        while eps_done > target * (1 + 1e-9):
+            eps = max(target, round(eps_done * LOCAL_EPS_RATIOS[k], 12))
+            sc = scene.replace(**{"effects.local_eps": eps}) if eps != target else scene
+            problem = self.problem(sc, sol.grid)
+            X = sol.X.copy()
+            if verbose:
+                PETSc.Sys.Print(f"  stage {n_stage + len(records) + 1}: local_eps = {eps:.4g} "
+                                f"(ratio {eps / eps_done:.2f})")
+            trial = self.solve_phase(problem, X, verbose, phase="newton",
+                                     max_it=LOCAL_NEWTON_MAX_IT)
+            records.append(stage_record(trial, sc.geometry.H, [sc.geometry.dx, sc.geometry.dz],
+                                        local_eps=eps))
+            if trial.converged:
+                sol, eps_done = trial, eps
+                continue
+            if k + 1 == len(LOCAL_EPS_RATIOS):
+                trial.reason += f" (local_eps continuation stopped at {eps_done:.3g})"
+                return trial, records
+            X.destroy()
+            k += 1
+            if verbose:
+                PETSc.Sys.Print(f"  local_eps = {eps:.4g} failed ({trial.reason}); again with "
+                                f"the ratio {LOCAL_EPS_RATIOS[k]:.2f}")
+        return sol, records
