@@ -1,6 +1,6 @@
 """What accuracy costs: a ladder of grid spacings and of nonlinear tolerances.
 
-    python runs/accuracy/accuracy.py [--case w19|w142] [--timeout 1800]
+    python runs/accuracy/accuracy.py [--case w19|w142] [--timeout 1800] [--replot]
 
 Case ``w19``: the paper scene W = 19, H = 20, theta = 28.0 deg (``runs/paper/fig2_theta28.0``)
 at spacings 1.9 x 2, 1, 0.5, 0.25, 0.125, 0.0625 d, and at the paper's 0.125 d with
@@ -16,8 +16,10 @@ Each level is one ``ngfpetsc run`` process. Errors are taken against the finest 
   level), the reference interpolated in ln v to the level's nodes;
 * the observed order from successive levels, p = ln(e_k / e_{k+1}) / ln(h_k / h_{k+1}).
 
-Writes ``runs/accuracy/results/<case>.json``, ``<case>.md`` and ``<case>.png`` (error against
-solve time, one curve per quantity), each atomically.
+Writes ``runs/accuracy/results/<case>.json``, ``<case>.md`` and ``<case>.png`` (relative and
+absolute errors against solve time, one curve per quantity, the grid levels joined in spacing
+order and labelled with their spacing), each atomically, and copies the png over
+``docs/figures/accuracy_<case>.png``. ``--replot`` redraws the png from ``<case>.json`` only.
 """
 from __future__ import annotations
 
@@ -125,26 +127,134 @@ def write_atomic(path: Path, text: str):
         tmp.write_text(text)
 
 
+def spacing_label(sp) -> str:
+    """'1.9x2', '2/3', '0.5' for the spacing of a level (in d)."""
+    if isinstance(sp, list):
+        return "\u00d7".join(f"{v:g}" for v in sp)
+    thirds = 3.0 * sp
+    if abs(thirds - round(thirds)) < 1e-9 and round(thirds) % 3:
+        return f"{round(thirds)}/3"
+    return f"{sp:g}"
+
+
+RELATIVE = (("err_Q_star", r"$|\Delta Q^*|/Q^*$", "o", "-"),
+            ("err_Q_star_richardson", r"$|\Delta Q^*|/Q^*$ (Richardson reference)", "o", ":"),
+            ("err_v_max", r"$|\Delta v_{\max}|/v_{\max}$", "s", "--"),
+            ("err_lambda", r"$|\Delta\lambda|/\lambda$", "^", "-."),
+            ("err_v_wall_tail", r"creeping tail: max $|\Delta v_{\rm wall}|/v_{\rm wall}$", "D", "-"))
+ABSOLUTE = (("Q_star", r"$|\Delta Q^*|$", "o", "-"),
+            ("v_max", r"$|\Delta v_{\max}|/\sqrt{Gd}$", "s", "--"),
+            ("lambda", r"$|\Delta\lambda|/d$", "^", "-."),
+            ("err_v_wall_surface", r"surface layer $z \leq 5d$: max $|\Delta v_{\rm wall}|/v_{\rm wall}(0)$",
+             "D", "-"))
+
+
+def absolute_errors(rows: list[dict]) -> dict:
+    """|q - q_ref| of Q*, v_max and lambda against the finest converged level (key -> list
+    parallel to rows, None where not available)."""
+    ref = next((r for r in reversed(rows) if r.get("converged") and r.get("err_Q_star") is None),
+               None)
+    out = {}
+    for q in ("Q_star", "v_max", "lambda"):
+        out[q] = [abs(r[q] - ref[q]) if ref and r is not ref and r.get("converged")
+                  and r.get(q) is not None and ref.get(q) is not None else None for r in rows]
+    return out
+
+
+def error_panel(ax, rows: list[dict], series, values, ylabel: str):
+    """Errors against solve time, the levels joined in spacing order (coarse to fine), each
+    level labelled once with its spacing (above its highest point, or below its lowest when a
+    level of almost the same solve time would share the place)."""
+    top = None
+    for key, label, marker, ls in series:
+        pts = [(r["solve_s"], values(key, k)) for k, r in enumerate(rows)]
+        pts = [(t, e) for t, e in pts if e]
+        if not pts:
+            continue
+        ax.loglog(*zip(*pts), marker=marker, ls=ls, ms=4, mfc="white", label=label)
+    times = np.log10([r["solve_s"] for r in rows])
+    for k, r in enumerate(rows):        # label each level once, above its highest point
+        es = [values(key, k) for key, *_ in series]
+        es = [e for e in es if e]
+        if es:
+            # a level with a slower one at almost the same time: below its lowest point
+            crowded = np.any((times > times[k]) & (times - times[k] < 0.06))
+            ax.annotate(spacing_label(r["spacing"]) + " d",
+                        (r["solve_s"], min(es) if crowded else max(es)),
+                        xytext=(-2, -5) if crowded else (3, 4), textcoords="offset points",
+                        ha="right" if crowded else "left", va="top" if crowded else "baseline",
+                        fontsize=7, color="0.3")
+            top = max(top or 0.0, max(es))
+    t = [r["solve_s"] for r in rows]
+    ax.set_xlim(min(t) / 1.8, max(t) * 3.0)      # room for the labels
+    ax.set_xlabel("solve time [s]")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, which="major", alpha=0.25)
+    if top:
+        ax.set_ylim(top=top * 12)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
+              frameon=False, columnspacing=1.0)
+
+
 def plot(rows: list[dict], path: Path, title: str):
+    """Two panels against solve time: relative errors (Q*, v_max, lambda, the creeping tail of
+    v_wall) and absolute ones (Q*, v_max, lambda in their units, the surface layer of v_wall in
+    units of v_wall(0)), each against the finest level; the levels joined in spacing order."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
-    for key, label in (("err_Q_star", "Q*"), ("err_v_max", "v_max"), ("err_lambda", "lambda"),
-                       ("err_v_wall_surface", "v_wall, surface layer"),
-                       ("err_v_wall_tail", "v_wall, creeping tail (relative)")):
-        pts = sorted((r["solve_s"], r[key]) for r in rows if r.get(key))
-        if pts:
-            ax.loglog(*zip(*pts), "o-", label=label)
-    ax.set_xlabel("solve time [s]")
-    ax.set_ylabel("error against the finest level")
-    ax.set_title(title, fontsize=9)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    from ngfpetsc.output import savefig
-    savefig(fig, path, dpi=120)
-    plt.close(fig)
+    rows = sorted((r for r in rows if r.get("converged")),
+                  key=lambda r: -max(np.atleast_1d(r["spacing"])))
+    absolute = absolute_errors(rows)
+
+    def rel(key, k):
+        return rows[k].get(key)
+
+    def ab(key, k):
+        return absolute[key][k] if key in absolute else rows[k].get(key)
+
+    style = {"font.family": "STIXGeneral", "mathtext.fontset": "stix", "font.size": 9,
+             "xtick.direction": "in", "ytick.direction": "in", "xtick.top": True,
+             "ytick.right": True}
+    with plt.rc_context(style):
+        fig, ax = plt.subplots(1, 2, figsize=(8.0, 3.6), gridspec_kw={"wspace": 0.28})
+        error_panel(ax[0], rows, RELATIVE, rel, "relative error")
+        error_panel(ax[1], rows, ABSOLUTE, ab, "absolute error")
+        for a, letter in zip(ax, "ab"):
+            a.text(-0.02, 1.015, f"({letter})", transform=a.transAxes, ha="right", va="bottom",
+                   fontsize=10)
+        fig.suptitle(title, fontsize=9)
+        from ngfpetsc.output import atomic_path
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=160, format="png", bbox_inches="tight", pad_inches=0.04)
+        plt.close(fig)
+
+
+def plot_title(case: str, rows: list[dict]) -> str:
+    scene = CASES[case][0]
+    from ngfpetsc.scene import load_scene
+    sc = load_scene(scene)
+    ref = next((r for r in reversed(rows) if r.get("converged")), {})
+    return (f"W = {sc.geometry.W:g} d, H = {sc.geometry.H:g} d, theta = {sc.theta_deg:g} deg "
+            f"({scene.stem}); errors against the finest grid ({spacing_label(ref.get('spacing'))} d), "
+            "pointwise_rtol 1e-9")
+
+
+def publish(case: str, out: Path):
+    """Copy the plot over docs/figures/accuracy_<case>.png (what docs/accuracy.md shows)."""
+    import shutil
+    from ngfpetsc.output import atomic_path
+    dest = ROOT / "docs" / "figures" / f"accuracy_{case}.png"
+    with atomic_path(dest) as tmp:
+        shutil.copyfile(out / f"{case}.png", tmp)
+
+
+def replot(case: str, out: Path):
+    """Redraw <case>.png from <case>.json (no solve) and publish it."""
+    rows = json.loads((out / f"{case}.json").read_text())["grids"]
+    plot(rows, out / f"{case}.png", plot_title(case, rows))
+    publish(case, out)
+    print(f"replotted {out / (case + '.png')} and docs/figures/accuracy_{case}.png")
 
 
 def main():
@@ -152,9 +262,13 @@ def main():
     ap.add_argument("--case", choices=sorted(CASES), default="w19")
     ap.add_argument("--timeout", type=float, default=1800.0)
     ap.add_argument("--out", default=str(ROOT / "runs" / "accuracy" / "results"))
+    ap.add_argument("--replot", action="store_true",
+                    help="redraw <case>.png from <case>.json without solving")
     a = ap.parse_args()
     scene, spacings, paper = CASES[a.case]
     out = Path(a.out)
+    if a.replot:
+        return replot(a.case, out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     grid_rows = []
@@ -194,7 +308,7 @@ def main():
             if ea and eb and ha != hb:
                 b_[f"order_{key}"] = math.log(ea / eb) / math.log(ha / hb)
     strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]  # noqa: E731
-    title = f"{a.case}: reference = finest grid ({ref['spacing']} d)"
+    title = plot_title(a.case, grid_rows)
     write_atomic(out / f"{a.case}.json", json.dumps({"grids": strip(grid_rows),
                                                      "tolerances": strip(tol_rows)}, indent=2) + "\n")
     md = (markdown(grid_rows, "grid ladder (pointwise_rtol 1e-9)") + "\n"
@@ -202,6 +316,7 @@ def main():
           + "### cheapest level for a target error\n\n" + answer(grid_rows))
     write_atomic(out / f"{a.case}.md", md)
     plot(grid_rows, out / f"{a.case}.png", title)
+    publish(a.case, out)
     print(md)
     print(f"done in {time.perf_counter() - t0:.0f} s -> {out / (a.case + '.md')}")
 
