@@ -41,7 +41,7 @@ def main(argv=None):
     from ngfpetsc.output import atomic_path, collect, savefig
     from ngfpetsc.scene import load_scene
     from ngfpetsc.solver import solve
-    from figures import cutoff_depth
+    from figrecords import cutoff_depth
 
     eps_list = sorted((float(e) for e in args.eps.split(",")), reverse=True)
     t_all = time.perf_counter()

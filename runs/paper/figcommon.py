@@ -1,0 +1,21 @@
+"""What the figure modules share: where the files live (the repository root, docs/figures
+with figures.json, the npz caches) and the few study parameters that more than one of compute,
+records and plots uses (the fig3 flow-rate targets, the lambda fit windows and the floor margin
+of a fit, the cells across the width of the local-rheology runs)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+FIG = ROOT / "docs" / "figures"
+CACHE = ROOT / "runs" / "paper" / "results" / "figures_cache"
+RECORD_PATH = FIG / "figures.json"
+
+FIG3_TARGETS = ("4.4", "15", "40", "91")      # Q* of the fig3 runs (fig3_w142_Q*.toml)
+LAMBDA_WINDOWS = (5.0, 10.0, 20.0)            # lambda fit windows below z_top, in d
+LOCAL_CELLS = 38            # cells across the width of both local-rheology curves (W = 19: 0.5 d)
+
+
+def floor_margin_depth(H: float) -> float:
+    """Deepest z of a lambda fit (ngfpetsc.quantities.default_window): the floor bends the tail."""
+    return H - max(3.0, 0.1 * H)

@@ -1,0 +1,194 @@
+"""The solves behind the figures: ``compute_fig2``, ``compute_fig3`` and ``compute_fig45`` (one
+per figure group, in ``COMPUTE``) run the scenes, the flow-rate-controlled runs and the theta
+sweeps, and return what the cache keeps of them (grids, v as float32, profiles, scalars, wall
+stick/slip): everything the records and the plots need. Nothing here reads a cache or draws."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from figcommon import FIG3_TARGETS, LAMBDA_WINDOWS, LOCAL_CELLS, ROOT, floor_margin_depth
+from figrecords import wall_record
+
+
+def solve_scene(scene, X0=None):
+    from ngfpetsc.output import collect
+    from ngfpetsc.solver import solve
+    sol = solve(scene, X0=X0, verbose=False)
+    if not sol.converged:
+        raise RuntimeError(f"{scene.name}: {sol.reason}")
+    return sol, collect(sol)
+
+
+def run_entry(sol, d: dict, kind: str) -> dict:
+    """What the cache keeps of one solve: grid, v (float32), profiles, scalars, walls."""
+    delta = sol.problem.wall_slip_delta if sol.problem is not None else 0.0
+    return {"kind": kind, "spacing": [sol.grid.dx, sol.grid.dz], "W": sol.grid.W, "H": sol.grid.H,
+            "x": np.asarray(d["x"], float), "z": np.asarray(d["z"], float),
+            "v": np.asarray(d["v"], np.float32),
+            "profiles": {k: np.asarray(v, float) for k, v in d["profiles"].items()},
+            "scalars": dict(d["scalars"]), "walls": d["walls"], "wall_slip_delta": float(delta)}
+
+
+def fig2_case(base, kind: str, sets: dict, label: str, angle: str, sp: float):
+    """One fig2 solve; the local rheology falls back to twice the spacing. (label, entry) or
+    None if nothing converged."""
+    t0 = time.perf_counter()
+    try:
+        sol, d = solve_scene(base.replace(**sets) if sets else base)
+    except RuntimeError as exc:             # plot what converged, say what did not
+        if kind != "local":
+            print(f"  fig2 theta = {angle}: {label}: not converged ({exc}); left out", flush=True)
+            return None
+        print(f"  fig2 theta = {angle}: {label}: not converged ({exc}); trying {2 * sp:g} d",
+              flush=True)
+        label += f", {2 * sp:g} d"
+        try:
+            sol, d = solve_scene(base.replace(**dict(sets, **{"geometry.spacing": 2 * sp})))
+        except RuntimeError as exc2:
+            print(f"  fig2 theta = {angle}: {label}: not converged ({exc2}); left out", flush=True)
+            return None
+    entry = run_entry(sol, d, kind)
+    entry["scalars"]["wall_time_s"] = round(time.perf_counter() - t0, 2)
+    entry["scalars"]["newton_total"] = int(sol.snes_its_total)
+    print(f"  fig2 theta = {angle}: {label}: Q* = {entry['scalars']['Q_star']:.5g} "
+          f"({time.perf_counter() - t0:.1f} s)", flush=True)
+    return label, entry
+
+
+def compute_fig2(quick: bool) -> dict:
+    from ngfpetsc.scene import load_scene
+    sp = 0.25 if quick else 0.125
+    angles = {}
+    for angle in ("26.1", "28.0"):
+        base = load_scene(ROOT / "runs" / "paper" / f"fig2_theta{angle}.toml",
+                          [f"geometry.spacing={sp}"])
+        local = {"effects.rheology": "local", "material.A": None}
+        runs = {}
+        for kind, label, sets in (
+                ("steady", "steady NGF", {}),
+                ("dynamic", "dynamic NGF (1000 t_0)", {"effects.form": "dynamic"}),
+                ("local", f"local rheology (eps = {base.effects.local_eps:g})", local)):
+            got = fig2_case(base, kind, sets, label, angle, sp)
+            if got:
+                runs[got[0]] = got[1]
+        angles[angle] = {"runs": runs, "local_eps": base.effects.local_eps}
+    return {"spacing": sp, "angles": angles}
+
+
+def compute_fig3(quick: bool) -> dict:
+    from ngfpetsc.flow_control import solve_flow_rate
+    from ngfpetsc.output import collect
+    from ngfpetsc.scene import load_scene
+    sp = 1.0 if quick else 0.5
+    runs = {}
+    for q in FIG3_TARGETS:
+        sc = load_scene(ROOT / "runs" / "paper" / f"fig3_w142_Q{q}.toml", [f"geometry.spacing={sp}"])
+        t0 = time.perf_counter()
+        try:
+            sol = solve_flow_rate(sc, verbose=True)
+            if not sol.converged:
+                raise RuntimeError(sol.reason)
+        except Exception as exc:       # NoFlowError or a failed solve: plot the others
+            print(f"  fig3 Q* = {q}: not reached ({exc}); left out", flush=True)
+            continue
+        entry = run_entry(sol, collect(sol), "steady")
+        entry["scalars"]["control"] = {k: sol.control[k] for k in
+                                       ("theta_deg", "iterations", "solves_on_scene_grid")}
+        entry["scalars"]["wall_time_s"] = time.perf_counter() - t0
+        runs[q] = entry
+        print(f"  fig3 Q* = {q}: theta = {sol.control['theta_deg']:.4f} deg, "
+              f"Q* = {entry['scalars']['Q_star']:.6g}, {sol.control['iterations']} solves "
+              f"({sol.control['solves_on_scene_grid']} on {sp:g} d), "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
+    return {"spacing": sp, "runs": runs}
+
+
+def lambda_by_window(d: dict, H: float) -> dict:
+    """lambda fitted over [z_top, z_top + L] (L of LAMBDA_WINDOWS, floor margin kept), with
+    z_top the top of the creeping zone (the start of the default window): how much the decay
+    length depends on the window, i.e. how far the tail is from exponential."""
+    lo = (d["scalars"].get("lambda_window") or [None])[0]
+    if lo is None:
+        return {}
+    z, vc = d["profiles"]["z"], d["profiles"]["v_center"]
+    floor = floor_margin_depth(H)
+    out = {}
+    for L in LAMBDA_WINDOWS:
+        sel = (z >= lo) & (z <= min(lo + L, floor)) & (vc > 0)
+        if sel.sum() >= 3 and lo + L <= floor:
+            out[f"{L:g}"] = float(-1.0 / np.polyfit(z[sel], np.log(vc[sel]), 1)[0])
+    return out
+
+
+def sweep_scene(W: float, H: float, spacing, theta: float, local: bool):
+    from ngfpetsc.scene import scene_from_dict
+    raw = {"geometry": {"W": W, "H": H, "spacing": spacing}, "control": {"theta_deg": theta}}
+    if local:
+        raw["effects"] = {"rheology": "local"}      # A unset: the local law's A = 0
+    return scene_from_dict(raw)
+
+
+SWEEP_KEYS = ("Q_star", "Q_prime", "v_max", "v_max_prime", "h_flow", "lambda")
+
+
+def theta_sweep(W: float, spacing, thetas, H: float = 20.0, local: bool = False,
+                profiles: bool = False):
+    """One row per angle (scalars, lambda by window, wall stick/slip; with ``profiles`` also
+    z, v_center and the lambda window). NGF sweeps are warm-started from the previous angle
+    and must converge; the local rheology starts cold (warm starts failed there) and an angle
+    that does not converge is left out."""
+    rows, X = [], None
+    what = f"sweep W = {W:g}" + (" (local)" if local else "")
+    for th in thetas:
+        t0 = time.perf_counter()
+        try:
+            sol, d = solve_scene(sweep_scene(W, H, spacing, th, local), X0=X)
+        except RuntimeError as exc:
+            if not local:
+                raise
+            print(f"  {what}: theta = {th}: not converged ({exc}); left out", flush=True)
+            continue
+        X = None if local else sol.X
+        s = d["scalars"]
+        row = {"theta_deg": th, **{k: s[k] for k in SWEEP_KEYS},
+               "lambda_by_window": lambda_by_window(d, H), "wall": wall_record(d["walls"])}
+        if profiles:
+            row.update(lambda_window=s["lambda_window"], H=H,
+                       z=np.asarray(d["profiles"]["z"], float),
+                       v_center=np.asarray(d["profiles"]["v_center"], float))
+        rows.append(row)
+        print(f"  {what}: theta = {th} -> Q* = {s['Q_star']:.4g}, lambda = {s['lambda']} "
+              f"({time.perf_counter() - t0:.1f} s)", flush=True)
+    return rows
+
+
+W19_THETAS = [30.0, 29.0, 28.0, 27.0, 26.0, 25.0, 24.0, 23.0, 22.5, 22.0]
+W142_THETAS = [26.0, 25.0, 24.0, 23.5, 23.0, 22.5, 22.0, 21.75]
+LOCAL_THETAS = [30.0, 28.0, 26.0, 24.0, 23.0, 22.0]
+LAMBDA_WIDTHS = [12.0, 19.0, 38.0, 71.0, 142.0]
+
+
+def local_spacing(W: float, H: float) -> list[float]:
+    """[dx, dz] with LOCAL_CELLS cells across W and square-ish cells that divide H."""
+    dx = W / LOCAL_CELLS
+    return [dx, H / round(H / dx)]
+
+
+def compute_fig45(quick: bool) -> dict:
+    rows = theta_sweep(19.0, 0.25, W19_THETAS)
+    deep = theta_sweep(19.0, 0.5, W19_THETAS, H=60.0)       # lambda away from the floor
+    wide = theta_sweep(142.0, 1.0, W142_THETAS[::3] if quick else W142_THETAS, H=140.0)
+    thetas = LOCAL_THETAS[::2] if quick else LOCAL_THETAS
+    local = {f"{W:g}": {"spacing": local_spacing(W, H),
+                        "rows": theta_sweep(W, local_spacing(W, H), thetas, H=H, local=True)}
+             for W, H in ((19.0, 20.0), (142.0, 140.0))}
+    widths = [theta_sweep(W, 1.0, [24.0], H=max(60.0, W), profiles=True)[0]
+              for W in LAMBDA_WIDTHS]       # H = max(60, W): every fit window far above the floor
+    return {"sweep_w19": rows, "sweep_w19_H60": deep, "sweep_w142": wide, "local": local,
+            "lambda_vs_W": {"W": LAMBDA_WIDTHS, "rows": widths, "theta_deg": 24.0,
+                            "spacing": 1.0}}
+
+
+COMPUTE = {"fig2": compute_fig2, "fig3": compute_fig3, "fig45": compute_fig45}

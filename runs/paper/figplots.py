@@ -1,0 +1,341 @@
+"""One function per figure in docs/figures (fig2 and one per angle, fig3, fig4, fig5), each
+drawn from a cache and its record with the panels of ``figpanels``; ``plot_group`` draws the
+figures of one group in the paper's style."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from figcache import load_cache
+from figcommon import FIG, FIG3_TARGETS, LOCAL_CELLS, floor_margin_depth
+from figpanels import (ANGLE, ISOLINE_NOTE, MODEL, Q_STYLE, STYLE, angle_handles, draw_v_wall,
+                       floor_line, model_handles, panel_field, panel_letter, proxy, save,
+                       stick_depth, stick_handle, style_depth_axis)
+from figrecords import cutoff_depth, old_record, window_fit
+
+
+def fig2_local_note(c: dict) -> str:
+    """The label of the local-rheology grid when it differs from the figure's spacing."""
+    sps = {run["spacing"][0] for a in c["angles"].values() for run in a["runs"].values()
+           if run["kind"] == "local"}
+    return "" if sps <= {c["spacing"]} else f" ({', '.join(f'{s:g}' for s in sorted(sps))} d)"
+
+
+def fig2_profile_panels(ax_lin, ax_log, c: dict, angles) -> list:
+    """(c) linear and (d) semi-log v_wall(z) of every model at ``angles``; returns the legend
+    handles (line style: model; colour and marker: angle)."""
+    floor = None
+    for angle in angles:
+        for run in c["angles"][angle]["runs"].values():
+            m = MODEL[run["kind"]]
+            for ax, log in ((ax_lin, False), (ax_log, True)):
+                draw_v_wall(ax, run, log, ANGLE[angle]["color"], ANGLE[angle]["marker"], m["ls"],
+                            m.get("lw", 1.2))
+            if run["kind"] == "local":
+                floor = run["wall_slip_delta"]
+    H = next(iter(c["angles"][angles[0]]["runs"].values()))["H"]
+    style_depth_axis(ax_lin, H, False)
+    style_depth_axis(ax_log, H, True)
+    ax_lin.set_xlim(left=0)
+    ax_log.set_xlim(1e-7, 5)
+    if floor:
+        floor_line(ax_log, floor)
+        ax_log.text(floor * 1.3, 0.98 * H, r"creep floor $100\,\varepsilon^2$",
+                    rotation=90, fontsize=7, color="0.35", ha="left", va="bottom")
+    kinds = [k for k in MODEL if any(r["kind"] == k for a in angles
+                                     for r in c["angles"][a]["runs"].values())]
+    handles = model_handles(kinds)
+    if "local" in kinds and fig2_local_note(c):
+        handles[-1].set_label(handles[-1].get_label() + fig2_local_note(c))
+    return handles + angle_handles(angles) + [stick_handle()]
+
+
+def fig2_figure(c: dict, path: Path):
+    import matplotlib.pyplot as plt
+    fig = plt.figure(figsize=(6.9, 6.6))
+    gs = fig.add_gridspec(2, 2, height_ratios=[1.0, 1.0], hspace=0.32, wspace=0.32)
+    angles = [a for a in ANGLE if a in c["angles"] and "steady NGF" in c["angles"][a]["runs"]]
+    for k, angle in enumerate(angles):
+        ax = fig.add_subplot(gs[0, k])
+        panel_field(fig, ax, c["angles"][angle]["runs"]["steady NGF"])
+        ax.set_title(rf"steady NGF, $\theta = {angle}^\circ$")
+        panel_letter(ax, "ab"[k])
+    ax_lin, ax_log = fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[1, 1])
+    ax_lin.legend(handles=fig2_profile_panels(ax_lin, ax_log, c, angles), loc="lower right")
+    panel_letter(ax_lin, "c")
+    panel_letter(ax_log, "d")
+    fig.text(0.5, 0.005, rf"$W = 19d$, $H = 20d$, grid ${c['spacing']:g}\,d$. " + ISOLINE_NOTE
+             + r"; $v_{\rm wall} = v(x = d, z)$", ha="center", va="bottom", fontsize=8)
+    save(fig, path)
+
+
+def fig2_angle_figure(c: dict, angle: str, path: Path):
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 3, figsize=(9.0, 3.1),
+                           gridspec_kw={"wspace": 0.38, "width_ratios": [1.3, 1.0, 1.0]})
+    panel_field(fig, ax[0], c["angles"][angle]["runs"]["steady NGF"])
+    ax[0].set_title(rf"steady NGF, $\theta = {angle}^\circ$")
+    handles = fig2_profile_panels(ax[1], ax[2], c, [angle])
+    fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=5,
+               columnspacing=1.2)
+    for a, letter in zip(ax, "abc"):
+        panel_letter(a, letter)
+    save(fig, path)
+
+
+def plot_fig2(c: dict):
+    fig2_figure(c, FIG / "fig2.png")
+    for angle in c["angles"]:
+        if "steady NGF" in c["angles"][angle]["runs"]:
+            fig2_angle_figure(c, angle, FIG / f"fig2_theta{angle}.png")
+
+
+def q_label(q: str, run: dict) -> str:
+    th = run["scalars"]["control"]["theta_deg"]
+    return rf"$Q^* = {q}$ ($\theta = {th:.2f}^\circ$)"
+
+
+def flowing_depth(runs: dict) -> float:
+    """Depth (a multiple of 10 d) over which every v_wall falls to 1 % of its surface value,
+    deep enough to show every stick/slip boundary."""
+    deepest = 0.0
+    for run in runs.values():
+        d = cutoff_depth(run["profiles"]["z"], run["profiles"]["v_wall"], 1e-2)
+        deepest = max(deepest, d or run["H"], stick_depth(run) or 0.0)
+    return min(10.0 * math.ceil(deepest / 10.0 + 1e-9), max(r["H"] for r in runs.values()))
+
+
+def fig3_figure(c: dict, path: Path):
+    import matplotlib.pyplot as plt
+    import matplotlib.ticker as mt
+    runs = c["runs"]
+    fig = plt.figure(figsize=(6.9, 6.4))
+    gs = fig.add_gridspec(2, 6, height_ratios=[1.05, 1.0], hspace=0.36, wspace=1.4)
+    shown = [q for q in (FIG3_TARGETS[0], FIG3_TARGETS[-1]) if q in runs]
+    for k, q in enumerate(shown):
+        ax = fig.add_subplot(gs[0, 3 * k:3 * k + 3])
+        panel_field(fig, ax, runs[q])
+        ax.set_title(q_label(q, runs[q]))
+        panel_letter(ax, "ab"[k])
+    ax_lin, ax_log, ax_surf = (fig.add_subplot(gs[1, 2 * k:2 * k + 2]) for k in range(3))
+    z_flow = flowing_depth(runs)
+    for q, run in runs.items():
+        col, ls, mk = Q_STYLE[q]
+        draw_v_wall(ax_lin, run, False, col, mk, ls, z_shown=z_flow)
+        draw_v_wall(ax_log, run, True, col, mk, ls)
+        pr = run["profiles"]
+        n = max(1, pr["x"].size // 8)
+        ax_surf.plot(pr["x"], pr["v_surf"], color=col, ls=ls, marker=mk, markevery=(n // 2, n),
+                     ms=3.2, mfc="white", mew=0.8, label=q_label(q, run))
+    W, H = next(iter(runs.values()))["W"], next(iter(runs.values()))["H"]
+    style_depth_axis(ax_lin, z_flow, False)
+    ax_lin.set_xlim(left=0)
+    style_depth_axis(ax_log, H, True)
+    ax_log.xaxis.set_major_locator(mt.LogLocator(numticks=6))
+    ax_surf.set(xlabel=r"$x/d$", ylabel=r"$v_{\rm surf}/\sqrt{Gd}$", xlim=(0, W))
+    ax_surf.set_ylim(bottom=0)
+    ax_surf.set_xticks([0.0, 0.25 * W, 0.5 * W, 0.75 * W, W])      # walls, quarters, centre
+    ax_surf.set_xticklabels(["0", "", f"{0.5 * W:g}", "", f"{W:g}"])
+    handles = [proxy(color=Q_STYLE[q][0], ls=Q_STYLE[q][1], marker=Q_STYLE[q][2], mfc="white",
+                     ms=3.2, label=q_label(q, runs[q])) for q in runs]
+    fig.legend(handles=handles + [stick_handle()], loc="lower center", ncol=3,
+               bbox_to_anchor=(0.5, -0.005), columnspacing=1.2)
+    for a, letter in zip((ax_lin, ax_log, ax_surf), "cde"):
+        panel_letter(a, letter)
+    fig.text(0.5, 0.0, rf"$W = 142d$, $H = 140d$, grid ${c['spacing']:g}\,d$, $\theta$ by "
+             r"flow-rate control. " + ISOLINE_NOTE, ha="center", va="top", fontsize=8)
+    fig.subplots_adjust(bottom=0.17, top=0.96, left=0.09, right=0.98)
+    save(fig, path)
+
+
+def plot_fig3(c: dict):
+    if c["runs"]:
+        fig3_figure(c, FIG / "fig3.png")
+
+
+def tan_deg(th):
+    return np.tan(np.radians(th))
+
+
+def fig4_curves(c: dict, fig3: dict | None) -> list:
+    """(label, Q', tan theta, v'_max, style) for every curve of fig4."""
+    def cols(rows):
+        return ([r["Q_prime"] for r in rows], tan_deg([r["theta_deg"] for r in rows]),
+                [r["v_max_prime"] for r in rows])
+    loc = c["local"]
+    out = [(r"NGF, $W = 19d$ ($0.25\,d$)", *cols(c["sweep_w19"]),
+            dict(color="#0072B2", ls="-", marker="o", ms=3.5, mfc="white")),
+           (r"NGF, $W = 142d$ ($1\,d$)", *cols(c["sweep_w142"]),
+            dict(color="#D55E00", ls=(0, (5, 2)), marker="s", ms=3.5, mfc="white"))]
+    if fig3:
+        runs = list(fig3.values())
+        out.append((r"NGF, $W = 142d$ ($0.5\,d$, fig. 3 runs)",
+                    [r["Q_prime"] for r in runs], tan_deg([r["control"]["theta_deg"] for r in runs]),
+                    [r["v_max_prime"] for r in runs],
+                    dict(color="k", ls="none", marker="^", ms=5)))
+    for W, st in (("19", dict(color="#009E73", ls=(0, (1, 1.3)), lw=1.5, marker="x", ms=4.5)),
+                  ("142", dict(color="#CC79A7", ls="none", marker="D", ms=5.5, mfc="none",
+                               mew=1.0))):
+        rows = loc[W]["rows"]
+        if rows:
+            out.append((rf"local, $W = {W}d$ (${loc[W]['spacing'][0]:.2g}\,d$, "
+                        rf"{LOCAL_CELLS} cells across)", *cols(rows), st))
+    return out
+
+
+def fig4_figure(c: dict, fig3: dict | None, path: Path):
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 2, figsize=(6.9, 3.2), gridspec_kw={"wspace": 0.3})
+    for label, qp, tt, vm, st in fig4_curves(c, fig3):
+        ax[0].plot(qp, tt, label=label, **st)
+        ax[1].plot(qp, vm, label=label, **st)
+    ax[0].set_xscale("log")
+    ax[1].set_xscale("log")
+    ax[1].set_yscale("log")
+    ax[0].set(xlabel=r"$Q' = Q^*/(W/d)^{5/2}$", ylabel=r"$\tan\theta$")
+    ax[1].set(xlabel=r"$Q' = Q^*/(W/d)^{5/2}$", ylabel=r"$v'_{\max} = v_{\max}/(\sqrt{Gd}\,(W/d)^{3/2})$")
+    for a, letter in zip(ax, "ab"):
+        panel_letter(a, letter)
+    handles, labels = ax[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, bbox_to_anchor=(0.5, -0.01),
+               columnspacing=1.5)
+    fig.subplots_adjust(bottom=0.33, top=0.93, left=0.09, right=0.98)
+    save(fig, path)
+
+
+def fig5_Q_panel(ax, c: dict):
+    rows, deep = c["sweep_w19"], c["sweep_w19_H60"]
+    q = lambda rr: [r["Q_prime"] for r in rr]                    # noqa: E731
+    ax.plot(q(rows), [r["h_flow"] for r in rows], color="#0072B2", ls="-", marker="o",
+            mfc="white", label=r"$h/d$ ($H = 20d$)")
+    ax.plot(q(rows), [r["lambda"] or np.nan for r in rows], color="#D55E00", ls=(0, (5, 2)),
+            marker="s", mfc="white", label=r"$\lambda/d$ ($H = 20d$)")
+    ax.plot(q(deep), [r["lambda"] or np.nan for r in deep], color="#009E73", ls=(0, (1, 1.3)),
+            lw=1.5, marker="^", label=r"$\lambda/d$ ($H = 60d$, $0.5\,d$)")
+    ax.set_xscale("log")
+    ax.set(xlabel=r"$Q'$", ylabel=r"$h/d$, $\lambda/d$", ylim=(0, None))
+    ax.legend(loc="upper left")
+    ax.set_title(r"$W = 19d$, $0.25\,d$", fontsize=8)
+
+
+def fig5_W_panel(ax, c: dict, rec: dict):
+    import matplotlib.ticker as mt
+    rows = c["lambda_vs_W"]["rows"]
+    W = np.array(rec["W"])
+    ww = np.geomspace(W.min() * 0.9, W.max() * 1.1, 50)
+    if "fit_exponent" in rec:
+        p, e = rec["fit_exponent"], rec["fit_exponent_stderr"]
+        ax.plot(ww, math.exp(rec["fit_log_prefactor"]) * ww**p, color="k", ls="-", lw=0.9,
+                label=rf"fit $\propto W^{{{p:.2f} \pm {e:.2f}}}$")
+    if "quarter_power_fit" in rec:
+        qf = rec["quarter_power_fit"]
+        ax.plot(ww, qf["prefactor"] * ww**0.25, color="k", ls=(0, (5, 2.5)), lw=0.9,
+                label=rf"${qf['prefactor']:.2f}\,(W/d)^{{1/4}}$ (fitted prefactor)")
+    ax.plot(W, rec["lambda"], "o", color="#0072B2", ms=5, label=r"$5d$ window (default)")
+    for L, mk in (("10", "s"), ("20", "^")):
+        lam = [r["lambda_by_window"].get(L, np.nan) for r in rows]
+        ax.plot(W, lam, mk, color="0.35", mfc="none", ms=4.5, label=rf"${L}d$ window")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.xaxis.set_major_locator(mt.FixedLocator(W))
+    ax.xaxis.set_major_formatter(mt.FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_formatter(mt.NullFormatter())
+    ax.yaxis.set_major_locator(mt.FixedLocator([1.5, 2, 3, 4, 5]))
+    ax.yaxis.set_major_formatter(mt.FormatStrFormatter("%g"))
+    ax.yaxis.set_minor_formatter(mt.NullFormatter())
+    ax.set(xlabel=r"$W/d$", ylabel=r"$\lambda/d$")
+    ax.legend(loc="upper left", fontsize=7)
+    ax.set_title(rf"NGF, $\theta = {c['lambda_vs_W']['theta_deg']:g}^\circ$, $1\,d$, "
+                 r"$H = \max(60d, W)$", fontsize=8)
+
+
+WIDTH_STYLE = ["-", (0, (5, 2)), (0, (5, 1.5, 1, 1.5)), (0, (1, 1.3)), (0, (8, 2, 1, 2, 1, 2))]
+WIDTH_COLOR = ["#0072B2", "#009E73", "#E69F00", "#D55E00", "#CC79A7"]
+TAIL_RANGE = (-6.0, 30.0)
+
+
+def tail_curves(c: dict):
+    """(W, z - z_top, ln(v_c / v_c(z_top)), window length, fit line or None) per width."""
+    out = []
+    for r, W in zip(c["lambda_vs_W"]["rows"], c["lambda_vs_W"]["W"]):
+        z, vc = r["z"], r["v_center"]
+        lo, hi = r["lambda_window"]
+        keep = (vc > 0) & (z <= floor_margin_depth(r["H"]))
+        lv0 = np.interp(lo, z[keep], np.log(vc[keep]))
+        fit = window_fit(z, vc, (lo, hi))
+        line = None
+        if fit:
+            zz = np.array([lo, hi])
+            line = (zz - lo, fit[1] + fit[0] * zz - lv0)
+        out.append((W, z[keep] - lo, np.log(vc[keep]) - lv0, hi - lo, line, z[keep], vc[keep]))
+    return out
+
+
+def fit_slope(line) -> float:
+    (s0, s1), (l0, l1) = line
+    return (l1 - l0) / (s1 - s0)
+
+
+def fig5_tail_panels(ax_ln, ax_loc, c: dict):
+    curves = tail_curves(c)
+    for k, (W, s, lv, L, line, z, vc) in enumerate(curves):
+        st = dict(color=WIDTH_COLOR[k], ls=WIDTH_STYLE[k], lw=1.1)
+        ax_ln.plot(s, lv, label=rf"$W = {W:g}d$", **st)
+        if line is not None:
+            ax_ln.plot(*line, color="k", lw=0.7, ls="-", zorder=4)
+        local = -1.0 / np.gradient(np.log(vc), z)
+        ax_loc.plot(s, np.where(local > 0, local, np.nan), **st)
+        if line is not None:                       # the fitted lambda over its window
+            ax_loc.plot([0.0, L], [-1.0 / fit_slope(line)] * 2, color="k", lw=0.9, zorder=4)
+    L = curves[0][3] if curves else 5.0
+    for ax in (ax_ln, ax_loc):
+        ax.axvspan(0.0, L, color="0.85", zorder=0, lw=0)
+        ax.set_xlim(*TAIL_RANGE)
+        ax.set_xlabel(r"$(z - z_{\rm top})/d$")
+    ax_ln.text(0.5 * L, 1.0, "fit\nwindow", ha="center", va="top", fontsize=7,
+               transform=ax_ln.get_xaxis_transform())
+    ax_ln.set_ylim(-16, 4)
+    ax_ln.set_ylabel(r"$\ln\,[v_{\rm center}(z)/v_{\rm center}(z_{\rm top})]$")
+    ax_ln.legend(loc="lower left", fontsize=7)
+    ax_loc.set_ylim(0, 8)
+    ax_loc.set_title(r"local decay length (styles as in (c)); black: fitted $\lambda$",
+                     fontsize=8, loc="left")
+    ax_loc.set_ylabel(r"$-(\mathrm{d}\ln v_{\rm center}/\mathrm{d}z)^{-1}/d$")
+    ax_ln.plot([], [], color="k", lw=0.7, label="least-squares line")
+    ax_ln.legend(loc="lower left", fontsize=7)
+
+
+def fig5_figure(c: dict, rec: dict, path: Path):
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(2, 2, figsize=(6.9, 6.2), gridspec_kw={"hspace": 0.42, "wspace": 0.3})
+    fig5_Q_panel(ax[0, 0], c)
+    fig5_W_panel(ax[0, 1], c, rec)
+    fig5_tail_panels(ax[1, 0], ax[1, 1], c)
+    ax[1, 0].set_title(r"centre line, $\theta = 24^\circ$; $z_{\rm top}$: top of the creeping zone",
+                       fontsize=8, loc="left")
+    for a, letter in zip(ax.flat, "abcd"):
+        panel_letter(a, letter)
+    fig.subplots_adjust(top=0.95, bottom=0.08, left=0.09, right=0.98)
+    save(fig, path)
+
+
+def plot_fig45(c: dict, rec: dict):
+    fig3 = load_cache("fig3")
+    fig3_scalars = ({q: r["scalars"] for q, r in fig3["runs"].items()} if fig3 else
+                    old_record().get("fig3", {}))
+    fig3_scalars = {q: s for q, s in fig3_scalars.items() if "control" in s} or None
+    fig4_figure(c, fig3_scalars, FIG / "fig4.png")
+    fig5_figure(c, rec["lambda_vs_W"], FIG / "fig5.png")
+
+
+def plot_group(group: str, c: dict, rec: dict):
+    import matplotlib.pyplot as plt
+    with plt.rc_context(STYLE):
+        if group == "fig2":
+            plot_fig2(c)
+        elif group == "fig3":
+            plot_fig3(c)
+        else:
+            plot_fig45(c, rec)

@@ -1,0 +1,200 @@
+"""The numbers of ``docs/figures/figures.json``, from a cache (the same after a compute and a
+replot): ``record_fig2``, ``record_fig3`` and ``record_fig45`` (one per figure group, in
+``RECORDS``) with the wall stick/slip split, the cut-off depths, the lambda(W) power-law fits
+and the fig4 collapse measures; and the file itself (``old_record`` reads it, ``write_record``
+merges a record into it, ``json_ready`` leaves out the arrays)."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from figcommon import LAMBDA_WINDOWS, RECORD_PATH
+
+
+def wall_record(walls: dict | None) -> dict | None:
+    """The stick/slip split of the left wall (the right one mirrors it; ``symmetric`` says
+    whether it does): the deepest slipping node, the shallowest sticking node and their
+    midpoint, the boundary drawn in the figures (None: the wall slips down to the floor)."""
+    if not walls:
+        return None
+    left = walls["left"]
+    keys = ("stick_from_depth", "slip_to_depth", "n_stick", "n_slip")
+    rec = {k: left[k] for k in keys}
+    rec["symmetric"] = all(left[k] == walls["right"][k] for k in keys)
+    s, p = left["stick_from_depth"], left["slip_to_depth"]
+    rec["boundary_depth"] = None if s is None else (0.0 if p is None else 0.5 * (s + p))
+    return rec
+
+
+def cutoff_depth(z, v_wall, ratio: float = 1e-6):
+    """First depth where v_wall falls below ratio times its top value (None if it never does)."""
+    below = np.flatnonzero(v_wall < ratio * v_wall[0])
+    return float(z[below[0]]) if below.size else None
+
+
+FLOOR_CUT = 5.0
+"""The local curves stop before v_wall first falls below FLOOR_CUT times the creep floor (the
+bend into the floor begins below about 3 times it)."""
+
+
+def floor_cut_index(run: dict) -> int | None:
+    """Index of the first depth where the local law's v_wall reaches its creep floor (the
+    regularised wall's slip velocity), None for a run without a floor."""
+    delta = run.get("wall_slip_delta") or 0.0
+    if run["kind"] != "local" or delta <= 0:
+        return None
+    below = np.flatnonzero(run["profiles"]["v_wall"] < FLOOR_CUT * delta)
+    return int(below[0]) if below.size else None
+
+
+def fig2_comparisons(runs: dict) -> dict:
+    """The numbers docs/validation.md quotes: steady against dynamic on v_wall, and the depths at
+    which each model's v_wall drops below 1e-4 and 1e-6 of its surface value (the local
+    cut-off; the regularised local law leaves a creep floor near 1e-6), and the depth where the
+    local curve is cut in the figure."""
+    out = {}
+    st = runs.get("steady NGF")
+    dyn = next((d for k, d in runs.items() if d["kind"] == "dynamic"), None)
+    if st is not None and dyn is not None:
+        a, b = st["profiles"]["v_wall"], dyn["profiles"]["v_wall"]
+        out["dynamic_vs_steady_max_abs_diff_v_wall_over_max"] = float(np.max(np.abs(b - a)) / a.max())
+        out["dynamic_vs_steady_Q_star_rel_diff"] = dyn["scalars"]["Q_star"] / st["scalars"]["Q_star"] - 1
+    for k, d in runs.items():
+        for ratio in (1e-4, 1e-6):   # 1e-4: above the local law's creep floor (about 1e-6)
+            out[f"depth_v_wall_below_{ratio:.0e}_of_surface [{k}]"] = cutoff_depth(
+                d["profiles"]["z"], d["profiles"]["v_wall"], ratio)
+        cut = floor_cut_index(d)
+        if d["kind"] == "local":
+            out[f"depth_v_wall_below_{FLOOR_CUT:g}x_creep_floor [{k}]"] = (
+                None if cut is None else float(d["profiles"]["z"][cut]))
+            out["creep_floor_v"] = d["wall_slip_delta"]
+    return out
+
+
+def record_fig2(c: dict) -> dict:
+    rec = {}
+    for angle, a in c["angles"].items():
+        r = {k: dict(run["scalars"], wall=wall_record(run["walls"])) for k, run in a["runs"].items()}
+        r["comparisons"] = fig2_comparisons(a["runs"])
+        rec[f"fig2_theta{angle}"] = r
+    return rec
+
+
+def record_fig3(c: dict) -> dict:
+    return {"fig3": {q: dict(run["scalars"], wall=wall_record(run["walls"]))
+                     for q, run in c["runs"].items()}}
+
+
+def power_fit(ws, ls) -> dict | None:
+    """Least-squares l = exp(c) w^p over the points with l given (at least 3): the exponent p,
+    its standard error, c, and the points used; None with fewer points."""
+    pts = [(w, l) for w, l in zip(ws, ls) if l]
+    if len(pts) < 3:
+        return None
+    w, lam = zip(*pts)
+    (p, c), cov = np.polyfit(np.log(w), np.log(lam), 1, cov=True)
+    return {"W": list(w), "lambda": list(lam), "exponent": float(p),
+            "stderr": float(np.sqrt(cov[0, 0])), "log_prefactor": float(c)}
+
+
+def fixed_power_fit(ws, ls, p: float = 0.25) -> dict:
+    """Least-squares prefactor of l = C w^p with p fixed (in ln: the mean of ln l - p ln w) and
+    the rms of the residual in ln l."""
+    r = np.log(ls) - p * np.log(ws)
+    c = float(r.mean())
+    return {"exponent": p, "prefactor": math.exp(c), "log_prefactor": c,
+            "rms_log_residual": float(np.sqrt(np.mean((r - c) ** 2)))}
+
+
+def collapse(a: list[dict], b: list[dict]) -> dict:
+    """Largest differences between two Fig. 4 curves over their common range of Q'.
+
+    tan(theta) and ln v'_max of curve b are interpolated linearly in ln Q' onto the points of
+    curve a that lie inside b's range of Q'."""
+    if len(a) < 2 or len(b) < 2:
+        return {}
+    qa = np.log([r["Q_prime"] for r in a])
+    qb = np.log([r["Q_prime"] for r in b])
+    order = np.argsort(qb)
+    inside = (qa >= qb.min()) & (qa <= qb.max())
+    if not inside.any():
+        return {}
+    ta = np.tan(np.radians([r["theta_deg"] for r in a]))[inside]
+    tb = np.interp(qa[inside], qb[order], np.tan(np.radians([r["theta_deg"] for r in b]))[order])
+    va = np.log([r["v_max_prime"] for r in a])[inside]
+    vb = np.interp(qa[inside], qb[order], np.log([r["v_max_prime"] for r in b])[order])
+    return {"Q_prime_range": [float(np.exp(qa[inside].min())), float(np.exp(qa[inside].max()))],
+            "points": int(inside.sum()),
+            "max_abs_diff_tan_theta": float(np.max(np.abs(ta - tb))),
+            "max_rel_diff_tan_theta": float(np.max(np.abs(ta / tb - 1))),
+            "max_rel_diff_v_max_prime": float(np.max(np.abs(np.exp(va - vb) - 1)))}
+
+
+def window_fit(z, vc, window) -> tuple[float, float] | None:
+    """(slope, intercept) of the least-squares line ln v_center = a + s z over ``window``."""
+    sel = (z >= window[0]) & (z <= window[1]) & (vc > 0)
+    if sel.sum() < 3:
+        return None
+    s, a = np.polyfit(z[sel], np.log(vc[sel]), 1)
+    return float(s), float(a)
+
+
+def record_lambda_vs_W(lw: dict) -> dict:
+    rows, widths = lw["rows"], lw["W"]
+    lam = [r["lambda"] for r in rows]
+    rec = {"W": widths, "lambda": lam, "theta_deg": lw["theta_deg"], "spacing": lw["spacing"],
+           "H": [r["H"] for r in rows], "z_top": [r["lambda_window"][0] for r in rows],
+           "wall": [r["wall"] for r in rows], "by_window": {}}
+    for L in LAMBDA_WINDOWS:       # the exponent's dependence on the fit window
+        fit = power_fit(widths, [r["lambda_by_window"].get(f"{L:g}") for r in rows])
+        if fit:
+            rec["by_window"][f"{L:g}"] = {k: fit[k] for k in ("W", "lambda", "exponent", "stderr")}
+    fit = power_fit(widths, lam)
+    if fit:
+        rec["fit_exponent"], rec["fit_exponent_stderr"] = fit["exponent"], fit["stderr"]
+        rec["fit_log_prefactor"] = fit["log_prefactor"]
+    ok = [(w, l) for w, l in zip(widths, lam) if l]
+    if len(ok) >= 2:
+        rec["quarter_power_fit"] = fixed_power_fit(*zip(*ok))
+    return rec
+
+
+def record_fig45(c: dict) -> dict:
+    rows, deep, wide = c["sweep_w19"], c["sweep_w19_H60"], c["sweep_w142"]
+    loc19, loc142 = c["local"]["19"], c["local"]["142"]
+    lam = np.array([r["lambda"] for r in deep if r["lambda"]])
+    return {"sweep_w19": rows, "sweep_w19_H60": deep, "sweep_w142": wide,
+            "sweep_local_w19": dict(loc19), "sweep_local_w142": dict(loc142),
+            "fig4_collapse": collapse(rows, wide),
+            "fig4_collapse_local": collapse(loc19["rows"], loc142["rows"]),
+            "lambda_vs_Q_W19_H60": {"mean": float(lam.mean()),
+                                    "relative_spread": float((lam.max() - lam.min()) / lam.mean())},
+            "lambda_vs_W": record_lambda_vs_W(c["lambda_vs_W"]),
+            "lambda_vs_W_rows": c["lambda_vs_W"]["rows"]}     # json_ready drops the profiles
+
+
+RECORDS = {"fig2": record_fig2, "fig3": record_fig3, "fig45": record_fig45}
+
+
+def old_record() -> dict:
+    return json.loads(RECORD_PATH.read_text()) if RECORD_PATH.exists() else {}
+
+
+def write_record(record: dict):
+    """figures.json: the old record updated (--only and --replot keep the other groups)."""
+    from ngfpetsc.output import atomic_path
+    merged = old_record()
+    merged.update(record)
+    with atomic_path(RECORD_PATH) as tmp:
+        tmp.write_text(json.dumps(merged, indent=2, default=float) + "\n")
+
+
+def json_ready(tree):
+    """The record without numpy arrays (profiles stay in the cache only)."""
+    if isinstance(tree, dict):
+        return {k: json_ready(v) for k, v in tree.items() if not isinstance(v, np.ndarray)}
+    if isinstance(tree, list):
+        return [json_ready(v) for v in tree]
+    return tree.item() if isinstance(tree, np.generic) else tree
