@@ -47,7 +47,10 @@ def column_profile(z: np.ndarray, dz: float, H: float, theta: float, m: rh.Mater
     n = z.size
     if t <= m.mu_s:
         return np.zeros(n), np.zeros(n)
-    P = m.phi * math.cos(theta) * z
+    # the pressure whose root is the control-volume mean of sqrt(P), as in the 2-D scheme
+    # (``assembly.Patch.sqrt_P_cv``)
+    root = (2.0 / 3.0) * ((z + 0.5 * dz) ** 1.5 - np.maximum(z - 0.5 * dz, 0.0) ** 1.5) / dz
+    P = m.phi * math.cos(theta) * root**2
     mu = np.maximum(t - wall_drag * z, 0.05)
     c = rh.relaxation_rate(mu, m)
     S = rh.local_source(mu, P, m)

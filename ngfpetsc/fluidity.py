@@ -9,7 +9,8 @@ four sides, i.e. no diffusive flux through any boundary face. Per control volume
 
     R_g = sum_faces A^2 (g_a - g_b) |f|/h  +  |CV| (c(mu_n) g_n - S(mu_n, P_n))
 
-where mu_n uses the second-order nodal gradient of ``Patch.gradient``.
+where mu_n uses the second-order nodal gradient of ``Patch.gradient`` and the sqrt(P) inside S
+is its control-volume mean (``Patch.sqrt_P_cv``), exact for the z^(1/2) profile at the surface.
 """
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
     own = p.own
     g = p.g[own]
     mu = p.mu
-    P = p.P_node[own]
+    P = p.P_source[own]                      # sqrt(P) averaged over the control volume
     area = p.area(own)
     c = rh.relaxation_rate(mu, m)
     relax, source = area * c * g, area * rh.local_source(mu, P, m)
@@ -70,10 +71,9 @@ def local_fluidity(p: Patch, m: rh.Material, eps: float, coo: JacobianCOO | None
     own = p.own
     g = p.g[own]
     mu = p.mu
-    P = p.P_node[own]
     area = p.area(own)
     s, ds = smooth_excess(mu - m.mu_s, eps)
-    c = np.sqrt(P) * m.I_0
+    c = p.sqrt_P_cv[own] * m.I_0             # sqrt(P) averaged over the control volume
     M = m.mu_s + s
     r = m.mu_2 - mu
     first, second = area * r * g, area * c * s / M

@@ -2,9 +2,12 @@
 
 Each configuration switches on a different set of terms (see ngfpetsc.problem); the state is a
 converged solution smoothly perturbed, so every term is evaluated away from its solution and
-inside the physical domain. Central differences with step h have error O(h^2) + O(eps/h); with
-h = 1e-6 relative that is ~1e-10 of the row scale, so 1e-6 leaves a wide margin yet catches any
-missing or wrong entry (those are O(1) of the row).
+inside the physical domain. Central differences with step h have error O(h^2) + O(eps R / h),
+R the size of the row's terms. On wall rows R is far above the row's Jacobian scale (cancelling
+face fluxes), so the roundoff part dominates at small steps: frictionless walls, row 16 of the
+first case, 1.1e-7 / 1.2e-6 / 6.7e-6 of the row scale at h = 1e-5 / 1e-6 / 1e-7 relative. With
+h = 1e-5 both parts stay near 1e-7, so 1e-6 leaves a margin yet catches any missing or wrong
+entry (those are O(1) of the row).
 """
 import numpy as np
 import pytest
@@ -38,7 +41,7 @@ def perturbed(sol, amp=0.02):
     return X
 
 
-def dense_jacobians(problem, X, rel=1e-6):
+def dense_jacobians(problem, X, rel=1e-5):
     J = problem.grid.da.createMatrix()
     problem.jacobian(None, X, J, J)
     Jd = J.convert("dense").getDenseArray().copy()
