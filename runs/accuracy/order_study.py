@@ -37,9 +37,11 @@ terms are monkeypatched inside this process and restored):
 
 * E0: the wall v rows' DWR share of the x ladder split into the half-cell's z faces, its x face
   and the rest;
-* E1: sqrt(P) in the fluidity source S(mu, P) taken as its exact control-volume mean instead
-  of the nodal value (``local_relaxation_avg_sqrtP``); D = Q*(scheme) - Q*(E1) isolates the
-  error of the midpoint rule on the sqrt(z) singularity at the free surface;
+* E1: sqrt(P) in the fluidity source S(mu, P) taken as its exact control-volume mean
+  (``local_relaxation_avg_sqrtP``); D = Q*(scheme) - Q*(E1) isolated the midpoint rule's
+  error at the free surface, 0.0218 h^1.5, while the scheme took sqrt(P) at the node. Since
+  commit 31a1a3e the scheme does what E1 does (D = 0); the study of the earlier scheme is
+  committed as ``results/order_study_midpoint_sqrtP.{md,json}``;
 * E2: a quadratic face fluidity on the wall x faces (``shear_flux_wall_face_g``).
 
 Writes ``runs/accuracy/results/order_study.json`` and ``order_study.md`` (atomically) and
