@@ -176,7 +176,7 @@ class Patch:
         """Control-volume average of sqrt(P) at every local node (the cell [z - dz/2, z + dz/2]).
 
         ``sqrt(phi cos theta) (2/3) ((z + dz/2)^(3/2) - (z - dz/2)^(3/2)) / dz``: exact for the
-        sqrt(P) of the local source S(mu, P) and of g_loc. The midpoint value sqrt(P(z)) makes
+        sqrt(P) of the non-local law's source S(mu, P) and g_loc (``fluidity.local_relaxation``). The midpoint value sqrt(P(z)) makes
         the top row's source wrong by O(dz^(1/2)) relative, which adds 0.0218 h^(3/2) to Q* of
         the W = 19, 28 deg scene (runs/accuracy/order_study.py) and keeps the scheme from
         order 2.

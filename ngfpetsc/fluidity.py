@@ -39,7 +39,10 @@ def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
     own = p.own
     g = p.g[own]
     mu = p.mu
-    P = p.P_source[own]                      # sqrt(P) averaged over the control volume
+    # the non-local law: sqrt(P) averaged over the control volume (``Patch.sqrt_P_cv``); the
+    # exact local law (A = 0) keeps the nodal value, with which its continuation in eps is
+    # known to reach eps = 0 (with the mean it stalled at 1e-12 on 80 cells, Bagnold test)
+    P = p.P_source[own] if m.A > 0 else p.P_node[own]
     area = p.area(own)
     c = rh.relaxation_rate(mu, m)
     relax, source = area * c * g, area * rh.local_source(mu, P, m)
@@ -73,7 +76,9 @@ def local_fluidity(p: Patch, m: rh.Material, eps: float, coo: JacobianCOO | None
     mu = p.mu
     area = p.area(own)
     s, ds = smooth_excess(mu - m.mu_s, eps)
-    c = p.sqrt_P_cv[own] * m.I_0             # sqrt(P) averaged over the control volume
+    # sqrt(P) at the node: the local law's grid error is first order (its rigid-zone edges),
+    # and with the control-volume mean its eps continuation failed on W = 19, 26.1 deg, 0.125 d
+    c = np.sqrt(p.P_node[own]) * m.I_0
     M = m.mu_s + s
     r = m.mu_2 - mu
     first, second = area * r * g, area * c * s / M

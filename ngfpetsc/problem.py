@@ -278,7 +278,7 @@ class HeapFlowProblem:
         v = p.v[own]
         if not np.all(np.isfinite(v)):
             return
-        g = fluidity.local_fluidity_root(p.gradient.s, p.P_source[own], self.material,
+        g = fluidity.local_fluidity_root(p.gradient.s, p.P_node[own], self.material,
                                          float(self.scene.effects.local_eps))
         ell, lng = state_from_fields(v, g)
         a[..., V], a[..., G] = ell.reshape(p.ym, p.xm), lng.reshape(p.ym, p.xm)

@@ -237,6 +237,8 @@ class Strategy:
         records, eps_done, k = [], LOCAL_EPS_FIRST, 0
         while eps_done > target * (1 + 1e-9):
             eps = max(target, round(eps_done * LOCAL_EPS_RATIOS[k], 12))
+            if eps >= eps_done:     # rounding stalled (eps_done ~ 1e-12, target 0): the target
+                eps = target
             sc = scene.replace(**{"effects.local_eps": eps}) if eps != target else scene
             problem = self.problem(sc, sol.grid)
             X = sol.X.copy()

@@ -89,6 +89,31 @@ def test_eps_continuation_retries_gentler_ratios_then_stops_with_the_reason():
     assert "gentlest ratio" in solver.failure_message(sol)
 
 
+def test_eps_continuation_to_the_exact_law_terminates():
+    # Target eps = 0 (the exact law): each step must lower eps or reach the target. Rounding
+    # eps to 12 decimals once left it at 1e-12 for ever (1e-12 * 0.5 rounds back to 1e-12),
+    # and the Bagnold test hung. Every phase is made to converge at once here.
+    from dataclasses import replace
+    from ngfpetsc import config
+    from ngfpetsc.strategy import LOCAL_EPS_FIRST, Strategy
+    sc = scene(W=2.0, H=4.0, spacing=0.5, theta=26.0, walls="frictionless",
+               effects={"rheology": "local", "local_eps": LOCAL_EPS_FIRST})
+    first, _ = solved(sc)
+    seen = []
+
+    def converged_at_once(problem, X, cfg, verbose, label="", phase="newton", max_it=None,
+                          dtau0=None):
+        seen.append(problem.scene.effects.local_eps)
+        assert len(seen) < 100, "the continuation does not end"
+        return replace(first, scene=problem.scene, problem=problem, X=X, history=[])
+
+    target = sc.replace(**{"effects.local_eps": 0.0})
+    sol, records = Strategy(config.read(target.solver), newton=converged_at_once) \
+        .continue_local_eps(target, first, False, n_stage=1)
+    assert seen[-1] == 0.0 and np.all(np.diff(seen) < 0)
+    assert len(records) == len(seen)
+
+
 def _scaled(W, eps=None):
     """Q' and v'_max at 28 deg on a W x W channel with 16 x 16 cells (spacing W / 16)."""
     from ngfpetsc.output import collect

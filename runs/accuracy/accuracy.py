@@ -14,12 +14,19 @@ Each level is one ``ngfpetsc run`` process. Errors are taken against the finest 
 * v_wall(z) (x = 1 d): the max-norm over the surface layer z <= 5 d relative to v_wall(0),
   and the max relative error over the creeping tail (the lambda fit window of the finest
   level), the reference interpolated in ln v to the level's nodes;
-* the observed order from successive levels, p = ln(e_k / e_{k+1}) / ln(h_k / h_{k+1}).
+* the observed order of Q*, v_max and lambda from *successive differences* of three
+  consecutive levels (no reference needed: the finest level's own error does not bias it),
+  the p with (h_1^p - h_2^p) / (h_2^p - h_3^p) = (q_1 - q_2) / (q_2 - q_3), listed at the
+  finest of the three (``order_Q_star`` ...), and the Richardson limit of Q* from the two finest
+  levels with the last observed order (``err_Q_star_richardson``; the design order 2 only
+  when the observed one is outside 0.5 to 4);
+* ``order_v_wall_tail``: the order of the tail error against the finest level.
 
 Writes ``runs/accuracy/results/<case>.json``, ``<case>.md`` and ``<case>.png`` (relative and
 absolute errors against solve time, one curve per quantity, the grid levels joined in spacing
 order and labelled with their spacing), each atomically, and copies the png over
-``docs/figures/accuracy_<case>.png``. ``--replot`` redraws the png from ``<case>.json`` only.
+``docs/figures/accuracy_<case>.png``. ``--replot`` derives the orders and the Richardson
+column again from ``<case>.json`` and redraws the tables and the png, without solving.
 """
 from __future__ import annotations
 
@@ -93,10 +100,61 @@ def errors(rows: list[dict], ref: dict):
             r["err_v_wall_tail"] = float(np.max(np.abs(v[tail] / np.exp(lv[tail]) - 1.0)))
 
 
+def successive_order(h: list[float], q: list[float]) -> float | None:
+    """Observed order p from three levels h_1 > h_2 > h_3 (any ratios): the root of
+    (h_1^p - h_2^p) / (h_2^p - h_3^p) = (q_1 - q_2) / (q_2 - q_3) in [0.05, 8] (bisection);
+    None when the differences change sign or no root lies there (not in the asymptotic range).
+
+    >>> round(successive_order([1.0, 0.5, 0.25], [1 + 1.0, 1 + 0.25, 1 + 0.0625]), 6)
+    2.0
+    """
+    d1, d2 = q[0] - q[1], q[1] - q[2]
+    if d1 == 0 or d2 == 0 or (d1 > 0) != (d2 > 0):
+        return None
+    target = math.log(d1 / d2)
+
+    def f(p):
+        return math.log((h[0]**p - h[1]**p) / (h[1]**p - h[2]**p)) - target
+    lo, hi = 0.05, 8.0
+    if f(lo) * f(hi) > 0:
+        return None
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if f(lo) * f(mid) > 0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def derive(rows: list[dict]):
+    """Successive-difference orders, the Richardson limit of Q* with the last observed order,
+    and the order of the tail error against the finest level (in place)."""
+    fine = [r for r in rows if r.get("converged") and not isinstance(r["spacing"], list)]
+    h = [float(r["spacing"]) for r in fine]
+    for k in range(2, len(fine)):
+        for key in ("Q_star", "v_max", "lambda"):
+            q = [fine[j].get(key) for j in (k - 2, k - 1, k)]
+            if None not in q:
+                fine[k][f"order_{key}"] = successive_order(h[k - 2:k + 1], q)
+    if len(fine) >= 2:
+        p = fine[-1].get("order_Q_star")
+        p = p if p is not None and 0.5 < p < 4 else 2.0
+        q1, q2 = fine[-2]["Q_star"], fine[-1]["Q_star"]
+        q_rich = q2 + (q2 - q1) / ((h[-2] / h[-1])**p - 1.0)
+        for r in rows:
+            if r.get("converged"):
+                r["err_Q_star_richardson"] = abs(r["Q_star"] / q_rich - 1.0)
+                r["richardson_order"] = p
+    conv = [r for r in rows if r.get("err_v_wall_tail") is not None]
+    for a_, b_ in zip(conv, conv[1:]):
+        ea, eb = a_["err_v_wall_tail"], b_["err_v_wall_tail"]
+        ha, hb = (max(np.atleast_1d(r["spacing"])) for r in (a_, b_))
+        if ea and eb and ha != hb:
+            b_["order_v_wall_tail"] = math.log(ea / eb) / math.log(ha / hb)
+
+
 def markdown(rows: list[dict], title: str) -> str:
     cols = ["spacing", "rtol", "dofs", "converged", "newton", "solve_s", "peak_rss_mb", "Q_star",
             "err_Q_star", "err_Q_star_richardson", "err_v_max", "err_lambda", "err_v_wall_surface", "err_v_wall_tail",
-            "order_Q_star", "order_v_wall_tail"]
+            "order_Q_star", "order_v_max", "order_lambda", "order_v_wall_tail"]
     out = f"### {title}\n\n| " + " | ".join(cols) + " |\n|" + "---|" * len(cols) + "\n"
     for r in rows:
         cells = []
@@ -249,9 +307,24 @@ def publish(case: str, out: Path):
         shutil.copyfile(out / f"{case}.png", tmp)
 
 
+def tables(case: str, grid_rows: list[dict], tol_rows: list[dict]) -> str:
+    paper = CASES[case][2]
+    return (markdown(grid_rows, "grid ladder (pointwise_rtol 1e-9)") + "\n"
+            + markdown(tol_rows, f"tolerance ladder at {paper} d (reference: rtol 1e-9)") + "\n"
+            + "### cheapest level for a target error\n\n" + answer(grid_rows))
+
+
 def replot(case: str, out: Path):
-    """Redraw <case>.png from <case>.json (no solve) and publish it."""
-    rows = json.loads((out / f"{case}.json").read_text())["grids"]
+    """Derive the orders again from <case>.json, rewrite it, the tables and the png (no
+    solve), and publish the png."""
+    data = json.loads((out / f"{case}.json").read_text())
+    rows = data["grids"]
+    for r in rows:
+        for k in [k for k in r if k.startswith("order_") or k == "richardson_order"]:
+            del r[k]
+    derive(rows)
+    write_atomic(out / f"{case}.json", json.dumps(data, indent=2) + "\n")
+    write_atomic(out / f"{case}.md", tables(case, rows, data["tolerances"]))
     plot(rows, out / f"{case}.png", plot_title(case, rows))
     publish(case, out)
     print(f"replotted {out / (case + '.png')} and docs/figures/accuracy_{case}.png")
@@ -290,30 +363,12 @@ def main():
         sys.exit("no level converged")
     errors(grid_rows[:-1] if ref is grid_rows[-1] else grid_rows, ref)
     errors(tol_rows, next((r for r in reversed(tol_rows) if r.get("converged")), ref))
-    # Richardson: the two finest levels and the design order 2 give a reference for Q* whose
-    # error is of higher order, so the finest level gets an error estimate too
-    fine = [r for r in grid_rows if r.get("converged") and not isinstance(r["spacing"], list)]
-    if len(fine) >= 2:
-        q1, q2 = fine[-2]["Q_star"], fine[-1]["Q_star"]
-        ratio = float(fine[-2]["spacing"]) / float(fine[-1]["spacing"])
-        q_rich = q2 + (q2 - q1) / (ratio**2 - 1.0)
-        for r in grid_rows:
-            if r.get("converged"):
-                r["err_Q_star_richardson"] = abs(r["Q_star"] / q_rich - 1.0)
-    conv = [r for r in grid_rows if r.get("err_Q_star") is not None]
-    for a_, b_ in zip(conv, conv[1:]):
-        for key in ("Q_star", "v_wall_tail"):
-            ea, eb = a_.get(f"err_{key}"), b_.get(f"err_{key}")
-            ha, hb = (max(np.atleast_1d(r["spacing"])) for r in (a_, b_))
-            if ea and eb and ha != hb:
-                b_[f"order_{key}"] = math.log(ea / eb) / math.log(ha / hb)
+    derive(grid_rows)
     strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]  # noqa: E731
     title = plot_title(a.case, grid_rows)
     write_atomic(out / f"{a.case}.json", json.dumps({"grids": strip(grid_rows),
                                                      "tolerances": strip(tol_rows)}, indent=2) + "\n")
-    md = (markdown(grid_rows, "grid ladder (pointwise_rtol 1e-9)") + "\n"
-          + markdown(tol_rows, f"tolerance ladder at {paper} d (reference: rtol 1e-9)") + "\n"
-          + "### cheapest level for a target error\n\n" + answer(grid_rows))
+    md = tables(a.case, grid_rows, tol_rows)
     write_atomic(out / f"{a.case}.md", md)
     plot(grid_rows, out / f"{a.case}.png", title)
     publish(a.case, out)

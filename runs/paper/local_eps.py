@@ -9,7 +9,7 @@ by O(eps^2), so the differences of Q* between successive eps (halved each time) 
 by 4. For each eps the script prints and writes Q*, v_max, the depth where v_wall falls below
 1e-6 of its surface value, the difference from the next smaller eps and the observed order
 ``log2(d_k / d_{k+1})``; the last row's distance from the Richardson value (order 2) is the
-regularisation error left at the smallest eps. Results go to ``runs/paper/results/
+regularisation error left at the smallest eps. Results go to ``runs/validation/results/
 local_eps.{json,md}`` and the semi-log v_wall profiles to ``docs/figures/local_eps.png``.
 W = 19, H = 20 (the Fig. 2 scene). About 4 min at 0.25 d.
 """
@@ -80,7 +80,7 @@ def main(argv=None):
         q0 = q2 + (q2 - q1) * e2**2 / (e1**2 - e2**2)       # Richardson, order 2 in eps
         summary["Q_star_extrapolated"] = q0
         summary["regularisation_error_at_smallest_eps"] = abs(q2 - q0) / abs(q0)
-    out = ROOT / "runs" / "paper" / "results"
+    out = ROOT / "runs" / "validation" / "results"
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "local_eps.json") as p:
         p.write_text(json.dumps(summary, indent=2))
