@@ -172,27 +172,6 @@ class Patch:
         return self.phi * np.cos(self.theta) * self.grid.z[self.j]
 
     @property
-    def sqrt_P_cv(self) -> np.ndarray:
-        """Control-volume average of sqrt(P) at every local node (the cell [z - dz/2, z + dz/2]).
-
-        ``sqrt(phi cos theta) (2/3) ((z + dz/2)^(3/2) - (z - dz/2)^(3/2)) / dz``: exact for the
-        sqrt(P) of the non-local law's source S(mu, P) and g_loc (``fluidity.local_relaxation``). The midpoint value sqrt(P(z)) makes
-        the top row's source wrong by O(dz^(1/2)) relative, which adds 0.0218 h^(3/2) to Q* of
-        the W = 19, 28 deg scene (runs/accuracy/order_study.py) and keeps the scheme from
-        order 2.
-        """
-        gr = self.grid
-        z = gr.z[self.j]
-        top, bottom = np.maximum(z - 0.5 * gr.dz, 0.0) ** 1.5, (z + 0.5 * gr.dz) ** 1.5
-        return np.sqrt(self.phi * np.cos(self.theta)) * (2.0 / 3.0) * (bottom - top) / gr.dz
-
-    @property
-    def P_source(self) -> np.ndarray:
-        """The pressure whose root is the control-volume mean of sqrt(P) (``sqrt_P_cv``^2):
-        the P at which the nodal terms evaluate the local law's sqrt(P)."""
-        return self.sqrt_P_cv ** 2
-
-    @property
     def inv_sqrt_P_cv(self) -> np.ndarray:
         """Control-volume average of P^(-1/2) at every local node (the cell [z - dz/2, z + dz/2]).
 

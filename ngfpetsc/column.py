@@ -47,10 +47,7 @@ def column_profile(z: np.ndarray, dz: float, H: float, theta: float, m: rh.Mater
     n = z.size
     if t <= m.mu_s:
         return np.zeros(n), np.zeros(n)
-    # the pressure whose root is the control-volume mean of sqrt(P), as in the 2-D scheme's
-    # non-local rows (``assembly.Patch.sqrt_P_cv``); the nodal P for the local law (A = 0)
-    root = (2.0 / 3.0) * ((z + 0.5 * dz) ** 1.5 - np.maximum(z - 0.5 * dz, 0.0) ** 1.5) / dz
-    P = m.phi * math.cos(theta) * (root**2 if m.A > 0 else z)
+    P = m.phi * math.cos(theta) * z
     mu = np.maximum(t - wall_drag * z, 0.05)
     c = rh.relaxation_rate(mu, m)
     S = rh.local_source(mu, P, m)

@@ -9,8 +9,7 @@ four sides, i.e. no diffusive flux through any boundary face. Per control volume
 
     R_g = sum_faces A^2 (g_a - g_b) |f|/h  +  |CV| (c(mu_n) g_n - S(mu_n, P_n))
 
-where mu_n uses the second-order nodal gradient of ``Patch.gradient`` and the sqrt(P) inside S
-is its control-volume mean (``Patch.sqrt_P_cv``), exact for the z^(1/2) profile at the surface.
+where mu_n uses the second-order nodal gradient of ``Patch.gradient``.
 """
 from __future__ import annotations
 
@@ -39,10 +38,11 @@ def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
     own = p.own
     g = p.g[own]
     mu = p.mu
-    # the non-local law: sqrt(P) averaged over the control volume (``Patch.sqrt_P_cv``); the
-    # exact local law (A = 0) keeps the nodal value, with which its continuation in eps is
-    # known to reach eps = 0 (with the mean it stalled at 1e-12 on 80 cells, Bagnold test)
-    P = p.P_source[own] if m.A > 0 else p.P_node[own]
+    # sqrt(P) at the node (the midpoint rule). Its exact control-volume mean removes an
+    # h^(3/2) term of Q* (runs/accuracy/order_study.py, experiment E1) but made the cold start
+    # of W = 142, H = 140 take 148 Newton iterations on 1 d and 96 on 0.5 d instead of 70 and
+    # 11 (docs/numerics.md)
+    P = p.P_node[own]
     area = p.area(own)
     c = rh.relaxation_rate(mu, m)
     relax, source = area * c * g, area * rh.local_source(mu, P, m)
@@ -76,8 +76,6 @@ def local_fluidity(p: Patch, m: rh.Material, eps: float, coo: JacobianCOO | None
     mu = p.mu
     area = p.area(own)
     s, ds = smooth_excess(mu - m.mu_s, eps)
-    # sqrt(P) at the node: the local law's grid error is first order (its rigid-zone edges),
-    # and with the control-volume mean its eps continuation failed on W = 19, 26.1 deg, 0.125 d
     c = np.sqrt(p.P_node[own]) * m.I_0
     M = m.mu_s + s
     r = m.mu_2 - mu

@@ -136,25 +136,3 @@ def test_local_rheology_with_static_zones_converges_as_eps_squared():
     assert u_loc[-1, 1, 0] < 1e-2 * u_nl[-1, 1, 0]
     assert u_loc[0, 1, 0] > 0.5 * u_nl[0, 1, 0]        # while the surfaces flow alike
 
-
-def test_the_local_source_sees_the_cell_mean_of_sqrt_P():
-    # The local source S(mu, P) and g_loc carry sqrt(P) = sqrt(phi cos theta z). Its midpoint
-    # value is 3 / (2 sqrt 2) = 1.06 times the top cell's mean, at every spacing: an O(dz^(1/2))
-    # relative error in one row, which left a 0.0218 h^(3/2) term in Q* of the W = 19 scene
-    # (runs/accuracy/order_study.py). The nodal terms take the exact control-volume mean:
-    # summed over a column of cells it is the integral (2/3) sqrt(phi cos theta) H^(3/2).
-    from ngfpetsc.grid import create_grid
-    from ngfpetsc.problem import HeapFlowProblem
-    sc = scene(W=2.0, H=10.0, spacing=0.5, theta=26.0, walls="frictionless")
-    grid = create_grid(2.0, 10.0, 0.5, 0.5)
-    pb = HeapFlowProblem(sc, grid)
-    X = grid.da.createGlobalVec()
-    X.set(0.0)
-    p = pb.patch(X)
-    pc = sc.material.phi * math.cos(sc.theta)
-    column = p.i == 0
-    root = p.sqrt_P_cv[column]
-    assert abs(root.sum() * 0.5 / (2.0 / 3.0 * math.sqrt(pc) * 10.0**1.5) - 1) < 1e-14
-    midpoint = np.sqrt(pc * grid.z)
-    assert abs(root[0] / midpoint[0] - 2.0 * math.sqrt(2.0) / 3.0) < 1e-14
-    assert np.allclose(p.P_source[column], root**2, rtol=1e-15)

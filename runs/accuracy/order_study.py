@@ -38,10 +38,10 @@ terms are monkeypatched inside this process and restored):
 * E0: the wall v rows' DWR share of the x ladder split into the half-cell's z faces, its x face
   and the rest;
 * E1: sqrt(P) in the fluidity source S(mu, P) taken as its exact control-volume mean
-  (``local_relaxation_avg_sqrtP``); D = Q*(scheme) - Q*(E1) isolated the midpoint rule's
-  error at the free surface, 0.0218 h^1.5, while the scheme took sqrt(P) at the node. Since
-  commit 31a1a3e the scheme does what E1 does (D = 0); the study of the earlier scheme is
-  committed as ``results/order_study_midpoint_sqrtP.{md,json}``;
+  (``local_relaxation_avg_sqrtP``); D = Q*(scheme) - Q*(E1) isolates the midpoint rule's
+  error at the free surface, 0.0218 h^1.5. (The scheme took E1's mean for a while; the study
+  of that scheme is ``results/order_study_cell_mean_sqrtP.{md,json}``. It was reverted: the
+  cold W = 142, H = 140 start took 148 + 96 Newton iterations instead of 70 + 11.);
 * E2: a quadratic face fluidity on the wall x faces (``shear_flux_wall_face_g``).
 
 Writes ``runs/accuracy/results/order_study.json`` and ``order_study.md`` (atomically) and
