@@ -21,14 +21,13 @@ import json
 import math
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
+from results_io import ROOT, run, write_results  # noqa: E402
+
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
-OUT = ROOT / "runs" / "validation" / "results"
 ANGLES = ("26.1", "28.0")
 SPACINGS = (0.25, 0.125)
 
@@ -133,21 +132,9 @@ def markdown(col: list[dict], paper: list[dict]) -> str:
 def main():
     t0 = time.perf_counter()
     col, paper = column_rows(), paper_rows()
-    OUT.mkdir(parents=True, exist_ok=True)
-    from ngfpetsc.output import atomic_path
-    with atomic_path(OUT / "forms.json") as tmp:
-        tmp.write_text(json.dumps({"column": col, "paper": paper}, indent=2) + "\n")
-    md = markdown(col, paper)
-    with atomic_path(OUT / "forms.md") as tmp:
-        tmp.write_text(md)
-    print(md)
+    write_results("forms", {"column": col, "paper": paper}, markdown(col, paper))
     print(f"forms: {time.perf_counter() - t0:.0f} s")
 
 
 if __name__ == "__main__":
-    from ngfpetsc import interrupt
-    interrupt.install()
-    try:
-        main()
-    except KeyboardInterrupt:
-        sys.exit(130)
+    run(main)

@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
+from results_io import OUT, ROOT, run, write_results  # noqa: E402
+
 sys.path.insert(0, str(ROOT))
-OUT = ROOT / "runs" / "validation" / "results"
 WIDTHS = (12.0, 19.0, 38.0, 71.0, 142.0)
 W19_THETAS = (23.0, 24.0, 25.0, 26.0, 27.0, 28.0, 29.0, 30.0)
 DECADES = (2, 3, 4, 5, 6)
@@ -224,23 +224,11 @@ def main():
         shutil.copyfile(OUT / "lambda_windows.png", ROOT / "docs" / "figures" / "lambda_windows.png")
         return
     res = study()
-    OUT.mkdir(parents=True, exist_ok=True)
-    from ngfpetsc.output import atomic_path
-    with atomic_path(OUT / "lambda_windows.json") as tmp:
-        tmp.write_text(json.dumps(res, indent=1) + "\n")
-    md = markdown(res)
-    with atomic_path(OUT / "lambda_windows.md") as tmp:
-        tmp.write_text(md)
+    write_results("lambda_windows", res, markdown(res), indent=1)
     figure(res, OUT / "lambda_windows.png")
     shutil.copyfile(OUT / "lambda_windows.png", ROOT / "docs" / "figures" / "lambda_windows.png")
-    print(md)
     print(f"lambda_windows: {res['time_s']} s")
 
 
 if __name__ == "__main__":
-    from ngfpetsc import interrupt
-    interrupt.install()
-    try:
-        main()
-    except KeyboardInterrupt:
-        sys.exit(130)
+    run(main)

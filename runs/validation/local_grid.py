@@ -17,11 +17,10 @@ import json
 import math
 import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+from results_io import ROOT, run, write_results  # noqa: E402
+
 sys.path.insert(0, str(ROOT))
-OUT = ROOT / "runs" / "validation" / "results"
 ANGLES = ("26.1", "28.0")
 
 
@@ -41,7 +40,7 @@ def main():
     ap.add_argument("--spacings", default="0.5,0.25,0.125")
     a = ap.parse_args()
     spacings = [float(s) for s in a.spacings.split(",")]
-    from ngfpetsc.output import atomic_path, collect
+    from ngfpetsc.output import collect
     from ngfpetsc.scene import load_scene
     from ngfpetsc.solver import solve
     res = {"spacings": spacings, "local_eps": 1e-4, "angles": {}}
@@ -73,19 +72,9 @@ def main():
                          + " | " + ", ".join(f"{p:.2f}" for p in L["observed_order"])
                          + f" | {L['richardson_limit']:.5f} | {L['relative_error'][-1]:.2%} |")
     md = "\n".join(lines) + "\n"
-    OUT.mkdir(parents=True, exist_ok=True)
-    with atomic_path(OUT / "local_grid.json") as tmp:
-        tmp.write_text(json.dumps(res, indent=2) + "\n")
-    with atomic_path(OUT / "local_grid.md") as tmp:
-        tmp.write_text("Local rheology (A = 0, local_eps = 1e-4), W = 19, H = 20, mu_w = 0.32\n\n"
-                       + md)
-    print(md)
+    write_results("local_grid", res, "Local rheology (A = 0, local_eps = 1e-4), W = 19, H = 20, "
+                  "mu_w = 0.32\n\n" + md)
 
 
 if __name__ == "__main__":
-    from ngfpetsc import interrupt
-    interrupt.install()
-    try:
-        main()
-    except KeyboardInterrupt:
-        sys.exit(130)
+    run(main)

@@ -23,13 +23,12 @@ import json
 import math
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
+from results_io import ROOT, run, write_results  # noqa: E402
+
 sys.path.insert(0, str(ROOT))
-OUT = ROOT / "runs" / "validation" / "results"
 THETA_DEG = 21.6996
 DEPTHS = (0.5, 1.0, 2.0, 3.0)
 
@@ -105,22 +104,10 @@ def main():
         print(json.dumps(rows[-1]), flush=True)
     keys = [k for k in rows[0] if k not in ("spacing", "solve_s", "newton")]
     study = {k: orders(rows, k) for k in keys}
-    OUT.mkdir(parents=True, exist_ok=True)
-    from ngfpetsc.output import atomic_path
-    with atomic_path(OUT / "vmax_surface.json") as tmp:
-        tmp.write_text(json.dumps({"theta_deg": THETA_DEG, "levels": rows, "study": study},
-                                  indent=2) + "\n")
-    md = table(rows, study)
-    with atomic_path(OUT / "vmax_surface.md") as tmp:
-        tmp.write_text(f"W = 142, H = 140, mu_w = 0.32, theta = {THETA_DEG} deg, "
-                       "pointwise_rtol 1e-9\n\n" + md)
-    print(md)
+    write_results("vmax_surface", {"theta_deg": THETA_DEG, "levels": rows, "study": study},
+                  f"W = 142, H = 140, mu_w = 0.32, theta = {THETA_DEG} deg, pointwise_rtol 1e-9\n\n"
+                  + table(rows, study))
 
 
 if __name__ == "__main__":
-    from ngfpetsc import interrupt
-    interrupt.install()
-    try:
-        main()
-    except KeyboardInterrupt:
-        sys.exit(130)
+    run(main)

@@ -1,0 +1,35 @@
+"""What the validation studies share: writing their result files whole, and running them.
+
+Each study writes ``runs/validation/results/<stem>.json`` and ``<stem>.md`` (atomically: a
+crash never leaves a half-written file under the final name) and prints the markdown. Ctrl-C
+stops a study at the next Newton step with exit status 130.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+OUT = ROOT / "runs" / "validation" / "results"
+
+
+def write_results(stem: str, data: dict, md: str, indent: int = 2) -> None:
+    """``<stem>.json`` from ``data`` and ``<stem>.md`` from ``md``, both atomically."""
+    from ngfpetsc.output import atomic_path
+    OUT.mkdir(parents=True, exist_ok=True)
+    with atomic_path(OUT / f"{stem}.json") as tmp:
+        tmp.write_text(json.dumps(data, indent=indent) + "\n")
+    with atomic_path(OUT / f"{stem}.md") as tmp:
+        tmp.write_text(md)
+    print(md)
+
+
+def run(main) -> None:
+    """Run a study's ``main`` with the Ctrl-C handler installed (exit 130 when interrupted)."""
+    from ngfpetsc import interrupt
+    interrupt.install()
+    try:
+        main()
+    except KeyboardInterrupt:
+        sys.exit(130)
