@@ -1,7 +1,7 @@
 """One nonlinear solve: a PETSc SNES run from a start X on one problem, in one phase.
 
 * ``phase = "newton"``: Newton with PETSc's ``basic`` line search behind the pre-check
-  ``HeapFlowProblem.precheck`` (steps kept inside g > 0, mu < mu_2, then the merit
+  ``linesearch.MeritLineSearch`` (steps kept inside g > 0, mu < mu_2, then the merit
   backtracking). Stopped early (DIVERGED_LINE_SEARCH) by :class:`ConvergenceTest` when the
   search keeps choosing steps shorter than ``STALL_STEP`` or the row-scaled residual has not
   halved in ``STALL_WINDOW`` iterations.
@@ -28,11 +28,12 @@ from petsc4py import PETSc
 from . import interrupt
 from .config import OptionError, SolverConfig
 from .grid import Grid
+from .linesearch import MeritLineSearch
 from .multigrid import attach_grid, factorise_instead
 from .options import BASE, OptionsScope, preset
 from .presets import reduced_space_ok
 from .problem import HeapFlowProblem
-from .pseudo_transient import SER
+from .pseudo_transient import SER, shifted_jacobian
 from .solution import Solution, reason_name
 
 STALL_STEP = 1e-3   # a merit line search that keeps choosing shorter steps than this has stalled
@@ -127,13 +128,13 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
             dtau0 = config.ptc_dtau0 if config.ptc_dtau0 is not None else \
                 (LOCAL_PTC_DTAU0 if problem.eliminate_g else PTC_DTAU0)
         ptc = SER(dtau=dtau0, power=config.ptc_power)
-    problem.ptc_shift = ptc.shift if ptc else 0.0
-    problem.merit_linesearch = phase == "newton" and config.linesearch != "none"
+    step = MeritLineSearch(problem, merit=phase == "newton" and config.linesearch != "none",
+                           monitor=config.precheck_monitor)
     with OptionsScope(defaults, linear_solver_options(problem), extra or {},
                       sc.solver["options"]) as scope:
-        snes, F, J = _make_snes(problem)
-        test = ConvergenceTest(problem, config.pointwise_rtol, snes.getTolerances()[3], ptc,
-                               label + ("[ptc] " if ptc else ""), verbose)
+        snes, F, J = _make_snes(problem, step, ptc)
+        test = ConvergenceTest(problem, step, config.pointwise_rtol, snes.getTolerances()[3],
+                               ptc, label + ("[ptc] " if ptc else ""), verbose)
         snes.setConvergenceTest(test)
         if problem.eliminate_g:
             problem.eliminate_fluidity(X)
@@ -154,19 +155,20 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
         sol.factor_code = factor_code(snes.getKSP().getPC()) if code < 0 else 0
         for obj in (snes, F, J):
             obj.destroy()
-    problem.ptc_shift = 0.0
     return sol
 
 
-def _make_snes(problem: HeapFlowProblem):
-    """The SNES of one solve, configured from the options database in force."""
+def _make_snes(problem: HeapFlowProblem, step: MeritLineSearch, ptc: SER | None):
+    """The SNES of one solve, configured from the options database in force: the problem's
+    residual, its Jacobian (with PTC's pseudo-time shift in a PTC phase), ``step`` as the
+    line search's pre-check."""
     gr = problem.grid
     snes = PETSc.SNES().create(comm=gr.da.getComm())
     # no setDM: SNESVI (RSLS) rewires the DM it is given to reduced-size vectors
     F = gr.da.createGlobalVec()
     J = gr.da.createMatrix()
     snes.setFunction(problem.residual, F)
-    snes.setJacobian(problem.jacobian, J)
+    snes.setJacobian(shifted_jacobian(problem.jacobian, ptc) if ptc else problem.jacobian, J)
     snes.setFromOptions()
     _name_fields(snes, gr)
     attach_grid(snes.getKSP().getPC(), gr.da)
@@ -179,7 +181,7 @@ def _make_snes(problem: HeapFlowProblem):
             "variational-inequality SNES (vinewtonrsls, vinewtonssls); "
             f"{snes.getType()} would drop the wall bound v >= 0. Leave -snes_type out, or "
             "use solver.complementarity = 'semismooth'")
-    snes.setLineSearchPreCheck(problem.precheck)
+    snes.setLineSearchPreCheck(step.precheck)
     return snes, F, J
 
 
@@ -201,9 +203,9 @@ class ConvergenceTest:
     Records one ``history`` entry per iteration: it, |F|, the pointwise error, the row-scaled
     norm, the cumulative Krylov iterations (and PTC's dtau)."""
 
-    def __init__(self, problem: HeapFlowProblem, tol: float, max_it: int, ptc: SER | None,
-                 label: str, verbose: bool):
-        self.problem, self.tol, self.max_it, self.ptc = problem, tol, max_it, ptc
+    def __init__(self, problem: HeapFlowProblem, step: MeritLineSearch, tol: float, max_it: int,
+                 ptc: SER | None, label: str, verbose: bool):
+        self.problem, self.step, self.tol, self.max_it, self.ptc = problem, step, tol, max_it, ptc
         self.label, self.verbose = label, verbose
         self.window = LOCAL_STALL_WINDOW if problem.eliminate_g else STALL_WINDOW
         self.history: list = []
@@ -216,14 +218,13 @@ class ConvergenceTest:
         fnorm = norms[2]
         if not math.isfinite(fnorm):
             return R.DIVERGED_FNORM_NAN
-        problem, ptc = self.problem, self.ptc
-        err = problem.pointwise_error(snes.getSolution())
-        entry = {"it": it, "fnorm": fnorm, "pointwise": err,
-                 "scaled_norm": problem.last_scaled_norm,
+        ptc = self.ptc
+        err, scaled_norm = self.problem.residual_measures(snes.getSolution())
+        entry = {"it": it, "fnorm": fnorm, "pointwise": err, "scaled_norm": scaled_norm,
                  "ksp_its": snes.getLinearSolveIterations()}   # cumulative
         if ptc:
             entry["dtau"] = ptc.dtau
-            problem.ptc_shift = 1.0 / ptc.update(problem.last_scaled_norm)
+            ptc.update(scaled_norm)          # the next Jacobian's shift is 1 / the new dtau
         self.history.append(entry)
         if self.verbose:
             extra = f"  dtau {entry['dtau']:8.2e}" if ptc else ""
@@ -235,8 +236,8 @@ class ConvergenceTest:
             return R.DIVERGED_MAX_IT
         if ptc and self._not_halved(PTC_STALL_WINDOW):
             return R.DIVERGED_LINE_SEARCH
-        if it > 0 and problem.merit_linesearch:
-            self.short_steps = self.short_steps + 1 if problem.last_step < STALL_STEP else 0
+        if it > 0 and self.step.merit:
+            self.short_steps = self.short_steps + 1 if self.step.last_step < STALL_STEP else 0
             if self.short_steps >= STALL_COUNT or self._not_halved(self.window):
                 return R.DIVERGED_LINE_SEARCH
         return R.ITERATING

@@ -61,12 +61,11 @@ class HeapFlowProblem:
     """Residual, Jacobian, bounds and domain checks for one scene on one grid."""
 
     def __init__(self, scene: Scene, grid: Grid, mms=None, accept_plain: bool = True,
-                 eliminate_g: bool = True, precheck_monitor: bool = False):
-        """``accept_plain``: whether the line search also accepts steps by the plain norm
-        (:meth:`_backtrack`); ``eliminate_g``: the local law's g put on its row's root after
-        every step (:meth:`eliminate_fluidity`); ``precheck_monitor``: print the step lengths
-        the pre-check chooses. The solver passes them from its configuration
-        (``ngfpetsc.strategy.Strategy.problem``)."""
+                 eliminate_g: bool = True):
+        """``accept_plain``: whether the line search (``ngfpetsc.linesearch``) also accepts
+        steps by the plain norm on this problem; ``eliminate_g``: the local law's g put on its
+        row's root after every step (:meth:`eliminate_fluidity`). The solver passes them from
+        its configuration (``ngfpetsc.strategy.Strategy.problem``)."""
         self.scene, self.grid = scene, grid
         m, eff = scene.material, scene.effects
         self.material = m
@@ -117,11 +116,7 @@ class HeapFlowProblem:
         self.keep_physical = mode == "physical"
         self.eliminate_g = (eff.rheology == "local" and eff.local_eps > 0 and not self.dynamic
                             and mms is None and eliminate_g)
-        self.monitor_precheck = precheck_monitor
-        self.merit_linesearch = True   # set per phase by ngfpetsc.newton
         self.accept_plain = accept_plain
-        self.last_step = 1.0           # the step length the last pre-check chose
-        self.ptc_shift = 0.0        # pseudo-transient shift 1/dtau (see ngfpetsc.newton)
         self._pattern = None        # CSR structure of the Jacobian's triplets (assembly)
         self._local = grid.da.createLocalVec()
         self._n_local = self._local.getSize()
@@ -174,65 +169,8 @@ class HeapFlowProblem:
         with _EVENTS["Jacobian"]:
             p, coo = self.evaluate(X, jacobian=True)
             self._pattern = insert_jacobian(P, coo, self._n_local, self._pattern)
-            if self.ptc_shift > 0:
-                d = P.getDiagonal()
-                d.abs()
-                d.scale(self.ptc_shift)
-                P.setDiagonal(d, addv=PETSc.InsertMode.ADD_VALUES)
-                d.destroy()
             if J.handle != P.handle:
                 J.assemble()
-
-    def precheck(self, X, Y, max_halvings: int = 40):
-        """The step length of each Newton step (SNES then takes X - Y with the basic line search).
-
-        1. RSLS-active wall nodes are put exactly on their bound (:meth:`_land_on_bound`).
-        2. The step is halved until the trial point passes :meth:`step_ok` at every node of
-           every rank (a collective decision): g > 0 and finite always (ln g is the unknown),
-           and mu < mu_2 unless ``solver.iterates = "extended"``.
-        3. Backtracking on the row-scaled merit ``phi(a) = || D r(X - a Y) ||^2`` with
-           D = 1 / (sum of |terms| of each row at X), frozen for the step, and r the residual
-           with satisfied complementarity rows removed (:meth:`merit_rows`). Armijo condition
-           ``phi(a) <= (1 - 2e-4 a) phi(0)``, quadratic-fit reductions within [0.1 a, 0.5 a].
-           The row scaling is what makes this globalisation work on a creeping tail: the plain
-           2-norm of F is blind to rows whose terms are 1e-20 (PETSc's ``bt`` on that norm
-           rejects good Newton steps near the free surface and accepts useless ones in the
-           tail). ``-ngf_linesearch none`` leaves step 3 out (then choose a PETSc line search).
-        4. Local law (``eliminate_g``): every trial point has its g put on the root of its row
-           (:meth:`eliminate_fluidity`), and Y is replaced by X - (the chosen trial point).
-
-        Returns True when Y was changed.
-        """
-        with _EVENTS["Precheck"]:
-            comm = X.getComm().tompi4py()
-            changed = self._land_on_bound(X, Y) if self.uses_vi else False
-            T = X.duplicate()
-            alpha = 1.0
-            for _ in range(max_halvings):
-                if self.eliminate_g:
-                    self._trial(T, X, Y, alpha)
-                else:
-                    T.waxpy(-alpha, Y, X)
-                ok = comm.allreduce(self.step_ok(self.patch(T)), op=_land())
-                if ok:
-                    break
-                alpha *= 0.5
-            alpha_domain = alpha
-            if self.merit_linesearch:
-                alpha = self._backtrack(X, Y, T, alpha, comm)
-            alpha_taken = alpha
-            if self.eliminate_g:        # SNES takes X - Y: make that the eliminated point
-                self._trial(T, X, Y, alpha)
-                Y.waxpy(-1.0, T, X)
-                changed, alpha = True, 1.0
-            T.destroy()
-            self.last_step = alpha_taken
-            if self.monitor_precheck:
-                PETSc.Sys.Print(f"    pre-check: domain {alpha_domain:.3g}, step {alpha_taken:.3g}")
-            if alpha < 1.0:
-                Y.scale(alpha)
-                return True
-            return changed
 
     def merit_rows(self, p: Patch) -> np.ndarray:
         """Owned residual rows (ym, xm, 2) with satisfied complementarity removed: a wall row
@@ -245,23 +183,6 @@ class HeapFlowProblem:
             at_bound = wall[None, :] & (p.ell[p.own].reshape(p.ym, p.xm) <= 0)
             Rv[at_bound] = np.minimum(Rv[at_bound], 0.0)
         return R
-
-    def _project(self, T: PETSc.Vec):
-        """Wall ell >= 0 (what SNESVI's line search does to a trial point)."""
-        if self.uses_vi:
-            (xs, _), (xm, ym) = self.grid.da.getCorners()
-            a = T.getArray().reshape(ym, xm, 2)
-            i = xs + np.arange(xm)
-            wall = self.grid.is_wall(i)
-            a[:, wall, 0] = np.maximum(a[:, wall, 0], 0.0)
-
-    def _trial(self, T: PETSc.Vec, X: PETSc.Vec, Y: PETSc.Vec, a: float):
-        """T = X - a Y, projected onto the wall bounds (VI) and, for the local law, with every g
-        on the root of its row (:meth:`eliminate_fluidity`)."""
-        T.waxpy(-a, Y, X)
-        self._project(T)
-        if self.eliminate_g:
-            self.eliminate_fluidity(T)
 
     def eliminate_fluidity(self, T: PETSc.Vec):
         """Local rheology: put every g on the root of its own row for the v of T (v kept).
@@ -283,68 +204,6 @@ class HeapFlowProblem:
         ell, lng = state_from_fields(v, g)
         a[..., V], a[..., G] = ell.reshape(p.ym, p.xm), lng.reshape(p.ym, p.xm)
 
-    def _backtrack(self, X, Y, T, alpha: float, comm, max_steps: int = 30) -> float:
-        """Armijo backtracking from the largest step in the domain, on two merits at once.
-
-        A step is accepted when *either* merit satisfies the Armijo condition: the row-scaled
-        ``||D r||^2`` (D = 1 / R_abs(X), frozen: every row relative to its own size, which sees
-        the creeping tail) or the plain ``||r||^2`` (which sees the flowing layer, where the
-        Newton step does its work). Each alone lets the other part of the domain veto good
-        steps: the scaled merit alone took 32 Newton iterations on W = 19, 1 d (10 with both)
-        and 215 on W = 19, H = 60 (14 with both); the plain norm alone stalled the deep cases
-        (docs/numerics.md). The Newton direction descends on both (any fixed diagonal
-        scaling). ``accept_plain = False`` (``-ngf_linesearch scaled``, and the stages of a
-        solve that start from an interpolated solution: ``solver.LINESEARCH_PLAIN_ON_REFINED``)
-        uses the scaled merit alone.
-        """
-        p0, _ = self.evaluate(X)
-        D = 1.0 / np.maximum(p0.owned_rows(p0.R_abs), np.finfo(float).tiny)
-
-        def merits(rows, ok):
-            local = (float(np.sum((rows * D) ** 2)), float(np.sum(rows ** 2))) if ok else \
-                (math.inf, math.inf)
-            if not comm.allreduce(ok, op=_land()):
-                return math.inf, math.inf
-            return tuple(comm.allreduce(x, op=_sum()) for x in local)
-
-        def phi(a):
-            self._trial(T, X, Y, a)
-            p, _ = self.evaluate(T)
-            ok = self.step_ok(p)
-            return merits(self.merit_rows(p) if ok else None, ok)
-
-        phi0, plain0 = merits(self.merit_rows(p0), True)
-        best_a, best = alpha, math.inf
-        for _ in range(max_steps):
-            f, plain = phi(alpha)
-            if f < best:
-                best_a, best = alpha, f
-            armijo = 1.0 - 2e-4 * alpha
-            if f <= armijo * phi0 or (self.accept_plain and plain <= armijo * plain0):
-                return alpha
-            # quadratic through phi0, slope -2 phi0 (Newton direction) and phi(alpha)
-            curv = (f - phi0 + 2.0 * phi0 * alpha) / alpha**2 if math.isfinite(f) else math.inf
-            a_min = phi0 / curv if curv > 0 and math.isfinite(curv) else 0.0
-            alpha = min(max(a_min, 0.1 * alpha), 0.5 * alpha)
-        return best_a
-
-    def _land_on_bound(self, X, Y) -> bool:
-        """Make the step put RSLS's active wall nodes exactly on the bound v = 0.
-
-        RSLS treats a wall node with 0 < v <= 1e-8 and R > 0 as active and leaves it out of the
-        step, so it would keep a spurious slip forever; in a deep creeping tail every wall
-        velocity is below 1e-8, and the frozen values corrupt the wall gradients. Setting the
-        step to v there (X - Y = 0) completes the projection that the active set stands for.
-        """
-        p, _ = self.evaluate(X)
-        i = p.i[p.own]
-        wall = self.grid.is_wall(i)
-        ell = p.ell[p.own]
-        frozen = wall & (ell > 0) & (ell <= VI_ACTIVE_TOL) & (p.R[2 * p.own] > 0)
-        if frozen.any():
-            y = Y.getArray().reshape(-1, 2)
-            y[frozen, 0] = ell[frozen]
-        return X.getComm().tompi4py().allreduce(bool(frozen.any()), op=_lor())
     # --- diagnostics -----------------------------------------------------------------------
     def row_errors(self, p: Patch) -> np.ndarray:
         """|F_i| / (sum of |terms| of row i) on the owned rows (ym, xm, 2), VI-aware."""
@@ -355,14 +214,19 @@ class HeapFlowProblem:
 
         A wall row with v = 0 (sticking, at its bound) only violates if F_i < 0.
         """
+        return self.residual_measures(X)[0]
+
+    def residual_measures(self, X: PETSc.Vec) -> tuple[float, float]:
+        """(the pointwise error, inf outside the physical bounds; the 2-norm of the row-scaled
+        residual ||D F||, the norm pseudo-transient continuation steers by), all ranks."""
         p, _ = self.evaluate(X)
         err = self.row_errors(p)
         comm = X.getComm().tompi4py()
-        self.last_scaled_norm = math.sqrt(comm.allreduce(float(np.sum(err**2)), op=_sum()))
+        scaled_norm = math.sqrt(comm.allreduce(float(np.sum(err**2)), op=_sum()))
         if not self.physical(p):   # never converged outside the physical bounds
             err = np.full_like(err, np.inf)
         local = float(err.max()) if err.size else 0.0
-        return comm.allreduce(local, op=_max())
+        return comm.allreduce(local, op=_max()), scaled_norm
 
     def worst_row(self, X: PETSc.Vec) -> dict:
         """Where the pointwise error of X is largest (all ranks): field, x, z, error, mu/mu_2, g.

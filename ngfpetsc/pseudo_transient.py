@@ -58,3 +58,20 @@ class SER:
     def shift(self) -> float:
         """1 / dtau: the factor of |diag J| added to the Jacobian's diagonal."""
         return 1.0 / self.dtau
+
+
+def shifted_jacobian(jacobian, ptc: SER):
+    """A SNES Jacobian callback: ``jacobian``'s matrix plus the pseudo-time term V / dtau,
+    V = |diag J|, with dtau the controller's current step (``ptc.shift`` = 1 / dtau)."""
+    from petsc4py import PETSc
+
+    def shifted(snes, X, J, P):
+        jacobian(snes, X, J, P)
+        d = P.getDiagonal()
+        d.abs()
+        d.scale(ptc.shift)
+        P.setDiagonal(d, addv=PETSc.InsertMode.ADD_VALUES)
+        d.destroy()
+        if J.handle != P.handle:
+            J.assemble()
+    return shifted

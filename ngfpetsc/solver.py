@@ -201,7 +201,7 @@ def scene_grid(scene: Scene, H: float, dx: float, dz: float, comm=None, mms=None
 
 
 LINESEARCH_PLAIN_ON_REFINED = False
-"""Whether the two-merit line search (``HeapFlowProblem._backtrack``) also accepts steps by the
+"""Whether the two-merit line search (``MeritLineSearch._backtrack``) also accepts steps by the
 plain norm on a stage started from a coarser or shallower solution. A cold start misses the
 flowing layer by O(1), which the plain norm measures (W = 19, 1 d: 10 Newton iterations with
 both merits, 32 with the scaled one alone); an interpolated start is already close there and

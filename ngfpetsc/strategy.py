@@ -70,14 +70,13 @@ class Strategy:
 
     def problem(self, scene: Scene, grid, mms=None, accept_plain: bool | None = None):
         """The discrete equations of ``scene`` on ``grid``, with this configuration's line
-        search, g elimination and pre-check monitor. ``accept_plain`` None: from
+        search merits and g elimination. ``accept_plain`` None: from
         ``config.linesearch`` (``scaled``: steps judged by the row-scaled merit alone)."""
         cfg = self.config
         if accept_plain is None:
             accept_plain = cfg.linesearch != "scaled"
         return HeapFlowProblem(scene, grid, mms=mms, accept_plain=accept_plain,
-                               eliminate_g=cfg.eliminate_g,
-                               precheck_monitor=cfg.precheck_monitor)
+                               eliminate_g=cfg.eliminate_g)
 
     def solve_phase(self, problem, X, verbose, label="", phase="newton", max_it=None,
                     dtau0=None) -> Solution:

@@ -1,0 +1,167 @@
+"""The step length of each Newton step: kept inside the domain, then a merit backtracking.
+
+PETSc's line search is ``basic`` (full step); :class:`MeritLineSearch` is registered as its
+pre-check and shortens the step Y before SNES takes X - Y. It owns the step-length policy of one
+Newton phase - whether the merit backtracking runs (``merit``), which merits may accept a step
+(the problem's ``accept_plain``), the ``-ngf_precheck_monitor`` print - and records the step it
+chose (``last_step``, read by the stall rules of ``ngfpetsc.newton.ConvergenceTest``). The
+equations it evaluates (residual rows, bounds, the local law's g root) are the problem's.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from petsc4py import PETSc
+
+from .problem import _EVENTS, VI_ACTIVE_TOL, HeapFlowProblem, _land, _lor, _sum
+
+MAX_HALVINGS = 40   # domain halvings of one step before it is taken anyway (then NaN backs off)
+
+
+class MeritLineSearch:
+    """Step control of one Newton phase (see the module docstring and :meth:`precheck`)."""
+
+    def __init__(self, problem: HeapFlowProblem, merit: bool = True, monitor: bool = False):
+        self.problem = problem
+        self.merit = merit
+        self.monitor = monitor
+        self.last_step = 1.0           # the step length the last pre-check chose
+
+    def precheck(self, X, Y):
+        """The step length of each Newton step (SNES then takes X - Y with the basic line search).
+
+        1. RSLS-active wall nodes are put exactly on their bound (:meth:`_land_on_bound`).
+        2. The step is halved until the trial point passes ``HeapFlowProblem.step_ok`` at every node of
+           every rank (a collective decision): g > 0 and finite always (ln g is the unknown),
+           and mu < mu_2 unless ``solver.iterates = "extended"``.
+        3. Backtracking on the row-scaled merit ``phi(a) = || D r(X - a Y) ||^2`` with
+           D = 1 / (sum of |terms| of each row at X), frozen for the step, and r the residual
+           with satisfied complementarity rows removed (``HeapFlowProblem.merit_rows``). Armijo condition
+           ``phi(a) <= (1 - 2e-4 a) phi(0)``, quadratic-fit reductions within [0.1 a, 0.5 a].
+           The row scaling is what makes this globalisation work on a creeping tail: the plain
+           2-norm of F is blind to rows whose terms are 1e-20 (PETSc's ``bt`` on that norm
+           rejects good Newton steps near the free surface and accepts useless ones in the
+           tail). ``-ngf_linesearch none`` leaves step 3 out (then choose a PETSc line search).
+        4. Local law (``eliminate_g``): every trial point has its g put on the root of its row
+           (``HeapFlowProblem.eliminate_fluidity``), and Y is replaced by X - (the chosen trial
+           point).
+
+        Returns True when Y was changed.
+        """
+        pb = self.problem
+        with _EVENTS["Precheck"]:
+            comm = X.getComm().tompi4py()
+            changed = self._land_on_bound(X, Y) if pb.uses_vi else False
+            T = X.duplicate()
+            alpha = 1.0
+            for _ in range(MAX_HALVINGS):
+                if pb.eliminate_g:
+                    self._trial(T, X, Y, alpha)
+                else:
+                    T.waxpy(-alpha, Y, X)
+                ok = comm.allreduce(pb.step_ok(pb.patch(T)), op=_land())
+                if ok:
+                    break
+                alpha *= 0.5
+            alpha_domain = alpha
+            if self.merit:
+                alpha = self._backtrack(X, Y, T, alpha, comm)
+            alpha_taken = alpha
+            if pb.eliminate_g:        # SNES takes X - Y: make that the eliminated point
+                self._trial(T, X, Y, alpha)
+                Y.waxpy(-1.0, T, X)
+                changed, alpha = True, 1.0
+            T.destroy()
+            self.last_step = alpha_taken
+            if self.monitor:
+                PETSc.Sys.Print(f"    pre-check: domain {alpha_domain:.3g}, step {alpha_taken:.3g}")
+            if alpha < 1.0:
+                Y.scale(alpha)
+                return True
+            return changed
+
+    def _project(self, T: PETSc.Vec):
+        """Wall ell >= 0 (what SNESVI's line search does to a trial point)."""
+        pb = self.problem
+        if pb.uses_vi:
+            (xs, _), (xm, ym) = pb.grid.da.getCorners()
+            a = T.getArray().reshape(ym, xm, 2)
+            i = xs + np.arange(xm)
+            wall = pb.grid.is_wall(i)
+            a[:, wall, 0] = np.maximum(a[:, wall, 0], 0.0)
+
+    def _trial(self, T: PETSc.Vec, X: PETSc.Vec, Y: PETSc.Vec, a: float):
+        """T = X - a Y, projected onto the wall bounds (VI) and, for the local law, with every g
+        on the root of its row (``HeapFlowProblem.eliminate_fluidity``)."""
+        pb = self.problem
+        T.waxpy(-a, Y, X)
+        self._project(T)
+        if pb.eliminate_g:
+            pb.eliminate_fluidity(T)
+
+    def _backtrack(self, X, Y, T, alpha: float, comm, max_steps: int = 30) -> float:
+        """Armijo backtracking from the largest step in the domain, on two merits at once.
+
+        A step is accepted when *either* merit satisfies the Armijo condition: the row-scaled
+        ``||D r||^2`` (D = 1 / R_abs(X), frozen: every row relative to its own size, which sees
+        the creeping tail) or the plain ``||r||^2`` (which sees the flowing layer, where the
+        Newton step does its work). Each alone lets the other part of the domain veto good
+        steps: the scaled merit alone took 32 Newton iterations on W = 19, 1 d (10 with both)
+        and 215 on W = 19, H = 60 (14 with both); the plain norm alone stalled the deep cases
+        (docs/numerics.md). The Newton direction descends on both (any fixed diagonal
+        scaling). ``accept_plain = False`` (``-ngf_linesearch scaled``, and the stages of a
+        solve that start from an interpolated solution: ``solver.LINESEARCH_PLAIN_ON_REFINED``;
+        set on the problem by ``Strategy.problem``)
+        uses the scaled merit alone.
+        """
+        pb = self.problem
+        p0, _ = pb.evaluate(X)
+        D = 1.0 / np.maximum(p0.owned_rows(p0.R_abs), np.finfo(float).tiny)
+
+        def merits(rows, ok):
+            local = (float(np.sum((rows * D) ** 2)), float(np.sum(rows ** 2))) if ok else \
+                (math.inf, math.inf)
+            if not comm.allreduce(ok, op=_land()):
+                return math.inf, math.inf
+            return tuple(comm.allreduce(x, op=_sum()) for x in local)
+
+        def phi(a):
+            self._trial(T, X, Y, a)
+            p, _ = pb.evaluate(T)
+            ok = pb.step_ok(p)
+            return merits(pb.merit_rows(p) if ok else None, ok)
+
+        phi0, plain0 = merits(pb.merit_rows(p0), True)
+        best_a, best = alpha, math.inf
+        for _ in range(max_steps):
+            f, plain = phi(alpha)
+            if f < best:
+                best_a, best = alpha, f
+            armijo = 1.0 - 2e-4 * alpha
+            if f <= armijo * phi0 or (pb.accept_plain and plain <= armijo * plain0):
+                return alpha
+            # quadratic through phi0, slope -2 phi0 (Newton direction) and phi(alpha)
+            curv = (f - phi0 + 2.0 * phi0 * alpha) / alpha**2 if math.isfinite(f) else math.inf
+            a_min = phi0 / curv if curv > 0 and math.isfinite(curv) else 0.0
+            alpha = min(max(a_min, 0.1 * alpha), 0.5 * alpha)
+        return best_a
+
+    def _land_on_bound(self, X, Y) -> bool:
+        """Make the step put RSLS's active wall nodes exactly on the bound v = 0.
+
+        RSLS treats a wall node with 0 < v <= 1e-8 and R > 0 as active and leaves it out of the
+        step, so it would keep a spurious slip forever; in a deep creeping tail every wall
+        velocity is below 1e-8, and the frozen values corrupt the wall gradients. Setting the
+        step to v there (X - Y = 0) completes the projection that the active set stands for.
+        """
+        pb = self.problem
+        p, _ = pb.evaluate(X)
+        i = p.i[p.own]
+        wall = pb.grid.is_wall(i)
+        ell = p.ell[p.own]
+        frozen = wall & (ell > 0) & (ell <= VI_ACTIVE_TOL) & (p.R[2 * p.own] > 0)
+        if frozen.any():
+            y = Y.getArray().reshape(-1, 2)
+            y[frozen, 0] = ell[frozen]
+        return X.getComm().tompi4py().allreduce(bool(frozen.any()), op=_lor())
