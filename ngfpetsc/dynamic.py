@@ -28,7 +28,7 @@ import time
 import numpy as np
 from petsc4py import PETSc
 
-from . import interrupt
+from . import interrupt, parallel
 from .grid import G
 from .problem import HeapFlowProblem
 
@@ -110,7 +110,7 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
     area = p.area(p.own).reshape(R.shape)
     g = p.g[p.own].reshape(R.shape)
     local = float(np.max(np.abs(R) / (w * area * g), initial=0.0))    # |t_0 d ln g / dt|
-    rate_max = gr.da.getComm().tompi4py().allreduce(local, op=_max())
+    rate_max = parallel.largest(gr.da.getComm(), local)
     out = {"steps": ts.getStepNumber(), "rejected": ts.getStepRejections(),
            "t_end_over_t0": ts.getTime() / t0, "wall_time_s": wall,
            "rate_max": rate_max, "converged_reason": int(ts.getConvergedReason())}
@@ -119,11 +119,6 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
     if not math.isfinite(rate_max):
         raise FloatingPointError("dynamic form: the integration produced a non-finite state")
     return out
-
-
-def _max():
-    from mpi4py import MPI
-    return MPI.MAX
 
 
 def solve_dynamic(scene, solve_steady, verbose: bool = True, comm=None):

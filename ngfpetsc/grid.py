@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from petsc4py import PETSc
 
+from . import parallel
+
 V, G = 0, 1  # field numbers inside a DMDA point
 FIELDS = ("v", "g")
 
@@ -201,13 +203,8 @@ def create_grid(W: float, H: float, dx: float, dz: float, comm=None,
     cols, nz = da.getSizes()[:2]
     nx = 2 * (cols - 1) if mirror else cols - 1
     (xs, xe), (ys, ye) = da.getRanges()
-    small = comm.tompi4py().allreduce(min(xe - xs, ye - ys), op=_mpi_min())
+    small = parallel.smallest(comm, min(xe - xs, ye - ys))
     if small < 2:
         raise ValueError(f"grid of {cols} x {nz} nodes is too small for {comm.getSize()} ranks: "
                          "every rank needs at least 2 node columns and rows")
     return Grid(W=W, H=H, nx=nx, nz=nz, da=da, mirror=mirror)
-
-
-def _mpi_min():
-    from mpi4py import MPI
-    return MPI.MIN

@@ -32,8 +32,8 @@ def requested(comm=None) -> bool:
     """Whether Ctrl-C was pressed, on this rank or (with ``comm``, collective) on any rank."""
     flag = _state["requested"]
     if comm is not None and comm.getSize() > 1:
-        from mpi4py import MPI
-        flag = comm.tompi4py().allreduce(flag, op=MPI.LOR)
+        from .parallel import on_any
+        flag = on_any(comm, flag)
     return flag
 
 

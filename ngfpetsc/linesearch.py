@@ -14,7 +14,8 @@ import math
 import numpy as np
 from petsc4py import PETSc
 
-from .problem import _EVENTS, VI_ACTIVE_TOL, HeapFlowProblem, _land, _lor, _sum
+from . import parallel
+from .problem import _EVENTS, VI_ACTIVE_TOL, HeapFlowProblem
 
 MAX_HALVINGS = 40   # domain halvings of one step before it is taken anyway (then NaN backs off)
 
@@ -60,7 +61,7 @@ class MeritLineSearch:
                     self._trial(T, X, Y, alpha)
                 else:
                     T.waxpy(-alpha, Y, X)
-                ok = comm.allreduce(pb.step_ok(pb.patch(T)), op=_land())
+                ok = parallel.on_all(comm, pb.step_ok(pb.patch(T)))
                 if ok:
                     break
                 alpha *= 0.5
@@ -122,9 +123,9 @@ class MeritLineSearch:
         def merits(rows, ok):
             local = (float(np.sum((rows * D) ** 2)), float(np.sum(rows ** 2))) if ok else \
                 (math.inf, math.inf)
-            if not comm.allreduce(ok, op=_land()):
+            if not parallel.on_all(comm, ok):
                 return math.inf, math.inf
-            return tuple(comm.allreduce(x, op=_sum()) for x in local)
+            return tuple(parallel.total(comm, x) for x in local)
 
         def phi(a):
             self._trial(T, X, Y, a)
@@ -164,4 +165,4 @@ class MeritLineSearch:
         if frozen.any():
             y = Y.getArray().reshape(-1, 2)
             y[frozen, 0] = ell[frozen]
-        return X.getComm().tompi4py().allreduce(bool(frozen.any()), op=_lor())
+        return parallel.on_any(X.getComm(), bool(frozen.any()))

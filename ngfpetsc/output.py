@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from petsc4py import PETSc
 
+from . import parallel
 from . import quantities as qty
 from .grid import G, V, gather_fields
 
@@ -205,8 +206,8 @@ def write_results(sol, out_dir: Path, plot: bool = True) -> dict | None:
     """Collective: gather, then rank 0 writes every file the scene asks for."""
     import resource
     comm = sol.grid.da.getComm().tompi4py()
-    peak_mb = comm.allreduce(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-                             op=_mpi_max())      # Linux reports KiB
+    peak_mb = parallel.largest(comm, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+                               / 1024.0)      # Linux reports KiB
     data = collect(sol)
     if data is None:
         return None
@@ -237,8 +238,3 @@ def write_results(sol, out_dir: Path, plot: bool = True) -> dict | None:
         (out_dir / name).unlink(missing_ok=True)
     write_summary(out_dir / "summary.json", summary)   # last: its presence means "complete"
     return summary
-
-
-def _mpi_max():
-    from mpi4py import MPI
-    return MPI.MAX

@@ -30,7 +30,7 @@ from functools import partial
 import numpy as np
 from petsc4py import PETSc
 
-from . import fluidity, momentum, wall_friction
+from . import fluidity, momentum, parallel, wall_friction
 from .assembly import Patch, insert_jacobian
 from .grid import G, V, Grid, state_from_fields
 from .scene import Scene
@@ -222,11 +222,11 @@ class HeapFlowProblem:
         p, _ = self.evaluate(X)
         err = self.row_errors(p)
         comm = X.getComm().tompi4py()
-        scaled_norm = math.sqrt(comm.allreduce(float(np.sum(err**2)), op=_sum()))
+        scaled_norm = math.sqrt(parallel.total(comm, float(np.sum(err**2))))
         if not self.physical(p):   # never converged outside the physical bounds
             err = np.full_like(err, np.inf)
         local = float(err.max()) if err.size else 0.0
-        return comm.allreduce(local, op=_max()), scaled_norm
+        return parallel.largest(comm, local), scaled_norm
 
     def worst_row(self, X: PETSc.Vec) -> dict:
         """Where the pointwise error of X is largest (all ranks): field, x, z, error, mu/mu_2, g.
@@ -265,7 +265,7 @@ class HeapFlowProblem:
         snap = wall & (((ell > 0) & (ell <= VI_ACTIVE_TOL) & (R > 0)) | (ell < 0))
         a = X.getArray().reshape(-1, 2)
         a[snap, 0] = 0.0
-        return X.getComm().tompi4py().allreduce(int(snap.sum()))
+        return parallel.total(X.getComm(), int(snap.sum()))
 
     def fields(self, X: PETSc.Vec) -> PETSc.Vec:
         """A global vector of derived fields per node: [mu, R_v] (R_v: the v-row residual)."""
@@ -278,26 +278,6 @@ class HeapFlowProblem:
 
     def bounds(self):
         return wall_friction.lower_bounds(self.grid)
-
-
-def _lor():
-    from mpi4py import MPI
-    return MPI.LOR
-
-
-def _land():
-    from mpi4py import MPI
-    return MPI.LAND
-
-
-def _sum():
-    from mpi4py import MPI
-    return MPI.SUM
-
-
-def _max():
-    from mpi4py import MPI
-    return MPI.MAX
 
 
 __all__ = ["HeapFlowProblem", "G"]
