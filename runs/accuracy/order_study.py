@@ -330,30 +330,32 @@ def patched(module, name: str, func):
         setattr(module, name, old)
 
 
-def local_relaxation_avg_sqrtP(p, m, coo=None):
-    """EXPERIMENT: ``fluidity.local_relaxation`` with sqrt(P) in the source S(mu, P) replaced by
-    its exact average over the control volume, sqrt(phi cos theta) (2/3) (z+^1.5 - z-^1.5) / dz,
-    instead of the nodal value (the midpoint rule, which misses the sqrt(z) singularity at the
-    free surface by -zeta(-1/2, 1/2) dz^1.5 = 0.061 dz^1.5 per unit width)."""
-    from ngfpetsc import fluidity
-    from ngfpetsc import rheology as rh
-    own = p.own
-    g, mu = p.g[own], p.mu
-    dz = p.grid.dz
-    zc = p.grid.z[p.j[own]]
-    zp, zm = zc + 0.5 * dz, np.maximum(zc - 0.5 * dz, 0.0)
-    sq = math.sqrt(p.phi * math.cos(p.theta)) * (2.0 / 3.0) * (zp**1.5 - zm**1.5) / dz
-    P = sq * sq
-    area = p.area(own)
-    c = rh.relaxation_rate(mu, m)
-    relax, source = area * c * g, area * rh.local_source(mu, P, m)
-    p.add_nodal(G, own, relax - source, size=np.abs(relax) + np.abs(source))
-    if coo is None:
-        return
-    row = 2 * own + G
-    coo.add(row, row, area * c)
-    fluidity.add_through_mu(p, coo, row,
-                            area * (rh.relaxation_rate_dmu(mu, m) * g - rh.local_source_dmu(mu, P, m)))
+def local_relaxation_avg_sqrtP(original):
+    """EXPERIMENT: ``fluidity.local_relaxation`` (``original``) with sqrt(P) in the source
+    S(mu, P) replaced by its exact average over the control volume,
+    sqrt(phi cos theta) (2/3) (z+^1.5 - z-^1.5) / dz, instead of the nodal value (the midpoint
+    rule, which misses the sqrt(z) singularity at the free surface by
+    -zeta(-1/2, 1/2) dz^1.5 = 0.061 dz^1.5 per unit width). The term is ngfpetsc's own,
+    evaluated on the patch with its nodal pressure swapped for that mean."""
+    from ngfpetsc.assembly import Patch
+
+    class CellMeanPressure(Patch):
+        @property
+        def P_node(self):
+            dz = self.grid.dz
+            z = self.grid.z[self.j]
+            zp, zm = z + 0.5 * dz, np.maximum(z - 0.5 * dz, 0.0)
+            mean = math.sqrt(self.phi * math.cos(self.theta)) * (2.0 / 3.0) * (zp**1.5 - zm**1.5) / dz
+            return mean * mean
+
+    def term(p, m, coo=None):
+        cls = p.__class__
+        p.__class__ = CellMeanPressure
+        try:
+            original(p, m, coo)
+        finally:
+            p.__class__ = cls
+    return term
 
 
 def shear_flux_wall_face_g(p, coo=None):
@@ -477,7 +479,7 @@ def run_experiments(paper_levels: dict, z_stick) -> tuple[dict, str]:
                              for lv in paper_levels["x"]]}
     cases = [
         ("E1", "exact cell average of sqrt(P) in the fluidity source S(mu, P)", fluidity,
-         "local_relaxation", local_relaxation_avg_sqrtP,
+         "local_relaxation", local_relaxation_avg_sqrtP(fluidity.local_relaxation),
          [("frictionless", fric, "z", H_1D + [0.015625]),
           ("paper", {}, "iso", H_ISO + [0.03125]),
           ("paper", {}, "z", H_1D)]),
