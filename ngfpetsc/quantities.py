@@ -24,6 +24,8 @@ All functions act on rank-0 numpy arrays ``v[j, i]`` at ``(x[i], z[j])`` (x on t
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 LAMBDA_WINDOW = 5.0
@@ -62,6 +64,32 @@ def decay_length(z: np.ndarray, vc: np.ndarray, window: tuple[float, float]) -> 
     return {"lambda": float(lam), "lambda_window": [float(lo), float(hi)],
             "lambda_points": int(sel.sum()),
             "lambda_local_spread": float((local.max() - local.min()) / abs(lam))}
+
+
+def power_law_fit(ws, ls) -> dict | None:
+    """Least-squares ``l = exp(c) w^p`` (in ln) over the pairs with l given (at least 3): W,
+    lambda (the points used), the exponent p, its standard error and c; None with fewer points.
+
+    >>> f = power_law_fit([1.0, 2.0, 4.0], [3.0, 3.0 * 2**0.25, 3.0 * 4**0.25])
+    >>> round(f["exponent"], 12), round(math.exp(f["log_prefactor"]), 12)
+    (0.25, 3.0)
+    """
+    pts = [(w, l) for w, l in zip(ws, ls) if l]
+    if len(pts) < 3:
+        return None
+    w, lam = zip(*pts)
+    (p, c), cov = np.polyfit(np.log(w), np.log(lam), 1, cov=True)
+    return {"W": list(w), "lambda": list(lam), "exponent": float(p),
+            "stderr": float(np.sqrt(cov[0, 0])), "log_prefactor": float(c)}
+
+
+def fixed_power_law_fit(ws, ls, p: float = 0.25) -> dict:
+    """Least-squares prefactor of ``l = C w^p`` with p fixed (in ln: the mean of ln l - p ln w)
+    and the rms of the residual in ln l."""
+    r = np.log(ls) - p * np.log(ws)
+    c = float(r.mean())
+    return {"exponent": p, "prefactor": math.exp(c), "log_prefactor": c,
+            "rms_log_residual": float(np.sqrt(np.mean((r - c) ** 2)))}
 
 
 def default_window(z: np.ndarray, mu_center: np.ndarray, mu_s: float,

@@ -10,6 +10,7 @@ import numpy as np
 
 from figcommon import FIG3_TARGETS, LAMBDA_WINDOWS, LOCAL_CELLS, ROOT, floor_margin_depth
 from figrecords import wall_record
+from ngfpetsc.quantities import decay_length
 
 
 def solve_scene(scene, X0=None):
@@ -116,9 +117,9 @@ def lambda_by_window(d: dict, H: float) -> dict:
     floor = floor_margin_depth(H)
     out = {}
     for L in LAMBDA_WINDOWS:
-        sel = (z >= lo) & (z <= min(lo + L, floor)) & (vc > 0)
-        if sel.sum() >= 3 and lo + L <= floor:
-            out[f"{L:g}"] = float(-1.0 / np.polyfit(z[sel], np.log(vc[sel]), 1)[0])
+        lam = decay_length(z, vc, (lo, lo + L))["lambda"] if lo + L <= floor else None
+        if lam is not None:
+            out[f"{L:g}"] = lam
     return out
 
 

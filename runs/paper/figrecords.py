@@ -6,11 +6,11 @@ merges a record into it, ``json_ready`` leaves out the arrays)."""
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 
 from figcommon import LAMBDA_WINDOWS, RECORD_PATH
+from ngfpetsc.quantities import fixed_power_law_fit, power_law_fit
 
 
 def wall_record(walls: dict | None) -> dict | None:
@@ -87,27 +87,6 @@ def record_fig3(c: dict) -> dict:
                      for q, run in c["runs"].items()}}
 
 
-def power_fit(ws, ls) -> dict | None:
-    """Least-squares l = exp(c) w^p over the points with l given (at least 3): the exponent p,
-    its standard error, c, and the points used; None with fewer points."""
-    pts = [(w, l) for w, l in zip(ws, ls) if l]
-    if len(pts) < 3:
-        return None
-    w, lam = zip(*pts)
-    (p, c), cov = np.polyfit(np.log(w), np.log(lam), 1, cov=True)
-    return {"W": list(w), "lambda": list(lam), "exponent": float(p),
-            "stderr": float(np.sqrt(cov[0, 0])), "log_prefactor": float(c)}
-
-
-def fixed_power_fit(ws, ls, p: float = 0.25) -> dict:
-    """Least-squares prefactor of l = C w^p with p fixed (in ln: the mean of ln l - p ln w) and
-    the rms of the residual in ln l."""
-    r = np.log(ls) - p * np.log(ws)
-    c = float(r.mean())
-    return {"exponent": p, "prefactor": math.exp(c), "log_prefactor": c,
-            "rms_log_residual": float(np.sqrt(np.mean((r - c) ** 2)))}
-
-
 def collapse(a: list[dict], b: list[dict]) -> dict:
     """Largest differences between two Fig. 4 curves over their common range of Q'.
 
@@ -148,16 +127,16 @@ def record_lambda_vs_W(lw: dict) -> dict:
            "H": [r["H"] for r in rows], "z_top": [r["lambda_window"][0] for r in rows],
            "wall": [r["wall"] for r in rows], "by_window": {}}
     for L in LAMBDA_WINDOWS:       # the exponent's dependence on the fit window
-        fit = power_fit(widths, [r["lambda_by_window"].get(f"{L:g}") for r in rows])
+        fit = power_law_fit(widths, [r["lambda_by_window"].get(f"{L:g}") for r in rows])
         if fit:
             rec["by_window"][f"{L:g}"] = {k: fit[k] for k in ("W", "lambda", "exponent", "stderr")}
-    fit = power_fit(widths, lam)
+    fit = power_law_fit(widths, lam)
     if fit:
         rec["fit_exponent"], rec["fit_exponent_stderr"] = fit["exponent"], fit["stderr"]
         rec["fit_log_prefactor"] = fit["log_prefactor"]
     ok = [(w, l) for w, l in zip(widths, lam) if l]
     if len(ok) >= 2:
-        rec["quarter_power_fit"] = fixed_power_fit(*zip(*ok))
+        rec["quarter_power_fit"] = fixed_power_law_fit(*zip(*ok))
     return rec
 
 

@@ -62,11 +62,9 @@ def solve(W, H, spacing, theta, X0=None):
 
 
 def fit(z, v, lo, hi) -> float | None:
-    """-1 / slope of ln v over [lo, hi] (None if fewer than 3 points or under 1 d)."""
-    sel = (z >= lo) & (z <= hi) & (v > 0)
-    if sel.sum() < 3 or hi - lo < 1.0:
-        return None
-    return float(-1.0 / np.polyfit(z[sel], np.log(v[sel]), 1)[0])
+    """lambda over [lo, hi] (``quantities.decay_length``: None under 3 points or 1 d)."""
+    from ngfpetsc.quantities import decay_length
+    return decay_length(z, v, (lo, hi))["lambda"]
 
 
 def windows(run: dict, profile: str) -> dict:
@@ -91,14 +89,13 @@ def lambdas(run: dict) -> dict:
 
 
 def power_fit(ws, ls):
-    pts = [(w, l) for w, l in zip(ws, ls) if l]
-    if len(pts) < 3:
+    """``quantities.power_law_fit`` with the least-squares prefactor of W^(1/4) beside it."""
+    from ngfpetsc.quantities import fixed_power_law_fit, power_law_fit
+    fit_ = power_law_fit(ws, ls)
+    if fit_ is None:
         return None
-    w, lam = np.array(pts).T
-    (p, c), cov = np.polyfit(np.log(w), np.log(lam), 1, cov=True)
-    quarter = float(np.mean(np.log(lam) - 0.25 * np.log(w)))   # best prefactor at p = 1/4
-    return {"exponent": float(p), "stderr": float(np.sqrt(cov[0, 0])), "log_prefactor": float(c),
-            "points": len(pts), "quarter_log_prefactor": quarter}
+    quarter = fixed_power_law_fit(fit_["W"], fit_["lambda"])["log_prefactor"]
+    return dict(fit_, points=len(fit_["W"]), quarter_log_prefactor=quarter)
 
 
 def study() -> dict:
