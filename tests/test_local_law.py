@@ -91,8 +91,9 @@ def test_eps_continuation_retries_gentler_ratios_then_stops_with_the_reason():
 
 def test_eps_continuation_to_the_exact_law_terminates():
     # Target eps = 0 (the exact law): each step must lower eps or reach the target. Rounding
-    # eps to 12 decimals once left it at 1e-12 for ever (1e-12 * 0.5 rounds back to 1e-12),
-    # and the Bagnold test hung. Every phase is made to converge at once here.
+    # eps to 12 decimals once left it at 1e-12 for ever (after a failed step the ratio is 0.71,
+    # and 1e-12 * 0.71 rounds back to 1e-12), and the Bagnold test hung. The first step below
+    # the first eps is made to fail, every later phase to converge at once.
     from dataclasses import replace
     from ngfpetsc import config
     from ngfpetsc.strategy import LOCAL_EPS_FIRST, Strategy
@@ -104,13 +105,15 @@ def test_eps_continuation_to_the_exact_law_terminates():
     def converged_at_once(problem, X, cfg, verbose, label="", phase="newton", max_it=None,
                           dtau0=None):
         seen.append(problem.scene.effects.local_eps)
-        assert len(seen) < 100, "the continuation does not end"
-        return replace(first, scene=problem.scene, problem=problem, X=X, history=[])
+        assert len(seen) < 200, "the continuation does not end"
+        return replace(first, scene=problem.scene, problem=problem, X=X, history=[],
+                       converged=len(seen) > 1)
 
     target = sc.replace(**{"effects.local_eps": 0.0})
     sol, records = Strategy(config.read(target.solver), newton=converged_at_once) \
         .continue_local_eps(target, first, False, n_stage=1)
-    assert seen[-1] == 0.0 and np.all(np.diff(seen) < 0)
+    assert sol.converged and seen[-1] == 0.0
+    assert seen[1] > seen[0] and np.all(np.diff(seen[1:]) < 0)   # the retry, then downwards
     assert len(records) == len(seen)
 
 
