@@ -164,6 +164,8 @@ class Patch:
         self.own = np.flatnonzero(self.owned_node)  # owned nodes, in DMDA order
         self.R = np.zeros(2 * self.n_nodes)
         self.R_abs = np.zeros(2 * self.n_nodes)
+        self.lng_dot = None      # d(ln g)/dt at every local node, inside a TS step only
+        self.shift = 0.0         # the TS's dU'/dU of that step
 
     # --- geometry -------------------------------------------------------------------------
     @property

@@ -136,7 +136,9 @@ def help_text() -> str:
         key = f"-ngf_{o.name} <{_shown(o)}>"
         scene = f" (scene: solver.{o.scene_key})" if o.scene_key else ""
         lines.append(f"  {key:44s} {o.help}{scene}")
-    lines += ["  presets (solver.preset): " + ", ".join(PRESETS)]
+    lines += ["  presets (solver.preset): " + ", ".join(PRESETS),
+              "  PETSc options of the nested solves: prefix coarse_ (grid levels before the "
+              "scene's), continuation_, warm_; an unprefixed option applies to every solve"]
     return "\n".join(lines)
 
 

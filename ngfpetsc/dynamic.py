@@ -8,7 +8,7 @@ Equations (dimensionless; t_0 is the scene's ``effects.t0``)::
 with the same boundary conditions as the steady form (friction walls through the semismooth
 rows ``min(c ell, R)``, since TS's implicit steps run plain ``newtonls``). The system is an
 index-1 DAE in the unknowns (ell, ln g): ``F(t, U, U') = 0`` with U' entering only the g rows
-(``fluidity.FluidityRate``). It is integrated by TSBDF with adaptive steps from the steady-form
+(``fluidity.fluidity_rate``). It is integrated by TSBDF with adaptive steps from the steady-form
 solution to ``t_end t_0`` (default 1000 t_0, as in the paper).
 
 The steady states of the dynamic form satisfy the dynamic form's right-hand side = 0, which is
@@ -29,7 +29,6 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import interrupt, parallel
-from .grid import G
 from .problem import HeapFlowProblem
 
 
@@ -48,30 +47,13 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
     sc, gr = problem.scene, problem.grid
     t0 = float(sc.effects.t0)
     t_end = float(sc.effects.t_end) * t0
-    rate = problem.rate
-    udot_local = gr.da.createLocalVec()
-
-    def set_rate(Xdot, shift):
-        gr.da.globalToLocal(Xdot, udot_local)
-        rate.lng_dot = udot_local.getArray(readonly=True).reshape(-1, 2)[:, G].copy()
-        rate.shift = shift
-
-    def ifunction(ts, t, U, Udot, F):
-        set_rate(Udot, 0.0)
-        problem.residual(None, U, F)
-
-    def ijacobian(ts, t, U, Udot, a, J, P):
-        set_rate(Udot, a)
-        problem.jacobian(None, U, J, P)
-        return True
-
     ts = PETSc.TS().create(comm=gr.da.getComm())
     ts.setProblemType(PETSc.TS.ProblemType.NONLINEAR)
     ts.setType(PETSc.TS.Type.BDF)
     F = gr.da.createGlobalVec()
     J = gr.da.createMatrix()
-    ts.setIFunction(ifunction, F)
-    ts.setIJacobian(ijacobian, J)
+    ts.setIFunction(problem.ifunction, F)
+    ts.setIJacobian(problem.ijacobian, J)
     ts.setTime(0.0)
     ts.setTimeStep(1e-3 * t0)
     ts.setMaxTime(t_end)
@@ -102,8 +84,7 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
     ts.solve(X)
     interrupt.check(ts.getComm())
     wall = time.perf_counter() - start
-    # distance from a steady state: the g rows' rate at the end
-    rate.lng_dot, rate.shift = None, 0.0
+    # distance from a steady state: the g rows' rate at the end (the steady rows, no U')
     p, _ = problem.evaluate(X)
     R = p.owned_rows(p.R)[..., 1]
     w = (problem.material.mu_2 - p.mu.reshape(R.shape)) ** 2
@@ -114,7 +95,7 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
     out = {"steps": ts.getStepNumber(), "rejected": ts.getStepRejections(),
            "t_end_over_t0": ts.getTime() / t0, "wall_time_s": wall,
            "rate_max": rate_max, "converged_reason": int(ts.getConvergedReason())}
-    for obj in (ts, F, J, udot_local):
+    for obj in (ts, F, J):
         obj.destroy()
     if not math.isfinite(rate_max):
         raise FloatingPointError("dynamic form: the integration produced a non-finite state")

@@ -171,35 +171,28 @@ def dynamic_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None)
     add_through_mu(p, coo, row, area * (rh.dynamic_rate_dmu(mu, m) * g + m.b * g * g * w))
 
 
-class FluidityRate:
+def fluidity_rate(p: Patch, t0: float, coo: JacobianCOO | None = None):
     """The time-derivative term ``|CV| t_0 dg/dt`` of the dynamic form's g rows.
 
     With ``nonlocal_diffusion`` and ``dynamic_relaxation`` the g row becomes
     ``|CV| (t_0 dg/dt - A^2 lap g + k g + b mu g^2 / sqrt(P))``: the dynamic form written as
     PETSc TS's implicit function F(t, U, U') = 0 (the v rows have no time derivative: the
-    velocity is in quasi-static equilibrium). The unknown is ln g, so dg/dt = g d(ln g)/dt.
-    ``ngfpetsc.dynamic`` sets ``lng_dot`` (the TS's U' on the ghosted patch, g components) and
-    ``shift`` (TS's a = dU'/dU) before each evaluation; outside a time step both are zero and
-    the term vanishes, leaving the steady equations of the dynamic form.
+    velocity is in quasi-static equilibrium). The unknown is ln g, so dg/dt = g d(ln g)/dt,
+    with d(ln g)/dt and TS's shift a = dU'/dU on the patch (``Patch.lng_dot``, ``Patch.shift``,
+    set by ``HeapFlowProblem.ifunction``); in a SNES solve there is no U' and the term
+    vanishes, leaving the steady equations of the dynamic form.
     Jacobian in the physical g column (``JacobianCOO.chain_state`` multiplies it by g):
     ``|CV| t_0 (shift + d(ln g)/dt)``.
     """
-
-    def __init__(self, t0: float):
-        self.t0 = t0
-        self.shift = 0.0
-        self.lng_dot = None
-
-    def __call__(self, p: Patch, coo: JacobianCOO | None = None):
-        if self.lng_dot is None:
-            return
-        own = p.own
-        udot = self.lng_dot[own]
-        area = p.area(own)
-        p.add_nodal(G, own, area * self.t0 * p.g[own] * udot)
-        if coo is not None:
-            row = 2 * own + G
-            coo.add(row, row, area * self.t0 * (self.shift + udot))
+    if p.lng_dot is None:
+        return
+    own = p.own
+    udot = p.lng_dot[own]
+    area = p.area(own)
+    p.add_nodal(G, own, area * t0 * p.g[own] * udot)
+    if coo is not None:
+        row = 2 * own + G
+        coo.add(row, row, area * t0 * (p.shift + udot))
 
 
 def add_through_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_dmu: np.ndarray):

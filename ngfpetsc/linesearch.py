@@ -3,7 +3,7 @@
 PETSc's line search is ``basic`` (full step); :class:`MeritLineSearch` is registered as its
 pre-check and shortens the step Y before SNES takes X - Y. It owns the step-length policy of one
 Newton phase - whether the merit backtracking runs (``merit``), which merits may accept a step
-(the problem's ``accept_plain``), the ``-ngf_precheck_monitor`` print - and records the step it
+(``accept_plain``), the ``-ngf_precheck_monitor`` print - and records the step it
 chose (``last_step``, read by the stall rules of ``ngfpetsc.newton.ConvergenceTest``). The
 equations it evaluates (residual rows, bounds, the local law's g root) are the problem's.
 """
@@ -23,9 +23,11 @@ MAX_HALVINGS = 40   # domain halvings of one step before it is taken anyway (the
 class MeritLineSearch:
     """Step control of one Newton phase (see the module docstring and :meth:`precheck`)."""
 
-    def __init__(self, problem: HeapFlowProblem, merit: bool = True, monitor: bool = False):
+    def __init__(self, problem: HeapFlowProblem, merit: bool = True, accept_plain: bool = True,
+                 monitor: bool = False):
         self.problem = problem
         self.merit = merit
+        self.accept_plain = accept_plain
         self.monitor = monitor
         self.last_step = 1.0           # the step length the last pre-check chose
 
@@ -111,9 +113,9 @@ class MeritLineSearch:
         steps: the scaled merit alone took 32 Newton iterations on W = 19, 1 d (10 with both)
         and 215 on W = 19, H = 60 (14 with both); the plain norm alone stalled the deep cases
         (docs/numerics.md). The Newton direction descends on both (any fixed diagonal
-        scaling). ``accept_plain = False`` (``-ngf_linesearch scaled``, and the stages of a
-        solve that start from an interpolated solution: ``solver.LINESEARCH_PLAIN_ON_REFINED``;
-        set on the problem by ``Strategy.problem``)
+        scaling). ``accept_plain = False`` (``-ngf_linesearch scaled``, the SNESVI fallback,
+        and the stages of a solve that start from an interpolated solution:
+        ``solver.LINESEARCH_PLAIN_ON_REFINED``; set by the strategy through ``newton.Run``)
         uses the scaled merit alone.
         """
         pb = self.problem
@@ -140,7 +142,7 @@ class MeritLineSearch:
             if f < best:
                 best_a, best = alpha, f
             armijo = 1.0 - 2e-4 * alpha
-            if f <= armijo * phi0 or (pb.accept_plain and plain <= armijo * plain0):
+            if f <= armijo * phi0 or (self.accept_plain and plain <= armijo * plain0):
                 return alpha
             # quadratic through phi0, slope -2 phi0 (Newton direction) and phi(alpha)
             curv = (f - phi0 + 2.0 * phi0 * alpha) / alpha**2 if math.isfinite(f) else math.inf

@@ -29,8 +29,9 @@ reachable, e.g. ``-gmg_mg_levels_ksp_max_it 2`` or ``-gmg_pc_mg_cycle_type w``. 
 The solver itself runs the ``lu`` preset instead of this one on grids of at most
 ``-pc_gmg_direct_points`` (default 5000) points (:func:`factorise_instead`).
 
-The grid comes from :func:`attach_grid` (the SNES has no DM, see ``ngfpetsc.newton``). Needs the
-semismooth wall rows: SNESVI's reduced-space matrices are not on the grid.
+The grid is the DMDA on the SNES (``ngfpetsc.newton`` gives it one on the semismooth path), which
+reaches this PC through its KSP. Needs the semismooth wall rows: SNESVI's reduced-space matrices
+are not on the grid (and under SNESVI the SNES has no DM).
 """
 from __future__ import annotations
 
@@ -211,7 +212,10 @@ class GalerkinMG:
 
     def setUp(self, pc):
         if self.da is None:
-            raise RuntimeError("ngfpetsc.multigrid.GalerkinMG needs the grid: call attach_grid")
+            self.da = pc.getDM()
+        if self.da is None or self.da.getType() != PETSc.DM.Type.DA:
+            raise RuntimeError("ngfpetsc.multigrid.GalerkinMG needs the DMDA on the SNES (only "
+                               "the semismooth wall rows give the SNES one); use an LU preset")
         if not hasattr(self, "coarse_points"):
             self.setFromOptions(pc)
         _, A = pc.getOperators()
@@ -291,11 +295,3 @@ def factorise_instead(da: PETSc.DMDA, scene_options: dict | None = None) -> bool
     limit = int((scene_options or {}).get("pc_gmg_direct_points", DIRECT_POINTS))
     limit = PETSc.Options().getInt("pc_gmg_direct_points", limit)
     return int(np.prod(da.getSizes())) <= limit
-
-
-def attach_grid(pc: PETSc.PC, da: PETSc.DMDA) -> None:
-    """Give a GalerkinMG preconditioner (if ``pc`` is one) the DMDA its hierarchy is built on."""
-    if pc.getType() == PETSc.PC.Type.PYTHON:
-        ctx = pc.getPythonContext()
-        if isinstance(ctx, GalerkinMG):
-            ctx.da = da

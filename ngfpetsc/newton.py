@@ -12,9 +12,13 @@
   so rows of the creeping tail, 30 decades below the surface rows, converge relative to their
   own size.
 * Friction walls with ``solver.complementarity = "vi"``: ``vinewtonrsls`` with the bound
-  v_wall >= 0; every other scene plain ``newtonls``. The SNES has no DM: SNESVI's reduced-space
-  method rewires the DM it is given (docs/numerics.md); the multigrid preset gets the grid from
-  ``multigrid.attach_grid`` and the field split its index sets from :func:`_name_fields`.
+  v_wall >= 0, and no DM on the SNES (SNESVI's reduced-space method rewires the DM it is
+  given, docs/numerics.md); every other scene plain ``newtonls`` with the DMDA on the SNES,
+  from which the multigrid preset takes its grid. The field split gets its index sets from
+  :func:`_name_fields`.
+* Each run has an options prefix (:class:`Run`, ``options.ROLE_PREFIXES``): ``coarse_`` for
+  the stages before the scene's grid, ``continuation_`` and ``warm_`` for those solves, none
+  for the scene's own grid; the unprefixed options apply to every run.
 * A MUMPS factorisation that ran out of workspace is retried with more
   (``MUMPS_WORKSPACE_RETRIES``).
 """
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 from petsc4py import PETSc
 
@@ -29,8 +34,8 @@ from . import interrupt
 from .config import OptionError, SolverConfig
 from .grid import Grid
 from .linesearch import MeritLineSearch
-from .multigrid import attach_grid, factorise_instead
-from .options import BASE, OptionsScope, preset
+from .multigrid import factorise_instead
+from .options import BASE, OptionsScope, dmda_coarsening_ok, preset
 from .presets import reduced_space_ok
 from .problem import HeapFlowProblem
 from .pseudo_transient import SER, shifted_jacobian
@@ -55,24 +60,39 @@ MUMPS_WORKSPACE_ERRORS = {-8, -9, -11, -12, -14, -15, -17, -20}
 MUMPS_WORKSPACE_RETRIES = (100, 400)   # -mat_mumps_icntl_14: percent added to the estimate
 
 
-def newton(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, verbose: bool,
-           label: str = "", phase: str = "newton", max_it: int | None = None,
-           dtau0: float | None = None) -> Solution:
-    """One SNES solve from X (updated in place), again from the same start with more MUMPS
-    working space (``MUMPS_WORKSPACE_RETRIES``) when a factorisation ran out of it.
+@dataclass(frozen=True)
+class Run:
+    """What one SNES run is, apart from the equations and the start.
 
-    ``max_it`` defaults to ``config.max_it``; ``dtau0`` (PTC's first step) to
-    ``config.ptc_dtau0``, else ``PTC_DTAU0`` (``LOCAL_PTC_DTAU0`` for the local law)."""
+    ``phase``: "newton" (merit line search) or "ptc"; ``max_it``: its iteration limit
+    (default ``config.max_it``); ``dtau0``: PTC's first step (default ``config.ptc_dtau0``,
+    else ``PTC_DTAU0``, ``LOCAL_PTC_DTAU0`` for the local law); ``label``: the progress lines'
+    tag; ``prefix``: the options prefix of the run's role (``options.ROLE_PREFIXES``);
+    ``accept_plain``: whether the merit search may accept a step by the plain norm
+    (``MeritLineSearch``; never with ``-ngf_linesearch scaled``)."""
+    phase: str = "newton"
+    max_it: int | None = None
+    dtau0: float | None = None
+    label: str = ""
+    prefix: str = ""
+    accept_plain: bool = True
+
+
+def newton(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, verbose: bool,
+           run: Run = Run()) -> Solution:
+    """One SNES run from X (updated in place), again from the same start with more MUMPS
+    working space (``MUMPS_WORKSPACE_RETRIES``) when a factorisation ran out of it."""
     start = X.copy()
-    sol = _solve_once(problem, X, config, verbose, label, phase, max_it, dtau0)
+    sol = _solve_once(problem, X, config, verbose, run)
     for pct in MUMPS_WORKSPACE_RETRIES:
         if sol.converged or sol.factor_code not in MUMPS_WORKSPACE_ERRORS:
             break
         if verbose:
-            PETSc.Sys.Print(f"  {label}{sol.factor_error}; again with -mat_mumps_icntl_14 {pct}")
+            PETSc.Sys.Print(f"  {run.label}{sol.factor_error}; "
+                            f"again with -mat_mumps_icntl_14 {pct}")
         start.copy(X)
         its, kits = sol.snes_its, sol.ksp_its
-        sol = _solve_once(problem, X, config, verbose, label, phase, max_it, dtau0,
+        sol = _solve_once(problem, X, config, verbose, run,
                           extra={"mat_mumps_icntl_14": pct,
                                  "gmg_mg_coarse_mat_mumps_icntl_14": pct})
         sol.snes_its += its
@@ -116,23 +136,25 @@ def linear_solver_options(problem: HeapFlowProblem) -> dict:
 
 
 def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, verbose: bool,
-                label: str, phase: str, max_it: int | None, dtau0: float | None,
-                extra: dict | None = None) -> Solution:
-    """One SNES solve from X in ``phase``; ``extra``: options over the preset's."""
+                run: Run, extra: dict | None = None) -> Solution:
+    """One SNES run from X; ``extra``: options over the preset's."""
     sc, gr = problem.scene, problem.grid
     defaults = dict(BASE, snes_type="vinewtonrsls" if problem.uses_vi else "newtonls",
-                    snes_max_it=config.max_it if max_it is None else max_it)
+                    snes_max_it=config.max_it if run.max_it is None else run.max_it)
     ptc = None
-    if phase == "ptc":
+    if run.phase == "ptc":
+        dtau0 = run.dtau0
         if dtau0 is None:
             dtau0 = config.ptc_dtau0 if config.ptc_dtau0 is not None else \
                 (LOCAL_PTC_DTAU0 if problem.eliminate_g else PTC_DTAU0)
         ptc = SER(dtau=dtau0, power=config.ptc_power)
-    step = MeritLineSearch(problem, merit=phase == "newton" and config.linesearch != "none",
+    step = MeritLineSearch(problem, merit=run.phase == "newton" and config.linesearch != "none",
+                           accept_plain=run.accept_plain and config.linesearch != "scaled",
                            monitor=config.precheck_monitor)
+    label = run.label
     with OptionsScope(defaults, linear_solver_options(problem), extra or {},
-                      sc.solver["options"]) as scope:
-        snes, F, J = _make_snes(problem, step, ptc)
+                      sc.solver["options"], prefix=run.prefix) as scope:
+        snes, F, J = _make_snes(problem, step, ptc, run.prefix)
         test = ConvergenceTest(problem, step, config.pointwise_rtol, snes.getTolerances()[3],
                                ptc, label + ("[ptc] " if ptc else ""), verbose)
         snes.setConvergenceTest(test)
@@ -150,7 +172,7 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
                        ksp_its=snes.getLinearSolveIterations(), wall_time_s=wall,
                        pointwise_error=history[-1]["pointwise"] if history else math.inf,
                        history=history, options=scope.in_force(),
-                       phases=[{"phase": phase, "its": snes.getIterationNumber(),
+                       phases=[{"phase": run.phase, "its": snes.getIterationNumber(),
                                 "converged": code > 0, "reason": reason_name(code)}])
         sol.factor_code = factor_code(snes.getKSP().getPC()) if code < 0 else 0
         for obj in (snes, F, J):
@@ -158,20 +180,27 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
     return sol
 
 
-def _make_snes(problem: HeapFlowProblem, step: MeritLineSearch, ptc: SER | None):
-    """The SNES of one solve, configured from the options database in force: the problem's
-    residual, its Jacobian (with PTC's pseudo-time shift in a PTC phase), ``step`` as the
-    line search's pre-check."""
+def _make_snes(problem: HeapFlowProblem, step: MeritLineSearch, ptc: SER | None,
+               prefix: str = ""):
+    """The SNES of one run, configured from the options database in force (under
+    ``prefix``): the problem's residual, its Jacobian (with PTC's pseudo-time shift in a PTC
+    phase), ``step`` as the line search's pre-check."""
     gr = problem.grid
     snes = PETSc.SNES().create(comm=gr.da.getComm())
-    # no setDM: SNESVI (RSLS) rewires the DM it is given to reduced-size vectors
+    if prefix:      # (an empty prefix would print as "Linear  solve converged")
+        snes.setOptionsPrefix(prefix)
+    if not problem.uses_vi:
+        # the DMDA on the SNES (the multigrid preconditioner takes its grid from it); not
+        # under SNESVI, whose reduced-space method rewires the DM it is given to reduced-size
+        # vectors (docs/numerics.md)
+        snes.setDM(gr.da)
     F = gr.da.createGlobalVec()
     J = gr.da.createMatrix()
     snes.setFunction(problem.residual, F)
     snes.setJacobian(shifted_jacobian(problem.jacobian, ptc) if ptc else problem.jacobian, J)
     snes.setFromOptions()
+    _refuse_grid_options(snes, gr)
     _name_fields(snes, gr)
-    attach_grid(snes.getKSP().getPC(), gr.da)
     if snes.getType().startswith("vi"):
         lo, hi = problem.bounds()
         snes.setVariableBounds(lo, hi)
@@ -183,6 +212,28 @@ def _make_snes(problem: HeapFlowProblem, step: MeritLineSearch, ptc: SER | None)
             "use solver.complementarity = 'semismooth'")
     snes.setLineSearchPreCheck(step.precheck)
     return snes, F, J
+
+
+def _refuse_grid_options(snes: PETSc.SNES, grid: Grid):
+    """Options that would build the solve on other grids than the problem's, refused with the
+    reason: PETSc's grid sequencing (the residual is built for one grid) and ``-pc_type mg``
+    with more levels than the DMDA's own coarsening admits (its Q1 interpolation needs
+    (n - 1) divisible by 2 on every level, which the cell-centred depth rows rarely give)."""
+    opts = PETSc.Options(snes.getOptionsPrefix())
+    if opts.getInt("snes_grid_sequence", 0) > 0:
+        raise OptionError("-snes_grid_sequence: the residual of a scene is built for one grid, "
+                          "so PETSc's refinement cannot re-create it; ngfpetsc sequences its "
+                          "own grids (solver.grid_sequence, on by default)")
+    pc = snes.getKSP().getPC()
+    levels = opts.getInt("pc_mg_levels", 1)
+    sizes = grid.da.getSizes()
+    if pc.getType() == PETSc.PC.Type.MG and not dmda_coarsening_ok(sizes, levels):
+        raise OptionError(
+            f"-pc_type mg -pc_mg_levels {levels}: the DMDA's interpolation needs (n - 1) "
+            f"divisible by 2 on every level and the grid has {sizes[0]} x {sizes[1]} "
+            "points; the mg preset (solver.preset = 'mg', the default) is PCMG with "
+            "ngfpetsc's own interpolation, every PCMG option under -gmg_ (e.g. "
+            "-gmg_pc_mg_cycle_type w, -gmg_mg_levels_ksp_max_it 2)")
 
 
 def _name_fields(snes: PETSc.SNES, grid: Grid):

@@ -4,6 +4,12 @@ Precedence (lowest first): ``BASE`` < ``PRESETS[scene.solver.preset]`` < ``scene
 < the command line / PETSC_OPTIONS. Only keys absent from the database are filled in, so the user
 always wins, and :class:`OptionsScope` removes what it inserted when the solve is done.
 
+Every SNES run has the options prefix of its role (:data:`ROLE_PREFIXES`): ``-snes_monitor``
+applies to every run, ``-coarse_snes_monitor`` only to the coarser grid levels. Within a
+prefixed run the precedence is the same, with the command line's prefixed options above its
+unprefixed ones (:meth:`OptionsScope.__enter__` copies the unprefixed solver options under
+the prefix, where the prefixed key is absent).
+
 ngfpetsc's own options (``-ngf_*``, shown by ``-help``) are not layered here: they are read
 once per solve into a frozen configuration (``ngfpetsc.config``).
 """
@@ -17,6 +23,31 @@ BASE = {
 }
 
 from .presets import PRESETS  # noqa: E402  (data; re-exported)
+
+ROLE_PREFIXES = {
+    "scene": "",                     # the scene's own grid (and the last step of a continuation)
+    "coarse": "coarse_",             # grid levels and depths before it (grid sequencing)
+    "continuation": "continuation_", # the steps of the continuation in theta and in local_eps
+    "warm": "warm_",                 # a warm start (sweeps, flow-rate control)
+}
+SOLVER_OBJECTS = ("snes_", "ksp_", "pc_", "mat_", "fieldsplit_", "gmg_", "mg_", "sub_")
+"""Option names of the solver objects of a run: the ones a prefixed run inherits."""
+
+
+def dmda_coarsening_ok(sizes, levels: int) -> bool:
+    """Whether PCMG can build ``levels`` levels from a DMDA of ``sizes`` by the DMDA's own
+    coarsening (factor 2): its Q1 interpolation needs (n - 1) even on every finer level.
+
+    >>> dmda_coarsening_ok((77, 161), 3), dmda_coarsening_ok((72, 140), 2)
+    (True, False)
+    """
+    n = list(sizes)
+    for _ in range(levels - 1):
+        if any((k - 1) % 2 for k in n):
+            return False
+        n = [(k - 1) // 2 + 1 for k in n]
+    return True
+
 
 def _fmt(value) -> str:
     if isinstance(value, bool):
@@ -37,6 +68,12 @@ class OptionsScope:
         self.inserted: list[str] = []
 
     def __enter__(self):
+        if self.prefix:      # the unprefixed solver options apply to every run
+            for key, value in self.opts.getAll().items():
+                name = self.prefix + key
+                if key.startswith(SOLVER_OBJECTS) and not self.opts.hasName(name):
+                    self.opts.setValue(name, value)
+                    self.inserted.append(name)
         for key, value in self.merged.items():
             name = self.prefix + key
             if not self.opts.hasName(name):

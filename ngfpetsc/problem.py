@@ -12,7 +12,7 @@ nonlocal_diffusion     A^2 lap g                                    material.A >
 local_relaxation       c(mu) g - S(mu, P)                           effects.form = "steady", nonlocal
 local_fluidity         (mu_2 - mu) g - sqrt(P) I_0 s / (mu_s + s)   rheology = "local", local_eps > 0
 dynamic_relaxation     k(mu) g + b mu g^2 / sqrt(P)                 effects.form = "dynamic"
-FluidityRate           t_0 dg/dt (zero except inside ngfpetsc.dynamic)  effects.form = "dynamic"
+fluidity_rate          t_0 dg/dt (the TS's U'; zero in a SNES solve)  effects.form = "dynamic"
 coulomb_traction       mu_w P on the walls (+ SNESVI bound v >= 0)  effects.walls = "friction"
 regularised_coulomb    mu_w P v / sqrt(v^2 + delta^2) on the walls  friction walls, local law
 semismooth_            wall v rows replaced by min(c ell, R)        friction walls (default;
@@ -60,12 +60,10 @@ stuck wall region slide at up to 1e-4."""
 class HeapFlowProblem:
     """Residual, Jacobian, bounds and domain checks for one scene on one grid."""
 
-    def __init__(self, scene: Scene, grid: Grid, mms=None, accept_plain: bool = True,
-                 eliminate_g: bool = True):
-        """``accept_plain``: whether the line search (``ngfpetsc.linesearch``) also accepts
-        steps by the plain norm on this problem; ``eliminate_g``: the local law's g put on its
-        row's root after every step (:meth:`eliminate_fluidity`). The solver passes them from
-        its configuration (``ngfpetsc.strategy.Strategy.problem``)."""
+    def __init__(self, scene: Scene, grid: Grid, mms=None, eliminate_g: bool = True):
+        """``eliminate_g``: the local law's g put on its row's root after every step
+        (:meth:`eliminate_fluidity`); the solver passes it from its configuration
+        (``ngfpetsc.strategy.Strategy.problem``)."""
         self.scene, self.grid = scene, grid
         m, eff = scene.material, scene.effects
         self.material = m
@@ -76,8 +74,7 @@ class HeapFlowProblem:
         self.dynamic = eff.form == "dynamic"
         if self.dynamic:
             terms.append(partial(fluidity.dynamic_relaxation, m=m))
-            self.rate = fluidity.FluidityRate(t0=float(scene.effects.t0))
-            terms.append(self.rate)
+            terms.append(partial(fluidity.fluidity_rate, t0=float(scene.effects.t0)))
         elif eff.rheology == "local" and eff.local_eps > 0:
             terms.append(partial(fluidity.local_fluidity, m=m, eps=float(eff.local_eps)))
         else:
@@ -116,20 +113,28 @@ class HeapFlowProblem:
         self.keep_physical = mode == "physical"
         self.eliminate_g = (eff.rheology == "local" and eff.local_eps > 0 and not self.dynamic
                             and mms is None and eliminate_g)
-        self.accept_plain = accept_plain
         self._pattern = None        # CSR structure of the Jacobian's triplets (assembly)
         self._local = grid.da.createLocalVec()
         self._n_local = self._local.getSize()
 
     # --- evaluation ------------------------------------------------------------------------
-    def patch(self, X: PETSc.Vec) -> Patch:
+    def patch(self, X: PETSc.Vec, Xdot: PETSc.Vec | None = None, shift: float = 0.0) -> Patch:
+        """The ghosted patch of X; with ``Xdot`` (a TS's U') and ``shift`` (its dU'/dU) the
+        patch also carries the time derivative of ln g (``Patch.lng_dot``)."""
         self.grid.da.globalToLocal(X, self._local)
-        return Patch(self.grid, self._local.getArray(readonly=True).copy(), self.material.phi,
-                     self.theta)
+        p = Patch(self.grid, self._local.getArray(readonly=True).copy(), self.material.phi,
+                  self.theta)
+        if Xdot is not None:
+            self.grid.da.globalToLocal(Xdot, self._local)
+            p.lng_dot = self._local.getArray(readonly=True).reshape(-1, 2)[:, G].copy()
+            p.shift = shift
+        return p
 
-    def evaluate(self, X: PETSc.Vec, jacobian: bool = False):
-        """Run every term on the patch of X; returns (patch, coo or None)."""
-        p = self.patch(X)
+    def evaluate(self, X: PETSc.Vec, jacobian: bool = False, Xdot: PETSc.Vec | None = None,
+                 shift: float = 0.0):
+        """Run every term on the patch of X (and U' = ``Xdot``, see :meth:`patch`); returns
+        (patch, coo or None)."""
+        p = self.patch(X, Xdot, shift)
         coo = p.new_jacobian() if jacobian else None
         for term in self.terms:
             term(p, coo=coo)
@@ -156,21 +161,29 @@ class HeapFlowProblem:
         return self.in_domain(p) and bool(np.all(p.mu < self.material.mu_2))
 
     # --- SNES callbacks --------------------------------------------------------------------
-    def residual(self, snes, X, F):
+    def residual(self, snes, X, F, Xdot=None):
         with _EVENTS["Residual"]:
-            p, _ = self.evaluate(X)
+            p, _ = self.evaluate(X, Xdot=Xdot)
             out = F.getArray().reshape(p.ym, p.xm, 2)
             if self.in_domain(p):
                 out[...] = p.owned_rows(p.R)
             else:
                 out[...] = np.nan   # outside the physical domain: the line search must back off
 
-    def jacobian(self, snes, X, J, P):
+    def jacobian(self, snes, X, J, P, Xdot=None, shift: float = 0.0):
         with _EVENTS["Jacobian"]:
-            p, coo = self.evaluate(X, jacobian=True)
+            p, coo = self.evaluate(X, jacobian=True, Xdot=Xdot, shift=shift)
             self._pattern = insert_jacobian(P, coo, self._n_local, self._pattern)
             if J.handle != P.handle:
                 J.assemble()
+
+    # --- TS callbacks (the dynamic form: F(t, U, U') = 0) -----------------------------------
+    def ifunction(self, ts, t, U, Udot, F):
+        self.residual(None, U, F, Xdot=Udot)
+
+    def ijacobian(self, ts, t, U, Udot, shift, J, P):
+        self.jacobian(None, U, J, P, Xdot=Udot, shift=shift)
+        return True
 
     def merit_rows(self, p: Patch) -> np.ndarray:
         """Owned residual rows (ym, xm, 2) with satisfied complementarity removed: a wall row

@@ -30,7 +30,8 @@ from .column import column_profile, require_steady_flow
 from .config import OptionError  # noqa: F401  (re-exported: raised by a refused -snes_type)
 from .grid import Grid, can_mirror, create_grid
 from .guess import initial_guess, make_feasible
-from .newton import MUMPS_WORKSPACE_RETRIES
+from .newton import MUMPS_WORKSPACE_RETRIES, Run
+from .options import ROLE_PREFIXES
 from .scene import Scene
 from .sequencing import depth_steps, extend_depth, levels, prolong
 from .solution import Solution, stage_record
@@ -159,14 +160,16 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
             changes["effects.local_eps"] = eps
         sc = scene.replace(**changes) if changes else scene
         grid = scene_grid(scene, H, dx, dz, comm, mms=mms)
-        # an interpolated start: steps are judged by the scaled merit alone
-        refined = prev is not None and not LINESEARCH_PLAIN_ON_REFINED
-        problem = strategy.problem(sc, grid, mms=mms, accept_plain=False if refined else None)
+        problem = strategy.problem(sc, grid, mms=mms)
         X = _stage_start(problem, prev, X0, mms)
         if verbose and len(stages) > 1:
             PETSc.Sys.Print(f"  stage {k + 1}/{len(stages)}: H = {H:g}, spacing {dx:g} x {dz:g}, "
                             f"{grid.dofs} unknowns")
-        sol = strategy.solve_level(problem, X, verbose, allow_continuation=(k == 0 and mms is None))
+        # an interpolated start: steps are judged by the scaled merit alone
+        run = Run(prefix=ROLE_PREFIXES["scene" if k == len(stages) - 1 else "coarse"],
+                  accept_plain=prev is None or LINESEARCH_PLAIN_ON_REFINED)
+        sol = strategy.solve_level(problem, X, verbose, allow_continuation=(k == 0 and mms is None),
+                                   run=run)
         continued += [dict(c, stage=k + 1) for c in sol.continuation]
         records.append(stage_record(sol, H, [dx, dz]))
         if not sol.converged:

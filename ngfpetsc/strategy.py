@@ -17,12 +17,15 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 from petsc4py import PETSc
 
 from . import newton as newton_module
 from .config import SolverConfig
 from .guess import initial_guess
+from .newton import Run
+from .options import ROLE_PREFIXES
 from .presets import is_fieldsplit
 from .problem import HeapFlowProblem
 from .scene import Scene
@@ -68,41 +71,37 @@ class Strategy:
         self.config = config
         self.newton = newton
 
-    def problem(self, scene: Scene, grid, mms=None, accept_plain: bool | None = None):
-        """The discrete equations of ``scene`` on ``grid``, with this configuration's line
-        search merits and g elimination. ``accept_plain`` None: from
-        ``config.linesearch`` (``scaled``: steps judged by the row-scaled merit alone)."""
-        cfg = self.config
-        if accept_plain is None:
-            accept_plain = cfg.linesearch != "scaled"
-        return HeapFlowProblem(scene, grid, mms=mms, accept_plain=accept_plain,
-                               eliminate_g=cfg.eliminate_g)
+    def problem(self, scene: Scene, grid, mms=None) -> HeapFlowProblem:
+        """The discrete equations of ``scene`` on ``grid``, with this configuration's g
+        elimination (the local law)."""
+        return HeapFlowProblem(scene, grid, mms=mms, eliminate_g=self.config.eliminate_g)
 
-    def solve_phase(self, problem, X, verbose, label="", phase="newton", max_it=None,
-                    dtau0=None) -> Solution:
-        return self.newton(problem, X, self.config, verbose, label, phase, max_it, dtau0)
+    def solve_phase(self, problem, X, verbose, run: Run) -> Solution:
+        return self.newton(problem, X, self.config, verbose, run)
 
     def globalized(self, problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,
-                   label: str = "") -> Solution:
+                   run: Run = Run()) -> Solution:
         """Solve from X with ``config.globalization``: ``auto`` = Newton with the merit line
         search (at most ``NEWTON_PHASE_MAX_IT`` iterations, stopped early when it stalls), then
-        pseudo-transient continuation from the same start; ``newton`` or ``ptc``: that phase."""
+        pseudo-transient continuation from the same start; ``newton`` or ``ptc``: that phase.
+        ``run``: the label, options prefix and merits of the stage."""
         mode = self.config.globalization
         if mode != "auto":
-            return self.solve_phase(problem, X, verbose, label, phase=mode)
+            return self.solve_phase(problem, X, verbose, replace(run, phase=mode))
         start = X.copy()
         cap = LOCAL_NEWTON_MAX_IT if problem.eliminate_g else NEWTON_PHASE_MAX_IT
-        first = self.solve_phase(problem, X, verbose, label, phase="newton",
-                                 max_it=min(cap, self.config.max_it))
+        first = self.solve_phase(problem, X, verbose,
+                                 replace(run, phase="newton", max_it=min(cap, self.config.max_it)))
         if first.converged:
             start.destroy()
             return first
         if verbose:
-            PETSc.Sys.Print(f"  {label}Newton stopped ({first.reason}); pseudo-transient "
+            PETSc.Sys.Print(f"  {run.label}Newton stopped ({first.reason}); pseudo-transient "
                             "continuation from the same start")
         start.copy(X)
         start.destroy()
-        sol = self.solve_phase(problem, X, verbose, label, phase="ptc", max_it=self.config.max_it)
+        sol = self.solve_phase(problem, X, verbose,
+                               replace(run, phase="ptc", max_it=self.config.max_it))
         sol.wall_time_s += first.wall_time_s
         return _absorb(sol, first)
 
@@ -111,24 +110,26 @@ class Strategy:
         step, ``config.warm_ptc_dtau0``. From the solution at a neighbouring angle the merit
         search takes steps of 0.01 and PTC from dtau 10 needs 95 iterations; from 1000:
         W = 142, H = 140, 1 d, 24 -> 23.5 deg, 17 iterations (6.6 s against 28.6 s cold)."""
-        return self.solve_phase(problem, X, verbose, label="[warm start] ", phase="ptc",
-                                max_it=min(WARM_MAX_IT, self.config.max_it),
-                                dtau0=self.config.warm_ptc_dtau0)
+        return self.solve_phase(problem, X, verbose, Run(
+            phase="ptc", max_it=min(WARM_MAX_IT, self.config.max_it),
+            dtau0=self.config.warm_ptc_dtau0, label="[warm start] ",
+            prefix=ROLE_PREFIXES["warm"]))
 
     def solve_level(self, problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,
-                    allow_continuation: bool) -> Solution:
+                    allow_continuation: bool, run: Run = Run()) -> Solution:
         """Solve from X; then the SNESVI fallback; on a failed cold start the
-        ``GUESS_RETRIES`` guesses, then continuation in theta from a steeper angle."""
+        ``GUESS_RETRIES`` guesses, then continuation in theta from a steeper angle.
+        ``run``: the stage's options prefix and merits (``newton.Run``)."""
         scene = problem.scene
         t0 = time.perf_counter()
         backup = X.copy()
-        sol = self.globalized(problem, X, verbose)
+        sol = self.globalized(problem, X, verbose, run)
         if not sol.converged and problem.complementarity and not problem.uses_vi \
                 and scene.solver.get("complementarity", "auto") == "auto" \
                 and not is_fieldsplit(scene.solver["preset"]):
-            sol = self.vi_fallback(problem, backup, X, sol, verbose)
+            sol = self.vi_fallback(problem, backup, X, sol, verbose, run)
         if not sol.converged and allow_continuation and scene.effects.walls == "friction":
-            sol = self._retry_guesses(problem, X, sol, verbose)
+            sol = self._retry_guesses(problem, X, sol, verbose, run)
         if not sol.converged and allow_continuation and self.config.continuation == "auto":
             if verbose:
                 PETSc.Sys.Print(f"  direct solve failed ({sol.reason}); continuation in theta")
@@ -137,13 +138,13 @@ class Strategy:
         sol.wall_time_s = time.perf_counter() - t0
         return sol
 
-    def _retry_guesses(self, problem, X, sol, verbose) -> Solution:
+    def _retry_guesses(self, problem, X, sol, verbose, run: Run) -> Solution:
         for factor in GUESS_RETRIES:
             if verbose:
                 PETSc.Sys.Print(f"  solve failed ({sol.reason}); again from the column guess "
                                 f"with {factor:g} of the wall drag")
             Xr = initial_guess(problem, drag_factor=factor, kind="column")
-            sol = _absorb(self.globalized(problem, Xr, verbose), sol)
+            sol = _absorb(self.globalized(problem, Xr, verbose, run), sol)
             if sol.converged:
                 Xr.copy(X)
             Xr.destroy()
@@ -153,7 +154,7 @@ class Strategy:
         return sol
 
     def vi_fallback(self, problem: HeapFlowProblem, start: PETSc.Vec, X: PETSc.Vec,
-                    failed: Solution, verbose: bool) -> Solution:
+                    failed: Solution, verbose: bool, run: Run = Run()) -> Solution:
         """The same stage again from ``start`` with SNESVI (RSLS) and the row-scaled merit
         alone. The default, semismooth wall rows with the two-merit line search, is the faster
         pair (fixed sparsity; W = 19 at 1 d in 10 Newton iterations instead of 32), but on a
@@ -162,10 +163,10 @@ class Strategy:
         if verbose:
             PETSc.Sys.Print(f"  solve failed ({failed.reason}); again with SNESVI and the "
                             "row-scaled merit")
-        vi = self.problem(problem.scene.replace(**{"solver.complementarity": "vi"}),
-                          problem.grid, accept_plain=False)
+        vi = self.problem(problem.scene.replace(**{"solver.complementarity": "vi"}), problem.grid)
         Xv = start.copy()
-        sol = _absorb(self.globalized(vi, Xv, verbose, label="[vi] "), failed)
+        sol = _absorb(self.globalized(vi, Xv, verbose, replace(
+            run, label=run.label + "[vi] ", accept_plain=False)), failed)
         sol.scene = problem.scene
         if sol.converged:
             Xv.copy(X)
@@ -197,7 +198,8 @@ class Strategy:
         while len(steps) < THETA_MAX_STEPS:
             pb = self.problem(scene.replace(**{"control.theta_deg": theta}), problem.grid)
             Xt = X.copy() if X is not None else initial_guess(pb)
-            sol = self.globalized(pb, Xt, verbose, label=f"[theta={theta:.4g}] ")
+            sol = self.globalized(pb, Xt, verbose, Run(label=f"[theta={theta:.4g}] ",
+                                                       prefix=ROLE_PREFIXES["continuation"]))
             its += sol.snes_its
             kits += sol.ksp_its
             steps.append({"theta_deg": theta, "converged": sol.converged, "its": sol.snes_its})
@@ -244,8 +246,9 @@ class Strategy:
             if verbose:
                 PETSc.Sys.Print(f"  stage {n_stage + len(records) + 1}: local_eps = {eps:.4g} "
                                 f"(ratio {eps / eps_done:.2f})")
-            trial = self.solve_phase(problem, X, verbose, phase="newton",
-                                     max_it=LOCAL_NEWTON_MAX_IT)
+            role = "scene" if eps == target else "continuation"
+            trial = self.solve_phase(problem, X, verbose, Run(
+                max_it=LOCAL_NEWTON_MAX_IT, prefix=ROLE_PREFIXES[role]))
             records.append(stage_record(trial, sc.geometry.H, [sc.geometry.dx, sc.geometry.dz],
                                         local_eps=eps))
             if trial.converged:

@@ -40,3 +40,39 @@ def test_help_shows_the_defaults_the_code_uses():
             expect = {True: "1", False: "0"}.get(value, f"{value:g}" if isinstance(value, float)
                                                   else str(value))
             assert shown == expect or shown.endswith(f"(default {value})"), (line, value)
+
+
+def _solve_with(options: dict):
+    """W = 6, H = 8 at 0.25 d (grid levels 0.5 d, then 0.25 d), with PETSc options set."""
+    from conftest import scene
+    from ngfpetsc import solver
+    opts = PETSc.Options()
+    for k, v in options.items():
+        opts.setValue(k, v)
+    try:
+        sc = scene(W=6.0, H=8.0, spacing=0.25, solver={"preset": "lu", "continuation": "none"})
+        return solver.solve(sc, verbose=False)
+    finally:
+        for k in options:
+            opts.delValue(k)
+
+
+def test_each_role_reads_its_own_options_prefix_and_the_unprefixed_ones():
+    # -coarse_* reaches the coarser grid levels only; an unprefixed option reaches every run,
+    # and on a coarse level its -coarse_ version wins.
+    assert _solve_with({}).converged
+    sol = _solve_with({"coarse_snes_max_it": "1"})
+    assert not sol.converged and "at stage 1 of 2" in sol.reason
+    sol = _solve_with({"snes_max_it": "1"})
+    assert not sol.converged and "at stage 1 of 2" in sol.reason
+    sol = _solve_with({"snes_max_it": "1", "coarse_snes_max_it": "100"})
+    assert not sol.converged and [r["converged"] for r in sol.levels] == [True, False]
+    assert sol.levels[0]["snes_its"] > 1
+
+
+def test_options_that_would_solve_on_other_grids_are_refused_with_the_reason():
+    with pytest.raises(config.OptionError, match="-snes_grid_sequence"):
+        _solve_with({"snes_grid_sequence": "1"})
+    # PCMG from the DMDA's own coarsening: 25 x 32 points (0.25 d), 13 x 16 (0.5 d) do not halve
+    with pytest.raises(config.OptionError, match="-pc_type mg -pc_mg_levels 2"):
+        _solve_with({"pc_type": "mg", "pc_mg_levels": "2", "ksp_type": "gmres"})

@@ -1,4 +1,5 @@
 """The pieces of the regularised local law: the smoothed kink, the exact g root, the smoothed wall."""
+from dataclasses import replace
 from decimal import Decimal, getcontext
 
 import numpy as np
@@ -71,13 +72,12 @@ def test_eps_continuation_retries_gentler_ratios_then_stops_with_the_reason():
     from ngfpetsc.strategy import LOCAL_EPS_FIRST, LOCAL_EPS_RATIOS, Strategy
     tried = []
 
-    def one_iteration_below_first_eps(problem, X, cfg, verbose, label="", phase="newton",
-                                      max_it=None, dtau0=None):
+    def one_iteration_below_first_eps(problem, X, cfg, verbose, run):
         eps = problem.scene.effects.local_eps
         if eps < LOCAL_EPS_FIRST:
             tried.append(eps)
-            max_it = 1
-        return newton(problem, X, cfg, verbose, label, phase, max_it=max_it, dtau0=dtau0)
+            run = replace(run, max_it=1)
+        return newton(problem, X, cfg, verbose, run)
 
     sc = scene(W=6.0, H=8.0, spacing=0.5, theta=28.0,
                effects={"rheology": "local", "local_eps": 1e-4})
@@ -102,8 +102,7 @@ def test_eps_continuation_to_the_exact_law_terminates():
     first, _ = solved(sc)
     seen = []
 
-    def converged_at_once(problem, X, cfg, verbose, label="", phase="newton", max_it=None,
-                          dtau0=None):
+    def converged_at_once(problem, X, cfg, verbose, run):
         seen.append(problem.scene.effects.local_eps)
         assert len(seen) < 200, "the continuation does not end"
         return replace(first, scene=problem.scene, problem=problem, X=X, history=[],
