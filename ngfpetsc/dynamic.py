@@ -47,25 +47,7 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
     sc, gr = problem.scene, problem.grid
     t0 = float(sc.effects.t0)
     t_end = float(sc.effects.t_end) * t0
-    ts = PETSc.TS().create(comm=gr.da.getComm())
-    ts.setProblemType(PETSc.TS.ProblemType.NONLINEAR)
-    ts.setType(PETSc.TS.Type.BDF)
-    F = gr.da.createGlobalVec()
-    J = gr.da.createMatrix()
-    ts.setIFunction(problem.ifunction, F)
-    ts.setIJacobian(problem.ijacobian, J)
-    ts.setTime(0.0)
-    ts.setTimeStep(1e-3 * t0)
-    ts.setMaxTime(t_end)
-    ts.setMaxSteps(100000)
-    ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
-    ts.setTolerances(rtol=rtol, atol=atol)
-    snes = ts.getSNES()
-    snes.setType("newtonls")
-    snes.getKSP().setType("preonly")
-    snes.getKSP().getPC().setType("lu")
-    snes.getKSP().getPC().setFactorSolverType("mumps")
-    snes.setTolerances(rtol=1e-10, atol=1e-12, max_it=30)
+    ts, F, J = _make_ts(problem, t0, t_end, rtol, atol)
     report = {"last": time.perf_counter()}
 
     def monitor(ts, step, t, U):
@@ -100,6 +82,32 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
     if not math.isfinite(rate_max):
         raise FloatingPointError("dynamic form: the integration produced a non-finite state")
     return out
+
+
+def _make_ts(problem: HeapFlowProblem, t0: float, t_end: float, rtol: float, atol: float):
+    """TSBDF on the problem's implicit function F(t, U, U') = 0 (``HeapFlowProblem.ifunction``,
+    ``ijacobian``), first step 1e-3 t_0, to t_end; Newton with MUMPS inside each step."""
+    gr = problem.grid
+    ts = PETSc.TS().create(comm=gr.da.getComm())
+    ts.setProblemType(PETSc.TS.ProblemType.NONLINEAR)
+    ts.setType(PETSc.TS.Type.BDF)
+    F = gr.da.createGlobalVec()
+    J = gr.da.createMatrix()
+    ts.setIFunction(problem.ifunction, F)
+    ts.setIJacobian(problem.ijacobian, J)
+    ts.setTime(0.0)
+    ts.setTimeStep(1e-3 * t0)
+    ts.setMaxTime(t_end)
+    ts.setMaxSteps(100000)
+    ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
+    ts.setTolerances(rtol=rtol, atol=atol)
+    snes = ts.getSNES()
+    snes.setType("newtonls")
+    snes.getKSP().setType("preonly")
+    snes.getKSP().getPC().setType("lu")
+    snes.getKSP().getPC().setFactorSolverType("mumps")
+    snes.setTolerances(rtol=1e-10, atol=1e-12, max_it=30)
+    return ts, F, J
 
 
 def solve_dynamic(scene, solve_steady, verbose: bool = True, comm=None):
