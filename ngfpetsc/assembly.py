@@ -1,6 +1,7 @@
 """Vectorised finite-volume assembly on one rank's ghosted DMDA patch.
 
-A :class:`Patch` holds the state (v, g) on the ghosted local patch, flattened in DMDA order
+A :class:`Patch` holds the state (v, g) on the ghosted local patch (its grid part, the same at
+every evaluation, is a :class:`PatchGeometry`), flattened in DMDA order
 (node n = lj * gnx + li, unknown 2 n + field). Physics terms (``momentum``, ``fluidity``,
 ``wall_friction``, ``mms``) add to
 
@@ -9,8 +10,9 @@ A :class:`Patch` holds the state (v, g) on the ghosted local patch, flattened in
   judged converged (``HeapFlowProblem.pointwise_error``),
 * a :class:`JacobianCOO` - (row, col, value) triplets in local numbering,
 
-using two building blocks: two-point face fluxes (:meth:`Patch.faces`) and nodal terms on owned
-nodes with a gradient stencil (:meth:`Patch.gradient`). No Python loop runs over grid points.
+using two building blocks: two-point face fluxes (:attr:`PatchGeometry.faces`) and nodal terms
+on owned nodes with a gradient stencil (:attr:`Patch.gradient`). No Python loop runs over grid
+points.
 """
 from __future__ import annotations
 
@@ -54,106 +56,126 @@ class Gradient:
 
 
 class JacobianCOO:
-    """Collects Jacobian triplets in local (ghosted) numbering; keeps rows of owned nodes."""
+    """Collects Jacobian triplets (row, col, value) in local (ghosted) numbering.
+
+    Terms add entries in the physical columns (d/dv, d/dg); :meth:`CSRPattern.values` sums them
+    into CSR order and applies the chain rule to the stored unknowns. Rows of ghost nodes are
+    collected too and dropped there (so a term need not filter them).
+    """
 
     def __init__(self, owned_node: np.ndarray):
-        self._owned = owned_node
+        self.owned_node = owned_node
         self.rows, self.cols, self.vals = [], [], []
+        self._row_ops = []     # (number of lists collected before, factor per row)
 
     def add(self, rows, cols, vals):
         rows, cols, vals = np.broadcast_arrays(rows, cols, vals)
-        keep = self._owned[rows.ravel() // 2]
         # local indices fit 32 bits; the triplets are the assembly's largest arrays
-        self.rows.append(rows.ravel()[keep].astype(np.int32))
-        self.cols.append(cols.ravel()[keep].astype(np.int32))
-        self.vals.append(vals.ravel()[keep])
+        self.rows.append(rows.ravel().astype(np.int32))
+        self.cols.append(cols.ravel().astype(np.int32))
+        self.vals.append(vals.ravel())
 
     def drop_rows(self, rows, drop=None):
         """Zero every entry collected so far in ``rows`` (where ``drop``, default all of them),
         for rows replaced by a constraint. The entries stay, as zeros, so that the triplets of
         every assembly are the same list (:class:`CSRPattern`)."""
-        keep = np.ones(2 * self._owned.size)
-        keep[rows] = 0.0 if drop is None else np.where(drop, 0.0, 1.0)
-        for k in range(len(self.rows)):
-            self.vals[k] = self.vals[k] * keep[self.rows[k]]
+        self.scale_rows(rows, 0.0 if drop is None else np.where(drop, 0.0, 1.0))
 
-    def scale_rows(self, rows, factor, n_rows: int):
+    def scale_rows(self, rows, factor):
         """Multiply every entry collected so far in ``rows`` by ``factor`` (same order)."""
-        f = np.ones(n_rows)
+        f = np.ones(2 * self.owned_node.size)
         f[rows] = factor
-        for k, r in enumerate(self.rows):
-            self.vals[k] = self.vals[k] * f[r]
+        self._row_ops.append((len(self.vals), f))
 
-    def chain_state(self, ell: np.ndarray, g: np.ndarray):
-        """Terms give d/dv and d/dg; the unknowns are ell = v / g and ln g (chain rule).
-
-        With v = ell h(g) and g = exp(ln g) (``grid.fields_from_state``)::
-
-            dR/d ell = h(g) dR/dv,     dR/d ln g = ell g h'(g) dR/dv + g dR/dg
-
-        so each v column also feeds the ln g column of the same node.
-        """
-        extra_r, extra_c, extra_v = [], [], []
-        dv_dell, dv_du = dv_dstate(ell, g)
-        for k, cols in enumerate(self.cols):
-            node = cols // 2
-            is_v = (cols % 2) == V
-            vals = self.vals[k]
-            extra_r.append(self.rows[k][is_v])
-            extra_c.append(cols[is_v] + 1)
-            extra_v.append(vals[is_v] * dv_du[node[is_v]])
-            self.vals[k] = vals * np.where(is_v, dv_dell[node], g[node])
-        self.rows += extra_r
-        self.cols += extra_c
-        self.vals += extra_v
-
-    def triplets(self):
-        if not self.rows:
-            empty = np.zeros(0, dtype=np.int32)
-            return empty, empty, np.zeros(0)
-        return tuple(np.concatenate(a) for a in (self.rows, self.cols, self.vals))
+    def row_scaled_values(self) -> list[np.ndarray]:
+        """The values of each added list with the row operations that followed it applied
+        (each list multiplied once, by the product of those operations)."""
+        out = list(self.vals)
+        ops = self._row_ops
+        suffix = None
+        for m in range(len(ops) - 1, -1, -1):
+            end, f = ops[m]
+            suffix = f if suffix is None else suffix * f
+            for k in range(ops[m - 1][0] if m > 0 else 0, end):
+                out[k] = out[k] * suffix[self.rows[k]]
+        return out
 
 
 class CSRPattern:
-    """The CSR structure of one list of (row, col) triplets, kept to refill values.
+    """The CSR structure of one list of triplets, kept to refill values.
 
     Every assembly on a given problem collects the same triplets in the same order (terms
     zero what they replace instead of removing it), so sorting them into CSR order, the
     costly part, is done once: later assemblies only sum the values into place
-    (``np.bincount``) instead of building and sorting a scipy matrix each time.
+    (``np.bincount``). The structure also holds the (row, ln g column) entry next to every v
+    column entry, where the chain rule of :meth:`values` puts its second part.
     """
 
-    def __init__(self, rows: np.ndarray, cols: np.ndarray, n_local: int):
-        key = rows.astype(np.int64) * n_local + cols
-        uniq, position = np.unique(key, return_inverse=True)
-        self.position = position.astype(np.int32)
-        del key, position
-        self.rows, self.cols, self.nnz = rows, cols, uniq.size
+    def __init__(self, coo: JacobianCOO, n_local: int):
+        assert (V, G) == (0, 1)             # the ln g column of a node is its v column + 1
+        self.sizes = [r.size for r in coo.rows]
+        rows = np.concatenate(coo.rows) if coo.rows else np.zeros(0, dtype=np.intp)
+        cols = np.concatenate(coo.cols) if coo.cols else np.zeros(0, dtype=np.intp)
+        self.rows, self.cols = rows, cols
+        keep = coo.owned_node[rows // 2]
+        key = rows[keep].astype(np.int64) * n_local + cols[keep]
+        chained = key[cols[keep] % 2 == V] + 1
+        uniq = np.unique(np.concatenate([key, chained]))
+        self.nnz = uniq.size
+        self.position = np.full(rows.size, self.nnz, dtype=np.intp)   # ghost rows: a sink
+        self.position[keep] = np.searchsorted(uniq, key)
         counts = np.bincount(uniq // n_local, minlength=n_local)
         self.indptr = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
         self.indices = (uniq % n_local).astype(PETSc.IntType)
+        self._v_entry = np.flatnonzero(self.indices % 2 == V)
+        self._lng_entry = np.searchsorted(uniq, uniq[self._v_entry] + 1)
+        self._v_node = self.indices[self._v_entry] // 2
 
-    def matches(self, rows: np.ndarray, cols: np.ndarray) -> bool:
-        return rows.size == self.rows.size and np.array_equal(rows, self.rows) \
-            and np.array_equal(cols, self.cols)
+    def matches(self, coo: JacobianCOO) -> bool:
+        """Whether ``coo`` holds the triplets this structure was built from."""
+        if [r.size for r in coo.rows] != self.sizes:
+            return False
+        start = 0
+        for r, c in zip(coo.rows, coo.cols):
+            end = start + r.size
+            if not (np.array_equal(r, self.rows[start:end])
+                    and np.array_equal(c, self.cols[start:end])):
+                return False
+            start = end
+        return True
 
-    def values(self, vals: np.ndarray) -> np.ndarray:
-        """CSR values: the triplets' values summed into their positions."""
-        return np.bincount(self.position, vals, minlength=self.nnz)
+    def values(self, coo: JacobianCOO, ell: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """CSR values in the columns of the stored unknowns (ell, ln g) at every local node.
+
+        Terms give d/dv and d/dg; with v = ell h(g) and g = exp(ln g)
+        (``grid.fields_from_state``)::
+
+            dR/d ell = h(g) dR/dv,     dR/d ln g = ell g h'(g) dR/dv + g dR/dg
+
+        so each v column entry also feeds the ln g column of the same node.
+        """
+        vals = coo.row_scaled_values()
+        physical = np.bincount(self.position, np.concatenate(vals) if vals else np.zeros(0),
+                               minlength=self.nnz + 1)[:self.nnz]
+        dv_dell, dv_du = dv_dstate(ell, g)
+        column_factor = np.empty(2 * ell.size)
+        column_factor[V::2], column_factor[G::2] = dv_dell, g
+        out = physical * column_factor[self.indices]
+        out[self._lng_entry] += physical[self._v_entry] * dv_du[self._v_node]
+        return out
 
 
-class Patch:
-    """State and geometry of one rank's ghosted patch for one residual/Jacobian evaluation."""
+class PatchGeometry:
+    """What the grid fixes on one rank's ghosted patch, whatever the state: node indices, owned
+    nodes, faces, gradient stencils and pressures. Built once per problem (``HeapFlowProblem``)
+    and shared by the :class:`Patch` of every evaluation."""
 
-    def __init__(self, grid: Grid, local_array: np.ndarray, phi: float, theta: float):
+    def __init__(self, grid: Grid, phi: float, theta: float):
         da = grid.da
         (self.gxs, self.gys), (self.gnx, self.gny) = da.getGhostCorners()
         (self.xs, self.ys), (self.xm, self.ym) = da.getCorners()
         self.grid = grid
         self.phi, self.theta = phi, theta
-        u = local_array.reshape(self.gny * self.gnx, 2)
-        self.ell = u[:, V]                       # the state holds ell = v / g and ln g
-        self.v, self.g = fields_from_state(u[:, V], u[:, G])
         self.n_nodes = self.gny * self.gnx
         gi = self.gxs + np.arange(self.gnx)
         gj = self.gys + np.arange(self.gny)
@@ -162,18 +184,28 @@ class Patch:
         self.owned_node = ((self.i >= self.xs) & (self.i < self.xs + self.xm)
                            & (self.j >= self.ys) & (self.j < self.ys + self.ym))
         self.own = np.flatnonzero(self.owned_node)  # owned nodes, in DMDA order
-        self.R = np.zeros(2 * self.n_nodes)
-        self.R_abs = np.zeros(2 * self.n_nodes)
-        self.lng_dot = None      # d(ln g)/dt at every local node, inside a TS step only
-        self.shift = 0.0         # the TS's dU'/dU of that step
 
     # --- geometry -------------------------------------------------------------------------
-    @property
+    @cached_property
     def P_node(self) -> np.ndarray:
         """Hydrostatic pressure P = phi cos(theta) z at every local node."""
         return self.phi * np.cos(self.theta) * self.grid.z[self.j]
 
-    @property
+    @cached_property
+    def P_cell_mean_root(self) -> np.ndarray:
+        """The pressure whose root is the control-volume mean of sqrt(P) at every local node:
+        ``phi cos(theta) ((2/3) ((z + dz/2)^(3/2) - (z - dz/2)^(3/2)) / dz)^2``.
+
+        Exact for the sqrt(P) of the non-local law's source S(mu, P). The nodal sqrt(P(z)) is
+        3 / (2 sqrt 2) = 1.06 times the top cell's mean at every spacing, which adds
+        0.0218 h^(3/2) to Q* of the W = 19, 28 deg scene (runs/accuracy/order_study.py).
+        """
+        gr = self.grid
+        z = gr.z[self.j]
+        top, bottom = np.maximum(z - 0.5 * gr.dz, 0.0) ** 1.5, (z + 0.5 * gr.dz) ** 1.5
+        return self.phi * np.cos(self.theta) * ((2.0 / 3.0) * (bottom - top) / gr.dz) ** 2
+
+    @cached_property
     def inv_sqrt_P_cv(self) -> np.ndarray:
         """Control-volume average of P^(-1/2) at every local node (the cell [z - dz/2, z + dz/2]).
 
@@ -207,8 +239,9 @@ class Patch:
                      ratio=np.concatenate([ratio_x, ratio_z]), P=np.concatenate([P_x, P_z]))
 
     @cached_property
-    def gradient(self) -> Gradient:
-        """Second-order nodal grad v on owned nodes.
+    def gradient_stencil(self):
+        """Neighbours and weights (nbx, wx, nbz, wz) of the second-order nodal grad v on owned
+        nodes (:attr:`Patch.gradient`).
 
         Central differences inside (v_x = 0 on the symmetry line of a mirrored grid); one-sided
         3-point differences on the walls (x) and in the top row (z, nodes at dz/2, 3dz/2,
@@ -239,6 +272,35 @@ class Patch:
         wz[:, bottom] = np.array([[-1.0 / 3.0], [-1.0], [0.0]]) / dz
         nbx = own[None, :] + ox.astype(int)
         nbz = own[None, :] + oz.astype(int) * self.gnx
+        return nbx, wx, nbz, wz
+
+
+class Patch:
+    """State (v, g) of one rank's ghosted patch for one residual/Jacobian evaluation, with the
+    residual rows it accumulates; the grid's part is :attr:`geometry` (its attributes are
+    reachable on the patch itself: ``p.own``, ``p.faces``, ``p.P_node``, ...)."""
+
+    def __init__(self, geometry: PatchGeometry, local_array: np.ndarray):
+        self.geometry = geometry
+        self.state = local_array                 # (ell, ln g) per local node, interleaved
+        u = local_array.reshape(geometry.n_nodes, 2)
+        self.ell = u[:, V]                       # the state holds ell = v / g and ln g
+        self.v, self.g = fields_from_state(u[:, V], u[:, G])
+        self.R = np.zeros(2 * geometry.n_nodes)
+        self.R_abs = np.zeros(2 * geometry.n_nodes)
+        self.lng_dot = None      # d(ln g)/dt at every local node, inside a TS step only
+        self.shift = 0.0         # the TS's dU'/dU of that step
+
+    def __getattr__(self, name):
+        # only reached for names the patch does not hold: the geometry's
+        if name == "geometry":
+            raise AttributeError(name)
+        return getattr(self.geometry, name)
+
+    @cached_property
+    def gradient(self) -> Gradient:
+        """Second-order nodal grad v on owned nodes (``PatchGeometry.gradient_stencil``)."""
+        nbx, wx, nbz, wz = self.geometry.gradient_stencil
         vx = np.sum(wx * self.v[nbx], axis=0)
         vz = np.sum(wz * self.v[nbz], axis=0)
         return Gradient(vx=vx, vz=vz, nbx=nbx, wx=wx, nbz=nbz, wz=wz)
@@ -272,17 +334,17 @@ class Patch:
         return JacobianCOO(self.owned_node)
 
 
-def insert_jacobian(J: PETSc.Mat, coo: JacobianCOO, n_local: int,
+def insert_jacobian(J: PETSc.Mat, coo: JacobianCOO, p: Patch,
                     pattern: CSRPattern | None = None) -> CSRPattern:
-    """Insert the collected triplets (duplicates summed) into J and assemble it.
+    """Insert the collected triplets of patch ``p`` (duplicates summed, chain rule applied)
+    into J and assemble it.
 
     ``pattern``: the :class:`CSRPattern` of an earlier assembly, reused when the triplets are
     the same list. Returns the pattern used."""
-    rows, cols, vals = coo.triplets()
-    if pattern is None or not pattern.matches(rows, cols):
-        pattern = CSRPattern(rows, cols, n_local)
+    if pattern is None or not pattern.matches(coo):
+        pattern = CSRPattern(coo, 2 * p.n_nodes)
     J.zeroEntries()
-    J.setValuesLocalCSR(pattern.indptr, pattern.indices, pattern.values(vals),
+    J.setValuesLocalCSR(pattern.indptr, pattern.indices, pattern.values(coo, p.ell, p.g),
                         addv=PETSc.InsertMode.ADD_VALUES)
     J.assemble()
     return pattern

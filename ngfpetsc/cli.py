@@ -178,7 +178,9 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
         s = summary
         lam = f"{s['lambda']:.4g}" if s.get("lambda") else "n/a"
         h = f"{s['h_flow']:.4g}" if s.get("h_flow") else "n/a"
-        print(f"ngfpetsc: converged ({sol.reason}) in {sol.snes_its} Newton iterations, "
+        stages = f" ({sol.snes_its_total} over {len(sol.levels)} stages)" \
+            if len(sol.levels or []) > 1 else ""
+        print(f"ngfpetsc: converged ({sol.reason}) in {sol.snes_its} Newton iterations{stages}, "
               f"{sol.wall_time_s:.2f} s: Q* = {s['Q_star']:.6g}, v_max = {s['v_max']:.6g}, "
               f"h = {h}, lambda = {lam}")
         if sol.dynamic:

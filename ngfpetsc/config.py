@@ -37,6 +37,8 @@ class Option:
 OPTIONS: tuple[Option, ...] = (
     Option("pointwise_rtol", float, "converged when max_i |F_i| / (sum |terms of row i|) is below",
            scene_key="pointwise_rtol"),
+    Option("intermediate_rtol", float, "the same, for a stage that only starts the next one "
+           "(coarser grid, shallower layer, nodal sqrt(P)); never below pointwise_rtol", 3e-3),
     Option("max_it", int, "Newton iterations allowed per solve, all phases (also -snes_max_it)",
            scene_key="max_it"),
     Option("globalization", str, "merit line search Newton, pseudo-transient, or both",
@@ -74,6 +76,7 @@ class SolverConfig:
     ``ptc_dtau0`` None: the default of the law being solved (10; 0.1 for the local law with g
     eliminated, ``ngfpetsc.newton.LOCAL_PTC_DTAU0``)."""
     pointwise_rtol: float
+    intermediate_rtol: float
     max_it: int
     globalization: str
     ptc_dtau0: float | None

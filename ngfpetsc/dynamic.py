@@ -29,7 +29,18 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import interrupt, parallel
+from .multigrid import GalerkinMG, factorise_instead
+from .options import OptionsScope
+from .presets import PRESETS
 from .problem import HeapFlowProblem
+
+
+KSP_RTOL = 1e-10
+"""GMRES tolerance of the implicit steps with the multigrid: the steps' Newton iterations stop
+on the unscaled residual (rtol 1e-10, atol 1e-12), which the row-scaled GMRES residual bounds
+only loosely. To 1e-4 (the steady form's inexact Newton), the W = 19, 26.1 deg run stalled at
+|F| = 1.1e-7 in its step at t = 179 t_0 (DIVERGED_LINE_SEARCH); to 1e-8 and 1e-10 it ran, at
+about the same cost (2 to 3 GMRES iterations per Newton step at 1e-4)."""
 
 
 def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
@@ -39,8 +50,9 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
     ``problem`` must be built for ``effects.form = "dynamic"``. Adaptive TSBDF steps with
     error tolerances ``rtol`` and ``atol`` on (ell, ln g) (ln g: an absolute 1e-4 is a relative
     1e-4 on g). Every PETSc TS option works under the prefix ``-ts_`` (``-ts_monitor``,
-    ``-ts_type``, ``-ts_adapt_*``). Returns {steps, rejected, t_end, wall_time_s,
-    rate_max}: rate_max = max |t_0 d ln g/dt| at the end, the distance from a steady state.
+    ``-ts_type``, ``-ts_adapt_*``), and so do the scene's ``solver.options``. Returns {steps,
+    rejected, t_end, wall_time_s, rate_max}: rate_max = max |t_0 d ln g/dt| at the end, the
+    distance from a steady state.
     """
     if not problem.dynamic:
         raise ValueError("relax needs a problem built for effects.form = 'dynamic'")
@@ -61,11 +73,16 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
                             f"{t_end / t0:.4g} t_0")
 
     ts.setMonitor(monitor)
-    ts.setFromOptions()
     start = time.perf_counter()
-    ts.solve(X)
+    with OptionsScope(sc.solver["options"]):    # the scene's solver options apply here too
+        ts.setFromOptions()
+        ts.solve(X)
     interrupt.check(ts.getComm())
     wall = time.perf_counter() - start
+    if problem.complementarity:
+        # a sticking wall node ends at v = +-(the linear solver's error) (GMRES: 1e-20), which
+        # the stick/slip split would count as slip: put it on the bound, as a steady solve does
+        problem.snap_to_bound(X)
     # distance from a steady state: the g rows' rate at the end (the steady rows, no U')
     p, _ = problem.evaluate(X)
     R = p.owned_rows(p.R)[..., 1]
@@ -86,7 +103,8 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
 
 def _make_ts(problem: HeapFlowProblem, t0: float, t_end: float, rtol: float, atol: float):
     """TSBDF on the problem's implicit function F(t, U, U') = 0 (``HeapFlowProblem.ifunction``,
-    ``ijacobian``), first step 1e-3 t_0, to t_end; Newton with MUMPS inside each step."""
+    ``ijacobian``), first step 1e-3 t_0, to t_end; Newton inside each step, its linear solver
+    from :func:`_linear_solver`."""
     gr = problem.grid
     ts = PETSc.TS().create(comm=gr.da.getComm())
     ts.setProblemType(PETSc.TS.ProblemType.NONLINEAR)
@@ -103,9 +121,7 @@ def _make_ts(problem: HeapFlowProblem, t0: float, t_end: float, rtol: float, ato
     ts.setTolerances(rtol=rtol, atol=atol)
     snes = ts.getSNES()
     snes.setType("newtonls")
-    snes.getKSP().setType("preonly")
-    snes.getKSP().getPC().setType("lu")
-    snes.getKSP().getPC().setFactorSolverType("mumps")
+    _linear_solver(snes.getKSP(), problem)
     snes.setTolerances(rtol=1e-10, atol=1e-12, max_it=30)
     return ts, F, J
 
@@ -139,3 +155,31 @@ def solve_dynamic(scene, solve_steady, verbose: bool = True, comm=None):
     if not steady.converged:
         steady.reason = f"TS stopped at t = {report['t_end_over_t0']:.4g} t_0"
     return steady
+
+
+def _linear_solver(ksp: PETSc.KSP, problem: HeapFlowProblem):
+    """The linear solver of the implicit steps: with the ``mg`` preset (the default) on a grid
+    above ``-pc_gmg_direct_points``, GMRES to ``KSP_RTOL`` preconditioned by one V-cycle of
+    ``multigrid.GalerkinMG`` (the steady form's preconditioner; the time derivative only adds
+    shift / |CV| to the diagonal of the g rows); otherwise MUMPS LU. ``-ksp_*`` / ``-pc_*``
+    on the command line override either (TS reads the options database after this).
+
+    W = 19, H = 20, 0.125 d, 26.1 deg, 1000 t_0 (one-off, ``-log_view``): the same 48 steps and
+    133 Newton iterations with either, the end state equal to 1.6e-15 relative, 8.6 to 9.4 s of
+    TSStep instead of 24.5 s with MUMPS.
+    """
+    sc, da = problem.scene, problem.grid.da
+    if sc.solver["preset"] == "mg" and not factorise_instead(da, sc.solver["options"]):
+        mg = PRESETS["mg"]
+        ksp.setType(mg["ksp_type"])
+        ksp.setGMRESRestart(mg["ksp_gmres_restart"])
+        ksp.setTolerances(rtol=KSP_RTOL, atol=mg["ksp_atol"], max_it=mg["ksp_max_it"])
+        pc = ksp.getPC()
+        pc.setType("python")
+        context = GalerkinMG()
+        context.da = da         # not through TS.setDM: the DMDA carries the steady SNES's callbacks
+        pc.setPythonContext(context)
+    else:
+        ksp.setType("preonly")
+        ksp.getPC().setType("lu")
+        ksp.getPC().setFactorSolverType("mumps")

@@ -12,12 +12,13 @@ flow, tan(theta) -> mu_2. The search
    the bracket), until |Q* / target - 1| < rtol (default 1e-4).
 
 When the scene's grid has coarser grid-sequence levels (spacing below 1 d), the whole search is
-first run on the coarsest level (1 d; a W = 142, H = 140 solve there costs a third of one at
-0.5 d), and the scene's grid then starts from that angle with secant steps on ln Q*(theta),
-the first using the coarse slope: Q* on the two grids differs by a few per cent at fixed angle
-but the slope d ln Q*/d theta hardly at all, so two or three fine solves usually suffice. Any
-trouble there (a step leaving the allowed range, no convergence in ``FINE_SECANT_STEPS``) falls
-back to the bracketing search in 0.1 deg steps from the best fine angle.
+first run on the coarsest level (1 d; a cold W = 142, H = 140 solve there costs about half of
+one at 0.5 d, runs/bench/results/stages.md), and the scene's grid then starts from that angle
+with secant steps on ln Q*(theta), the first using the coarse slope: Q* on the two grids differs
+by a few per cent at fixed angle but the slope d ln Q*/d theta hardly at all, so two or three
+fine solves usually suffice. Any trouble there (a step leaving the allowed range, no convergence
+in ``FINE_SECANT_STEPS``) falls back to the bracketing search in 0.1 deg steps from the best
+fine angle.
 
 The result is the Solution at the final angle, with ``control`` = {Q_star_target, theta_deg,
 iterations, history} attached.

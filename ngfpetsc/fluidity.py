@@ -9,9 +9,13 @@ four sides, i.e. no diffusive flux through any boundary face. Per control volume
 
     R_g = sum_faces A^2 (g_a - g_b) |f|/h  +  |CV| (c(mu_n) g_n - S(mu_n, P_n))
 
-where mu_n uses the second-order nodal gradient of ``Patch.gradient``.
+where mu_n uses the second-order nodal gradient of ``Patch.gradient`` and the sqrt(P) inside S
+is its control-volume mean (``PatchGeometry.P_cell_mean_root``), exact for the z^(1/2) profile
+at the free surface (the nodal value with ``solver.source_sqrt_P = "node"``).
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -33,16 +37,17 @@ def nonlocal_diffusion(p: Patch, A: float, coo: JacobianCOO | None = None):
         coo.add(gb, ga, -c)
 
 
-def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
-    """Nodal term ``|CV| (c(mu) g - S(mu, P))`` with its full dependence on v through mu."""
+def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None,
+                     cell_mean: bool = True):
+    """Nodal term ``|CV| (c(mu) g - S(mu, P))`` with its full dependence on v through mu.
+
+    ``cell_mean``: the sqrt(P) inside S is its exact control-volume mean
+    (``PatchGeometry.P_cell_mean_root``); else the nodal value, which leaves an h^(3/2) term in Q*
+    (scene key ``solver.source_sqrt_P``)."""
     own = p.own
     g = p.g[own]
     mu = p.mu
-    # sqrt(P) at the node (the midpoint rule). Its exact control-volume mean removes an
-    # h^(3/2) term of Q* (runs/accuracy/order_study.py, experiment E1) but made the cold start
-    # of W = 142, H = 140 take 148 Newton iterations on 1 d and 96 on 0.5 d instead of 70 and
-    # 11 (docs/numerics.md)
-    P = p.P_node[own]
+    P = (p.P_cell_mean_root if cell_mean else p.P_node)[own]
     area = p.area(own)
     c = rh.relaxation_rate(mu, m)
     relax, source = area * c * g, area * rh.local_source(mu, P, m)
@@ -113,15 +118,44 @@ def smooth_excess(q: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
     return s, s / r
 
 
+def local_fluidity_eps_ratio(mu: np.ndarray, m: rh.Material, eps_old: float,
+                             eps_new: float) -> np.ndarray:
+    """g(mu, eps_new) / g(mu, eps_old) of the ``local_fluidity`` root at a fixed stress ratio mu.
+
+    The root is g = sqrt(P) I_0 S(mu) / (mu_2 - mu), S = s / (mu_s + s), so at fixed mu the
+    ratio is S(mu, eps_new) / S(mu, eps_old): 1 + O(eps^2 / (mu - mu_s)^2) in a flowing zone
+    and (eps_new / eps_old)^2 in a static zone, where the creep g ~ eps^2 / (4 |mu - mu_s|)
+    (``local_fluidity``). The stress of a static zone hardly depends on eps, its creep does:
+    this is the factor by which a step of the eps continuation rescales g (and, at fixed
+    ell = v / h(g), the creeping v with it).
+
+    >>> m = rh.Material()
+    >>> r = local_fluidity_eps_ratio(np.array([0.2, m.mu_s + 0.2]), m, 2e-3, 1e-3)
+    >>> round(float(r[0]), 4), round(float(r[1]), 4)           # static: 1/4; flowing: ~1
+    (0.25, 1.0)
+    """
+    return _excess_share(mu, m, eps_new) / _excess_share(mu, m, eps_old)
+
+
+def _excess_share(mu: np.ndarray, m: rh.Material, eps: float) -> np.ndarray:
+    """S(mu) = s / (mu_s + s), s the smoothed (mu - mu_s)_+ (``smooth_excess``): the local law's
+    source without its sqrt(P) I_0."""
+    s = smooth_excess(mu - m.mu_s, eps)[0]
+    return s / (m.mu_s + s)
+
+
 def local_fluidity_root(gdot: np.ndarray, P: np.ndarray, m: rh.Material, eps: float,
-                        iters: int = 64) -> np.ndarray:
+                        newton_steps: int = 4) -> np.ndarray:
     """The g that zeroes the ``local_fluidity`` row for a given shear rate gdot = |grad v|.
 
     With mu = gdot / g the row says ``gdot = Gamma(mu) = mu sqrt(P) I_0 S(mu) / (mu_2 - mu)``,
     S(mu) = s / (mu_s + s). Gamma rises from 0 at mu = 0 to infinity at mu = mu_2, so every
-    gdot >= 0 has exactly one root mu in [0, mu_2), found here by bisection (``iters`` halvings
-    of [0, mu_2]: the root to about 1e-19), and g = sqrt(P) I_0 S(mu) / (mu_2 - mu) (> 0 even
-    where gdot = 0). Vectorised over nodes.
+    gdot >= 0 has exactly one root mu in [0, mu_2): bracketed by bisection until the bracket is
+    2^-8 eps wide (at least 20 halvings), well inside the smoothed kink's width eps, then
+    ``newton_steps`` Newton steps on F(mu) = mu c S(mu) - gdot (mu_2 - mu), c = sqrt(P) I_0,
+    each kept only inside the bracket; g = c S(mu) / (mu_2 - mu) (> 0 even where gdot = 0).
+    Vectorised over nodes. (64 halvings alone, the earlier form, were 29 % of a Fig. 2
+    local-law solve: the elimination runs at every trial point of the merit search.)
 
     >>> m = rh.Material()
     >>> g = local_fluidity_root(np.array([0.0, 1e-3, 1.0]), np.array([4.0, 4.0, 4.0]), m, 1e-4)
@@ -133,18 +167,22 @@ def local_fluidity_root(gdot: np.ndarray, P: np.ndarray, m: rh.Material, eps: fl
     True
     """
     c = np.sqrt(P) * m.I_0
-
-    def S(mu):
-        s = smooth_excess(mu - m.mu_s, eps)[0]
-        return s / (m.mu_s + s)
-
+    halvings = min(64, max(20, math.ceil(math.log2(m.mu_2 / eps)) + 8))
     lo, hi = np.zeros_like(gdot), np.full_like(gdot, m.mu_2)
-    for _ in range(iters):          # a loop over halvings, vectorised over the nodes
+    for _ in range(halvings):       # a loop over halvings, vectorised over the nodes
         mid = 0.5 * (lo + hi)
-        over = mid * c * S(mid) > gdot * (m.mu_2 - mid)
+        over = mid * c * _excess_share(mid, m, eps) > gdot * (m.mu_2 - mid)
         hi, lo = np.where(over, mid, hi), np.where(over, lo, mid)
     mu = 0.5 * (lo + hi)
-    return c * S(mu) / (m.mu_2 - mu)
+    for _ in range(newton_steps):
+        s, ds = smooth_excess(mu - m.mu_s, eps)
+        M = m.mu_s + s
+        F = mu * c * s / M - gdot * (m.mu_2 - mu)
+        dF = c * s / M + mu * c * ds * m.mu_s / M**2 + gdot
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = mu - F / dF
+        mu = np.where((step >= lo) & (step <= hi), step, mu)
+    return c * _excess_share(mu, m, eps) / (m.mu_2 - mu)
 
 
 def dynamic_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
@@ -153,7 +191,7 @@ def dynamic_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None)
     With ``nonlocal_diffusion`` the g row is ``-(A^2 lap g - k g - b mu g^2 / sqrt(P))``, i.e.
     minus the rate ``t_0 dg/dt`` of the dynamic form; its zeros are the dynamic form's steady
     states. k = ``rheology.dynamic_rate`` is smooth through mu = mu_s (no kink). The singular
-    weight 1 / sqrt(P) enters as its exact control-volume mean (``Patch.inv_sqrt_P_cv``), so
+    weight 1 / sqrt(P) enters as its exact control-volume mean (``PatchGeometry.inv_sqrt_P_cv``), so
     the top row's sink is integrated exactly instead of at the midpoint.
     """
     own = p.own
@@ -181,7 +219,7 @@ def fluidity_rate(p: Patch, t0: float, coo: JacobianCOO | None = None):
     with d(ln g)/dt and TS's shift a = dU'/dU on the patch (``Patch.lng_dot``, ``Patch.shift``,
     set by ``HeapFlowProblem.ifunction``); in a SNES solve there is no U' and the term
     vanishes, leaving the steady equations of the dynamic form.
-    Jacobian in the physical g column (``JacobianCOO.chain_state`` multiplies it by g):
+    Jacobian in the physical g column (``CSRPattern.values`` multiplies it by g):
     ``|CV| t_0 (shift + d(ln g)/dt)``.
     """
     if p.lng_dot is None:
@@ -234,5 +272,5 @@ def pole_free_weight(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
     p.R_abs[row] *= w
     if coo is None:
         return
-    coo.scale_rows(row, w, n_rows=p.R.size)
+    coo.scale_rows(row, w)
     add_through_mu(p, coo, row, -2.0 * r * R)      # R dw/dmu

@@ -3,11 +3,13 @@
 * ``phase = "newton"``: Newton with PETSc's ``basic`` line search behind the pre-check
   ``linesearch.MeritLineSearch`` (steps kept inside g > 0, mu < mu_2, then the merit
   backtracking). Stopped early (DIVERGED_LINE_SEARCH) by :class:`ConvergenceTest` when the
-  search keeps choosing steps shorter than ``STALL_STEP`` or the row-scaled residual has not
-  halved in ``STALL_WINDOW`` iterations.
+  search keeps choosing steps no longer than ``STALL_STEP``, its first ``DAMPED_START`` steps
+  were all shorter than ``DAMPED_STEP``, or the row-scaled residual has not halved in
+  ``STALL_WINDOW`` iterations.
 * ``phase = "ptc"``: pseudo-transient continuation (``ngfpetsc.pseudo_transient``), full steps
   inside the physical domain; stopped when the scaled residual has not halved in
-  ``PTC_STALL_WINDOW`` iterations.
+  ``PTC_STALL_WINDOW`` iterations (with the pseudo-time term on the fluidity rows alone, also
+  when it is still above its start's after ``FLUIDITY_PTC_HOPELESS``).
 * Convergence is judged row by row: max_i |F_i| / (sum of |terms| of row i) < pointwise_rtol,
   so rows of the creeping tail, 30 decades below the surface rows, converge relative to their
   own size.
@@ -41,10 +43,26 @@ from .problem import HeapFlowProblem
 from .pseudo_transient import SER, shifted_jacobian
 from .solution import Solution, reason_name
 
-STALL_STEP = 1e-3   # a merit line search that keeps choosing shorter steps than this has stalled
+STALL_STEP = 1e-3
+"""A merit line search that keeps choosing steps this short or shorter has stalled. "Or
+equal" with a margin for rounding: the search's reductions by 0.1 land on 1.0000000000000002e-3,
+and a Newton phase of the local law (W = 19, 0.25 d, eps = 1e-2) took 22 steps of exactly that
+length before another rule stopped it."""
 STALL_COUNT = 4
 STALL_WINDOW = 10   # ... and so has a Newton phase whose scaled residual fell less than 2x in 10
+DAMPED_START, DAMPED_STEP = 3, 1e-2
+"""A Newton phase whose first DAMPED_START steps were all cut below DAMPED_STEP gives way to
+PTC at once: on the cold W = 142, H = 140, 23.7 deg start (1 d) its steps were 0.006 to 5e-5
+for the 10 iterations the other stall rules allowed, and PTC from the same start converged
+(``runs/bench/early_stops.py``)."""
 PTC_STALL_WINDOW = 60   # a PTC phase whose scaled residual fell less than 2x in 60 iterations
+FLUIDITY_PTC_HOPELESS = 10
+"""... and a PTC phase on the fluidity rows alone (``SER.rows``), which comes before other
+fallbacks, stops after this many iterations if its scaled residual is still above its start's:
+where it fails it fails at once (mu_w = 1, W = 19, 0.25 d: the pointwise error jumped to 31 and
+stayed there for 60 iterations), where it works it may still crawl for a while (W = 142,
+H = 140, 21.70 deg, 0.5 d: pointwise 0.74 -> 0.04 in 4 iterations, then 2 % per iteration; a
+10-iteration halving window stopped it there, and SNESVI then took 36 s more)."""
 LOCAL_STALL_WINDOW = 30
 """The local law's Newton phase (g eliminated) is allowed 30 iterations to halve its residual:
 each step moves the yield surface only by about eps, and at eps <= 3e-4 on 0.125 d the merit
@@ -69,13 +87,21 @@ class Run:
     else ``PTC_DTAU0``, ``LOCAL_PTC_DTAU0`` for the local law); ``label``: the progress lines'
     tag; ``prefix``: the options prefix of the run's role (``options.ROLE_PREFIXES``);
     ``accept_plain``: whether the merit search may accept a step by the plain norm
-    (``MeritLineSearch``; never with ``-ngf_linesearch scaled``)."""
+    (``MeritLineSearch``; never with ``-ngf_linesearch scaled``); ``pointwise_rtol``: the
+    run's convergence tolerance (default ``config.pointwise_rtol``; looser for a stage that
+    only starts another, ``solver.intermediate_rtol``); ``interpolated``: the start is a
+    coarser grid's solution interpolated to this one (``Strategy.solve_level`` then runs
+    ``Strategy._interpolated_start``); ``ptc_rows``: the rows with PTC's pseudo-time term
+    (``pseudo_transient.SER.rows``)."""
     phase: str = "newton"
     max_it: int | None = None
     dtau0: float | None = None
     label: str = ""
     prefix: str = ""
     accept_plain: bool = True
+    pointwise_rtol: float | None = None
+    interpolated: bool = False
+    ptc_rows: str = "all"
 
 
 def newton(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, verbose: bool,
@@ -147,7 +173,7 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
         if dtau0 is None:
             dtau0 = config.ptc_dtau0 if config.ptc_dtau0 is not None else \
                 (LOCAL_PTC_DTAU0 if problem.eliminate_g else PTC_DTAU0)
-        ptc = SER(dtau=dtau0, power=config.ptc_power)
+        ptc = SER(dtau=dtau0, power=config.ptc_power, rows=run.ptc_rows)
     step = MeritLineSearch(problem, merit=run.phase == "newton" and config.linesearch != "none",
                            accept_plain=run.accept_plain and config.linesearch != "scaled",
                            monitor=config.precheck_monitor)
@@ -155,7 +181,8 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
     with OptionsScope(defaults, linear_solver_options(problem), extra or {},
                       sc.solver["options"], prefix=run.prefix) as scope:
         snes, F, J = _make_snes(problem, step, ptc, run.prefix)
-        test = ConvergenceTest(problem, step, config.pointwise_rtol, snes.getTolerances()[3],
+        tol = config.pointwise_rtol if run.pointwise_rtol is None else run.pointwise_rtol
+        test = ConvergenceTest(problem, step, tol, snes.getTolerances()[3],
                                ptc, label + ("[ptc] " if ptc else ""), verbose)
         snes.setConvergenceTest(test)
         if problem.eliminate_g:
@@ -164,8 +191,7 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
         snes.solve(None, X)
         interrupt.check(snes.getComm())
         wall = time.perf_counter() - t0
-        code = _snap_to_bound(problem, X, snes.getConvergedReason(), test.history,
-                              config.pointwise_rtol)
+        code = _snap_to_bound(problem, X, snes.getConvergedReason(), test.history, tol)
         history = test.history
         sol = Solution(scene=sc, grid=gr, X=X, problem=problem, converged=code > 0,
                        reason=reason_name(code), snes_its=snes.getIterationNumber(),
@@ -248,6 +274,16 @@ def _name_fields(snes: PETSc.SNES, grid: Grid):
     pc.setFieldSplitIS(("v", isv), ("g", isg))
 
 
+def short_step(alpha: float) -> bool:
+    """Whether a step length counts as stalled: ``STALL_STEP`` or shorter, with a margin for
+    rounding.
+
+    >>> short_step(0.1 * 0.1 * 0.1), short_step(2e-3)      # 0.1**3 = 1.0000000000000002e-3
+    (True, False)
+    """
+    return alpha <= STALL_STEP * (1.0 + 1e-9)
+
+
 class ConvergenceTest:
     """SNES convergence test: the pointwise criterion, the stall rules, PTC's step update.
 
@@ -261,6 +297,7 @@ class ConvergenceTest:
         self.window = LOCAL_STALL_WINDOW if problem.eliminate_g else STALL_WINDOW
         self.history: list = []
         self.short_steps = 0
+        self.steps: list = []
 
     def __call__(self, snes, it, norms):
         R = PETSc.SNES.ConvergedReason
@@ -285,11 +322,15 @@ class ConvergenceTest:
             return R.CONVERGED_FNORM_RELATIVE
         if it >= self.max_it:
             return R.DIVERGED_MAX_IT
-        if ptc and self._not_halved(PTC_STALL_WINDOW):
+        if ptc and (self._not_halved(PTC_STALL_WINDOW) or (
+                ptc.rows == "fluidity" and it >= FLUIDITY_PTC_HOPELESS
+                and scaled_norm > self.history[0]["scaled_norm"])):
             return R.DIVERGED_LINE_SEARCH
         if it > 0 and self.step.merit:
-            self.short_steps = self.short_steps + 1 if self.step.last_step < STALL_STEP else 0
-            if self.short_steps >= STALL_COUNT or self._not_halved(self.window):
+            self.steps.append(self.step.last_step)
+            self.short_steps = self.short_steps + 1 if short_step(self.step.last_step) else 0
+            hopeless = it == DAMPED_START and max(self.steps) < DAMPED_STEP
+            if hopeless or self.short_steps >= STALL_COUNT or self._not_halved(self.window):
                 return R.DIVERGED_LINE_SEARCH
         return R.ITERATING
 

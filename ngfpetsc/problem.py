@@ -31,7 +31,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import fluidity, momentum, parallel, wall_friction
-from .assembly import Patch, insert_jacobian
+from .assembly import Patch, PatchGeometry, insert_jacobian
 from .grid import G, V, Grid, state_from_fields
 from .scene import Scene
 
@@ -57,6 +57,16 @@ is O(eps^2) like the bulk's: delta = eps gave first-order convergence in eps and
 stuck wall region slide at up to 1e-4."""
 
 
+def cell_mean_source(scene: Scene) -> bool:
+    """Whether the steady source S(mu, P) takes sqrt(P) as its control-volume mean
+    (``solver.source_sqrt_P = "cell_mean"``, the default) rather than at the node: the
+    non-local law only. The exact local law (A = 0) keeps the nodal value: with the cell mean
+    its eps continuation stalled at eps = 1e-12 (the Bagnold test)."""
+    return (scene.effects.form == "steady" and scene.effects.rheology == "nonlocal"
+            and scene.material.A > 0
+            and scene.solver.get("source_sqrt_P", "cell_mean") == "cell_mean")
+
+
 class HeapFlowProblem:
     """Residual, Jacobian, bounds and domain checks for one scene on one grid."""
 
@@ -78,7 +88,8 @@ class HeapFlowProblem:
         elif eff.rheology == "local" and eff.local_eps > 0:
             terms.append(partial(fluidity.local_fluidity, m=m, eps=float(eff.local_eps)))
         else:
-            terms.append(partial(fluidity.local_relaxation, m=m))
+            terms.append(partial(fluidity.local_relaxation, m=m,
+                                 cell_mean=cell_mean_source(scene)))
         # the local law's rigid zones make the exact wall complementarity degenerate: there the
         # wall law is smoothed on the bulk's creep scale (``wall_friction.regularised_coulomb``)
         smooth_wall = eff.walls == "friction" and eff.rheology == "local" and eff.local_eps > 0
@@ -115,15 +126,22 @@ class HeapFlowProblem:
                             and mms is None and eliminate_g)
         self._pattern = None        # CSR structure of the Jacobian's triplets (assembly)
         self._local = grid.da.createLocalVec()
-        self._n_local = self._local.getSize()
+        self._geometry = PatchGeometry(grid, m.phi, self.theta)
+        self._last_patch = None     # the last evaluated patch (``evaluate``)
+
+    def share_jacobian_structure(self, other: "HeapFlowProblem") -> None:
+        """Start from ``other``'s CSR structure of the Jacobian (the same grid and stencils:
+        the cell-mean stage after the nodal one); ``insert_jacobian`` checks that the
+        triplets match before it reuses it, and builds its own otherwise."""
+        if other.grid.da.getSizes() == self.grid.da.getSizes():
+            self._pattern = other._pattern
 
     # --- evaluation ------------------------------------------------------------------------
     def patch(self, X: PETSc.Vec, Xdot: PETSc.Vec | None = None, shift: float = 0.0) -> Patch:
         """The ghosted patch of X; with ``Xdot`` (a TS's U') and ``shift`` (its dU'/dU) the
         patch also carries the time derivative of ln g (``Patch.lng_dot``)."""
         self.grid.da.globalToLocal(X, self._local)
-        p = Patch(self.grid, self._local.getArray(readonly=True).copy(), self.material.phi,
-                  self.theta)
+        p = Patch(self._geometry, self._local.getArray(readonly=True).copy())
         if Xdot is not None:
             self.grid.da.globalToLocal(Xdot, self._local)
             p.lng_dot = self._local.getArray(readonly=True).reshape(-1, 2)[:, G].copy()
@@ -133,13 +151,21 @@ class HeapFlowProblem:
     def evaluate(self, X: PETSc.Vec, jacobian: bool = False, Xdot: PETSc.Vec | None = None,
                  shift: float = 0.0):
         """Run every term on the patch of X (and U' = ``Xdot``, see :meth:`patch`); returns
-        (patch, coo or None)."""
+        (patch, coo or None).
+
+        A residual-only evaluation at the state of the previous evaluation returns that
+        patch again (the SNES residual, the convergence test and the line search's merit
+        all ask for the same iterate): the patches are read, never changed, after the terms.
+        """
         p = self.patch(X, Xdot, shift)
+        last = self._last_patch
+        if (not jacobian and Xdot is None and last is not None
+                and np.array_equal(last.state, p.state)):
+            return last, None
         coo = p.new_jacobian() if jacobian else None
         for term in self.terms:
             term(p, coo=coo)
-        if coo is not None:
-            coo.chain_state(p.ell, p.g)
+        self._last_patch = p if Xdot is None else None
         return p, coo
 
     def in_domain(self, p: Patch) -> bool:
@@ -173,7 +199,7 @@ class HeapFlowProblem:
     def jacobian(self, snes, X, J, P, Xdot=None, shift: float = 0.0):
         with _EVENTS["Jacobian"]:
             p, coo = self.evaluate(X, jacobian=True, Xdot=Xdot, shift=shift)
-            self._pattern = insert_jacobian(P, coo, self._n_local, self._pattern)
+            self._pattern = insert_jacobian(P, coo, p, self._pattern)
             if J.handle != P.handle:
                 J.assemble()
 
@@ -216,6 +242,26 @@ class HeapFlowProblem:
                                          float(self.scene.effects.local_eps))
         ell, lng = state_from_fields(v, g)
         a[..., V], a[..., G] = ell.reshape(p.ym, p.xm), lng.reshape(p.ym, p.xm)
+
+    def continue_local_eps(self, X: PETSc.Vec, eps_old: float):
+        """Local rheology: turn the solution X at ``eps_old`` into the start at this problem's
+        eps, at fixed stress: every ln g shifted by ln(g(mu, eps) / g(mu, eps_old)) at its
+        node's mu (``fluidity.local_fluidity_eps_ratio``), ell kept, then g eliminated.
+
+        At fixed ell the creeping v scales with g, so mu = |grad v| / g and the stress keep
+        their values and the momentum rows stay balanced: the start differs from the solution
+        only where the yield surface moves. Started from X itself (v kept), the elimination
+        moves mu instead, every static node's stress changes and the merit search cuts the
+        first Newton steps to 0.1 (W = 19, H = 20, 0.125 d, 26.1 deg: 50, 44 and 59 Newton
+        iterations for eps = 5e-3, 2.5e-3 and 1.25e-3, 26, 15 and 15 from this start).
+        """
+        p = self.patch(X)
+        ratio = fluidity.local_fluidity_eps_ratio(p.mu, self.material, eps_old,
+                                                  float(self.scene.effects.local_eps))
+        a = X.getArray().reshape(p.ym, p.xm, 2)
+        a[..., G] += np.log(ratio).reshape(p.ym, p.xm)
+        if self.eliminate_g:
+            self.eliminate_fluidity(X)
 
     # --- diagnostics -----------------------------------------------------------------------
     def row_errors(self, p: Patch) -> np.ndarray:
@@ -293,4 +339,4 @@ class HeapFlowProblem:
         return wall_friction.lower_bounds(self.grid)
 
 
-__all__ = ["HeapFlowProblem", "G"]
+__all__ = ["HeapFlowProblem", "G", "cell_mean_source"]

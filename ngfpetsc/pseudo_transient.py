@@ -7,7 +7,19 @@ linearly implicit Euler step per iteration::
 
     x_{k+1} = x_k - (J(x_k) + V / dtau_k)^{-1} F(x_k),      V = |diag J(x_k)|
 
-and lengthens the step by switched evolution relaxation (SER)::
+(``rows = "all"``), or with V on the fluidity rows only (``rows = "fluidity"``, V = |diag J|
+there and 0 on the momentum rows): the dynamic form's kind of relaxation, g evolving in
+pseudo-time while v is quasi-static, solved exactly at each step. The strategy uses the
+latter on a stage started from an interpolated solution, whose v is already close
+(``Strategy._interpolated_start``), and the former on a cold start, whose momentum balance
+itself must be relaxed (with the fluidity rows alone the cold W = 142, H = 140 start at 1 d
+did not converge). Each step's linear system is J plus a diagonal, and on an interpolated
+start the momentum rows' part of it is what defeats the multigrid: W = 142, H = 140,
+22.94 deg, the 1 d solution interpolated to 0.5 d, dtau = 10, GMRES to 1e-4 with the
+V-cycle gives a step 550 times the exact one in the max norm with the shift on all rows,
+within 6.6e-6 of it with the shift on the fluidity rows alone (one-off).
+
+The step is lengthened by switched evolution relaxation (SER)::
 
     dtau_k = dtau_{k-1} r^p   (r > 1),   dtau_{k-1} r   (r <= 1),   r = ||D F_{k-1}|| / ||D F_k||
 
@@ -44,6 +56,8 @@ class SER:
     power: float = 2.0
     max_dtau: float = 1e14
     last: float | None = None
+    rows: str = "all"
+    """Rows with the pseudo-time term: "all", or "fluidity" (the g rows only)."""
 
     def update(self, norm: float) -> float:
         """Record the scaled residual norm of the new iterate; returns the next dtau."""
@@ -62,13 +76,18 @@ class SER:
 
 def shifted_jacobian(jacobian, ptc: SER):
     """A SNES Jacobian callback: ``jacobian``'s matrix plus the pseudo-time term V / dtau,
-    V = |diag J|, with dtau the controller's current step (``ptc.shift`` = 1 / dtau)."""
+    V = |diag J| on the rows ``ptc.rows`` names (0 elsewhere), with dtau the controller's
+    current step (``ptc.shift`` = 1 / dtau)."""
     from petsc4py import PETSc
+
+    from .grid import V
 
     def shifted(snes, X, J, P):
         jacobian(snes, X, J, P)
         d = P.getDiagonal()
         d.abs()
+        if ptc.rows == "fluidity":
+            d.getArray()[V::2] = 0.0        # (ell, ln g) interleaved at each point
         d.scale(ptc.shift)
         P.setDiagonal(d, addv=PETSc.InsertMode.ADD_VALUES)
         d.destroy()

@@ -147,6 +147,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                      "'physical': Newton steps are shortened to keep mu < mu_2 (and g > 0); "
                      "'extended': iterates may cross mu_2 (pole-free fluidity rows); 'auto': "
                      "extended for no-slip walls, else physical"),
+        "source_sqrt_P": (str, "cell_mean", _one_of("cell_mean", "node"),
+                          "non-local steady law: sqrt(P) of the source S(mu, P) as its exact "
+                          "control-volume mean (second order; reached from the 'node' solution "
+                          "on the scene's grid) or at the node (order 3/2 from the free surface)"),
         "initial_guess": (str, "column", _one_of("column", "uniform", "zero_velocity"),
                           "start of a cold solve: the x-invariant 'column' (default), or, to "
                           "test robustness, 'uniform' (v and g at the column's means) or "

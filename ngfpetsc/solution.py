@@ -62,6 +62,12 @@ class Solution:
     phases: list = field(default_factory=list)
     dynamic: dict | None = None
     factor_code: int = 0     # MUMPS INFOG(1) of a failed factorisation (0: none failed)
+    nodal_X: PETSc.Vec | None = None
+    """The nodal-sqrt(P) solution on the same grid that the cell-mean stage started from
+    (``solver._finish_cell_mean``): the start of finer grids (``coarse=``), which the
+    cell-mean state is not (W = 142, H = 140, 0.5 d from the interpolated cell-mean 1 d
+    solution: 96 Newton iterations on the nodal stage, from the nodal one 11;
+    runs/accuracy/results/cell_mean_stage_w142.md)."""
 
     def flow_rate(self) -> float:
         """Q* = (1/W) integral of v over the cross-section (collective; every rank gets it)."""
@@ -83,7 +89,8 @@ def stage_record(sol: Solution, H: float, spacing: list, **extra) -> dict:
     """One entry of ``Solution.levels``: the grid, iterations and time of one solve stage."""
     return {"H": H, "spacing": spacing, "dofs": sol.grid.dofs, "snes_its": sol.snes_its,
             "ksp_its": sol.ksp_its, "ksp_per_step": ksp_per_step(sol.history),
-            "converged": sol.converged, "wall_time_s": sol.wall_time_s, **extra}
+            "converged": sol.converged, "pointwise_error": sol.pointwise_error,
+            "wall_time_s": sol.wall_time_s, **extra}
 
 
 def ksp_per_step(history: list) -> list[int]:

@@ -11,11 +11,16 @@ defaults < scene ``solver.*`` < ``-ngf_*`` options) and builds the plan:
 * the local rheology: its grid levels at eps = ``strategy.LOCAL_EPS_FIRST``, then the
   continuation in eps on the scene's grid;
 * a warm start (``X0``: sweeps, flow-rate control): pseudo-transient continuation on the
-  scene's grid, a cold solve if it fails.
+  scene's grid, a cold solve if it fails;
+* the non-local law: every stage above with the nodal sqrt(P) of the source, then a last stage
+  on the scene's grid with its cell mean (``problem.cell_mean_source``,
+  :func:`_finish_cell_mean`), started from the nodal solution.
 
-The first stage starts from the column guess (``ngfpetsc.guess``). How one stage is solved
-(Newton, PTC, SNESVI fallback, retries, theta continuation) is ``ngfpetsc.strategy``; one SNES
-run is ``ngfpetsc.newton``.
+Every stage but the last (but not a warm start's nodal stage: :func:`_warm_start`) is solved
+to ``-ngf_intermediate_rtol`` (:func:`intermediate_rtol`), the last to the scene's
+``pointwise_rtol``. The first stage starts from the column guess (``ngfpetsc.guess``). How one
+stage is solved (Newton, PTC, SNESVI fallback, retries, theta continuation) is
+``ngfpetsc.strategy``; one SNES run is ``ngfpetsc.newton``.
 """
 from __future__ import annotations
 
@@ -32,6 +37,7 @@ from .grid import Grid, can_mirror, create_grid
 from .guess import initial_guess, make_feasible
 from .newton import MUMPS_WORKSPACE_RETRIES, Run
 from .options import ROLE_PREFIXES
+from .problem import cell_mean_source
 from .scene import Scene
 from .sequencing import depth_steps, extend_depth, levels, prolong
 from .solution import Solution, stage_record
@@ -86,16 +92,23 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
 
 def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
                 verbose: bool) -> Solution:
-    """PTC from ``X0`` on the scene's grid (``Strategy.warm_start``); X0 is not changed."""
+    """PTC from ``X0`` on the scene's grid (``Strategy.warm_start``), then the cell-mean stage
+    where the scene has one; X0 is not changed."""
     g = scene.geometry
     t_warm = time.perf_counter()
     X = X0.copy()
-    sol = strategy.warm_start(strategy.problem(scene, grid), X, verbose)
+    cell_mean_next = cell_mean_source(scene)
+    # The nodal solve converges to the scene's pointwise_rtol even where the cell-mean stage
+    # follows: two PTC steps from dtau 1000 reach 3e-3 pointwise with |F| still 0.35 (W = 142,
+    # H = 140, 1 d, 23.5 -> 23 deg), and the cell-mean stage's Newton steps from there were cut
+    # to 0.005; its fallbacks ended in a cold start (197 Newton iterations, 31 s instead of 5).
+    sol = strategy.warm_start(strategy.problem(start_scene(scene), grid), X, verbose)
     if sol.converged:
-        sol.levels = [stage_record(sol, g.H, [g.dx, g.dz], warm_start=True)]
-        sol.snes_its_total, sol.ksp_its_total = sol.snes_its, sol.ksp_its
-        sol.wall_time_s = time.perf_counter() - t_warm
-        return sol
+        records = [stage_record(sol, g.H, [g.dx, g.dz], warm_start=True)]
+        if cell_mean_next:
+            sol, record = _finish_cell_mean(scene, sol, strategy, verbose)
+            records.append(record)
+        return _with_stages(sol, records, t_warm)
     if verbose:
         PETSc.Sys.Print(f"  warm start failed ({sol.reason}); cold solve with grid sequencing")
     X.destroy()
@@ -134,13 +147,23 @@ def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: 
     if eps_steps and sol.converged:
         sol, eps_records = strategy.continue_local_eps(scene, sol, verbose, n_stage=len(records))
         records += eps_records
-    sol.levels = records
+    if sol.converged and cell_mean_source(scene):     # the scene's own equations last
+        sol, record = _finish_cell_mean(scene, sol, strategy, verbose, mms)
+        records.append(record)
+    sol = _with_stages(sol, records, t0)
     sol.continuation = continued
+    if not sol.converged and len(stages) > 1:
+        sol.reason += f" (at stage {len(records) - n_before} of {len(stages)})"
+    return sol
+
+
+def _with_stages(sol: Solution, records: list, t0: float) -> Solution:
+    """``sol`` as the result of a whole solve: its stages' records, their summed iteration
+    counts, and the wall time since ``t0``."""
+    sol.levels = records
     sol.snes_its_total = sum(r["snes_its"] for r in records)
     sol.ksp_its_total = sum(r["ksp_its"] for r in records)
     sol.wall_time_s = time.perf_counter() - t0
-    if not sol.converged and len(records) - n_before < len(stages):
-        sol.reason += f" (at stage {len(records) - n_before} of {len(stages)})"
     return sol
 
 
@@ -158,7 +181,7 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
             changes["geometry.H"] = H
         if eps is not None:
             changes["effects.local_eps"] = eps
-        sc = scene.replace(**changes) if changes else scene
+        sc = start_scene(scene.replace(**changes) if changes else scene)
         grid = scene_grid(scene, H, dx, dz, comm, mms=mms)
         problem = strategy.problem(sc, grid, mms=mms)
         X = _stage_start(problem, prev, X0, mms)
@@ -166,8 +189,14 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
             PETSc.Sys.Print(f"  stage {k + 1}/{len(stages)}: H = {H:g}, spacing {dx:g} x {dz:g}, "
                             f"{grid.dofs} unknowns")
         # an interpolated start: steps are judged by the scaled merit alone
-        run = Run(prefix=ROLE_PREFIXES["scene" if k == len(stages) - 1 else "coarse"],
-                  accept_plain=prev is None or LINESEARCH_PLAIN_ON_REFINED)
+        on_scene_grid = (dx, dz) == (g.dx, g.dz) and H == g.H
+        # a stage that only starts another (a coarser grid, a shallower layer, the nodal
+        # equations before the cell-mean stage) is solved to intermediate_rtol
+        last = on_scene_grid and not cell_mean_source(scene)
+        run = Run(prefix=ROLE_PREFIXES["scene" if on_scene_grid else "coarse"],
+                  accept_plain=prev is None or LINESEARCH_PLAIN_ON_REFINED,
+                  pointwise_rtol=None if last else intermediate_rtol(strategy.config),
+                  interpolated=prev is not None and prev.grid.H == H)
         sol = strategy.solve_level(problem, X, verbose, allow_continuation=(k == 0 and mms is None),
                                    run=run)
         continued += [dict(c, stage=k + 1) for c in sol.continuation]
@@ -178,14 +207,47 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
     return sol
 
 
+def start_scene(scene: Scene) -> Scene:
+    """The scene with the nodal sqrt(P) where its own equations take the cell mean
+    (``problem.cell_mean_source``): the stages before the last solve these. From an
+    interpolated start the cell-mean equations took 96 Newton iterations on W = 142, H = 140,
+    0.5 d (and 148 from the column guess on 1 d), from the nodal solution on the same grid 3
+    (runs/accuracy/results/cell_mean_stage_w142.md)."""
+    if not cell_mean_source(scene):
+        return scene
+    return scene.replace(**{"solver.source_sqrt_P": "node"})
+
+
+def _finish_cell_mean(scene: Scene, prev: Solution, strategy: Strategy, verbose: bool,
+                      mms=None) -> tuple[Solution, dict]:
+    """The last stage: the scene's own equations (cell-mean sqrt(P)) on its grid, from the
+    nodal solution ``prev`` on the same grid. Returns the stage's solution and its record."""
+    g = scene.geometry
+    if verbose:
+        PETSc.Sys.Print("  last stage: the source's sqrt(P) as its cell mean, from the nodal "
+                        "solution")
+    X = prev.X.copy()
+    problem = strategy.problem(scene, prev.grid, mms=mms)
+    if prev.problem is not None:
+        problem.share_jacobian_structure(prev.problem)
+    sol = strategy.solve_level(problem, X, verbose, allow_continuation=False,
+                               run=Run(accept_plain=False))
+    sol.nodal_X = prev.X
+    sol.continuation = prev.continuation
+    if not sol.converged:
+        sol.reason += " (in the last stage: the cell-mean sqrt(P) from the nodal solution)"
+    return sol, stage_record(sol, prev.grid.H, [g.dx, g.dz], source_sqrt_P="cell_mean")
+
+
 def _stage_start(problem, prev: Solution | None, X0, mms) -> PETSc.Vec:
     """The start of a stage: the previous stage's solution extended in depth or interpolated
     to this grid, a given start, the manufactured solution's guess, or the column guess."""
     grid = problem.grid
+    start = None if prev is None else (prev.nodal_X if prev.nodal_X is not None else prev.X)
     if prev is not None and prev.grid.H < grid.H:
-        return make_feasible(problem, extend_depth(prev.grid, prev.X, grid))
+        return make_feasible(problem, extend_depth(prev.grid, start, grid))
     if prev is not None:
-        return make_feasible(problem, prolong(prev.grid, prev.X, grid))
+        return make_feasible(problem, prolong(prev.grid, start, grid))
     if X0 is not None:
         return X0.copy()
     if mms is not None:
@@ -201,6 +263,18 @@ def scene_grid(scene: Scene, H: float, dx: float, dz: float, comm=None, mms=None
     W = scene.geometry.W
     mirror = mms is None and scene.geometry.symmetry == "auto" and can_mirror(W, dx)
     return create_grid(W, H, dx, dz, comm=comm, mirror=mirror)
+
+
+def intermediate_rtol(cfg) -> float:
+    """The pointwise tolerance of a stage whose solution only starts the next one
+    (``-ngf_intermediate_rtol``, default 3e-3; never tighter than the scene's own
+    ``pointwise_rtol``). 3e-3 is a tenth of the pointwise error with which the next stage
+    starts anyway: 2.8e-2 for the cell-mean stage from the converged nodal solution (W = 142,
+    H = 140, 1 d), 0.45 to 0.77 for a grid interpolated from the next coarser one
+    (``runs/bench/results/refine_start.md``). Converging those stages to the scene's 1e-9
+    instead only adds their last quadratic Newton steps, for the same final solution
+    (``runs/bench/early_stops.py``)."""
+    return max(cfg.intermediate_rtol, cfg.pointwise_rtol)
 
 
 LINESEARCH_PLAIN_ON_REFINED = False

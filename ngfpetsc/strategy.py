@@ -6,7 +6,9 @@ For one problem on one grid it runs, in this order, until one converges:
 
 1. :meth:`Strategy.globalized`: Newton with the merit line search, then pseudo-transient
    continuation from the same start (``solver.globalization = "auto"``);
-2. friction walls with semismooth rows: the same stage with SNESVI (:meth:`Strategy.vi_fallback`);
+2. friction walls with semismooth rows: the same stage with SNESVI (:meth:`Strategy.vi_fallback`)
+   (on a stage started from an interpolated solution: Newton, PTC of the fluidity alone,
+   SNESVI, then PTC on every row, :meth:`Strategy._interpolated_start`);
 3. a cold start on friction walls: the column guess with less wall drag (``GUESS_RETRIES``);
 4. continuation in theta from a steeper angle (:meth:`Strategy.continue_theta`).
 
@@ -89,9 +91,7 @@ class Strategy:
         if mode != "auto":
             return self.solve_phase(problem, X, verbose, replace(run, phase=mode))
         start = X.copy()
-        cap = LOCAL_NEWTON_MAX_IT if problem.eliminate_g else NEWTON_PHASE_MAX_IT
-        first = self.solve_phase(problem, X, verbose,
-                                 replace(run, phase="newton", max_it=min(cap, self.config.max_it)))
+        first = self._newton_phase(problem, X, verbose, run)
         if first.converged:
             start.destroy()
             return first
@@ -100,10 +100,21 @@ class Strategy:
                             "continuation from the same start")
         start.copy(X)
         start.destroy()
-        sol = self.solve_phase(problem, X, verbose,
-                               replace(run, phase="ptc", max_it=self.config.max_it))
+        sol = self._ptc_phase(problem, X, verbose, run)
         sol.wall_time_s += first.wall_time_s
         return _absorb(sol, first)
+
+    def _newton_phase(self, problem, X, verbose, run: Run) -> Solution:
+        """The merit-line-search Newton phase of ``globalized`` (at most NEWTON_PHASE_MAX_IT,
+        LOCAL_NEWTON_MAX_IT for the local law, iterations)."""
+        cap = LOCAL_NEWTON_MAX_IT if problem.eliminate_g else NEWTON_PHASE_MAX_IT
+        return self.solve_phase(problem, X, verbose,
+                                replace(run, phase="newton", max_it=min(cap, self.config.max_it)))
+
+    def _ptc_phase(self, problem, X, verbose, run: Run) -> Solution:
+        """The pseudo-transient phase of ``globalized``."""
+        return self.solve_phase(problem, X, verbose,
+                                replace(run, phase="ptc", max_it=self.config.max_it))
 
     def warm_start(self, problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool) -> Solution:
         """A start next to the solution (sweeps, flow-rate control): PTC from a large first
@@ -123,11 +134,15 @@ class Strategy:
         scene = problem.scene
         t0 = time.perf_counter()
         backup = X.copy()
-        sol = self.globalized(problem, X, verbose, run)
-        if not sol.converged and problem.complementarity and not problem.uses_vi \
-                and scene.solver.get("complementarity", "auto") == "auto" \
-                and not is_fieldsplit(scene.solver["preset"]):
-            sol = self.vi_fallback(problem, backup, X, sol, verbose, run)
+        vi_ok = problem.complementarity and not problem.uses_vi \
+            and scene.solver.get("complementarity", "auto") == "auto" \
+            and not is_fieldsplit(scene.solver["preset"])
+        if run.interpolated and vi_ok and self.config.globalization == "auto":
+            sol = self._interpolated_start(problem, backup, X, verbose, run)
+        else:
+            sol = self.globalized(problem, X, verbose, run)
+            if not sol.converged and vi_ok:
+                sol = self.vi_fallback(problem, backup, X, sol, verbose, run)
         if not sol.converged and allow_continuation and scene.effects.walls == "friction":
             sol = self._retry_guesses(problem, X, sol, verbose, run)
         if not sol.converged and allow_continuation and self.config.continuation == "auto":
@@ -137,6 +152,39 @@ class Strategy:
         backup.destroy()
         sol.wall_time_s = time.perf_counter() - t0
         return sol
+
+    def _interpolated_start(self, problem, backup, X, verbose, run: Run) -> Solution:
+        """A stage started from an interpolated solution, friction walls: Newton; then PTC with
+        the pseudo-time term on the fluidity rows alone (``SER.rows = "fluidity"``: v is
+        nearly right, the free surface's g is not); then the SNESVI fallback (Newton and PTC
+        with the active-set wall bounds); then PTC on every row. W = 142, H = 140, 22.94 deg,
+        0.5 d from 1 d: the Newton phase stalls after 10 steps (the surface row's g rows); the
+        fluidity PTC converges in 13 with the multigrid, where PTC on every row, whose shifted
+        systems the V-cycle does not solve (``pseudo_transient``), sat at pointwise error 1
+        for 60 iterations, and SNESVI took 10 + 10 with LU (the stage 31 s -> 11 s)."""
+        first = self._newton_phase(problem, X, verbose, run)
+        if first.converged:
+            return first
+        sol = self._ptc_from(problem, backup, X, verbose, replace(run, ptc_rows="fluidity"),
+                             first, f"Newton stopped ({first.reason}); pseudo-transient "
+                             "continuation of the fluidity from the same start")
+        if sol.converged:
+            return sol
+        sol = self.vi_fallback(problem, backup, X, sol, verbose, run)
+        if sol.converged:
+            return sol
+        return self._ptc_from(problem, backup, X, verbose, run, sol,
+                              f"SNESVI failed ({sol.reason}); pseudo-transient continuation "
+                              "on every row")
+
+    def _ptc_from(self, problem, start, X, verbose, run: Run, earlier: Solution,
+                  why: str) -> Solution:
+        """The PTC phase of ``run`` again from ``start`` after the ``earlier`` attempt failed
+        (``why``: the progress line)."""
+        if verbose:
+            PETSc.Sys.Print(f"  {run.label}{why}")
+        start.copy(X)
+        return _absorb(self._ptc_phase(problem, X, verbose, run), earlier)
 
     def _retry_guesses(self, problem, X, sol, verbose, run: Run) -> Solution:
         for factor in GUESS_RETRIES:
@@ -231,7 +279,8 @@ class Strategy:
     def continue_local_eps(self, scene: Scene, sol: Solution, verbose: bool,
                            n_stage: int) -> tuple[Solution, list]:
         """The local law from eps = ``LOCAL_EPS_FIRST`` to the scene's eps on the scene's grid,
-        each eps warm-started from the previous one; a failed step is retried from the last
+        each eps started from the previous solution at fixed stress
+        (``HeapFlowProblem.continue_local_eps``); a failed step is retried from the last
         solution with the next, gentler ratio of ``LOCAL_EPS_RATIOS``. Returns the last
         solution (converged or not) and the stage record of every attempted eps."""
         target = float(scene.effects.local_eps)
@@ -243,6 +292,7 @@ class Strategy:
             sc = scene.replace(**{"effects.local_eps": eps}) if eps != target else scene
             problem = self.problem(sc, sol.grid)
             X = sol.X.copy()
+            problem.continue_local_eps(X, eps_done)
             if verbose:
                 PETSc.Sys.Print(f"  stage {n_stage + len(records) + 1}: local_eps = {eps:.4g} "
                                 f"(ratio {eps / eps_done:.2f})")

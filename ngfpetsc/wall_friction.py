@@ -34,12 +34,12 @@ def wall_nodes(p: Patch) -> np.ndarray:
 def add_ell_row(p: Patch, coo: JacobianCOO, rows: np.ndarray, nodes: np.ndarray, c: np.ndarray):
     """Jacobian of rows ``c * ell`` (c constant) in the physical columns the terms use.
 
-    ell = v / g: d ell/dv = 1/g and d ell/dg = -ell/g, which ``JacobianCOO.chain_state`` turns
+    ell = v / g: d ell/dv = 1/g and d ell/dg = -ell/g, which ``CSRPattern.values`` turns
     into exactly d/d ell = 1, d/d ln g = 0.
     """
     from .grid import dv_dstate
     a, b = dv_dstate(p.ell[nodes], p.g[nodes])
-    # chain_state maps (x, y) in (d/dv, d/dg) to (a x, b x + g y): choose x = c/a, y = -b x/g
+    # the chain rule maps (x, y) in (d/dv, d/dg) to (a x, b x + g y): choose x = c/a, y = -b x/g
     x = c / a
     coo.add(rows, rows, x)
     coo.add(rows, rows + 1, -b * x / p.g[nodes])

@@ -43,7 +43,8 @@ def test_help_shows_the_defaults_the_code_uses():
 
 
 def _solve_with(options: dict):
-    """W = 6, H = 8 at 0.25 d (grid levels 0.5 d, then 0.25 d), with PETSc options set."""
+    """W = 6, H = 8 at 0.25 d (grid levels 0.5 d, then 0.25 d, then the cell-mean sqrt(P) on
+    0.25 d), with PETSc options set."""
     from conftest import scene
     from ngfpetsc import solver
     opts = PETSc.Options()
@@ -62,12 +63,39 @@ def test_each_role_reads_its_own_options_prefix_and_the_unprefixed_ones():
     # and on a coarse level its -coarse_ version wins.
     assert _solve_with({}).converged
     sol = _solve_with({"coarse_snes_max_it": "1"})
-    assert not sol.converged and "at stage 1 of 2" in sol.reason
+    assert not sol.converged and "at stage 1 of" in sol.reason
     sol = _solve_with({"snes_max_it": "1"})
-    assert not sol.converged and "at stage 1 of 2" in sol.reason
+    assert not sol.converged and "at stage 1 of" in sol.reason
     sol = _solve_with({"snes_max_it": "1", "coarse_snes_max_it": "100"})
     assert not sol.converged and [r["converged"] for r in sol.levels] == [True, False]
+    assert "at stage 2 of 2" in sol.reason      # the last stage failing names itself too
     assert sol.levels[0]["snes_its"] > 1
+
+
+def test_stages_that_only_start_the_next_stop_at_the_intermediate_tolerance():
+    # the 0.5 d level and the nodal 0.25 d stage stop at -ngf_intermediate_rtol (3e-3), the
+    # last stage at the scene's 1e-9; the same final equations to 1e-9 give the same Q* as
+    # converging every stage to 1e-9, with fewer Newton iterations
+    loose, tight = _solve_with({}), _solve_with({"ngf_intermediate_rtol": "1e-9"})
+    assert loose.converged and tight.converged and len(loose.levels) == 3
+    assert all(r["pointwise_error"] < 3e-3 for r in loose.levels[:-1])
+    assert loose.levels[-1]["pointwise_error"] < 1e-9
+    assert all(r["pointwise_error"] < 1e-9 for r in tight.levels)
+    assert loose.snes_its_total < tight.snes_its_total
+    q_loose, q_tight = loose.flow_rate(), tight.flow_rate()
+    assert abs(q_loose - q_tight) < 1e-7 * q_tight
+
+
+def test_a_warm_start_converges_its_nodal_stage_before_the_cell_mean_stage():
+    # A warm start's PTC reaches 3e-3 pointwise in a step or two with the flowing layer still
+    # off (W = 142, H = 140, 1 d, 23.5 -> 23 deg: |F| = 0.35), and the cell-mean stage does not
+    # recover from there: the nodal stage converges to the scene's tolerance.
+    from conftest import scene
+    from ngfpetsc.solver import solve
+    first = solve(scene(W=6.0, H=8.0, spacing=0.5, theta=27.0), verbose=False)
+    warm = solve(scene(W=6.0, H=8.0, spacing=0.5, theta=26.0), X0=first.X, verbose=False)
+    assert warm.converged and [r.get("warm_start", False) for r in warm.levels] == [True, False]
+    assert all(r["pointwise_error"] < 1e-9 for r in warm.levels)
 
 
 def test_options_that_would_solve_on_other_grids_are_refused_with_the_reason():

@@ -5,6 +5,7 @@ import pytest
 
 from conftest import scene, solved
 from ngfpetsc.grid import V
+from ngfpetsc.output import collect
 
 
 @pytest.fixture(scope="module")
@@ -44,3 +45,24 @@ def test_dynamic_and_steady_forms_differ_but_stay_close(relaxed):
     # two different laws (k(mu) g + b mu g^2 / sqrt(P) versus c(mu) (g - g_loc)) with the same
     # homogeneous flowing solution g_loc: close, but not equal
     assert 1e-3 < abs(rel) < 0.3
+
+
+def test_implicit_steps_with_the_multigrid_give_the_lu_end_state():
+    # The mg preset's implicit steps use GMRES + the Galerkin multigrid (here forced onto a
+    # small grid: 3 levels); each step's Newton iteration converges to the SNES tolerances
+    # either way, so the two end states agree far inside BDF's own error (1e-4).
+    forced = {"pc_gmg_direct_points": 10, "pc_gmg_coarse_points": 30}
+    ends = {}
+    for preset in ("mg", "lu"):
+        sc = scene(W=6.0, H=8.0, spacing=0.5, theta=28.0, effects={"form": "dynamic"},
+                   solver={"preset": preset, "options": forced})
+        sol, u = solved(sc)
+        ends[preset] = (sol.dynamic["steps"], u, collect(sol)["walls"])
+    (steps_mg, a, walls_mg), (steps_lu, b, walls_lu) = ends["mg"], ends["lu"]
+    assert steps_mg == steps_lu
+    assert np.allclose(a[..., V], b[..., V], rtol=1e-8, atol=1e-12 * b[..., V].max())
+    # the sticking wall nodes sit exactly on v = 0 with either (GMRES leaves +-1e-20 there,
+    # which the stick/slip split would count as slip)
+    split = ("n_stick", "n_slip", "stick_from_depth", "slip_to_depth")
+    assert walls_lu["left"]["n_stick"] > 0
+    assert [walls_mg["left"][k] for k in split] == [walls_lu["left"][k] for k in split]

@@ -136,3 +136,45 @@ def test_local_rheology_with_static_zones_converges_as_eps_squared():
     assert u_loc[-1, 1, 0] < 1e-2 * u_nl[-1, 1, 0]
     assert u_loc[0, 1, 0] > 0.5 * u_nl[0, 1, 0]        # while the surfaces flow alike
 
+
+
+@pytest.mark.parametrize("source_sqrt_P", ["cell_mean", "node"])
+def test_the_source_integrates_sqrt_P_exactly_over_each_control_volume(source_sqrt_P):
+    # A state of uniform stress ratio (v = a (H - z), g constant: every nodal gradient is exact)
+    # makes S(mu, P) = S(mu, 1) sqrt(P). The g row's source must then be S(mu, 1) times the
+    # exact integral of sqrt(P) over the node's control volume: the cell mean does it to
+    # round-off, the nodal value is 3 / (2 sqrt 2) = 1.061 times too large in the top cell
+    # (the h^(3/2) term of Q*, docs/numerics.md).
+    from ngfpetsc import fluidity, rheology
+    from ngfpetsc.grid import state_from_fields
+    from ngfpetsc.problem import HeapFlowProblem
+    from ngfpetsc.solver import scene_grid
+    sc = scene(W=2.0, H=4.0, spacing=0.5, walls="frictionless",
+               solver={"source_sqrt_P": source_sqrt_P})
+    grid = scene_grid(sc, 4.0, 0.5, 0.5)
+    pb = HeapFlowProblem(sc, grid)
+    m, dz = sc.material, 0.5
+    X = grid.da.createGlobalVec()
+    (xs, ys), (xm, ym) = grid.da.getCorners()
+    z = grid.z[ys:ys + ym, None] + np.zeros((1, xm))
+    g = np.full_like(z, 0.1)
+    a = X.getArray().reshape(ym, xm, 2)
+    a[..., 0], a[..., 1] = state_from_fields(0.05 * (4.0 - z), g)      # mu = 0.05 / 0.1
+    p = pb.patch(X)
+    fluidity.local_relaxation(p, m, cell_mean=source_sqrt_P == "cell_mean")
+    own = p.own
+    mu = p.mu
+    assert np.allclose(mu, 0.5, rtol=1e-12)
+    area = p.area(own)
+    source = area * rheology.relaxation_rate(mu, m) * 0.1 - p.R[2 * own + 1]
+    zc = grid.z[p.j[own]]
+    mean_root = (2 / 3) * ((zc + dz / 2) ** 1.5 - (zc - dz / 2) ** 1.5) / dz
+    exact = area * rheology.local_source(mu, 1.0, m) * math.sqrt(m.phi * math.cos(sc.theta)) \
+        * mean_root
+    ratio = source / exact
+    top = zc == grid.z[0]
+    if source_sqrt_P == "cell_mean":
+        assert np.allclose(ratio, 1.0, rtol=1e-12, atol=0)
+    else:
+        assert np.allclose(ratio[top], 3 / (2 * math.sqrt(2)), rtol=1e-12)
+        assert np.all(np.abs(ratio[~top] - 1) < 0.01)

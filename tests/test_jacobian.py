@@ -90,3 +90,46 @@ def test_jacobian_with_manufactured_sources():
     mf = Manufactured(W=2.0, H=2.0, theta=sc.theta, m=sc.material, mu_w=sc.effects.mu_w)
     sol, _ = solved(sc, mms=mf)
     check(HeapFlowProblem(sc, sol.grid, mms=mf), perturbed(sol))
+
+
+def test_residual_reuse_follows_the_state():
+    """``evaluate`` hands back the previous patch only for the same state: a vector changed in
+    place (as SNES and the line search do) is evaluated afresh, and a Jacobian evaluation at
+    the same state leaves the residual unchanged."""
+    sc = scene(W=3.0, H=3.0, spacing=0.5)
+    sol, _ = solved(sc)
+    pb = HeapFlowProblem(sc, sol.grid)
+    X = perturbed(sol)
+    p1, _ = pb.evaluate(X)
+    R1 = p1.R.copy()
+    assert pb.evaluate(X)[0] is p1
+    X.getArray()[7] *= 1.01
+    p2, _ = pb.evaluate(X)
+    assert p2 is not p1 and not np.array_equal(p2.R, R1)
+    fresh, _ = HeapFlowProblem(sc, sol.grid).evaluate(X)
+    assert np.array_equal(p2.R, fresh.R)
+    J = sol.grid.da.createMatrix()
+    pb.jacobian(None, X, J, J)
+    assert np.array_equal(pb.evaluate(X)[0].R, fresh.R)
+
+
+def test_the_step_study_solves_the_row_scaled_newton_system():
+    # runs/bench/refine_start.py once solved the unscaled Jacobian, whose fluidity rows span
+    # 1e-23 to 1e3: SuperLU lost the tail rows to round-off and the "step" changed ln g by
+    # 1e10 there. Its step must satisfy the row-scaled system D J s = D F to round-off.
+    import importlib.util
+    from petsc4py import PETSc
+    from conftest import ROOT
+    from ngfpetsc.guess import initial_guess
+    from ngfpetsc.problem import HeapFlowProblem
+    from ngfpetsc.scene import load_scene
+    from ngfpetsc.solver import scene_grid, start_scene
+    spec = importlib.util.spec_from_file_location("refine_start",
+                                                  ROOT / "runs" / "bench" / "refine_start.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    sc = start_scene(load_scene(study.SCENE, ["geometry.spacing=1", "geometry.W=20"]))
+    g = sc.geometry
+    problem = HeapFlowProblem(sc, scene_grid(sc, g.H, g.dx, g.dz, PETSc.COMM_WORLD))
+    r = study.step_study(problem, initial_guess(problem))
+    assert r["scaled_relative_residual"] < 1e-10

@@ -3,6 +3,7 @@ from dataclasses import replace
 from decimal import Decimal, getcontext
 
 import numpy as np
+import pytest
 
 from conftest import scene, solved
 from ngfpetsc import fluidity
@@ -28,11 +29,14 @@ def test_smoothed_kink_keeps_full_precision_in_rigid_zones():
     assert np.max(np.abs(ds / d_exact - 1)) < 1e-14
 
 
-def test_fluidity_root_zeroes_every_g_row():
+@pytest.mark.parametrize("eps, rounding", [(1e-3, 1e-13), (1e-4, 1e-12)])
+def test_fluidity_root_zeroes_every_g_row(eps, rounding):
     # After elimination every g row of the local law is zero to rounding (relative to the row's
     # scale), whatever the velocity field: here a converged solution with v perturbed by 5 %.
+    # 1e-4 is the eps of the paper's local-law runs; next to the kink the rounding of
+    # mu = |grad v| / g (1e-16) is amplified by the source's sensitivity mu_s / eps.
     sc = scene(W=6.0, H=6.0, spacing=0.5, theta=28.0,
-               effects={"rheology": "local", "local_eps": 1e-3})
+               effects={"rheology": "local", "local_eps": eps})
     sol, _ = solved(sc)
     X = sol.X.copy()
     gr = sol.grid
@@ -47,7 +51,7 @@ def test_fluidity_root_zeroes_every_g_row():
     p, _ = problem.evaluate(X)
     after = problem.row_errors(p)[..., 1].max()
     assert before > 1e-3
-    assert after < 1e-13
+    assert after < rounding
     v_after, _ = fields_from_state(*np.moveaxis(X.getArray().reshape(gr.nz, gr.ncols, 2), -1, 0))
     assert np.allclose(v_after, v * (1 + 0.05 * np.sin(1.7 * x + 0.4 * z)), rtol=1e-14, atol=0)
 
@@ -142,3 +146,32 @@ def test_local_rheology_collapses_across_widths_but_ngf_does_not():
     # the non-local law has the length A d: its Q' changes by tens of % between the widths
     a, b = _scaled(4.0), _scaled(8.0)
     assert abs(b[0] / a[0] - 1) > 0.1
+
+
+def test_an_eps_step_starts_from_the_previous_solution_at_fixed_stress():
+    # A static zone's stress hardly depends on eps, its creep g ~ eps^2 does. The start of an eps
+    # step (HeapFlowProblem.continue_local_eps) rescales g at fixed mu and ell, so v scales
+    # with g and mu = |grad v| / g keeps its value: the momentum rows of the static zone stay
+    # nearly balanced. Keeping v instead (the start before) moves every static node's mu.
+    sc = scene(W=6.0, H=14.0, spacing=0.5, theta=26.0,
+               effects={"rheology": "local", "local_eps": 2e-3})
+    sol, _ = solved(sc)
+    half = HeapFlowProblem(sc.replace(**{"effects.local_eps": 1e-3}), sol.grid)
+    p0 = half.patch(sol.X)
+    static = (p0.mu < half.material.mu_s - 0.02).reshape(p0.ym, p0.xm)
+    assert static.sum() > 20
+
+    def v_row_errors(X):
+        p, _ = half.evaluate(X)
+        return half.row_errors(p)[..., 0][static]
+
+    kept = sol.X.copy()
+    half.eliminate_fluidity(kept)
+    moved = sol.X.copy()
+    half.continue_local_eps(moved, 2e-3)
+    g_ratio = np.exp(moved.getArray()[1::2] - sol.X.getArray()[1::2])[static.ravel()]
+    assert np.allclose(g_ratio, 0.25, rtol=0.15)        # creep ~ eps^2
+    kept, moved = v_row_errors(kept), v_row_errors(moved)
+    assert kept.max() > 0.1
+    # what is left is the O(eps^2 / (mu - mu_s)^2) change of the ratio next to the yield surface
+    assert moved.max() < 0.25 * kept.max() and np.median(moved) < 0.1 * np.median(kept)

@@ -83,6 +83,23 @@ def test_pseudo_transient_and_newton_reach_the_same_solution():
     assert np.allclose(a[..., V], b[..., V], rtol=1e-7, atol=1e-9 * a[..., V].max())
 
 
+def test_the_fluidity_pseudo_time_term_shifts_only_the_g_rows():
+    # SER(rows="fluidity"): J + V / dtau with V = |diag J| on the g rows and 0 on the v rows.
+    from ngfpetsc.problem import HeapFlowProblem
+    from ngfpetsc.pseudo_transient import SER, shifted_jacobian
+    sol, _ = solved(scene(W=6.0, H=8.0, spacing=0.5, theta=26.0))
+    problem = HeapFlowProblem(sol.scene, sol.grid)
+    plain = sol.grid.da.createMatrix()
+    problem.jacobian(None, sol.X, plain, plain)
+    d0 = plain.getDiagonal().getArray().reshape(-1, 2).copy()
+    for rows, expect_v in (("all", d0[:, 0] + np.abs(d0[:, 0]) / 4.0), ("fluidity", d0[:, 0])):
+        J = sol.grid.da.createMatrix()
+        shifted_jacobian(problem.jacobian, SER(dtau=4.0, rows=rows))(None, sol.X, J, J)
+        d = J.getDiagonal().getArray().reshape(-1, 2)
+        assert np.allclose(d[:, 0], expect_v, rtol=1e-14, atol=0)
+        assert np.allclose(d[:, 1], d0[:, 1] + np.abs(d0[:, 1]) / 4.0, rtol=1e-14, atol=0)
+
+
 def test_theta_continuation_reaches_the_target_angle():
     from ngfpetsc.grid import create_grid
     from ngfpetsc.problem import HeapFlowProblem
@@ -143,3 +160,46 @@ def test_semismooth_walls_never_report_a_negative_wall_velocity():
     sol, u = solved(sc)
     assert not sol.problem.uses_vi and sol.ksp_its > sol.snes_its
     assert np.all(u[:, 0, V] >= 0.0) and np.any(u[:, 0, V] == 0.0)
+
+
+def _interpolated_stage_runs(fail: set):
+    """The runs of a solve whose interpolated stage's first run of each kind in ``fail``
+    (phase, SNESVI?, PTC rows) is made to fail (one iteration allowed); (solution, keys)."""
+    from dataclasses import replace
+    from ngfpetsc import config, solver
+    from ngfpetsc.newton import newton
+    from ngfpetsc.strategy import Strategy
+    runs = []
+
+    def failing(problem, X, cfg, verbose, run):
+        key = (run.phase, problem.uses_vi, run.ptc_rows)
+        if run.interpolated:
+            runs.append(key)
+            if key in fail and runs.count(key) == 1:
+                run = replace(run, max_it=1)
+        return newton(problem, X, cfg, verbose, run)
+
+    sc = scene(W=6.0, H=8.0, spacing=0.25, solver={"continuation": "none"})
+    sol = solver.solve(sc, verbose=False, strategy=Strategy(config.read(sc.solver), newton=failing))
+    plain, _ = solved(sc)
+    assert sol.converged
+    assert abs(sol.flow_rate() / plain.flow_rate() - 1.0) < 1e-7   # the same discrete solution
+    return runs
+
+
+def test_an_interpolated_stage_relaxes_the_fluidity_after_newton():
+    # The finest stage's semismooth Newton phase fails: PTC with the pseudo-time term on the
+    # fluidity rows comes next, from the same start, and nothing else once it converged.
+    runs = _interpolated_stage_runs({("newton", False, "all")})
+    first = runs.index(("newton", False, "all"))
+    assert runs[first + 1] == ("ptc", False, "fluidity")
+    assert all(not vi for _, vi, _ in runs) and ("ptc", False, "all") not in runs
+
+
+def test_an_interpolated_stage_tries_snesvi_before_pseudo_transient_on_every_row():
+    # Newton and the fluidity PTC both fail: the SNESVI fallback comes next, and no PTC on
+    # every row once it converged (the order of Strategy._interpolated_start).
+    runs = _interpolated_stage_runs({("newton", False, "all"), ("ptc", False, "fluidity")})
+    first = runs.index(("ptc", False, "fluidity"))
+    assert runs[first + 1] == ("newton", True, "all")          # SNESVI right after
+    assert ("ptc", False, "all") not in runs[first:]

@@ -37,11 +37,11 @@ terms are monkeypatched inside this process and restored):
 
 * E0: the wall v rows' DWR share of the x ladder split into the half-cell's z faces, its x face
   and the rest;
-* E1: sqrt(P) in the fluidity source S(mu, P) taken as its exact control-volume mean
-  (``local_relaxation_avg_sqrtP``); D = Q*(scheme) - Q*(E1) isolates the midpoint rule's
-  error at the free surface, 0.0218 h^1.5. (The scheme took E1's mean for a while; the study
-  of that scheme is ``results/order_study_cell_mean_sqrtP.{md,json}``. It was reverted: the
-  cold W = 142, H = 140 start took 148 + 96 Newton iterations instead of 70 + 11.);
+* E1: sqrt(P) in the fluidity source S(mu, P) taken at the node (``local_relaxation_nodal``,
+  the midpoint rule, ``solver.source_sqrt_P = "node"``) instead of the scheme's exact
+  control-volume mean; D = Q*(scheme) - Q*(E1) isolates the midpoint rule's error at the free
+  surface (about -0.0218 h^1.5). The study of the scheme with the nodal value as the scheme is
+  ``results/order_study_node_sqrtP.{md,json}`` (measured before the cell mean was adopted);
 * E2: a quadratic face fluidity on the wall x faces (``shear_flux_wall_face_g``).
 
 Writes ``runs/accuracy/results/order_study.json`` and ``order_study.md`` (atomically) and
@@ -63,6 +63,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from ngfpetsc.assembly import CSRPattern  # noqa: E402
 from ngfpetsc import solver  # noqa: E402
 from ngfpetsc.grid import G, V, dv_dstate, state_from_fields  # noqa: E402
 from ngfpetsc.output import atomic_path, collect  # noqa: E402
@@ -242,9 +243,10 @@ def dwr(coarse: dict, vr: np.ndarray, gr: np.ndarray):
 
     Xc, Xr = vec(coarse["_v"], coarse["_g"]), vec(vr, gr)
     p, coo = prob.evaluate(Xc, jacobian=True)
-    r, c, vals = coo.triplets()
     n = 2 * nc * nz
-    J = sps.csr_matrix((vals, (r, c)), shape=(n, n))
+    pattern = CSRPattern(coo, n)
+    J = sps.csr_matrix((pattern.values(coo, p.ell, p.g), pattern.indices, pattern.indptr),
+                       shape=(n, n))
     pr, _ = prob.evaluate(Xr)
     tau = pr.owned_rows(pr.R)
     dx, dz, W = grid.dx, grid.dz, grid.W
@@ -330,31 +332,14 @@ def patched(module, name: str, func):
         setattr(module, name, old)
 
 
-def local_relaxation_avg_sqrtP(original):
-    """EXPERIMENT: ``fluidity.local_relaxation`` (``original``) with sqrt(P) in the source
-    S(mu, P) replaced by its exact average over the control volume,
-    sqrt(phi cos theta) (2/3) (z+^1.5 - z-^1.5) / dz, instead of the nodal value (the midpoint
-    rule, which misses the sqrt(z) singularity at the free surface by
-    -zeta(-1/2, 1/2) dz^1.5 = 0.061 dz^1.5 per unit width). The term is ngfpetsc's own,
-    evaluated on the patch with its nodal pressure swapped for that mean."""
-    from ngfpetsc.assembly import Patch
-
-    class CellMeanPressure(Patch):
-        @property
-        def P_node(self):
-            dz = self.grid.dz
-            z = self.grid.z[self.j]
-            zp, zm = z + 0.5 * dz, np.maximum(z - 0.5 * dz, 0.0)
-            mean = math.sqrt(self.phi * math.cos(self.theta)) * (2.0 / 3.0) * (zp**1.5 - zm**1.5) / dz
-            return mean * mean
-
-    def term(p, m, coo=None):
-        cls = p.__class__
-        p.__class__ = CellMeanPressure
-        try:
-            original(p, m, coo)
-        finally:
-            p.__class__ = cls
+def local_relaxation_nodal(original):
+    """EXPERIMENT: ``fluidity.local_relaxation`` (``original``) with the nodal sqrt(P) in the
+    source S(mu, P) (its ``cell_mean = False``) instead of the exact control-volume mean,
+    sqrt(phi cos theta) (2/3) (z+^1.5 - z-^1.5) / dz: the midpoint rule, which misses the
+    sqrt(z) singularity at the free surface by -zeta(-1/2, 1/2) dz^1.5 = 0.061 dz^1.5 per unit
+    width. The term is ngfpetsc's own."""
+    def term(p, m, coo=None, cell_mean=True):
+        original(p, m, coo, cell_mean=False)
     return term
 
 
@@ -478,8 +463,8 @@ def run_experiments(paper_levels: dict, z_stick) -> tuple[dict, str]:
             ("paper", "x"): [{k: v for k, v in lv.items() if not k.startswith("_")}
                              for lv in paper_levels["x"]]}
     cases = [
-        ("E1", "exact cell average of sqrt(P) in the fluidity source S(mu, P)", fluidity,
-         "local_relaxation", local_relaxation_avg_sqrtP(fluidity.local_relaxation),
+        ("E1", "nodal sqrt(P) in the fluidity source S(mu, P)", fluidity,
+         "local_relaxation", local_relaxation_nodal(fluidity.local_relaxation),
          [("frictionless", fric, "z", H_1D + [0.015625]),
           ("paper", {}, "iso", H_ISO + [0.03125]),
           ("paper", {}, "z", H_1D)]),
@@ -663,6 +648,9 @@ def main():
         variants = {k: variants[k] for k in ("paper", "frictionless")}
     results = {}
     md = ["# Observed order of the grid error, W = 19 (issue 13, item 2)\n",
+          "The scheme: sqrt(P) of the local source as its exact control-volume mean "
+          "(`solver.source_sqrt_P = \"cell_mean\"`, the default). Experiment E1 below takes it "
+          "at the node, the earlier scheme, whose whole study is `order_study_node_sqrtP.md`.\n",
           f"`python runs/accuracy/order_study.py{' --no-finest' if a.no_finest else ''}"
           f"{' --quick' if a.quick else ''}`; pointwise_rtol {RTOL:g}, one rank. "
           "p = log2(|d_h| / |d_h/2|) from successive differences d_h = q_h - q_h/2. Ladders: "

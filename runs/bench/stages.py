@@ -1,0 +1,45 @@
+"""Newton iterations and time of every stage of the benchmark's runs, from their summaries.
+
+    python runs/bench/stages.py        # after runs/bench/run_all.sh (reads runs/bench/results/runs)
+
+``bench.json`` keeps the totals and the last stage; this table lists each stage of every
+configuration (grid level, depth, and the cell-mean sqrt(P) stage on the scene's grid, marked
+"cm"), so that the docs can say where the Newton iterations and the seconds go. Writes
+``runs/bench/results/stages.{json,md}``.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "runs" / "bench" / "results"
+
+
+def main():
+    from ngfpetsc.output import atomic_path
+    rows = []
+    for summary in sorted(RESULTS.glob("runs/*/o/summary.json")):
+        sv = json.loads(summary.read_text())["solver"]
+        stages = [{"spacing": lv["spacing"][0], "cell_mean": lv.get("source_sqrt_P") == "cell_mean",
+                   "newton": lv["snes_its"], "seconds": round(lv["wall_time_s"], 2)}
+                  for lv in sv.get("levels", [])]
+        rows.append({"run": summary.parent.parent.name, "converged": sv["converged"],
+                     "newton_total": sv["snes_its_total"], "solve_s": sv["wall_time_s"],
+                     "stages": stages})
+    md = ["| run | Newton per stage (spacing d: iterations, s) | Newton in all | solve s |",
+          "|---|---|---|---|"]
+    for r in rows:
+        st = "; ".join(f"{s['spacing']:g}{' cm' if s['cell_mean'] else ''}: {s['newton']}, "
+                       f"{s['seconds']:.2f}" for s in r["stages"])
+        md.append(f"| {r['run']} | {st} | {r['newton_total']} | {r['solve_s']:.2f} |")
+    text = "\n".join(md) + "\n"
+    with atomic_path(RESULTS / "stages.json") as tmp:
+        tmp.write_text(json.dumps(rows, indent=1) + "\n")
+    with atomic_path(RESULTS / "stages.md") as tmp:
+        tmp.write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
