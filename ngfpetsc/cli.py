@@ -156,7 +156,12 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
             point_scenes(scene)
         except SceneError as exc:
             return fail(2, str(exc))
-        run_sweep(scene, out_dir, plot=not no_plot)
+        rows = run_sweep(scene, out_dir, plot=not no_plot)
+        failed = [r for r in rows if not r.get("converged")]
+        if failed:
+            return fail(3, f"{len(failed)} of {len(rows)} sweep points did not converge "
+                           f"(first: {failed[0]['value']!r}, {failed[0].get('reason')}); "
+                           f"{out_dir / 'sweep.csv'} lists them with converged = false")
         return 0
     try:
         if scene.Q_star is not None:
@@ -169,6 +174,7 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
     except ValueError as exc:   # e.g. a grid too small for the number of ranks
         return fail(2, str(exc))
 
+    from .newton import stage_summary
     from .output import write_results
     summary = write_results(sol, out_dir, plot=not no_plot)
     if not sol.converged:
@@ -178,11 +184,14 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
         s = summary
         lam = f"{s['lambda']:.4g}" if s.get("lambda") else "n/a"
         h = f"{s['h_flow']:.4g}" if s.get("h_flow") else "n/a"
-        stages = f" ({sol.snes_its_total} over {len(sol.levels)} stages)" \
-            if len(sol.levels or []) > 1 else ""
-        print(f"ngfpetsc: converged ({sol.reason}) in {sol.snes_its} Newton iterations{stages}, "
-              f"{sol.wall_time_s:.2f} s: Q* = {s['Q_star']:.6g}, v_max = {s['v_max']:.6g}, "
-              f"h = {h}, lambda = {lam}")
+        levels = sol.levels or []
+        its = sol.snes_its_total if levels else sol.snes_its
+        over = f" over {len(levels)} stages" if len(levels) > 1 else ""
+        print(f"ngfpetsc: converged (pointwise error {sol.pointwise_error:.1e}) in {its} Newton "
+              f"iterations{over}, {sol.wall_time_s:.2f} s: Q* = {s['Q_star']:.6g}, "
+              f"v_max = {s['v_max']:.6g}, h = {h}, lambda = {lam}")
+        if levels:
+            print("ngfpetsc: stages: " + stage_summary(levels))
         if sol.dynamic:
             d = sol.dynamic
             print(f"ngfpetsc: dynamic form: {d['steps']} TS steps to {d['t_end_over_t0']:g} t_0 "

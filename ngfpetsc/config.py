@@ -32,6 +32,8 @@ class Option:
     scene_key: str | None = None
     choices: tuple = ()
     shown_default: str | None = None     # for -help, where the default depends on the law
+    bounds: tuple | None = None
+    """(low, high): a value must lie in the closed interval (None: no bound on that side)."""
 
 
 OPTIONS: tuple[Option, ...] = (
@@ -61,6 +63,13 @@ OPTIONS: tuple[Option, ...] = (
            scene_key="depth_continuation", choices=("auto", "always", "none")),
     Option("grid_sequence", str, "solve coarser grids first and interpolate",
            scene_key="grid_sequence", choices=("auto", "none")),
+    Option("guess_drag", float, "a cold start's column guess carries this fraction of the "
+           "Coulomb wall drag mu_w / W (friction walls)", 1.0, bounds=(0.0, None)),
+    Option("guess_floor", float, "the column guess's g is floored at this fraction of its "
+           "maximum (its creeping tail below)", 1e-12, bounds=(1e-200, 1.0)),
+    Option("start_perturbation", float, "multiply a cold start's state by 1 + this times a "
+           "fixed pseudo-random number in [-1, 1] per unknown (a test of how the Newton path "
+           "depends on roundoff)", 0.0, bounds=(-1e-2, 1e-2)),
     Option("quiet", bool, "do not print the Newton progress lines", False),
     Option("skip_size_check", bool,
            "run even when the memory estimate exceeds this machine's memory", False),
@@ -88,6 +97,9 @@ class SolverConfig:
     continuation: str
     depth_continuation: str
     grid_sequence: str
+    guess_drag: float
+    guess_floor: float
+    start_perturbation: float
     quiet: bool
     skip_size_check: bool
 
@@ -118,6 +130,12 @@ def read(scene_solver: dict | None = None) -> SolverConfig:
                                   f"(got {opts.getString('ngf_' + o.name)!r})") from None
         if o.choices and value not in o.choices:
             raise OptionError(f"-ngf_{o.name}: {value!r} is not one of {', '.join(o.choices)}")
+        if o.bounds is not None and value is not None:
+            low, high = o.bounds
+            if (low is not None and value < low) or (high is not None and value > high):
+                raise OptionError(f"-ngf_{o.name}: {value!r} is outside "
+                                  f"[{'-inf' if low is None else f'{low:g}'}, "
+                                  f"{'inf' if high is None else f'{high:g}'}]")
         values[o.name] = o.kind(value) if value is not None else None
     return SolverConfig(**values)
 

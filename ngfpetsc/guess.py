@@ -17,7 +17,7 @@ from .problem import G_FLOOR, HeapFlowProblem
 
 
 def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
-                  kind: str | None = None) -> PETSc.Vec:
+                  kind: str | None = None, floor: float = 1e-12) -> PETSc.Vec:
     """A guess inside the physical domain, built from the x-invariant column.
 
     * friction walls: the width-averaged column with wall drag drag_factor mu_w / W
@@ -29,6 +29,7 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
 
     ``kind`` (default ``solver.initial_guess``): 'column', or the deliberately poor 'uniform'
     and 'zero_velocity' starts of the robustness study (the retries always use 'column').
+    ``floor``: g is kept above this fraction of its maximum (``-ngf_guess_floor``).
     """
     sc, gr = problem.scene, problem.grid
     m, walls = sc.material, sc.effects.walls
@@ -45,7 +46,7 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
     # below z = 90 d on W = 142, H = 140, 1 d), yet the exact column tail there gave a slower
     # cold solve (137 Newton iterations against 56: the first steps are cut to 1e-8 by the
     # domain check instead of 0.06).
-    g1 = np.maximum(g1, max(1e-12 * float(g1.max()), G_FLOOR))  # inside the domain
+    g1 = np.maximum(g1, max(floor * float(g1.max()), G_FLOOR))  # inside the domain
     X = gr.da.createGlobalVec()
     (xs, ys), (xm, ym) = gr.da.getCorners()
     a = X.getArray().reshape(ym, xm, 2)
@@ -61,6 +62,23 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
     v = v1[ys:ys + ym, None] * shape[None, :]
     a[..., V], a[..., G] = state_from_fields(v, g1[ys:ys + ym, None] + 0.0 * v)
     return make_feasible(problem, X)
+
+
+def perturb(grid, X: PETSc.Vec, rel: float) -> PETSc.Vec:
+    """X multiplied in place by 1 + rel r, r in [-1, 1] a fixed pseudo-random number of each
+    unknown's natural index (node j M + i, field), so the same on any number of ranks: a start
+    that differs from the unperturbed one at the level of roundoff (``-ngf_start_perturbation``).
+    """
+    if rel == 0.0:
+        return X
+    (xs, ys), (xm, ym) = grid.da.getCorners()
+    M = grid.da.getSizes()[0]
+    node = (ys + np.arange(ym))[:, None] * M + (xs + np.arange(xm))[None, :]
+    k = (2 * node[..., None] + np.arange(2)).ravel().astype(float)
+    r = 2.0 * np.modf(np.abs(np.sin(k * 12.9898 + 78.233)) * 43758.5453)[0] - 1.0
+    a = X.getArray()
+    a *= 1.0 + rel * r
+    return X
 
 
 def make_feasible(problem: HeapFlowProblem, X: PETSc.Vec) -> PETSc.Vec:

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from petsc4py import PETSc
 
-from . import parallel
+from . import parallel, provenance
 from . import quantities as qty
 from .grid import G, V, gather_fields
 
@@ -113,6 +113,7 @@ def summary_dict(sol, data: dict) -> dict:
         },
         "dynamic_form": sol.dynamic,
         "control": sol.control,
+        "code": provenance.code(),
         "scene": sc.data,
         "petsc_options": sol.options,
     })

@@ -90,7 +90,7 @@ def stage_record(sol: Solution, H: float, spacing: list, **extra) -> dict:
     return {"H": H, "spacing": spacing, "dofs": sol.grid.dofs, "snes_its": sol.snes_its,
             "ksp_its": sol.ksp_its, "ksp_per_step": ksp_per_step(sol.history),
             "converged": sol.converged, "pointwise_error": sol.pointwise_error,
-            "wall_time_s": sol.wall_time_s, **extra}
+            "wall_time_s": sol.wall_time_s, "phases": list(sol.phases), **extra}
 
 
 def ksp_per_step(history: list) -> list[int]:

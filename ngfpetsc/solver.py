@@ -34,7 +34,7 @@ from . import config
 from .column import column_profile, require_steady_flow
 from .config import OptionError  # noqa: F401  (re-exported: raised by a refused -snes_type)
 from .grid import Grid, can_mirror, create_grid
-from .guess import initial_guess, make_feasible
+from .guess import initial_guess, make_feasible, perturb
 from .newton import MUMPS_WORKSPACE_RETRIES, Run
 from .options import ROLE_PREFIXES
 from .problem import cell_mean_source
@@ -184,7 +184,7 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         sc = start_scene(scene.replace(**changes) if changes else scene)
         grid = scene_grid(scene, H, dx, dz, comm, mms=mms)
         problem = strategy.problem(sc, grid, mms=mms)
-        X = _stage_start(problem, prev, X0, mms)
+        X = _stage_start(problem, prev, X0, mms, strategy.config)
         if verbose and len(stages) > 1:
             PETSc.Sys.Print(f"  stage {k + 1}/{len(stages)}: H = {H:g}, spacing {dx:g} x {dz:g}, "
                             f"{grid.dofs} unknowns")
@@ -239,9 +239,10 @@ def _finish_cell_mean(scene: Scene, prev: Solution, strategy: Strategy, verbose:
     return sol, stage_record(sol, prev.grid.H, [g.dx, g.dz], source_sqrt_P="cell_mean")
 
 
-def _stage_start(problem, prev: Solution | None, X0, mms) -> PETSc.Vec:
+def _stage_start(problem, prev: Solution | None, X0, mms, cfg) -> PETSc.Vec:
     """The start of a stage: the previous stage's solution extended in depth or interpolated
-    to this grid, a given start, the manufactured solution's guess, or the column guess."""
+    to this grid, a given start, the manufactured solution's guess, or the column guess
+    (``-ngf_guess_drag``, ``-ngf_guess_floor``, ``-ngf_start_perturbation``)."""
     grid = problem.grid
     start = None if prev is None else (prev.nodal_X if prev.nodal_X is not None else prev.X)
     if prev is not None and prev.grid.H < grid.H:
@@ -253,7 +254,8 @@ def _stage_start(problem, prev: Solution | None, X0, mms) -> PETSc.Vec:
     if mms is not None:
         from .mms import initial_guess as mms_guess
         return mms_guess(mms, grid)
-    return initial_guess(problem)
+    X = initial_guess(problem, drag_factor=cfg.guess_drag, floor=cfg.guess_floor)
+    return perturb(problem.grid, X, cfg.start_perturbation)
 
 
 def scene_grid(scene: Scene, H: float, dx: float, dz: float, comm=None, mms=None) -> Grid:

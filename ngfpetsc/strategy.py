@@ -191,7 +191,10 @@ class Strategy:
             if verbose:
                 PETSc.Sys.Print(f"  solve failed ({sol.reason}); again from the column guess "
                                 f"with {factor:g} of the wall drag")
-            Xr = initial_guess(problem, drag_factor=factor, kind="column")
+            Xr = initial_guess(problem, drag_factor=factor, kind="column",
+                               floor=self.config.guess_floor)
+            for phase in sol.phases:
+                phase.setdefault("guess_drag", self.config.guess_drag)
             sol = _absorb(self.globalized(problem, Xr, verbose, run), sol)
             if sol.converged:
                 Xr.copy(X)
@@ -245,7 +248,8 @@ class Strategy:
         step = target - start
         while len(steps) < THETA_MAX_STEPS:
             pb = self.problem(scene.replace(**{"control.theta_deg": theta}), problem.grid)
-            Xt = X.copy() if X is not None else initial_guess(pb)
+            Xt = X.copy() if X is not None else initial_guess(
+                pb, drag_factor=self.config.guess_drag, floor=self.config.guess_floor)
             sol = self.globalized(pb, Xt, verbose, Run(label=f"[theta={theta:.4g}] ",
                                                        prefix=ROLE_PREFIXES["continuation"]))
             its += sol.snes_its

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from petsc4py import PETSc
 
-from . import __version__
+from . import __version__, provenance
 from .column import NoFlowError, require_steady_flow
 from .output import atomic_path, write_results
 from .scene import Scene, SceneError
@@ -66,12 +66,14 @@ counts as one that can change the answer (the conservative side)."""
 
 def fingerprint(sc: Scene) -> dict:
     """What produced a point's result: its scene (every key but ``output.dir``), the ngfpetsc
-    version, and the PETSc options in the database that can change the answer."""
+    version and the hash of its sources (``provenance.source_hash``: a code change recomputes
+    the point), and the PETSc options in the database that can change the answer."""
     data = json.loads(json.dumps(sc.data))
     data.get("output", {}).pop("dir", None)
     opts = {k: v for k, v in PETSc.Options().getAll().items()
             if not any(word in k for word in DIAGNOSTIC_OPTIONS)}
-    return {"scene": data, "ngfpetsc": __version__, "petsc_options": dict(sorted(opts.items()))}
+    return {"scene": data, "ngfpetsc": __version__, "source_sha256": provenance.source_hash(),
+            "petsc_options": dict(sorted(opts.items()))}
 
 
 def _flat(d, prefix=""):
@@ -191,6 +193,7 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
         prev = sol
     if rank == 0:          # also when every point was skipped: the table is this sweep's
         _write_table(out_dir, key, rows)
-    PETSc.Sys.Print(f"sweep: {n} points ({computed} computed) in "
+    failed = sum(1 for r in rows if not r.get("converged"))
+    PETSc.Sys.Print(f"sweep: {n} points ({computed} computed, {failed} failed) in "
                     f"{time.perf_counter() - t0:.1f} s; table {out_dir / 'sweep.csv'}")
     return rows

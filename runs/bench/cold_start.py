@@ -1,0 +1,140 @@
+"""The cold start of the nonlinear solve: Newton iterations of the first grid level, per phase.
+
+    python runs/bench/cold_start.py            # about 5 min, one job at a time
+    python runs/bench/cold_start.py --quick    # the default configuration only
+
+Every case is the cold 1 d level of a wide channel, solved alone (``geometry.spacing = 1``, so
+the level is the whole nodal solve; its cell-mean stage that follows is not counted) in a
+separate process, on 1, 2 and 3 ranks and from a start perturbed at the level of roundoff
+(``-ngf_start_perturbation 1e-10``, and -1e-10: two different perturbations). The question is how many Newton steps the start costs and whether that number
+depends on roundoff (issue: at most 20 steps, counts within 3 of each other). The variants
+section measures the column guess's wall drag and tail floor (``-ngf_guess_drag``,
+``-ngf_guess_floor``) on the same cases, one rank. Writes
+``runs/bench/results/cold_start.{json,md}``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "runs" / "bench" / "results"
+SCENE = ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"
+
+CASES = [   # (label, W, H, theta_deg)
+    ("W142 H140 21.7", 142.0, 140.0, 21.7),
+    ("W142 H140 23.7", 142.0, 140.0, 23.7),
+    ("W142 H140 24.0", 142.0, 140.0, 24.0),
+    ("W200 H60 23.7", 200.0, 60.0, 23.7),
+]
+RUNS = [    # (label, ranks, extra options)
+    ("1 rank", 1, []),
+    ("2 ranks", 2, []),
+    ("3 ranks", 3, []),
+    ("1 rank, +1e-10", 1, ["-ngf_start_perturbation", "1e-10"]),
+    ("1 rank, -1e-10", 1, ["-ngf_start_perturbation", "-1e-10"]),
+    ("2 ranks, +1e-10", 2, ["-ngf_start_perturbation", "1e-10"]),
+]
+VARIANTS = [  # (label, options), one rank
+    ("drag 0.5", ["-ngf_guess_drag", "0.5"]),
+    ("floor 1e-16", ["-ngf_guess_floor", "1e-16"]),
+    ("drag 0.5, floor 1e-16", ["-ngf_guess_drag", "0.5", "-ngf_guess_floor", "1e-16"]),
+    ("ptc first", ["-ngf_globalization", "ptc"]),
+    ("drag 0.5, ptc first", ["-ngf_guess_drag", "0.5", "-ngf_globalization", "ptc"]),
+]
+TIMEOUT = 300.0
+
+
+def solve_first_level(W: float, H: float, theta: float, ranks: int, extra: list) -> dict:
+    """One cold 1 d solve in a fresh directory; the first stage's record from summary.json."""
+    out = Path(tempfile.mkdtemp(prefix="cold_start_"))
+    cmd = [sys.executable, "-m", "ngfpetsc", "run", str(SCENE), "--out", str(out / "o"),
+           "--no-plot", "-ngf_quiet", "-options_left", "0",
+           "--set", f"geometry.W={W}", "--set", f"geometry.H={H}",
+           "--set", f"control.theta_deg={theta}", "--set", "geometry.spacing=1"] + extra
+    if ranks > 1:
+        cmd = [shutil.which("mpiexec") or "mpiexec", "-n", str(ranks)] + cmd
+    env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1")
+    t0 = time.perf_counter()
+    try:
+        p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
+                           timeout=TIMEOUT)
+        code, err = p.returncode, p.stderr
+    except subprocess.TimeoutExpired:
+        code, err = None, f"timed out after {TIMEOUT:.0f} s"
+    row = {"exit": code, "process_s": round(time.perf_counter() - t0, 2)}
+    try:
+        sv = json.loads((out / "o" / "summary.json").read_text())["solver"]
+        first = sv["levels"][0]
+        row.update(converged=first["converged"], newton=first["snes_its"],
+                   seconds=round(first["wall_time_s"], 2),
+                   phases=[{k: p[k] for k in ("phase", "its", "converged", "wall_time_s")
+                            if k in p} | ({"walls": p["walls"]} if "walls" in p else {})
+                           for p in first.get("phases", [])])
+    except (OSError, ValueError, KeyError, IndexError):
+        row.update(converged=False, reason=(err or "?").strip().splitlines()[-1:])
+    shutil.rmtree(out, ignore_errors=True)
+    return row
+
+
+def phases_text(row: dict) -> str:
+    if not row.get("phases"):
+        return str(row.get("reason", "failed"))
+    return ", ".join(f"{p['phase']}{' vi' if p.get('walls') else ''} {p['its']}"
+                     f"{'' if p['converged'] else '!'}" for p in row["phases"])
+
+
+def table(rows: list, columns: list) -> list[str]:
+    md = ["| case | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
+    for label, *_ in CASES:
+        cells = []
+        for c in columns:
+            r = next((r for r in rows if r["case"] == label and r["run"] == c), None)
+            cells.append("" if r is None else
+                         (f"{r['newton']} ({phases_text(r)}), {r['seconds']:.2f} s"
+                          if r.get("converged") else f"failed ({phases_text(r)})"))
+        md.append(f"| {label} | " + " | ".join(cells) + " |")
+    return md
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="the default configuration only")
+    args = ap.parse_args()
+    rows = []
+    plan = [(c, r) for c in CASES for r in RUNS]
+    if not args.quick:
+        plan += [(c, (label, 1, opts)) for c in CASES for label, opts in VARIANTS]
+    for k, ((case, W, H, theta), (run, ranks, extra)) in enumerate(plan):
+        row = {"case": case, "run": run, "W": W, "H": H, "theta_deg": theta, "ranks": ranks,
+               "options": extra, **solve_first_level(W, H, theta, ranks, extra)}
+        rows.append(row)
+        print(f"[{k + 1}/{len(plan)}] {case}, {run}: "
+              f"{row.get('newton', '-')} Newton ({phases_text(row)}), "
+              f"{row.get('seconds', float('nan')):.2f} s", flush=True)
+    md = ["# Cold start: the 1 d level of wide channels", "",
+          "`python runs/bench/cold_start.py`: each cell is the Newton iterations of the cold "
+          "1 d level (phases: newton, ptc, `vi` = SNESVI fallback, `!` = the phase stopped "
+          "without converging), and its time. One job at a time on this machine.", "",
+          "## Default configuration: ranks and roundoff", ""]
+    md += table(rows, [r[0] for r in RUNS])
+    if not args.quick:
+        md += ["", "## Variants of the start (1 rank)", ""]
+        md += table(rows, [v[0] for v in VARIANTS])
+    from ngfpetsc.output import atomic_path
+    with atomic_path(RESULTS / "cold_start.json") as tmp:
+        tmp.write_text(json.dumps(rows, indent=1) + "\n")
+    with atomic_path(RESULTS / "cold_start.md") as tmp:
+        tmp.write_text("\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()

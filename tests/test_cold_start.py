@@ -1,0 +1,79 @@
+"""The cold start of a wide channel: its Newton path must not depend on roundoff, and its
+record names the phases it went through (runs/bench/cold_start.py measures the counts)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from petsc4py import PETSc
+
+from conftest import scene
+
+
+def _cold_first_level(perturbation: float):
+    """The cold 1 d level of W = 142, H = 140 at 23.7 deg (the Fig. 3 scene), perturbed."""
+    from ngfpetsc.solver import solve
+    opts = PETSc.Options()
+    opts.setValue("ngf_start_perturbation", repr(perturbation))
+    try:
+        sol = solve(scene(W=142.0, H=140.0, spacing=1.0, theta=23.7,
+                          solver={"preset": "mg", "source_sqrt_P": "node"}), verbose=False)
+    finally:
+        opts.delValue("ngf_start_perturbation")
+    assert sol.converged, sol.reason
+    return sol
+
+
+@pytest.fixture(scope="module")
+def cold_pair():
+    return _cold_first_level(0.0), _cold_first_level(1e-10)
+
+
+def test_the_cold_start_does_not_depend_on_roundoff(cold_pair):
+    # a start that differs at the level of roundoff (1e-10 relative, per unknown) must take
+    # the same path to within 3 Newton steps and end at the same solution
+    plain, perturbed = cold_pair
+    assert abs(plain.snes_its_total - perturbed.snes_its_total) <= 3, \
+        (plain.snes_its_total, perturbed.snes_its_total)
+    assert perturbed.flow_rate() == pytest.approx(plain.flow_rate(), rel=1e-8)
+
+
+def test_a_stage_record_names_its_phases(cold_pair):
+    # the cold wide start stops its Newton phase and converges in PTC: the record says so,
+    # with each phase's iterations adding up to the stage's
+    from ngfpetsc.newton import stage_summary
+    stage = cold_pair[0].levels[0]
+    phases = stage["phases"]
+    assert [p["phase"] for p in phases][-1] == "ptc" and phases[-1]["converged"]
+    assert not phases[0]["converged"]
+    assert sum(p["its"] for p in phases) == stage["snes_its"]
+    assert all(p["wall_time_s"] >= 0 for p in phases)
+    assert "(failed)" in stage_summary([stage]) and "ptc" in stage_summary([stage])
+
+
+def test_the_start_perturbation_is_relative_bounded_and_fixed():
+    from ngfpetsc.grid import create_grid
+    from ngfpetsc.guess import perturb
+    grid = create_grid(8.0, 6.0, 1.0, 1.0)
+    X = grid.da.createGlobalVec()
+    X.set(3.0)
+    perturb(grid, X, 1e-6)
+    a = X.getArray().copy()
+    rel = a / 3.0 - 1.0
+    assert np.all(np.abs(rel) <= 1e-6) and np.std(rel) > 1e-7   # relative, bounded, not constant
+    Y = grid.da.createGlobalVec()
+    Y.set(3.0)
+    perturb(grid, Y, 1e-6)
+    assert np.array_equal(Y.getArray(), a)                      # the same numbers every time
+
+
+def test_guess_options_out_of_range_are_refused_by_name():
+    from ngfpetsc import config
+    opts = PETSc.Options()
+    for name, value in (("ngf_guess_drag", "-0.5"), ("ngf_start_perturbation", "0.5"),
+                        ("ngf_guess_floor", "2")):
+        opts.setValue(name, value)
+        try:
+            with pytest.raises(config.OptionError, match=f"-{name}: "):
+                config.read({})
+        finally:
+            opts.delValue(name)
