@@ -31,6 +31,44 @@ def require_steady_flow(theta: float, m: rh.Material) -> float:
     return t
 
 
+def flowing_depth(z: np.ndarray, v: np.ndarray, H: float) -> float:
+    """The depth of the flowing layer of a velocity profile v(z): the first node where v falls
+    below 1e-3 of its value at the top node, H if it never does.
+
+    >>> float(flowing_depth(np.array([0.5, 1.5, 2.5]), np.array([1.0, 0.1, 1e-4]), 3.0))
+    2.5
+    """
+    below = v < 1e-3 * v[0]
+    return float(z[np.argmax(below)]) if below.any() else float(H)
+
+
+CENTRE_DRAG_K = 0.331
+"""K of the column guess's drag share f = 1 / (1 + K W / z_1) (:func:`centre_drag_factor`),
+fitted by ``runs/bench/guess_drag.py`` to the factors whose column has the 2-D centre line's
+flowing depth (W = 19 to 142, 8 scenes)."""
+
+
+def centre_drag_factor(z: np.ndarray, dz: float, H: float, theta: float, m: rh.Material,
+                       W: float, mu_w: float) -> float:
+    """The share f of the Coulomb wall drag mu_w / W that the column guess of a channel of
+    width W carries: ``f = 1 / (1 + K W / z_1)``, z_1 the flowing depth of the column with
+    the full drag (:func:`flowing_depth`), K = :data:`CENTRE_DRAG_K`.
+
+    The width-averaged column puts mu_w P on both walls at every depth, so its flowing layer
+    is the mean one; the 2-D flow is deeper at the centre than at the walls (the walls' drag
+    reaches the centre only partly), and the deeper the wider the channel is compared with z_1.
+    The column that matches the centre's flowing depth is the better start: the stress field
+    around it then needs no yield surface moved by tens of cells (``docs/numerics.md``, "The
+    cold start"). f is 0.71 at W = 19, H = 20 and 0.45 at W = 142, H = 140, 23.7 deg.
+    """
+    if mu_w <= 0.0 or math.tan(theta) <= m.mu_s:
+        return 1.0
+    v1, _ = column_profile(z, dz, H, theta, m, wall_drag=mu_w / W)
+    if not v1.any():
+        return 1.0
+    return 1.0 / (1.0 + CENTRE_DRAG_K * W / flowing_depth(z, v1, H))
+
+
 def column_profile(z: np.ndarray, dz: float, H: float, theta: float, m: rh.Material,
                    wall_drag: float = 0.0):
     """Return (v, g) on cell centres ``z`` for frictionless walls (``wall_drag = 0``).

@@ -64,7 +64,8 @@ OPTIONS: tuple[Option, ...] = (
     Option("grid_sequence", str, "solve coarser grids first and interpolate",
            scene_key="grid_sequence", choices=("auto", "none")),
     Option("guess_drag", float, "a cold start's column guess carries this fraction of the "
-           "Coulomb wall drag mu_w / W (friction walls)", 1.0, bounds=(0.0, None)),
+           "Coulomb wall drag mu_w / W (friction walls)", None, bounds=(0.0, None),
+           shown_default="1 / (1 + 0.331 W / z_1)"),
     Option("guess_floor", float, "the column guess's g is floored at this fraction of its "
            "maximum (its creeping tail below)", 1e-12, bounds=(1e-200, 1.0)),
     Option("start_perturbation", float, "multiply a cold start's state by 1 + this times a "
@@ -97,7 +98,7 @@ class SolverConfig:
     continuation: str
     depth_continuation: str
     grid_sequence: str
-    guess_drag: float
+    guess_drag: float | None
     guess_floor: float
     start_perturbation: float
     quiet: bool

@@ -10,18 +10,20 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from .column import column_profile
+from .column import centre_drag_factor, column_profile
 from .fluidity import smooth_excess
 from .grid import G, V, fields_from_state, state_from_fields
 from .problem import G_FLOOR, HeapFlowProblem
 
 
-def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
+def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
                   kind: str | None = None, floor: float = 1e-12) -> PETSc.Vec:
     """A guess inside the physical domain, built from the x-invariant column.
 
-    * friction walls: the width-averaged column with wall drag drag_factor mu_w / W
-      (``column_profile``; ``ngfpetsc.strategy.GUESS_RETRIES`` tries drag_factor < 1);
+    * friction walls: the column with wall drag drag_factor mu_w / W (``column_profile``),
+      by default (None) the share the centre of the channel carries,
+      ``column.centre_drag_factor`` (0.71 at W = 19, 0.45 at W = 142, H = 140);
+      ``ngfpetsc.strategy.GUESS_RETRIES`` tries other factors after a failure;
       frictionless: the exact column; no-slip: the column with drag mu_s / W times the
       parabola 4 x (W - x) / W^2, which vanishes on the walls;
     * then g is raised wherever the guess would have mu >= 0.95 mu_2 (and kept > 0), so the
@@ -33,7 +35,9 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float = 1.0,
     """
     sc, gr = problem.scene, problem.grid
     m, walls = sc.material, sc.effects.walls
-    drag = {"friction": sc.effects.mu_w * drag_factor, "frictionless": 0.0,
+    if walls == "friction" and drag_factor is None:
+        drag_factor = centre_drag_factor(gr.z, gr.dz, gr.H, sc.theta, m, gr.W, sc.effects.mu_w)
+    drag = {"friction": sc.effects.mu_w * (drag_factor or 1.0), "frictionless": 0.0,
             "no_slip": m.mu_s}[walls] / gr.W
     v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m, wall_drag=drag)
     if not g1.any():    # the drag stops the whole column (just above yield): no drag instead

@@ -227,9 +227,10 @@ def phase_summary(phases: list) -> str:
     """
     words = []
     for p in phases:
-        tags = [t for t in (p.get("walls"), "fluidity rows" if p.get("ptc_rows") == "fluidity"
-                            else None, f"drag {p['guess_drag']:g}" if "guess_drag" in p else None)
-                if t]
+        tags = [t for t in (
+            p.get("walls"), "fluidity rows" if p.get("ptc_rows") == "fluidity" else None,
+            f"drag {p['guess_drag']:g}" if "guess_drag" in p else None,
+            f"theta {p['theta_deg']:g}" if "theta_deg" in p else None) if t]
         tag = f" [{', '.join(tags)}]" if tags else ""
         words.append(f"{p['phase']}{tag} {p['its']}" + ("" if p["converged"] else " (failed)"))
     return ", ".join(words)

@@ -31,7 +31,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import config
-from .column import column_profile, require_steady_flow
+from .column import column_profile, flowing_depth, require_steady_flow
 from .config import OptionError  # noqa: F401  (re-exported: raised by a refused -snes_type)
 from .grid import Grid, can_mirror, create_grid
 from .guess import initial_guess, make_feasible, perturb
@@ -322,9 +322,7 @@ def depth_plan(scene: Scene, dz: float, mode: str = "auto") -> list[float]:
             "no_slip": m.mu_s}[scene.effects.walls] / g.W
     z = (np.arange(int(round(g.H / dz))) + 0.5) * dz
     v, _ = column_profile(z, dz, g.H, scene.theta, m, wall_drag=drag)
-    below = v < 1e-3 * v[0]
-    z_f = z[np.argmax(below)] if below.any() else g.H
-    first = max(20.0, 2.0 * z_f)
+    first = max(20.0, 2.0 * flowing_depth(z, v, g.H))
     if g.H < DEPTH_RATIO * first:
         return [g.H]
     return depth_steps(g.H, dz, first=first)

@@ -9,7 +9,7 @@ For one problem on one grid it runs, in this order, until one converges:
 2. friction walls with semismooth rows: the same stage with SNESVI (:meth:`Strategy.vi_fallback`)
    (on a stage started from an interpolated solution: Newton, PTC of the fluidity alone,
    SNESVI, then PTC on every row, :meth:`Strategy._interpolated_start`);
-3. a cold start on friction walls: the column guess with less wall drag (``GUESS_RETRIES``);
+3. a cold start on friction walls: the column guess with other wall drags (``GUESS_RETRIES``);
 4. continuation in theta from a steeper angle (:meth:`Strategy.continue_theta`).
 
 The local law's continuation in eps (:meth:`Strategy.continue_local_eps`) runs after the grid
@@ -37,13 +37,10 @@ NEWTON_PHASE_MAX_IT = 40
 LOCAL_NEWTON_MAX_IT = 80
 WARM_MAX_IT = 60
 """Iterations of a warm start's PTC phase (its first step: ``-ngf_warm_ptc_dtau0``, 1000)."""
-GUESS_RETRIES = (0.6,)
-"""Wall-drag factors of the column guess tried after a cold start with the full drag mu_w / W
-failed (friction walls). The width-averaged drag overestimates what the walls carry where they
-stick, and the column then has a flowing layer too thin: the column with 0.6 to 0.7 of the drag
-matches the 2-D flow rate within 2x from W = 19 to 142 (the full drag: within 2x to 5x). Wide
-channels (W = 142, H = 140 at 23 deg) converge only from such a guess, while W = 19, H = 80
-converges only from the full drag, hence a retry rather than a new default."""
+GUESS_RETRIES = (1.0, 0.6)
+"""Wall-drag factors of the column guess tried after a cold start from the centre-drag column
+(``column.centre_drag_factor``) failed (friction walls): the full width-averaged drag
+mu_w / W, the guess of earlier versions, then 0.6 of it."""
 LOCAL_EPS_FIRST = 1e-2
 """The local law's grid levels run at this eps; the scene's eps is reached by continuation."""
 LOCAL_EPS_RATIOS = (0.5, 0.71, 0.84, 0.92, 0.96)
@@ -193,9 +190,10 @@ class Strategy:
                                 f"with {factor:g} of the wall drag")
             Xr = initial_guess(problem, drag_factor=factor, kind="column",
                                floor=self.config.guess_floor)
-            for phase in sol.phases:
-                phase.setdefault("guess_drag", self.config.guess_drag)
-            sol = _absorb(self.globalized(problem, Xr, verbose, run), sol)
+            retry = self.globalized(problem, Xr, verbose, run)
+            for phase in retry.phases:
+                phase["guess_drag"] = factor
+            sol = _absorb(retry, sol)
             if sol.converged:
                 Xr.copy(X)
             Xr.destroy()
@@ -244,6 +242,7 @@ class Strategy:
         start = min(target + THETA_START_OFFSET, top) if target < top else \
             max(target - THETA_START_OFFSET, 0.5 * target)
         its, kits, steps = first.snes_its, first.ksp_its, []
+        phases = list(first.phases)
         theta, X, last = start, None, None
         step = target - start
         while len(steps) < THETA_MAX_STEPS:
@@ -254,6 +253,7 @@ class Strategy:
                                                        prefix=ROLE_PREFIXES["continuation"]))
             its += sol.snes_its
             kits += sol.ksp_its
+            phases += [dict(p, theta_deg=round(theta, 4)) for p in sol.phases]
             steps.append({"theta_deg": theta, "converged": sol.converged, "its": sol.snes_its})
             if sol.converged:
                 if X is not None:
@@ -274,10 +274,12 @@ class Strategy:
                 theta = last.scene.theta_deg + step
         if last is None or last.scene.theta_deg != target:
             first.continuation, first.snes_its, first.ksp_its = steps, its, kits
+            first.phases = phases
             return first
         last.problem = self.problem(scene, problem.grid)
         last.scene = scene
         last.snes_its, last.ksp_its, last.continuation = its, kits, steps
+        last.phases = phases
         return last
 
     def continue_local_eps(self, scene: Scene, sol: Solution, verbose: bool,

@@ -95,6 +95,9 @@ def changed_keys(old: dict | None, new: dict) -> list[str]:
            if a.get(k) != b.get(k)]
     if old.get("ngfpetsc") != new["ngfpetsc"]:
         out.append(f"ngfpetsc {old.get('ngfpetsc')} -> {new['ngfpetsc']}")
+    if old.get("source_sha256") != new["source_sha256"]:
+        out.append(f"the code (source_sha256 {str(old.get('source_sha256'))[:12]} -> "
+                   f"{new['source_sha256'][:12]})")
     if old.get("petsc_options") != new["petsc_options"]:
         out.append(f"PETSc options {old.get('petsc_options')} -> {new['petsc_options']}")
     return out

@@ -133,12 +133,15 @@ def test_misspelt_petsc_option_is_reported(small_scene, tmp_path):
 
 
 def test_unresolved_grid_fails_with_the_reason_and_no_fields(small_scene, tmp_path):
-    # A 2 d grid for A = 0.48: the fluidity's boundary layers fall inside one cell. The run
-    # must end with exit 3, name the worst row and the cause, and write no fields.
+    # A 2 d grid for A = 0.48: the fluidity's boundary layers fall inside one cell. A failed
+    # solve there must end with exit 3, name the worst row and this cause, and write no
+    # fields. (Since the centre-drag column guess this grid converges in 10 Newton steps, so
+    # the failure is forced by the iteration cap; the message must still name the grid.)
     out = tmp_path / "o"
     r = run_cli(["run", str(small_scene), "--out", str(out), "--no-plot", "-ngf_quiet",
                  "--set", "geometry.W=20", "--set", "geometry.H=20", "--set",
-                 "geometry.spacing=2.0", "--set", "control.theta_deg=28"])
+                 "geometry.spacing=2.0", "--set", "control.theta_deg=28", "-ngf_max_it", "2",
+                 "-ngf_continuation", "none"])
     assert r.returncode == 3
     assert "worst row:" in r.stderr and "non-local length A d = 0.48 d" in r.stderr
     s = read_summary(out)

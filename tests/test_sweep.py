@@ -36,7 +36,7 @@ def test_sweep_table_and_restart_skip_finished_points(tmp_path):
     assert (tmp_path / "sw" / "points" / "001" / "summary.json").exists()
     # "restart" with one more value: the two finished points are reused, not recomputed
     r2, t2 = run(tmp_path, "[25.0, 26.0, 27.0]")
-    assert r2.stdout.count("done before, skipped") == 2 and "(1 computed)" in r2.stdout
+    assert r2.stdout.count("done before, skipped") == 2 and "(1 computed, 0 failed)" in r2.stdout
     assert t2["rows"][:2] == t1["rows"]
     assert t2["rows"][2]["value"] == 27.0 and t2["rows"][2]["converged"]
 
@@ -64,7 +64,7 @@ def test_a_changed_scene_recomputes_the_points_and_says_why(tmp_path):
     r2 = run_cli(["run", str(p), "--out", str(tmp_path / "sw"), "--no-plot",
                   "--set", "geometry.spacing=1", "--set", "effects.mu_w=0.5"])
     assert r2.returncode == 0, r2.stderr
-    assert "done before" not in r2.stdout and "(2 computed)" in r2.stdout
+    assert "done before" not in r2.stdout and "(2 computed, 0 failed)" in r2.stdout
     assert "geometry.spacing: 0.5 -> 1" in r2.stdout and "effects.mu_w: 0.32 -> 0.5" in r2.stdout
     t2 = json.loads((tmp_path / "sw" / "sweep.json").read_text())
     for old, new in zip(t1["rows"], t2["rows"]):
@@ -98,3 +98,37 @@ def test_a_no_flow_point_is_refused_before_any_solve(tmp_path):
     assert r.returncode == 2, r.stderr
     assert "sweep.values[1] = 40.0: tan(theta) = 0.8391 >= mu_2" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "o").exists()
+
+
+def test_points_computed_by_other_code_are_recomputed(tmp_path):
+    """Issue: the fingerprint held only the version string (0.1.0 since the first commit), so
+    a sweep resumed after a code change reused the old code's results. The record now holds
+    the hash of the package's sources; a row made by other sources is recomputed."""
+    from ngfpetsc import provenance
+    r1, t1 = run(tmp_path, "[25.0, 26.0]")
+    assert all(row["fingerprint"]["source_sha256"] == provenance.source_hash()
+               for row in t1["rows"])
+    path = tmp_path / "sw" / "sweep.json"
+    for row in t1["rows"]:                      # as if an earlier version had written them
+        row["fingerprint"]["source_sha256"] = "0" * 64
+    path.write_text(json.dumps(t1))
+    p = tmp_path / "sweep.toml"
+    r2 = run_cli(["run", str(p), "--out", str(tmp_path / "sw"), "--no-plot"])
+    assert r2.returncode == 0, r2.stderr
+    assert "done before" not in r2.stdout and "(2 computed, 0 failed)" in r2.stdout
+    assert "source_sha256" in r2.stdout
+    summary = json.loads((tmp_path / "sw" / "points" / "000" / "summary.json").read_text())
+    assert summary["code"]["source_sha256"] == provenance.source_hash()
+
+
+def test_a_sweep_with_failed_points_exits_3_and_counts_them(tmp_path):
+    """Issue: a sweep whose points all failed exited 0 with '2 points (2 computed)'."""
+    p = tmp_path / "sweep.toml"
+    p.write_text(SWEEP.format(values="[25.0, 26.0]"))
+    r = run_cli(["run", str(p), "--out", str(tmp_path / "sw"), "--no-plot", "-ngf_max_it", "1",
+                 "-ngf_continuation", "none"])
+    assert r.returncode == 3, (r.returncode, r.stderr)
+    assert "(2 computed, 2 failed)" in r.stdout
+    assert "2 of 2 sweep points did not converge" in r.stderr
+    rows = json.loads((tmp_path / "sw" / "sweep.json").read_text())["rows"]
+    assert [row["converged"] for row in rows] == [False, False]
