@@ -8,8 +8,9 @@ the level is the whole nodal solve; its cell-mean stage that follows is not coun
 separate process, on 1, 2 and 3 ranks and from a start perturbed at the level of roundoff
 (``-ngf_start_perturbation 1e-10``, and -1e-10: two different perturbations). The question is how many Newton steps the start costs and whether that number
 depends on roundoff (issue: at most 20 steps, counts within 3 of each other). The variants
-section measures the column guess's wall drag and tail floor (``-ngf_guess_drag``,
-``-ngf_guess_floor``) on the same cases, one rank. Writes
+section measures the column guess's wall drag (``-ngf_guess_drag``; the default is the
+centre-drag share of ``column.centre_drag_factor``), its tail floor (``-ngf_guess_floor``) and
+PTC from the first step on the same cases, one rank. Writes
 ``runs/bench/results/cold_start.{json,md}``.
 """
 from __future__ import annotations
@@ -33,6 +34,8 @@ CASES = [   # (label, W, H, theta_deg)
     ("W142 H140 23.7", 142.0, 140.0, 23.7),
     ("W142 H140 24.0", 142.0, 140.0, 24.0),
     ("W200 H60 23.7", 200.0, 60.0, 23.7),
+    ("W71 H71 23.7", 71.0, 71.0, 23.7),
+    ("W19 H80 28.0", 19.0, 80.0, 28.0),
 ]
 RUNS = [    # (label, ranks, extra options)
     ("1 rank", 1, []),
@@ -43,11 +46,10 @@ RUNS = [    # (label, ranks, extra options)
     ("2 ranks, +1e-10", 2, ["-ngf_start_perturbation", "1e-10"]),
 ]
 VARIANTS = [  # (label, options), one rank
+    ("drag 1 (full, the guess before)", ["-ngf_guess_drag", "1"]),
     ("drag 0.5", ["-ngf_guess_drag", "0.5"]),
     ("floor 1e-16", ["-ngf_guess_floor", "1e-16"]),
-    ("drag 0.5, floor 1e-16", ["-ngf_guess_drag", "0.5", "-ngf_guess_floor", "1e-16"]),
     ("ptc first", ["-ngf_globalization", "ptc"]),
-    ("drag 0.5, ptc first", ["-ngf_guess_drag", "0.5", "-ngf_globalization", "ptc"]),
 ]
 TIMEOUT = 300.0
 
