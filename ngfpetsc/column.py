@@ -45,7 +45,11 @@ def flowing_depth(z: np.ndarray, v: np.ndarray, H: float) -> float:
 CENTRE_DRAG_K = 0.331
 """K of the column guess's drag share f = 1 / (1 + K W / z_1) (:func:`centre_drag_factor`),
 fitted by ``runs/bench/guess_drag.py`` to the factors whose column has the 2-D centre line's
-flowing depth (W = 19 to 142, 8 scenes)."""
+flowing depth (W = 19 to 142, 8 scenes, mu_w = 0.32, A = 0.48)."""
+CENTRE_DRAG_RANGE = (1.15, 5.80)
+"""The W / z_1 the fit spans: outside it the law is held at its end values (W = 500, H = 20
+has W / z_1 = 25, where f = 0.11 took 105 Newton iterations against 43 with the full drag;
+runs/stress/results/matrix.md)."""
 
 
 def centre_drag_factor(z: np.ndarray, dz: float, H: float, theta: float, m: rh.Material,
@@ -59,14 +63,18 @@ def centre_drag_factor(z: np.ndarray, dz: float, H: float, theta: float, m: rh.M
     reaches the centre only partly), and the deeper the wider the channel is compared with z_1.
     The column that matches the centre's flowing depth is the better start: the stress field
     around it then needs no yield surface moved by tens of cells (``docs/numerics.md``, "The
-    cold start"). f is 0.71 at W = 19, H = 20 and 0.45 at W = 142, H = 140, 23.7 deg.
+    cold start"). f is 0.71 at W = 19, H = 20 and 0.45 at W = 142, H = 140, 23.7 deg. The
+    law is used where it was fitted: W / z_1 is held inside ``CENTRE_DRAG_RANGE``, and walls
+    with mu_w >= mu_s (which stick where the material would still flow, mu_w = 1 took 165
+    Newton iterations from this guess, 74 from the full drag) keep the full drag.
     """
-    if mu_w <= 0.0 or math.tan(theta) <= m.mu_s:
-        return 1.0
+    if mu_w <= 0.0 or mu_w >= m.mu_s or math.tan(theta) <= m.mu_s:
+        return 1.0      # the law is fitted on slipping walls, mu_w < mu_s
     v1, _ = column_profile(z, dz, H, theta, m, wall_drag=mu_w / W)
     if not v1.any():
         return 1.0
-    return 1.0 / (1.0 + CENTRE_DRAG_K * W / flowing_depth(z, v1, H))
+    ratio = min(max(W / flowing_depth(z, v1, H), CENTRE_DRAG_RANGE[0]), CENTRE_DRAG_RANGE[1])
+    return 1.0 / (1.0 + CENTRE_DRAG_K * ratio)
 
 
 def column_profile(z: np.ndarray, dz: float, H: float, theta: float, m: rh.Material,

@@ -1,6 +1,7 @@
 """Newton iterations and time of every stage of the benchmark's runs, from their summaries.
 
     python runs/bench/stages.py        # after runs/bench/run_all.sh (reads runs/bench/results/runs)
+    python runs/bench/stages.py --dir D   # after bench.py --out D
 
 ``bench.json`` keeps the totals and the last stage; this table lists each stage of every
 configuration (grid level, depth, and the cell-mean sqrt(P) stage on the scene's grid, marked
@@ -17,9 +18,13 @@ RESULTS = ROOT / "runs" / "bench" / "results"
 
 
 def main():
+    import argparse
     from ngfpetsc.output import atomic_path
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dir", default=str(RESULTS), help="the benchmark's --out directory")
+    results = Path(ap.parse_args().dir)
     rows = []
-    for summary in sorted(RESULTS.glob("runs/*/o/summary.json")):
+    for summary in sorted(results.glob("runs/*/o/summary.json")):
         sv = json.loads(summary.read_text())["solver"]
         stages = [{"spacing": lv["spacing"][0], "cell_mean": lv.get("source_sqrt_P") == "cell_mean",
                    "newton": lv["snes_its"], "seconds": round(lv["wall_time_s"], 2)}
@@ -34,9 +39,9 @@ def main():
                        f"{s['seconds']:.2f}" for s in r["stages"])
         md.append(f"| {r['run']} | {st} | {r['newton_total']} | {r['solve_s']:.2f} |")
     text = "\n".join(md) + "\n"
-    with atomic_path(RESULTS / "stages.json") as tmp:
+    with atomic_path(results / "stages.json") as tmp:
         tmp.write_text(json.dumps(rows, indent=1) + "\n")
-    with atomic_path(RESULTS / "stages.md") as tmp:
+    with atomic_path(results / "stages.md") as tmp:
         tmp.write_text(text)
     print(text)
 
