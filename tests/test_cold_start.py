@@ -77,3 +77,18 @@ def test_guess_options_out_of_range_are_refused_by_name():
                 config.read({})
         finally:
             opts.delValue(name)
+
+
+def test_the_centre_drag_share_falls_with_width_inside_the_fitted_range():
+    import math
+
+    from ngfpetsc.column import CENTRE_DRAG_K, CENTRE_DRAG_RANGE, centre_drag_factor
+    from ngfpetsc.rheology import Material
+    m = Material()
+    z = np.arange(0.5, 140.0, 1.0)
+    theta = math.radians(23.7)
+    f = [centre_drag_factor(z, 1.0, 140.0, theta, m, W, 0.32) for W in (19.0, 71.0, 142.0)]
+    assert 1.0 > f[0] > f[1] > f[2] > 0.0                   # wider: less of the mean drag
+    f_wide = centre_drag_factor(z[:20], 1.0, 20.0, theta, m, 5000.0, 0.32)
+    assert f_wide == pytest.approx(1.0 / (1.0 + CENTRE_DRAG_K * CENTRE_DRAG_RANGE[1]))
+    assert centre_drag_factor(z, 1.0, 140.0, theta, m, 19.0, 1.0) == 1.0   # mu_w >= mu_s
