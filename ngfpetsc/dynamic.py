@@ -43,6 +43,13 @@ only loosely. To 1e-4 (the steady form's inexact Newton), the W = 19, 26.1 deg r
 about the same cost (2 to 3 GMRES iterations per Newton step at 1e-4)."""
 
 
+STEADY_RATE = 1e-6
+"""The dynamic form counts as converged when its end state's max |t_0 d ln g/dt| is at most
+this: the slowest relaxation rate of the linearised dynamic form is O(0.01) per t_0 on the
+paper's scenes, so 1000 t_0 leave any transient far below it, and BDF's error control (1e-4)
+lets through less. ``effects.t_end = 2`` on the W = 19 scene ends at 3e-2 (Q* 6 % off)."""
+
+
 def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
           rtol: float = 1e-4, atol: float = 1e-4) -> dict:
     """Integrate the dynamic form from X (updated in place) to ``t_end t_0``.
@@ -150,10 +157,15 @@ def solve_dynamic(scene, solve_steady, verbose: bool = True, comm=None):
     report["steady_form"] = {"Q_star": q_steady,
                              "Q_star_relative_difference": q_dyn / q_steady - 1.0}
     steady.dynamic = report
-    steady.converged = math.isfinite(report["rate_max"]) and report["t_end_over_t0"] >= \
+    reached = math.isfinite(report["rate_max"]) and report["t_end_over_t0"] >= \
         scene.effects.t_end * (1 - 1e-9)
-    if not steady.converged:
+    steady.converged = reached and report["rate_max"] <= STEADY_RATE
+    if not reached:
         steady.reason = f"TS stopped at t = {report['t_end_over_t0']:.4g} t_0"
+    elif not steady.converged:
+        steady.reason = (f"not steady at t_end = {scene.effects.t_end:g} t_0: max |t_0 d ln g/dt| "
+                         f"= {report['rate_max']:.2g} > {STEADY_RATE:g} (a longer "
+                         "effects.t_end relaxes further)")
     return steady
 
 

@@ -332,6 +332,8 @@ def failure_message(sol: Solution) -> str:
     """Why a solve did not converge: where the worst row sits, the likely cause, what to try.
 
     Collective (every rank must call it)."""
+    if sol.dynamic is not None:     # the TS run ended, but not steady (dynamic.STEADY_RATE)
+        return f"the dynamic form did not reach a steady state: {sol.reason}"
     msg = (f"the steady solve did not converge ({sol.reason} after {sol.snes_its} Newton "
            f"iterations, pointwise residual {sol.pointwise_error:.2e})")
     if sol.factor_error:      # a linear-algebra failure, not the discretisation's

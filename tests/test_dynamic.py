@@ -66,3 +66,14 @@ def test_implicit_steps_with_the_multigrid_give_the_lu_end_state():
     split = ("n_stick", "n_slip", "stick_from_depth", "slip_to_depth")
     assert walls_lu["left"]["n_stick"] > 0
     assert [walls_mg["left"][k] for k in split] == [walls_lu["left"][k] for k in split]
+
+
+def test_an_end_state_that_is_not_steady_is_not_converged():
+    """Issue: effects.t_end = 2 reported 'converged' (exit 0) with |t_0 d ln g/dt| = 3e-2 at
+    the end; converged must mean steady to dynamic.STEADY_RATE."""
+    from ngfpetsc.dynamic import STEADY_RATE
+    from ngfpetsc.solver import solve
+    sol = solve(scene(W=6.0, H=8.0, spacing=0.5, theta=28.0,
+                      effects={"form": "dynamic", "t_end": 2.0}), verbose=False)
+    assert sol.dynamic["rate_max"] > STEADY_RATE
+    assert not sol.converged and sol.reason.startswith("not steady at t_end = 2 t_0")
