@@ -1,4 +1,6 @@
 """Everyday-use guards: Ctrl-C, the pre-flight size check."""
+import re
+import selectors
 import signal
 import subprocess
 import sys
@@ -9,28 +11,45 @@ from conftest import ROOT, cli_env, run_cli
 WIDE = ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"
 
 
+MARKER_DEADLINE = 300.0    # s: a run that has not shown its marker by then is hung
+
+
 def start_until(scene, out, marker: str) -> subprocess.Popen:
-    """Start ``ngfpetsc run scene`` at 1 d and return once its output shows ``marker``."""
+    """Start ``ngfpetsc run scene`` at 1 d and return once its output shows ``marker`` (the
+    run is killed and the test fails if it does not within ``MARKER_DEADLINE``)."""
     p = subprocess.Popen([sys.executable, "-m", "ngfpetsc", "run", str(scene), "--out", str(out),
                           "--set", "geometry.spacing=1", "--no-plot"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          env=cli_env(), cwd=ROOT)
-    for line in p.stdout:
-        if marker in line:
-            break
-    return p
+    deadline = time.monotonic() + MARKER_DEADLINE
+    with selectors.DefaultSelector() as sel:
+        sel.register(p.stdout, selectors.EVENT_READ)
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0 or not sel.select(timeout=left):
+                p.kill()
+                p.communicate()
+                raise AssertionError(f"no {marker!r} in the output within {MARKER_DEADLINE} s")
+            line = p.stdout.readline()
+            if not line:
+                raise AssertionError(f"the run ended without printing {marker!r}")
+            if marker in line:
+                return p
 
 
 def test_ctrl_c_stops_a_solve_quickly_and_writes_nothing(tmp_path):
-    """Issue: SIGINT to a running W = 142 solve was ignored through many Newton steps."""
+    """Issue: SIGINT to a running W = 142 solve was ignored through many Newton steps.
+
+    Asserted by what the run does after the signal, not by a wall-clock time: it ends with
+    exit 130 within a few Newton lines (the interrupt is checked at every Newton step; lines
+    already in the pipe's buffer may still arrive), long before the rest of the solve."""
     out = tmp_path / "o"
     p = start_until(WIDE, out, "newton   3")       # Newton is running
-    t0 = time.perf_counter()
     p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=60)
-    waited = time.perf_counter() - t0
+    rest, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
-    assert waited < 2.0, waited
+    after = sum(1 for line in rest.splitlines() if re.search(r"newton +\d+ ", line))
+    assert after <= 5, rest
     assert "interrupted (Ctrl-C)" in err and "Traceback" not in err
     assert not out.exists() or not any(out.iterdir())
 
