@@ -14,12 +14,14 @@ import sys
 from pathlib import Path
 
 USAGE = """usage: ngfpetsc run SCENE.toml [--out DIR] [--set section.key=value ...] [PETSc options]
+       ngfpetsc --version
 
   SCENE.toml        scene file (docs/usage.md lists every key)
   --out DIR         output directory (default: output.dir of the scene, else results/<scene>)
   --set K=V         override a scene key, e.g. --set control.theta_deg=26.1 (repeatable)
   --no-plot         skip flow.png
   PETSc options     anything else, e.g. -snes_monitor -log_view -help
+                    (-ngf_* options are ngfpetsc's own: an unknown one is refused)
 """
 
 
@@ -27,10 +29,16 @@ class UsageError(Exception):
     pass
 
 
+class VersionRequest(Exception):
+    pass
+
+
 def split_args(argv: list[str]):
     """Split argv into (command, scene, out, sets, no_plot, petsc_args)."""
     if not argv or argv[0] in ("-h", "--help"):
         raise UsageError("")
+    if argv[0] == "--version":
+        raise VersionRequest()
     cmd, rest = argv[0], argv[1:]
     if cmd != "run":
         raise UsageError(f"unknown command {cmd!r}")
@@ -65,6 +73,19 @@ def split_args(argv: list[str]):
             no_plot = True
         elif a == "--help":
             raise UsageError("")
+        elif a.startswith("--"):
+            raise UsageError(f"unknown flag {a.split('=', 1)[0]!r}"
+                             + _did_you_mean(a.split("=", 1)[0], FLAGS))
+        elif a.startswith("-ngf_"):
+            from .config import BY_NAME
+            name = a[len("-ngf_"):]
+            if name not in BY_NAME:
+                raise UsageError(f"unknown option {a!r}" + _did_you_mean(
+                    a, ["-ngf_" + n for n in BY_NAME]) + " (-help lists them)")
+            petsc.append(a)
+        elif a.endswith(".toml") and scene is not None and not petsc_value(petsc):
+            raise UsageError(f"a second scene file {a!r}: one run takes one scene "
+                             f"({scene!r}); a study over values is a [sweep] table")
         else:
             petsc.append(a)
         k += 1
@@ -73,10 +94,45 @@ def split_args(argv: list[str]):
     return cmd, scene, out, sets, no_plot, petsc
 
 
+FLAGS = ("--out", "--set", "--no-plot", "--help", "--version")
+
+
+def petsc_value(petsc: list[str]) -> bool:
+    """Whether the next argument is the value of the PETSc option just before it."""
+    return bool(petsc) and petsc[-1].startswith("-") and not petsc[-1].startswith("--")
+
+
+def _did_you_mean(word: str, choices) -> str:
+    import difflib
+    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def versions() -> str:
+    """``ngfpetsc --version``: this package (and its git commit), PETSc, petsc4py, mpi4py, numpy."""
+    import mpi4py
+    import numpy
+    import petsc4py
+    petsc4py.init([])
+    from petsc4py import PETSc
+
+    from . import provenance
+    code = provenance.code()
+    commit = f", commit {code['commit'][:12]}{' (modified)' if code.get('dirty') else ''}" \
+        if "commit" in code else ""
+    petsc = ".".join(str(v) for v in PETSc.Sys.getVersion())
+    return (f"ngfpetsc {code['ngfpetsc_version']}{commit}, sources {code['source_sha256'][:12]}\n"
+            f"PETSc {petsc}, petsc4py {petsc4py.__version__}, mpi4py {mpi4py.__version__}, "
+            f"numpy {numpy.__version__}")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
         cmd, scene_path, out, sets, no_plot, petsc_args = split_args(argv)
+    except VersionRequest:
+        print(versions())
+        return 0
     except UsageError as exc:
         if str(exc):
             print(f"ngfpetsc: error: {exc}", file=sys.stderr)

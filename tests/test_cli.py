@@ -172,3 +172,27 @@ def test_set_on_a_scene_with_a_fixed_output_dir_warns(tmp_path):
     assert "warning: --set changed the scene, but its output.dir is fixed" in r.stderr
     assert str((tmp_path / "fixed").resolve()) in r.stderr
     assert read_summary(tmp_path / "fixed")["theta_deg"] == 27.0
+
+
+def test_unknown_flags_options_and_a_second_scene_are_refused_before_the_solve(small_scene,
+                                                                                tmp_path):
+    """Issue: --outdir x went to PETSc (results landed elsewhere), -ngf_quite ran the whole
+    solve, and a second scene file was silently ignored; each is now exit 2 before anything
+    is built, with a suggestion where one is close."""
+    out = tmp_path / "o"
+    cases = [(["--outdir", str(out)], "unknown flag '--outdir' (did you mean '--out'?)"),
+             (["-ngf_quite"], "unknown option '-ngf_quite' (did you mean '-ngf_quiet'?)"),
+             ([str(small_scene)], "a second scene file")]
+    for extra, message in cases:
+        r = run_cli(["run", str(small_scene), "--out", str(out), *extra])
+        assert r.returncode == 2 and message in r.stderr, (extra, r.stderr)
+        assert not out.exists()
+
+
+def test_version_names_the_code_and_its_libraries():
+    r = run_cli(["--version"])
+    assert r.returncode == 0
+    from petsc4py import PETSc
+    petsc = ".".join(str(v) for v in PETSc.Sys.getVersion())
+    assert r.stdout.startswith("ngfpetsc ") and f"PETSc {petsc}" in r.stdout
+    assert "petsc4py" in r.stdout and "mpi4py" in r.stdout and "numpy" in r.stdout
