@@ -92,7 +92,8 @@ class Run:
     only starts another, ``solver.intermediate_rtol``); ``interpolated``: the start is a
     coarser grid's solution interpolated to this one (``Strategy.solve_level`` then runs
     ``Strategy._interpolated_start``); ``ptc_rows``: the rows with PTC's pseudo-time term
-    (``pseudo_transient.SER.rows``)."""
+    (``pseudo_transient.SER.rows``); ``column_start``: the start is the column guess on
+    friction walls (``Strategy.globalized`` then begins with PTC)."""
     phase: str = "newton"
     max_it: int | None = None
     dtau0: float | None = None
@@ -102,6 +103,7 @@ class Run:
     pointwise_rtol: float | None = None
     interpolated: bool = False
     ptc_rows: str = "all"
+    column_start: bool = False
 
 
 def newton(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, verbose: bool,

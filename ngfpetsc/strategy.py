@@ -5,7 +5,8 @@ solve it calls (``newton``, by default :func:`ngfpetsc.newton.newton`; tests inj
 For one problem on one grid it runs, in this order, until one converges:
 
 1. :meth:`Strategy.globalized`: Newton with the merit line search, then pseudo-transient
-   continuation from the same start (``solver.globalization = "auto"``);
+   continuation from the same start (``solver.globalization = "auto"``; from the column guess
+   on friction walls PTC alone, :data:`COLUMN_START_PTC`);
 2. friction walls with semismooth rows: the same stage with SNESVI (:meth:`Strategy.vi_fallback`)
    (on a stage started from an interpolated solution: Newton, PTC of the fluidity alone,
    SNESVI, then PTC on every row, :meth:`Strategy._interpolated_start`);
@@ -41,6 +42,15 @@ GUESS_RETRIES = (1.0, 0.6)
 """Wall-drag factors of the column guess tried after a cold start from the centre-drag column
 (``column.centre_drag_factor``) failed (friction walls): the full width-averaged drag
 mu_w / W, the guess of earlier versions, then 0.6 of it."""
+COLUMN_START_PTC = True
+"""A cold start from the column guess on friction walls (the non-local law) is solved by PTC
+from its first step. The guess misses the 2-D stress field by O(1) wherever the flow is not
+x-invariant; on every wide channel measured the merit-search Newton phase stalled within 3 to
+11 steps before handing over to PTC from the same start, while on narrow ones, where it
+converges, PTC takes 1 to 4 steps more (cold 1 d level, one-off: W = 142, H = 140, 24 deg
+31 -> 28, W = 200, H = 60 40 -> 30, W = 71 21 -> 14, W = 19, H = 80 34 -> 23, W = 10, 22 deg
+33 -> 18; W = 19, H = 20, 28 deg 9 -> 10, W = 40 10 -> 13; runs/bench/results/cold_start.md
+measures the result)."""
 LOCAL_EPS_FIRST = 1e-2
 """The local law's grid levels run at this eps; the scene's eps is reached by continuation."""
 LOCAL_EPS_RATIOS = (0.5, 0.71, 0.84, 0.92, 0.96)
@@ -82,9 +92,13 @@ class Strategy:
                    run: Run = Run()) -> Solution:
         """Solve from X with ``config.globalization``: ``auto`` = Newton with the merit line
         search (at most ``NEWTON_PHASE_MAX_IT`` iterations, stopped early when it stalls), then
-        pseudo-transient continuation from the same start; ``newton`` or ``ptc``: that phase.
+        pseudo-transient continuation from the same start, or PTC alone from the column guess
+        on friction walls (``run.column_start``, :data:`COLUMN_START_PTC`); ``newton`` or
+        ``ptc``: that phase.
         ``run``: the label, options prefix and merits of the stage."""
         mode = self.config.globalization
+        if mode == "auto" and run.column_start and not problem.eliminate_g:
+            mode = "ptc"        # see COLUMN_START_PTC
         if mode != "auto":
             return self.solve_phase(problem, X, verbose, replace(run, phase=mode))
         start = X.copy()

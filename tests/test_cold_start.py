@@ -38,16 +38,16 @@ def test_the_cold_start_does_not_depend_on_roundoff(cold_pair):
 
 
 def test_a_stage_record_names_its_phases(cold_pair):
-    # the cold wide start stops its Newton phase and converges in PTC: the record says so,
-    # with each phase's iterations adding up to the stage's
+    # the cold wide start converges in PTC from the column guess (strategy.COLUMN_START_PTC):
+    # the record says so, with each phase's iterations adding up to the stage's; a failed
+    # phase is rendered "(failed)" (the doctest of newton.phase_summary)
     from ngfpetsc.newton import stage_summary
     stage = cold_pair[0].levels[0]
     phases = stage["phases"]
-    assert [p["phase"] for p in phases][-1] == "ptc" and phases[-1]["converged"]
-    assert not phases[0]["converged"]
+    assert phases[-1]["phase"] == "ptc" and phases[-1]["converged"]
     assert sum(p["its"] for p in phases) == stage["snes_its"]
     assert all(p["wall_time_s"] >= 0 for p in phases)
-    assert "(failed)" in stage_summary([stage]) and "ptc" in stage_summary([stage])
+    assert f"ptc {phases[-1]['its']}" in stage_summary([stage])
 
 
 def test_the_start_perturbation_is_relative_bounded_and_fixed():
