@@ -5,7 +5,7 @@ run:            ## solve the W = 19, theta = 28 deg paper case
 	./dev run
 test:           ## the test suite (what CI runs)
 	./dev test
-figures:        ## regenerate every paper figure into docs/figures/ (about 19 min)
+figures:        ## regenerate every paper figure into docs/figures/ (about 3 min)
 	./dev figures
 figures-quick:  ## coarser grids, a few minutes
 	./dev figures --quick
