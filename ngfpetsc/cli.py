@@ -95,6 +95,8 @@ def split_args(argv: list[str]):
 
 
 FLAGS = ("--out", "--set", "--no-plot", "--help", "--version")
+UNKNOWN_TYPE = 86
+"""PETSC_ERR_ARG_UNKNOWN_TYPE: a ``-*_type`` option names a type PETSc does not have."""
 
 
 def petsc_value(petsc: list[str]) -> bool:
@@ -229,6 +231,13 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
         return fail(4, str(exc))
     except ValueError as exc:   # e.g. a grid too small for the number of ranks
         return fail(2, str(exc))
+    except PETSc.Error as exc:
+        if exc.ierr == UNKNOWN_TYPE:      # -ksp_type foo: an option PETSc cannot use
+            lines = [ln.split("] ", 1)[-1] for ln in str(exc).splitlines()]
+            said = next((ln for ln in reversed(lines) if ln.startswith("Unable to find")),
+                        lines[-1])
+            return fail(2, f"PETSc: {said} (a misspelt -*_type value?)")
+        raise
 
     from .newton import stage_summary
     from .output import write_results

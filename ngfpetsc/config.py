@@ -131,6 +131,12 @@ def read(scene_solver: dict | None = None) -> SolverConfig:
                                   f"(got {opts.getString('ngf_' + o.name)!r})") from None
         if o.choices and value not in o.choices:
             raise OptionError(f"-ngf_{o.name}: {value!r} is not one of {', '.join(o.choices)}")
+        if o.scene_key is not None and opts.hasName("ngf_" + o.name):
+            from .scene import SCHEMA          # the scene key's own rule (e.g. > 0)
+            check = SCHEMA["solver"][o.scene_key][2]
+            problem = check(value) if check is not None else None
+            if problem:
+                raise OptionError(f"-ngf_{o.name}: {problem}")
         if o.bounds is not None and value is not None:
             low, high = o.bounds
             if (low is not None and value < low) or (high is not None and value > high):

@@ -196,3 +196,15 @@ def test_version_names_the_code_and_its_libraries():
     petsc = ".".join(str(v) for v in PETSc.Sys.getVersion())
     assert r.stdout.startswith("ngfpetsc ") and f"PETSc {petsc}" in r.stdout
     assert "petsc4py" in r.stdout and "mpi4py" in r.stdout and "numpy" in r.stdout
+
+
+def test_option_values_are_checked_like_scene_keys(small_scene, tmp_path):
+    """Issue: -ngf_pointwise_rtol -1 ran 403 Newton steps and blamed the grid; -ksp_type foo
+    ended in a 20-line traceback with exit 1. Both are one error line, exit 2."""
+    out = tmp_path / "o"
+    r = run_cli(["run", str(small_scene), "--out", str(out), "-ngf_pointwise_rtol", "-1"])
+    assert r.returncode == 2 and "-ngf_pointwise_rtol: must be > 0 (got -1)" in r.stderr
+    r = run_cli(["run", str(small_scene), "--out", str(out), "-ksp_type", "foo"])
+    assert r.returncode == 2, r.stderr
+    assert "Unable to find requested KSP type foo" in r.stderr and "Traceback" not in r.stderr
+    assert not (out / "summary.json").exists()
