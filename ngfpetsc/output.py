@@ -27,6 +27,22 @@ from . import quantities as qty
 from .grid import G, V, gather_fields
 
 RESULT_FILES = ("fields.h5", "fields.xdmf", "fields_mesh.h5", "flow.png")
+SWEEP_OUTPUTS = ("sweep.json", "sweep.csv", "points")
+"""What a sweep writes into its directory (``ngfpetsc.sweep``)."""
+
+
+def clear_other_kind(out_dir: Path, sweep: bool):
+    """A directory holds one run's outputs, whatever kind: before a sweep writes into it, a
+    single run's files go (summary.json and ``RESULT_FILES``); before a single run, a sweep's
+    table and point directories (``SWEEP_OUTPUTS``). Rank 0 only."""
+    import shutil
+    names = ("summary.json",) + RESULT_FILES if sweep else SWEEP_OUTPUTS
+    for name in names:
+        path = Path(out_dir) / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink(missing_ok=True)
 SURFACE_NOTE = "v_surf is v at z = 0, extrapolated from the two top node rows (second order)"
 
 
@@ -203,8 +219,10 @@ def write_xdmf(path: Path, data: dict):
         os.replace(tmp, path)
 
 
-def write_results(sol, out_dir: Path, plot: bool = True) -> dict | None:
-    """Collective: gather, then rank 0 writes every file the scene asks for."""
+def write_results(sol, out_dir: Path, plot: bool = True,
+                  sweep_point: bool = False) -> dict | None:
+    """Collective: gather, then rank 0 writes every file the scene asks for (and removes a
+    sweep's outputs from ``out_dir``, unless it is one of a sweep's point directories)."""
     import resource
     comm = sol.grid.da.getComm().tompi4py()
     peak_mb = parallel.largest(comm, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -217,6 +235,8 @@ def write_results(sol, out_dir: Path, plot: bool = True) -> dict | None:
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = summary_dict(sol, data)
     (out_dir / "summary.json").unlink(missing_ok=True)  # the old set is no longer complete
+    if not sweep_point:          # a sweep's point directory is the sweep's own
+        clear_other_kind(out_dir, sweep=False)
     opts = sol.scene.output
     if not sol.converged:     # no fields of an unconverged state: only the record of the failure
         for name in RESULT_FILES:        # and nothing left from an older run beside it

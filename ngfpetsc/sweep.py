@@ -29,7 +29,7 @@ from petsc4py import PETSc
 
 from . import __version__, provenance
 from .column import NoFlowError, require_steady_flow
-from .output import atomic_path, write_results
+from .output import atomic_path, clear_other_kind, write_results
 from .scene import Scene, SceneError
 
 COLUMNS = ["value", "converged", "theta_deg", "Q_star", "Q_prime", "v_max", "v_max_prime",
@@ -144,6 +144,7 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
     out_dir = Path(out_dir)
     if rank == 0:
         out_dir.mkdir(parents=True, exist_ok=True)
+        clear_other_kind(out_dir, sweep=True)
         _remove_points_beyond(out_dir / "points", len(points))
     done = PETSc.COMM_WORLD.tompi4py().bcast(
         _done_rows(out_dir / "sweep.json", key) if rank == 0 else None, root=0)
@@ -183,7 +184,8 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
             prev = None
             continue
         computed += 1
-        summary = write_results(sol, out_dir / "points" / f"{k:03d}", plot=plot)
+        summary = write_results(sol, out_dir / "points" / f"{k:03d}", plot=plot,
+                                sweep_point=True)
         row = None
         if rank == 0:
             row = {c: summary.get(c) for c in COLUMNS if c in summary}

@@ -132,3 +132,19 @@ def test_a_sweep_with_failed_points_exits_3_and_counts_them(tmp_path):
     assert "2 of 2 sweep points did not converge" in r.stderr
     rows = json.loads((tmp_path / "sw" / "sweep.json").read_text())["rows"]
     assert [row["converged"] for row in rows] == [False, False]
+
+
+def test_a_directory_holds_one_kind_of_run(tmp_path):
+    """Issue: a sweep written into a single run's directory left that run's summary.json,
+    fields.h5 and flow.png beside sweep.csv, and a single run kept an earlier sweep's table
+    and points/."""
+    out = tmp_path / "sw"
+    single = tmp_path / "single.toml"
+    single.write_text(SWEEP.format(values="[25.0]").split("[sweep]")[0])
+    assert run_cli(["run", str(single), "--out", str(out)]).returncode == 0
+    assert (out / "summary.json").exists() and (out / "flow.png").exists()
+    run(tmp_path, "[25.0, 26.0]")                   # a sweep into the same directory
+    assert sorted(p.name for p in out.iterdir()) == ["points", "sweep.csv", "sweep.json"]
+    assert run_cli(["run", str(single), "--out", str(out), "--no-plot"]).returncode == 0
+    assert not any((out / name).exists() for name in ("points", "sweep.csv", "sweep.json"))
+    assert (out / "summary.json").exists()
