@@ -205,6 +205,11 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
     from .solver import failure_message, solve
     control = (f"theta = {scene.theta_deg:g} deg" if scene.Q_star is None
                else f"target Q* = {scene.Q_star:g} (theta found by the solver)")
+    sweep = scene.data.get("sweep")
+    if sweep:           # the swept key's values, not the base scene's
+        values = ", ".join(f"{v:g}" if isinstance(v, (int, float)) else repr(v)
+                           for v in sweep["values"])
+        control = f"sweep {sweep['key']} = {values}"
     PETSc.Sys.Print(f"ngfpetsc: {scene_path}: W = {scene.geometry.W:g}, H = {scene.geometry.H:g}, "
                     f"spacing = {scene.geometry.dx:g} x {scene.geometry.dz:g}, {control}, "
                     f"walls = {scene.effects.walls}, {PETSc.COMM_WORLD.getSize()} rank(s)")

@@ -122,6 +122,19 @@ def _remove_points_beyond(points_dir: Path, n: int):
                 shutil.rmtree(d)
 
 
+def point_line(row: dict) -> str:
+    """A finished point's result in one line: Q*, v_max, Newton steps and time, or why it
+    failed."""
+    if not row.get("converged"):
+        return f"did not converge ({row.get('reason')})"
+    q, vm = row.get("Q_star"), row.get("v_max")
+    words = [f"Q* = {q:.6g}" if q is not None else "Q* = n/a",
+             f"v_max = {vm:.6g}" if vm is not None else "v_max = n/a"]
+    if row.get("theta_deg") is not None:
+        words.insert(0, f"theta = {row['theta_deg']:.6g} deg")
+    return ", ".join(words) + f" ({row['snes_its']} Newton, {row['wall_time_s']:.2f} s)"
+
+
 def _write_table(out_dir: Path, key: str, rows: list[dict]):
     with atomic_path(out_dir / "sweep.json") as tmp:
         tmp.write_text(json.dumps({"key": key, "rows": rows}, indent=2) + "\n")
@@ -195,6 +208,7 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
         rows.append(PETSc.COMM_WORLD.tompi4py().bcast(row, root=0))
         if rank == 0:
             _write_table(out_dir, key, rows)
+        PETSc.Sys.Print(f"sweep point {k + 1}/{n}: " + point_line(rows[-1]))
         prev = sol
     if rank == 0:          # also when every point was skipped: the table is this sweep's
         _write_table(out_dir, key, rows)

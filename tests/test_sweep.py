@@ -148,3 +148,11 @@ def test_a_directory_holds_one_kind_of_run(tmp_path):
     assert run_cli(["run", str(single), "--out", str(out), "--no-plot"]).returncode == 0
     assert not any((out / name).exists() for name in ("points", "sweep.csv", "sweep.json"))
     assert (out / "summary.json").exists()
+
+
+def test_the_sweep_header_names_the_swept_values_and_each_point_its_result(tmp_path):
+    """Issue: the header showed the base scene's angle, and finished points printed nothing."""
+    r, t = run(tmp_path, "[25.0, 26.0]")
+    assert "sweep control.theta_deg = 25, 26" in r.stdout and "theta = 26 deg," in r.stdout
+    for row in t["rows"]:
+        assert f"Q* = {row['Q_star']:.6g}" in r.stdout
