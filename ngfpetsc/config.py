@@ -65,7 +65,7 @@ OPTIONS: tuple[Option, ...] = (
            scene_key="grid_sequence", choices=("auto", "none")),
     Option("guess_drag", float, "a cold start's column guess carries this fraction of the "
            "Coulomb wall drag mu_w / W (friction walls)", None, bounds=(0.0, None),
-           shown_default="1 / (1 + 0.331 W / z_1)"),
+           shown_default="the centre's share, column.centre_drag_factor"),
     Option("guess_floor", float, "the column guess's g is floored at this fraction of its "
            "maximum (its creeping tail below)", 1e-12, bounds=(1e-200, 1.0)),
     Option("start_perturbation", float, "multiply a cold start's state by 1 + this times a "
