@@ -83,7 +83,7 @@ def split_args(argv: list[str]):
                 raise UsageError(f"unknown option {a!r}" + _did_you_mean(
                     a, ["-ngf_" + n for n in BY_NAME]) + " (-help lists them)")
             petsc.append(a)
-        elif a.endswith(".toml") and scene is not None and not petsc_value(petsc):
+        elif a.endswith(".toml") and scene is not None and not _petsc_value(petsc):
             raise UsageError(f"a second scene file {a!r}: one run takes one scene "
                              f"({scene!r}); a study over values is a [sweep] table")
         else:
@@ -99,7 +99,7 @@ UNKNOWN_TYPE = 86
 """PETSC_ERR_ARG_UNKNOWN_TYPE: a ``-*_type`` option names a type PETSc does not have."""
 
 
-def petsc_value(petsc: list[str]) -> bool:
+def _petsc_value(petsc: list[str]) -> bool:
     """Whether the next argument is the value of the PETSc option just before it."""
     return bool(petsc) and petsc[-1].startswith("-") and not petsc[-1].startswith("--")
 
@@ -244,7 +244,7 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
             return fail(2, f"PETSc: {said} (a misspelt -*_type value?)")
         raise
 
-    from .newton import stage_summary
+    from .solution import stage_summary
     from .output import write_results
     summary = write_results(sol, out_dir, plot=not no_plot)
     if not sol.converged:

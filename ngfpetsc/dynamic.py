@@ -47,7 +47,7 @@ STEADY_RATE = 1e-6
 """The dynamic form counts as converged when its end state's max |t_0 d ln g/dt| is at most
 this: the slowest relaxation rate of the linearised dynamic form is O(0.01) per t_0 on the
 paper's scenes, so 1000 t_0 leave any transient far below it, and BDF's error control (1e-4)
-lets through less. ``effects.t_end = 2`` on the W = 19 scene ends at 3e-2 (Q* 6 % off)."""
+lets through less. ``effects.t_end = 2`` ends far above it (tests/test_dynamic.py)."""
 
 
 def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,

@@ -37,7 +37,8 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
     m, walls = sc.material, sc.effects.walls
     if walls == "friction" and drag_factor is None:
         drag_factor = centre_drag_factor(gr.z, gr.dz, gr.H, sc.theta, m, gr.W, sc.effects.mu_w)
-    drag = {"friction": sc.effects.mu_w * (drag_factor or 1.0), "frictionless": 0.0,
+    drag = {"friction": sc.effects.mu_w * (1.0 if drag_factor is None else drag_factor),
+            "frictionless": 0.0,
             "no_slip": m.mu_s}[walls] / gr.W
     v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m, wall_drag=drag)
     if not g1.any():    # the drag stops the whole column (just above yield): no drag instead
@@ -46,10 +47,9 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
         s_eps = smooth_excess(np.array(-m.mu_s), float(sc.effects.local_eps))[0]
         creep = np.sqrt(m.phi * np.cos(sc.theta) * gr.z) * m.I_0 * s_eps / ((m.mu_s + s_eps) * m.mu_2)
         g1 = np.maximum(g1, creep)
-    # Floored at 1e-12 max g: below that the guess's tail rows are wrong (pointwise error 1
-    # below z = 90 d on W = 142, H = 140, 1 d), yet the exact column tail there gave a slower
-    # cold solve (137 Newton iterations against 56: the first steps are cut to 1e-8 by the
-    # domain check instead of 0.06).
+    # Floored (default 1e-12 max g): the column's own tail is no better a start on the wide
+    # channels, whose wall column needs a shallower flow instead (docs/numerics.md, "The cold
+    # start": no floor 31 / 37 / 41 Newton steps on W = 142, floored 39 / 28 / 28).
     g1 = np.maximum(g1, max(floor * float(g1.max()), G_FLOOR))  # inside the domain
     X = gr.da.createGlobalVec()
     (xs, ys), (xm, ym) = gr.da.getCorners()

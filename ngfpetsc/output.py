@@ -154,6 +154,17 @@ def atomic_path(path: Path, suffix: str = ""):
             os.unlink(tmp)
 
 
+def write_json_and_markdown(directory: Path, stem: str, data, md: str, indent: int = 1):
+    """``<stem>.json`` from ``data`` and ``<stem>.md`` from ``md`` in ``directory``, each
+    atomically: the result files of a study (runs/)."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    with atomic_path(directory / f"{stem}.json") as tmp:
+        tmp.write_text(json.dumps(data, indent=indent) + "\n")
+    with atomic_path(directory / f"{stem}.md") as tmp:
+        tmp.write_text(md)
+
+
 def savefig(fig, path: Path, dpi: int = 110):
     """Write a matplotlib figure atomically (an interrupted run never leaves a truncated PNG)."""
     with atomic_path(path) as tmp:

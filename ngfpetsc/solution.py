@@ -106,3 +106,37 @@ def ksp_per_step(history: list) -> list[int]:
         out.append(h["ksp_its"] - last)
         last = h["ksp_its"]
     return out
+
+
+def phase_summary(phases: list) -> str:
+    """The phases of one stage in a few words: ``newton 3 (failed), ptc 48``.
+
+    >>> phase_summary([{"phase": "newton", "its": 3, "converged": False},
+    ...                {"phase": "ptc", "its": 48, "converged": True, "walls": "snesvi"}])
+    'newton 3 (failed), ptc [snesvi] 48'
+    """
+    words = []
+    for p in phases:
+        tags = [t for t in (
+            p.get("walls"), "fluidity rows" if p.get("ptc_rows") == "fluidity" else None,
+            f"drag {p['guess_drag']:g}" if "guess_drag" in p else None,
+            f"theta {p['theta_deg']:g}" if "theta_deg" in p else None) if t]
+        tag = f" [{', '.join(tags)}]" if tags else ""
+        words.append(f"{p['phase']}{tag} {p['its']}" + ("" if p["converged"] else " (failed)"))
+    return ", ".join(words)
+
+
+def stage_summary(levels: list) -> str:
+    """Every stage of a solve with its phases and time, for the final line:
+    ``1 d: newton 3 (failed), ptc 48, 2.58 s; 0.5 d: newton 9, 2.11 s``."""
+    out = []
+    for lv in levels:
+        dx, dz = lv["spacing"]
+        grid = f"{dx:g} d" if dx == dz else f"{dx:g} x {dz:g} d"
+        what = grid + (f", H = {lv['H']:g}" if lv["H"] != levels[-1]["H"] else "") + \
+            (" cell mean" if lv.get("source_sqrt_P") == "cell_mean" else "") + \
+            (f" eps {lv['local_eps']:.3g}" if "local_eps" in lv else "") + \
+            (" warm" if lv.get("warm_start") else "")
+        out.append(f"{what}: {phase_summary(lv.get('phases', [])) or lv['snes_its']}, "
+                   f"{lv['wall_time_s']:.2f} s")
+    return "; ".join(out)

@@ -41,7 +41,7 @@ from .problem import cell_mean_source
 from .scene import Scene
 from .sequencing import depth_steps, extend_depth, levels, prolong
 from .solution import Solution, stage_record
-from .strategy import COLUMN_START_PTC, LOCAL_EPS_FIRST, Strategy
+from .strategy import LOCAL_EPS_FIRST, Strategy
 
 __all__ = ["solve", "Solution", "OptionError", "depth_plan", "failure_message", "scene_grid"]
 
@@ -198,7 +198,7 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
                   pointwise_rtol=None if last else intermediate_rtol(strategy.config),
                   interpolated=prev is not None and prev.grid.H == H,
                   column_start=prev is None and X0 is None and mms is None
-                  and sc.effects.walls == "friction" and COLUMN_START_PTC)
+                  and sc.effects.walls == "friction")
         sol = strategy.solve_level(problem, X, verbose, allow_continuation=(k == 0 and mms is None),
                                    run=run)
         continued += [dict(c, stage=k + 1) for c in sol.continuation]

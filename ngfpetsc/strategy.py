@@ -97,7 +97,7 @@ class Strategy:
         ``ptc``: that phase.
         ``run``: the label, options prefix and merits of the stage."""
         mode = self.config.globalization
-        if mode == "auto" and run.column_start and not problem.eliminate_g:
+        if mode == "auto" and run.column_start and COLUMN_START_PTC and not problem.eliminate_g:
             mode = "ptc"        # see COLUMN_START_PTC
         if mode != "auto":
             return self.solve_phase(problem, X, verbose, replace(run, phase=mode))

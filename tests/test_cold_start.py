@@ -40,8 +40,8 @@ def test_the_cold_start_does_not_depend_on_roundoff(cold_pair):
 def test_a_stage_record_names_its_phases(cold_pair):
     # the cold wide start converges in PTC from the column guess (strategy.COLUMN_START_PTC):
     # the record says so, with each phase's iterations adding up to the stage's; a failed
-    # phase is rendered "(failed)" (the doctest of newton.phase_summary)
-    from ngfpetsc.newton import stage_summary
+    # phase is rendered "(failed)" (the doctest of solution.phase_summary)
+    from ngfpetsc.solution import stage_summary
     stage = cold_pair[0].levels[0]
     phases = stage["phases"]
     assert phases[-1]["phase"] == "ptc" and phases[-1]["converged"]
@@ -92,3 +92,22 @@ def test_the_centre_drag_share_falls_with_width_inside_the_fitted_range():
     f_wide = centre_drag_factor(z[:20], 1.0, 20.0, theta, m, 5000.0, 0.32)
     assert f_wide == pytest.approx(1.0 / (1.0 + CENTRE_DRAG_K * CENTRE_DRAG_RANGE[1]))
     assert centre_drag_factor(z, 1.0, 140.0, theta, m, 19.0, 1.0) == 1.0   # mu_w >= mu_s
+
+
+def test_a_guess_drag_of_zero_means_no_wall_drag():
+    """-ngf_guess_drag 0 (allowed by its range) was taken as the full drag (``drag or 1``)."""
+    import math
+
+    from ngfpetsc.column import column_profile
+    from ngfpetsc.grid import G, fields_from_state
+    from ngfpetsc.guess import initial_guess
+    from ngfpetsc.problem import HeapFlowProblem
+    from ngfpetsc.solver import scene_grid
+    sc = scene(W=40.0, H=20.0, spacing=1.0, theta=24.0)
+    problem = HeapFlowProblem(sc, scene_grid(sc, 20.0, 1.0, 1.0))
+    X = initial_guess(problem, drag_factor=0.0, floor=1e-200)
+    ym, xm = problem.grid.da.getCorners()[1][1], problem.grid.da.getCorners()[1][0]
+    a = X.getArray().reshape(ym, xm, 2)
+    _, g = fields_from_state(a[:, 0, 0], a[:, 0, G])
+    _, g0 = column_profile(problem.grid.z, 1.0, 20.0, math.radians(24.0), sc.material)
+    assert np.allclose(g, g0, rtol=1e-12)

@@ -130,11 +130,8 @@ def main():
     if not args.quick:
         md += ["", "## Variants of the start (1 rank)", ""]
         md += table(rows, [v[0] for v in VARIANTS])
-    from ngfpetsc.output import atomic_path
-    with atomic_path(RESULTS / "cold_start.json") as tmp:
-        tmp.write_text(json.dumps(rows, indent=1) + "\n")
-    with atomic_path(RESULTS / "cold_start.md") as tmp:
-        tmp.write_text("\n".join(md) + "\n")
+    from ngfpetsc.output import write_json_and_markdown
+    write_json_and_markdown(RESULTS, "cold_start", rows, "\n".join(md) + "\n")
     print("\n".join(md))
 
 

@@ -18,7 +18,6 @@ wider compared with the depth the walls would stop. Writes
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -51,7 +50,7 @@ def matching_factor(z, dz, H, theta, m, W, target) -> float:
 def main():
     from ngfpetsc.column import column_profile, flowing_depth
     from ngfpetsc.grid import gather_fields
-    from ngfpetsc.output import atomic_path
+    from ngfpetsc.output import write_json_and_markdown
     from ngfpetsc.scene import scene_from_dict
     from ngfpetsc.solver import solve
     rows = []
@@ -87,10 +86,8 @@ def main():
     md += [f"| {r['W']:g} | {r['H']:g} | {r['theta_deg']:g} | {r['z_centre']:g} | "
            f"{r['z_column_full_drag']:g} | {r['W_over_z1']:.2f} | {r['f_match']:.3f} | "
            f"{r['f_law']:.3f} |" for r in rows]
-    with atomic_path(RESULTS / "guess_drag.json") as tmp:
-        tmp.write_text(json.dumps({"K": K, "rows": rows}, indent=1) + "\n")
-    with atomic_path(RESULTS / "guess_drag.md") as tmp:
-        tmp.write_text("\n".join(md) + "\n")
+    write_json_and_markdown(RESULTS, "guess_drag", {"K": K, "rows": rows},
+                            "\n".join(md) + "\n")
     print("\n".join(md))
 
 

@@ -48,7 +48,7 @@ def main():
         child(a.child, a.spacing)
         return
     sys.path.insert(0, str(ROOT))
-    from ngfpetsc.output import atomic_path
+    from ngfpetsc.output import write_json_and_markdown
     rows = []
     for preset in a.presets.split(","):
         p = subprocess.run([sys.executable, __file__, "--child", preset, "--spacing",
@@ -60,10 +60,7 @@ def main():
           "| rest MB |", "|---|---|---|---|---|---|---|"]
     md += [f"| {r['preset']} | {r['spacing']:g} | {r['dofs']} | {r['converged']} | "
            f"{r['peak_rss_mb']} | {r['peak_python_mb']} | {r['other_mb']} |" for r in rows]
-    with atomic_path(OUT / "memory.json") as tmp:
-        tmp.write_text(json.dumps(rows, indent=2) + "\n")
-    with atomic_path(OUT / "memory.md") as tmp:
-        tmp.write_text("\n".join(md) + "\n")
+    write_json_and_markdown(OUT, "memory", rows, "\n".join(md) + "\n", indent=2)
     print("\n".join(md))
 
 

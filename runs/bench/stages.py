@@ -19,7 +19,7 @@ RESULTS = ROOT / "runs" / "bench" / "results"
 
 def main():
     import argparse
-    from ngfpetsc.output import atomic_path
+    from ngfpetsc.output import write_json_and_markdown
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dir", default=str(RESULTS), help="the benchmark's --out directory")
     results = Path(ap.parse_args().dir)
@@ -39,10 +39,7 @@ def main():
                        f"{s['seconds']:.2f}" for s in r["stages"])
         md.append(f"| {r['run']} | {st} | {r['newton_total']} | {r['solve_s']:.2f} |")
     text = "\n".join(md) + "\n"
-    with atomic_path(results / "stages.json") as tmp:
-        tmp.write_text(json.dumps(rows, indent=1) + "\n")
-    with atomic_path(results / "stages.md") as tmp:
-        tmp.write_text(text)
+    write_json_and_markdown(results, "stages", rows, text)
     print(text)
 
 

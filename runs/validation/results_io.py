@@ -6,7 +6,6 @@ stops a study at the next Newton step with exit status 130.
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -16,12 +15,8 @@ OUT = ROOT / "runs" / "validation" / "results"
 
 def write_results(stem: str, data: dict, md: str, indent: int = 2) -> None:
     """``<stem>.json`` from ``data`` and ``<stem>.md`` from ``md``, both atomically."""
-    from ngfpetsc.output import atomic_path
-    OUT.mkdir(parents=True, exist_ok=True)
-    with atomic_path(OUT / f"{stem}.json") as tmp:
-        tmp.write_text(json.dumps(data, indent=indent) + "\n")
-    with atomic_path(OUT / f"{stem}.md") as tmp:
-        tmp.write_text(md)
+    from ngfpetsc.output import write_json_and_markdown
+    write_json_and_markdown(OUT, stem, data, md, indent=indent)
     print(md)
 
 
