@@ -19,6 +19,8 @@ USAGE = """usage: ngfpetsc run SCENE.toml [--out DIR] [--set section.key=value .
   SCENE.toml        scene file (docs/usage.md lists every key)
   --out DIR         output directory (default: output.dir of the scene, else results/<scene>)
   --set K=V         override a scene key, e.g. --set control.theta_deg=26.1 (repeatable)
+  --initial DIR     start from an earlier run's results in DIR (same W and H; see
+                    solver.initial in docs/usage.md)
   --no-plot         skip flow.png
   PETSc options     anything else, e.g. -snes_monitor -log_view -help
                     (-ngf_* options are ngfpetsc's own: an unknown one is refused)
@@ -56,11 +58,13 @@ def split_args(argv: list[str]):
     k = 0
     while k < len(rest):
         a = rest[k]
-        if a in ("--out", "--set"):
+        if a in ("--out", "--set", "--initial"):
             if k + 1 >= len(rest):
                 raise UsageError(f"{a} needs a value")
             if a == "--set":
                 sets.append(rest[k + 1])
+            elif a == "--initial":
+                sets.append(_initial_key(rest[k + 1]))
             else:
                 out = rest[k + 1]
             k += 2
@@ -69,6 +73,8 @@ def split_args(argv: list[str]):
             out = a.split("=", 1)[1]
         elif a.startswith("--set="):
             sets.append(a.split("=", 1)[1])
+        elif a.startswith("--initial="):
+            sets.append(_initial_key(a.split("=", 1)[1]))
         elif a == "--no-plot":
             no_plot = True
         elif a == "--help":
@@ -94,7 +100,12 @@ def split_args(argv: list[str]):
     return cmd, scene, out, sets, no_plot, petsc
 
 
-FLAGS = ("--out", "--set", "--no-plot", "--help", "--version")
+FLAGS = ("--out", "--set", "--initial", "--no-plot", "--help", "--version")
+
+
+def _initial_key(directory: str) -> str:
+    """``--initial DIR`` as the scene key it sets (the directory made absolute)."""
+    return f"solver.initial={Path(directory).resolve()}"
 UNKNOWN_TYPE = 86
 """PETSC_ERR_ARG_UNKNOWN_TYPE: a ``-*_type`` option names a type PETSc does not have."""
 
@@ -213,6 +224,17 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
     PETSc.Sys.Print(f"ngfpetsc: {scene_path}: W = {scene.geometry.W:g}, H = {scene.geometry.H:g}, "
                     f"spacing = {scene.geometry.dx:g} x {scene.geometry.dz:g}, {control}, "
                     f"walls = {scene.effects.walls}, {PETSc.COMM_WORLD.getSize()} rank(s)")
+    initial = None
+    if scene.solver.get("initial"):
+        from . import restart
+        if sweep or scene.Q_star is not None:
+            return fail(2, f"{restart.KEY}: starts a single run at a given angle; the points of "
+                           "a sweep and the solves of flow-rate control start from each other")
+        try:
+            initial = restart.read(scene.solver["initial"])
+            restart.check(initial, scene)
+        except SceneError as exc:
+            return fail(2, str(exc))
     if scene.data.get("sweep"):
         from .sweep import point_scenes, run_sweep
         try:
@@ -231,7 +253,7 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
             from .flow_control import solve_flow_rate
             sol = solve_flow_rate(scene)
         else:
-            sol = solve(scene)
+            sol = solve(scene, initial=initial)
     except NoFlowError as exc:
         return fail(4, str(exc))
     except ValueError as exc:   # e.g. a grid too small for the number of ranks
@@ -262,13 +284,23 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
               f"v_max = {s['v_max']:.6g}, h = {h}, lambda = {lam}")
         if levels:
             print("ngfpetsc: stages: " + stage_summary(levels))
+        if sol.control:
+            c = sol.control
+            print(f"ngfpetsc: flow-rate control: theta = {c['theta_deg']:.6f} deg gives Q* = "
+                  f"{s['Q_star']:.6g} (target {c['Q_star_target']:g}) after {c['iterations']} "
+                  f"solves ({c['solves_on_scene_grid']} on the scene's grid), "
+                  f"{c['snes_its_total']} Newton iterations, {c['wall_time_s']:.2f} s in all")
         if sol.dynamic:
             d = sol.dynamic
-            print(f"ngfpetsc: dynamic form: {d['steps']} TS steps to {d['t_end_over_t0']:g} t_0 "
-                  f"({d['wall_time_s']:.2f} s), final |t_0 dln g/dt| = {d['rate_max']:.1e}; "
-                  f"Q* differs from the steady form's "
-                  f"{d['steady_form']['Q_star']:.6g} by "
-                  f"{100 * d['steady_form']['Q_star_relative_difference']:+.2f} %")
+            total = "" if d["t_total_over_t0"] == d["t_end_over_t0"] else \
+                f" (t = {d['t_total_over_t0']:g} t_0 since the steady start)"
+            rel = d["steady_form"]["Q_star_relative_difference"]
+            versus = "" if rel is None else (
+                f"; Q* differs from the steady form's {d['steady_form']['Q_star']:.6g} by "
+                f"{100 * rel:+.2f} %")
+            print(f"ngfpetsc: dynamic form: {d['steps']} TS steps over {d['t_end_over_t0']:g} "
+                  f"t_0{total} ({d['wall_time_s']:.2f} s), final |t_0 dln g/dt| = "
+                  f"{d['rate_max']:.1e}{versus}")
         print(f"ngfpetsc: wrote {out_dir}/")
     return 0
 

@@ -33,6 +33,7 @@ from .multigrid import GalerkinMG, factorise_instead
 from .options import OptionsScope
 from .presets import PRESETS
 from .problem import HeapFlowProblem
+from .solution import Solution
 
 
 KSP_RTOL = 1e-10
@@ -133,39 +134,57 @@ def _make_ts(problem: HeapFlowProblem, t0: float, t_end: float, rtol: float, ato
     return ts, F, J
 
 
-def solve_dynamic(scene, solve_steady, verbose: bool = True, comm=None):
+def solve_dynamic(scene, solve_steady, verbose: bool = True, comm=None, start=None,
+                  continues=None):
     """The dynamic form's state at t_end t_0, started from the steady-form solution.
 
     ``solve_steady(scene, verbose=, comm=)`` solves the steady form first (``solver.solve``
     passes itself, with every robustness measure). Returns the Solution of the dynamic problem
     (``X`` the end state) with ``dynamic = {the relax report, steady_form: {Q_star, ...}}``.
+    ``start`` = (grid, X): integrate from X instead (``--initial``: ``continues`` is the
+    saved run, ``ngfpetsc.restart.SavedRun``, whose time and steady-form Q* the record
+    carries on: ``t_total_over_t0`` = its time + t_end).
     """
-    steady_scene = scene.replace(**{"effects.form": "steady"})
-    steady = solve_steady(steady_scene, verbose=verbose, comm=comm)
-    if not steady.converged or steady.static:
-        return steady
-    q_steady = steady.flow_rate()
-    problem = HeapFlowProblem(scene, steady.grid)
-    X = steady.X.copy()
+    if start is None:
+        steady_scene = scene.replace(**{"effects.form": "steady"})
+        steady = solve_steady(steady_scene, verbose=verbose, comm=comm)
+        if not steady.converged or steady.static:
+            return steady
+        q_steady, t_before = steady.flow_rate(), 0.0
+        grid, X = steady.grid, steady.X.copy()
+        what = "the steady-form solution"
+    else:
+        grid, X = start
+        steady = Solution(scene=scene, grid=grid, X=X, problem=None, converged=False,
+                          reason="")
+        before = (continues.summary.get("dynamic_form") or {}).get("steady_form") or {}
+        q_steady, t_before = before.get("Q_star"), continues.dynamic_time
+        what = f"the state saved in {continues.path} (t = {t_before:g} t_0)"
+    problem = HeapFlowProblem(scene, grid)
     if verbose:
-        PETSc.Sys.Print(f"  dynamic form: TSBDF from the steady-form solution to "
-                        f"{scene.effects.t_end:g} t_0")
+        PETSc.Sys.Print(f"  dynamic form: TSBDF from {what} for {scene.effects.t_end:g} t_0")
     report = relax(problem, X, verbose=verbose)
+    if start is not None:
+        steady.wall_time_s = report["wall_time_s"]
     steady.problem, steady.X, steady.scene = problem, X, scene
     steady.pointwise_error = problem.pointwise_error(X)
     q_dyn = steady.flow_rate()
-    report["steady_form"] = {"Q_star": q_steady,
-                             "Q_star_relative_difference": q_dyn / q_steady - 1.0}
-    steady.dynamic = report
+    report["t_total_over_t0"] = t_before + report["t_end_over_t0"]
+    report["steady_form"] = {"Q_star": q_steady, "Q_star_relative_difference":
+                             None if q_steady is None else q_dyn / q_steady - 1.0}
     reached = math.isfinite(report["rate_max"]) and report["t_end_over_t0"] >= \
         scene.effects.t_end * (1 - 1e-9)
+    report["reached_t_end"] = bool(reached)
+    steady.dynamic = report
     steady.converged = reached and report["rate_max"] <= STEADY_RATE
     if not reached:
         steady.reason = f"TS stopped at t = {report['t_end_over_t0']:.4g} t_0"
     elif not steady.converged:
         steady.reason = (f"not steady at t_end = {scene.effects.t_end:g} t_0: max |t_0 d ln g/dt| "
                          f"= {report['rate_max']:.2g} > {STEADY_RATE:g} (a longer "
-                         "effects.t_end relaxes further)")
+                         "effects.t_end, or --initial on this run's output, relaxes further)")
+    else:
+        steady.reason = "steady: max |t_0 d ln g/dt| <= " + f"{STEADY_RATE:g}"
     return steady
 
 

@@ -179,7 +179,9 @@ def _finish(scene: Scene, b, rtol: float, history: list) -> Solution:
     g = scene.geometry
     fine = [h for h in history if h["spacing"] == [g.dx, g.dz]]
     final.control = {"Q_star_target": target, "theta_deg": b[0], "iterations": len(history),
-                     "solves_on_scene_grid": len(fine), "rtol": rtol, "history": history}
+                     "solves_on_scene_grid": len(fine), "rtol": rtol,
+                     "snes_its_total": sum(h["snes_its"] for h in history),
+                     "wall_time_s": sum(h["wall_time_s"] for h in history), "history": history}
     final.scene = scene.at_angle(b[0])
     return final
 

@@ -102,11 +102,13 @@ def collect(sol) -> dict | None:
 
 def summary_dict(sol, data: dict) -> dict:
     """The summary.json record. For an unconverged solve every physical quantity is null (the
-    last iterate is not a result; its numbers can be anything), only the solver record stays."""
+    last iterate is not a result; its numbers can be anything), only the solver record stays;
+    the dynamic form's state at t_end is a result even when it is not steady yet
+    (``Solution.state_is_result``: converged false, the quantities of that transient)."""
     sc, gr = sol.scene, sol.grid
     s = dict(data["scalars"])
     walls, bounds = data["walls"], data["bounds"]
-    if not sol.converged:
+    if not sol.state_is_result:
         s = {k: None for k in s}
         walls = None
         bounds = None
@@ -249,7 +251,7 @@ def write_results(sol, out_dir: Path, plot: bool = True,
     if not sweep_point:          # a sweep's point directory is the sweep's own
         clear_other_kind(out_dir, sweep=False)
     opts = sol.scene.output
-    if not sol.converged:     # no fields of an unconverged state: only the record of the failure
+    if not sol.state_is_result:   # no fields of an unconverged state: only the failure's record
         for name in RESULT_FILES:        # and nothing left from an older run beside it
             (out_dir / name).unlink(missing_ok=True)
         write_summary(out_dir / "summary.json", summary)

@@ -155,6 +155,11 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                           "start of a cold solve: the x-invariant 'column' (default), or, to "
                           "test robustness, 'uniform' (v and g at the column's means) or "
                           "'zero_velocity' (v = 0, the column's g)"),
+        "initial": (str, None, None,
+                    "an earlier run's output directory (same W and H): its fields start this "
+                    "solve, interpolated if the spacing differs; a dynamic run continues its "
+                    "time integration (the --initial DIR option; relative to the current "
+                    "directory)"),
         "grid_sequence": (str, "auto", _one_of("auto", "none"),
                           "'auto': solve on coarser grids (up to 1 d) first and interpolate"),
     },

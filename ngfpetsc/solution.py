@@ -69,6 +69,13 @@ class Solution:
     solution: 96 Newton iterations on the nodal stage, from the nodal one 11;
     runs/accuracy/results/cell_mean_stage_w142.md)."""
 
+    @property
+    def state_is_result(self) -> bool:
+        """Whether X is a state to report and write: a converged solve, or the dynamic form's
+        state at t_end that is not steady yet (a transient at that time; its fields continue
+        the integration, ``--initial``)."""
+        return self.converged or bool(self.dynamic and self.dynamic.get("reached_t_end"))
+
     def flow_rate(self) -> float:
         """Q* = (1/W) integral of v over the cross-section (collective; every rank gets it)."""
         if self.static:

@@ -30,15 +30,16 @@ import time
 import numpy as np
 from petsc4py import PETSc
 
-from . import config
+from . import config, restart
 from .column import column_profile, flowing_depth, require_steady_flow
 from .config import OptionError  # noqa: F401  (re-exported: raised by a refused -snes_type)
 from .grid import Grid, can_mirror, create_grid
 from .guess import initial_guess, make_feasible, perturb
 from .newton import MUMPS_WORKSPACE_RETRIES, Run
 from .options import ROLE_PREFIXES
-from .problem import cell_mean_source
-from .scene import Scene
+from .problem import HeapFlowProblem, cell_mean_source
+from .restart import SavedRun
+from .scene import Scene, SceneError
 from .sequencing import depth_steps, extend_depth, levels, prolong
 from .solution import Solution, stage_record
 from .strategy import LOCAL_EPS_FIRST, Strategy
@@ -48,7 +49,7 @@ __all__ = ["solve", "Solution", "OptionError", "depth_plan", "failure_message", 
 
 def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = True,
           comm=None, coarse: Solution | None = None,
-          strategy: Strategy | None = None) -> Solution:
+          strategy: Strategy | None = None, initial: SavedRun | None = None) -> Solution:
     """Solve the steady problem of ``scene``; raises :class:`NoFlowError` where none exists.
 
     Without ``X0`` (and ``solver.grid_sequence = "auto"``) the solve runs on the grid sequence of
@@ -60,11 +61,23 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     ``Strategy(config.read(scene.solver))``). Returns the :class:`Solution` on the scene's
     grid, or, when a stage fails, that stage's unconverged solution (``converged`` False; the
     caller decides whether that is an error). ``levels`` records every stage.
+    ``initial``: an earlier run's results (``ngfpetsc.restart``) as the start: on the same
+    nodes a warm start ``X0``, on another spacing a ``coarse`` level; the dynamic form
+    continues its time integration from them.
     """
+    g = scene.geometry
+    if initial is not None:
+        restart.check(initial, scene)
+        grid, X0, coarse = _saved_start(scene, initial, comm)
     if scene.effects.form == "dynamic" and mms is None:
         from .dynamic import solve_dynamic     # (dynamic does not import this module)
+        if initial is not None:
+            if X0 is None:
+                X0 = make_feasible(HeapFlowProblem(scene, grid),
+                                   prolong(coarse.grid, coarse.X, grid))
+            return solve_dynamic(scene, solve, verbose=verbose, comm=comm,
+                                 start=(grid, X0), continues=initial)
         return solve_dynamic(scene, solve, verbose=verbose, comm=comm)
-    g = scene.geometry
     if mms is None and math.tan(scene.theta) <= scene.material.mu_s:
         return Solution(scene=scene, grid=scene_grid(scene, g.H, g.dx, g.dz, comm), X=None,
                         problem=None, converged=True, static=True,
@@ -79,7 +92,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     if X0 is not None and X0.getSize() != grid.dofs:
         X0 = None        # a start from another grid layout: solve cold
     if X0 is not None and mms is None and cfg.grid_sequence == "auto":
-        sol = _warm_start(scene, grid, X0, strategy, verbose)
+        sol = _warm_start(scene, grid, X0, strategy, verbose, saved=initial is not None)
         if sol.converged:
             return sol
         warm_its, warm_ksp = sol.snes_its, sol.ksp_its
@@ -90,10 +103,27 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     return sol
 
 
+def _saved_start(scene: Scene, saved: SavedRun, comm):
+    """(grid, X0, coarse) of a solve started from an earlier run: the scene's grid, and the
+    saved state on it when it has the same nodes, else (X0 None) a converged level on the
+    saved spacing that the scene's grid is interpolated from (``sequencing.prolong``)."""
+    g = scene.geometry
+    grid = scene_grid(scene, g.H, g.dx, g.dz, comm)
+    if restart.same_nodes(saved, grid):
+        return grid, restart.state_on(saved, grid), None
+    level = scene_grid(scene, saved.H, saved.dx, saved.dz, comm)
+    if not restart.same_nodes(saved, level):
+        raise SceneError(f"{restart.KEY}: the fields in {saved.path} are not on a grid of "
+                         f"spacing {saved.dx:g} x {saved.dz:g} over W = {g.W:g}, H = {g.H:g}")
+    return grid, None, Solution(scene=scene, grid=level, X=restart.state_on(saved, level),
+                                problem=None, converged=True, reason=f"saved in {saved.path}")
+
+
 def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
-                verbose: bool) -> Solution:
+                verbose: bool, saved: bool = False) -> Solution:
     """PTC from ``X0`` on the scene's grid (``Strategy.warm_start``), then the cell-mean stage
-    where the scene has one; X0 is not changed."""
+    where the scene has one; X0 is not changed. ``saved``: X0 is an earlier run's result
+    (``initial``), solved directly with the scene's own equations when it nearly solves them."""
     g = scene.geometry
     t_warm = time.perf_counter()
     X = X0.copy()
@@ -102,6 +132,17 @@ def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
     # follows: two PTC steps from dtau 1000 reach 3e-3 pointwise with |F| still 0.35 (W = 142,
     # H = 140, 1 d, 23.5 -> 23 deg), and the cell-mean stage's Newton steps from there were cut
     # to 0.005; its fallbacks ended in a cold start (197 Newton iterations, 31 s instead of 5).
+    own = strategy.problem(scene, grid) if saved else None
+    if saved and cell_mean_next and own.pointwise_error(X) <= intermediate_rtol(strategy.config):
+        # a saved result that already solves the scene's own equations to the stepping
+        # stones' accuracy: no nodal stage, which would move it by the nodal scheme's
+        # O(h^1.5) and back. (Not for the warm starts of sweeps and flow-rate control: their
+        # solutions keep the nodal state, the start of a finer grid, Solution.nodal_X.)
+        sol = strategy.warm_start(own, X, verbose)
+        if sol.converged:
+            return _with_stages(sol, [stage_record(sol, g.H, [g.dx, g.dz], warm_start=True,
+                                                   source_sqrt_P="cell_mean")], t_warm)
+        X0.copy(X)
     sol = strategy.warm_start(strategy.problem(start_scene(scene), grid), X, verbose)
     if sol.converged:
         records = [stage_record(sol, g.H, [g.dx, g.dz], warm_start=True)]

@@ -202,8 +202,10 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
         row = None
         if rank == 0:
             row = {c: summary.get(c) for c in COLUMNS if c in summary}
+            search = sol.control or {}       # flow-rate control: the whole search's cost
             row.update({"value": value, "converged": bool(sol.converged), "reason": sol.reason,
-                        "snes_its": int(sol.snes_its_total), "wall_time_s": sol.wall_time_s,
+                        "snes_its": int(search.get("snes_its_total", sol.snes_its_total)),
+                        "wall_time_s": search.get("wall_time_s", sol.wall_time_s),
                         "point": k, "fingerprint": record})
         rows.append(PETSc.COMM_WORLD.tompi4py().bcast(row, root=0))
         if rank == 0:

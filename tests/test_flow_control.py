@@ -45,6 +45,13 @@ def test_flow_rate_control_from_the_command_line(small_scene, tmp_path):
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert abs(s["Q_star"] / 0.3 - 1) < 1e-4
     assert s["control"]["Q_star_target"] == 0.3 and s["theta_deg"] == s["control"]["theta_deg"]
+    # the final line reports the whole search, not its last solve
+    c = s["control"]
+    assert c["snes_its_total"] == sum(h["snes_its"] for h in c["history"])
+    assert c["snes_its_total"] > s["solver"]["snes_its_total"]
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("ngfpetsc: flow-rate"))
+    assert f"after {c['iterations']} solves" in line
+    assert f"{c['snes_its_total']} Newton iterations" in line
 
 
 def test_fine_grid_search_starts_from_the_coarse_grid_angle():

@@ -1,0 +1,104 @@
+"""Starting from an earlier run's results (``--initial DIR``, ``solver.initial``)."""
+import pytest
+
+from conftest import read_summary, run_cli, scene
+from ngfpetsc import restart
+from ngfpetsc.output import write_results
+from ngfpetsc.scene import SceneError
+from ngfpetsc.solver import solve
+
+
+def saved(sc, directory):
+    """Solve ``sc`` cold, write its results to ``directory``; returns (solution, SavedRun)."""
+    sol = solve(sc, verbose=False)
+    write_results(sol, directory, plot=False)
+    return sol, restart.read(directory)
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    """W = 6, H = 8 at 28 deg on 0.25 d (cold) and its saved results."""
+    return saved(scene(W=6.0, H=8.0, spacing=0.25), tmp_path_factory.mktemp("base"))
+
+
+def test_the_same_scene_restarts_from_its_own_result(base):
+    cold, start = base
+    sol = solve(scene(W=6.0, H=8.0, spacing=0.25), verbose=False, initial=start)
+    assert sol.converged
+    assert sol.snes_its_total <= 3
+    assert sol.flow_rate() == pytest.approx(cold.flow_rate(), rel=1e-8)
+
+
+def test_a_neighbouring_angle_starts_closer_than_cold(tmp_path, base):
+    cold, _ = base
+    _, start = saved(scene(W=6.0, H=8.0, spacing=0.25, theta=27.5), tmp_path)
+    sol = solve(scene(W=6.0, H=8.0, spacing=0.25), verbose=False, initial=start)
+    assert sol.converged
+    assert sol.snes_its_total < cold.snes_its_total
+    # both converged to pointwise 1e-9: Q* agrees to that order
+    assert sol.flow_rate() == pytest.approx(cold.flow_rate(), rel=1e-7)
+
+
+def test_another_spacing_is_interpolated_like_a_sequence_level(tmp_path, base):
+    cold, _ = base
+    _, start = saved(scene(W=6.0, H=8.0, spacing=0.5), tmp_path)
+    sol = solve(scene(W=6.0, H=8.0, spacing=0.25), verbose=False, initial=start)
+    assert sol.converged
+    assert [lv["spacing"] for lv in sol.levels] == [[0.25, 0.25]] * 2   # no coarse levels
+    assert sol.snes_its_total < cold.snes_its_total
+    assert sol.flow_rate() == pytest.approx(cold.flow_rate(), rel=1e-7)
+
+
+def test_a_dynamic_run_continues_its_time_integration(tmp_path):
+    def dynamic(t_end):
+        return scene(W=6.0, H=8.0, spacing=0.5, effects={"form": "dynamic", "t_end": t_end})
+    short = solve(dynamic(2.0), verbose=False)
+    assert not short.converged and short.dynamic["reached_t_end"]   # a transient at 2 t_0
+    write_results(short, tmp_path / "short", plot=False)
+    assert (tmp_path / "short" / "fields.h5").is_file()             # its state is kept
+    more = solve(dynamic(1000.0), verbose=False, initial=restart.read(tmp_path / "short"))
+    assert more.converged, more.reason
+    assert more.snes_its_total == 0                                 # no steady solve first
+    assert more.dynamic["t_total_over_t0"] == pytest.approx(1002.0)
+    assert more.dynamic["steady_form"]["Q_star"] == pytest.approx(
+        short.dynamic["steady_form"]["Q_star"], rel=1e-12)
+    whole = solve(dynamic(1000.0), verbose=False)
+    # two relaxed states of the same equations, each to BDF's tolerance (1e-4 per step,
+    # rates below 1e-6 at the end): the same steady state to about 1e-5
+    assert more.flow_rate() == pytest.approx(whole.flow_rate(), rel=1e-5)
+
+
+def test_a_start_must_have_the_scenes_width_and_depth(base):
+    _, start = base
+    with pytest.raises(SceneError, match="solver.initial.*W = 6.*W = 8"):
+        solve(scene(W=8.0, H=8.0, spacing=0.25), verbose=False, initial=start)
+    with pytest.raises(SceneError, match="solver.initial.*H = 8.*H = 6"):
+        solve(scene(W=6.0, H=6.0, spacing=0.25), verbose=False, initial=start)
+
+
+def test_the_command_line_starts_from_a_directory(tmp_path, small_scene):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert run_cli(["run", str(small_scene), "--out", str(a), "--no-plot"]).returncode == 0
+    r = run_cli(["run", str(small_scene), "--out", str(b), "--no-plot", "--initial", str(a)])
+    assert r.returncode == 0, r.stderr
+    s = read_summary(b)
+    assert s["scene"]["solver"]["initial"] == str(a.resolve())
+    assert s["solver"]["snes_its_total"] <= 3
+    assert s["Q_star"] == pytest.approx(read_summary(a)["Q_star"], rel=1e-8)
+
+
+@pytest.mark.parametrize("why, args, said", [
+    ("missing", ["--initial", "nowhere"], "is not a directory"),
+    ("wrong width", ["--initial", "{a}", "--set", "geometry.W=7"], "W = 6"),
+    ("a sweep", ["--initial", "{a}", "--set", "sweep.key=control.theta_deg",
+                 "--set", "sweep.values=[27, 28]"], "single run"),
+])
+def test_a_bad_start_is_refused_in_one_line(tmp_path, small_scene, why, args, said):
+    a = tmp_path / "a"
+    if "{a}" in args:
+        assert run_cli(["run", str(small_scene), "--out", str(a), "--no-plot"]).returncode == 0
+    r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "b"), "--no-plot",
+                 *[x.format(a=a) for x in args]], cwd=tmp_path)
+    assert r.returncode == 2, (why, r.stdout, r.stderr)
+    assert "solver.initial" in r.stderr and said in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
