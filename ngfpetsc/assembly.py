@@ -111,24 +111,63 @@ class CSRPattern:
     column entry, where the chain rule of :meth:`values` puts its second part.
     """
 
-    def __init__(self, coo: JacobianCOO, n_local: int):
+    REACH = 2
+    """Stencil reach in nodes (the one-sided gradient's second neighbour): a row's columns
+    lie in the (2 REACH + 1)^2 box of nodes around it, both fields."""
+
+    def __init__(self, coo: JacobianCOO, geometry: "PatchGeometry"):
         assert (V, G) == (0, 1)             # the ln g column of a node is its v column + 1
         self.sizes = [r.size for r in coo.rows]
-        rows = np.concatenate(coo.rows) if coo.rows else np.zeros(0, dtype=np.intp)
-        cols = np.concatenate(coo.cols) if coo.cols else np.zeros(0, dtype=np.intp)
+        rows = np.concatenate(coo.rows) if coo.rows else np.zeros(0, dtype=np.int32)
+        cols = np.concatenate(coo.cols) if coo.cols else np.zeros(0, dtype=np.int32)
         self.rows, self.cols = rows, cols
-        keep = coo.owned_node[rows // 2]
-        key = rows[keep].astype(np.int64) * n_local + cols[keep]
-        chained = key[cols[keep] % 2 == V] + 1
-        uniq = np.unique(np.concatenate([key, chained]))
+        n_local = 2 * geometry.n_nodes
+        keep = coo.owned_node[rows >> 1]
+        rk, ck = rows[keep], cols[keep]
+        # Each entry as (row, slot of its column in the row's stencil box): in a row, the
+        # slots sort like the columns, and the distinct entries are the set slots of a
+        # boolean table, found without sorting the triplets (np.unique of row * n + col took
+        # 1.9 s of each new problem's first assembly on W = 142, H = 140, 0.25 d). A patch
+        # too narrow for the box, or an entry outside it, takes the sort.
+        R, gnx = self.REACH, geometry.gnx
+        width = 2 * R + 1
+        di = geometry.i[ck >> 1] - geometry.i[rk >> 1]
+        dj = geometry.j[ck >> 1] - geometry.j[rk >> 1]
+        field_c = ck & 1
+        boxed = gnx > 2 * R and not (np.any(np.abs(di) > R) or np.any(np.abs(dj) > R))
+        slots = 2 * width * width if boxed else n_local
+        key = rk.astype(np.int64) * slots + \
+            ((2 * ((dj + R) * width + di + R) + field_c) if boxed else ck)
+        del di, dj, rk, ck
+        chained = key[field_c == V] + 1               # the chain rule's ln g entries
+        if boxed:
+            table = np.zeros(n_local * slots, dtype=bool)
+            table[key] = True
+            table[chained] = True
+            uniq = np.flatnonzero(table)
+            del table
+            rank = np.empty(n_local * slots, dtype=np.int32)   # entry number of a set slot
+            rank[uniq] = np.arange(uniq.size, dtype=np.int32)
+            number = rank.__getitem__
+        else:
+            uniq = np.unique(np.concatenate([key, chained]))
+            number = lambda k: np.searchsorted(uniq, k)   # noqa: E731
         self.nnz = uniq.size
-        self.position = np.full(rows.size, self.nnz, dtype=np.intp)   # ghost rows: a sink
-        self.position[keep] = np.searchsorted(uniq, key)
-        counts = np.bincount(uniq // n_local, minlength=n_local)
+        self.position = np.full(rows.size, self.nnz, dtype=np.int32)   # ghost rows: a sink
+        self.position[keep] = number(key)
+        del key, chained
+        row, slot = np.divmod(uniq, slots)
+        counts = np.bincount(row, minlength=n_local)
         self.indptr = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
-        self.indices = (uniq % n_local).astype(PETSc.IntType)
-        self._v_entry = np.flatnonzero(self.indices % 2 == V)
-        self._lng_entry = np.searchsorted(uniq, uniq[self._v_entry] + 1)
+        if boxed:
+            box, field = np.divmod(slot, 2)
+            box_j, box_i = np.divmod(box, width)
+            cols_u = 2 * ((row >> 1) + box_i - R + (box_j - R) * gnx) + field
+        else:
+            cols_u, field = slot, slot & 1
+        self.indices = cols_u.astype(PETSc.IntType)
+        self._v_entry = np.flatnonzero(field == V)
+        self._lng_entry = number(uniq[self._v_entry] + 1)
         self._v_node = self.indices[self._v_entry] // 2
 
     def owned_nnz(self, p: "Patch") -> int:
@@ -368,7 +407,7 @@ def insert_jacobian(J: PETSc.Mat, coo: JacobianCOO, p: Patch,
     ``pattern``: the :class:`CSRPattern` of an earlier assembly, reused when the triplets are
     the same list. Returns the pattern used."""
     if pattern is None or not pattern.matches(coo):
-        pattern = CSRPattern(coo, 2 * p.n_nodes)
+        pattern = CSRPattern(coo, p.geometry)
     if J.getInfo(PETSc.Mat.InfoType.LOCAL)["nz_allocated"] != pattern.owned_nnz(p):
         J.setPreallocationCSR(pattern.owned_csr(p, J.getLGMap()[0]))
     J.zeroEntries()

@@ -244,7 +244,7 @@ def dwr(coarse: dict, vr: np.ndarray, gr: np.ndarray):
     Xc, Xr = vec(coarse["_v"], coarse["_g"]), vec(vr, gr)
     p, coo = prob.evaluate(Xc, jacobian=True)
     n = 2 * nc * nz
-    pattern = CSRPattern(coo, n)
+    pattern = CSRPattern(coo, p.geometry)
     J = sps.csr_matrix((pattern.values(coo, p.ell, p.g), pattern.indices, pattern.indptr),
                        shape=(n, n))
     pr, _ = prob.evaluate(Xr)
