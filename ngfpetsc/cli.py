@@ -2,11 +2,11 @@
 
 Identical under ``mpiexec -n N``. Every argument that is not one of ngfpetsc's goes to PETSc,
 so ``-snes_monitor``, ``-ksp_monitor``, ``-log_view``, ``-snes_test_jacobian`` and ``-help`` work;
-``-help`` also lists ngfpetsc's own ``-ngf_*`` options. Given any PETSc option, the run ends with
-PETSc's ``-options_left`` report, which names options that nothing read (misspellings).
+``-help`` also lists ngfpetsc's own ``-ngf_*`` options. A PETSc option that nothing read by the
+end of the run (a misspelt ``-snes_monitr``) is named in one line.
 
 Exit status: 0 solved; 2 bad input (one line naming the key); 3 the solve did not converge;
-4 the scene admits no steady flow.
+4 the scene admits no steady flow; 5 solved, but a PETSc option given was never read.
 """
 from __future__ import annotations
 
@@ -172,9 +172,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import petsc4py
     # With PETSc options on the command line, PETSc lists at exit those no solve read
-    # (a misspelt -snes_monitr is otherwise silently ignored); -options_left 0 turns it off.
-    report_left = petsc_args and not any(a.startswith("-options_left") for a in petsc_args)
-    petsc4py.init([sys.argv[0]] + petsc_args + (["-options_left"] if report_left else []))
+    petsc4py.init([sys.argv[0]] + petsc_args)
     from petsc4py import PETSc
 
     from . import config, interrupt
@@ -201,10 +199,35 @@ def main(argv: list[str] | None = None) -> int:
     if refusal and not cfg.skip_size_check:
         return fail(2, refusal)
     try:
-        return _run(scene, scene_path, out_dir, no_plot, rank, fail)
+        status = _run(scene, scene_path, out_dir, no_plot, rank, fail)
     except KeyboardInterrupt:
         return fail(130, "interrupted (Ctrl-C): the unfinished solve wrote nothing; files "
                          "already written are complete")
+    return _unused_options_status(status, cfg.allow_unused, fail)
+
+
+UNUSED_OPTIONS = 5
+"""Exit status of a run that wrote its results but left a PETSc option unread."""
+
+
+def _unused_options_status(status: int, allowed: bool, fail) -> int:
+    """The exit status after a run: :data:`UNUSED_OPTIONS` instead of 0 when a PETSc option
+    given was never read (``options.unused``; ``-ngf_allow_unused`` keeps 0, with the
+    warning), the status unchanged otherwise (the warning beside it)."""
+    from mpi4py import MPI
+
+    from .options import unused
+    left = MPI.COMM_WORLD.bcast(unused(), root=0)
+    if not left:
+        return status
+    what = (f"PETSc never read {', '.join(left)} (a misspelling, or an option of a path "
+            "this run did not take)")
+    if status != 0 or allowed:
+        if MPI.COMM_WORLD.Get_rank() == 0:
+            print(f"ngfpetsc: warning: {what}", file=sys.stderr)
+        return status
+    return fail(UNUSED_OPTIONS, f"{what}; the results are written (-ngf_allow_unused accepts "
+                                "it with exit status 0)")
 
 
 def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> int:

@@ -74,6 +74,8 @@ OPTIONS: tuple[Option, ...] = (
     Option("quiet", bool, "do not print the Newton progress lines", False),
     Option("skip_size_check", bool,
            "run even when the memory estimate exceeds this machine's memory", False),
+    Option("allow_unused", bool, "end with status 0 even when a PETSc option given was never "
+           "read (a misspelling, or an option of a path this run did not take)", False),
 )
 BY_NAME = {o.name: o for o in OPTIONS}
 
@@ -103,6 +105,7 @@ class SolverConfig:
     start_perturbation: float
     quiet: bool
     skip_size_check: bool
+    allow_unused: bool
 
 
 def _default(o: Option):

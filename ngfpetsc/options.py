@@ -97,3 +97,37 @@ def preset(name: str) -> dict:
     except KeyError:
         from .scene import SceneError
         raise SceneError(f"solver.preset: unknown preset {name!r} (known: {', '.join(PRESETS)})") from None
+
+
+READ_AT_EXIT = ("options_", "malloc_", "objects_", "memory_view", "log_", "citations", "nox",
+                "help", "on_error_", "check_pointer_intensity", "mpi_linear_solver_server")
+"""Options PETSc reads only in PetscFinalize (or that are not a solver's): never reported by
+:func:`unused` before it."""
+
+
+def unused() -> list[str]:
+    """The options in the database that nothing has read so far (``-name value``), from
+    PETSc's own record (``PetscOptionsLeftGet``; petsc4py does not expose it). Call it after
+    the solves, before PETSc finalizes; the options PETSc reads only then are left out."""
+    import ctypes
+    lib = ctypes.CDLL(PETSc.__file__)       # resolves through the module's libpetsc
+    int_t = ctypes.c_int64 if PETSc.IntType().itemsize == 8 else ctypes.c_int32
+    n = int_t(0)
+    names, values = ctypes.POINTER(ctypes.c_char_p)(), ctypes.POINTER(ctypes.c_char_p)()
+    lib.PetscOptionsLeftGet.argtypes = [ctypes.c_void_p, ctypes.POINTER(int_t),
+                                        ctypes.POINTER(ctypes.POINTER(ctypes.c_char_p)),
+                                        ctypes.POINTER(ctypes.POINTER(ctypes.c_char_p))]
+    if lib.PetscOptionsLeftGet(None, ctypes.byref(n), ctypes.byref(names),
+                               ctypes.byref(values)):
+        return []
+    out = []
+    for k in range(n.value):
+        name = names[k].decode()
+        if not name.startswith(READ_AT_EXIT):
+            value = values[k].decode() if values[k] else ""
+            out.append(f"-{name}" + (f" {value}" if value else ""))
+    lib.PetscOptionsLeftRestore.argtypes = lib.PetscOptionsLeftGet.argtypes
+    lib.PetscOptionsLeftRestore(None, ctypes.byref(n), ctypes.byref(names),
+                                ctypes.byref(values))
+    return out
+

@@ -125,11 +125,27 @@ def test_argument_order_is_free_around_the_scene():
 
 def test_misspelt_petsc_option_is_reported(small_scene, tmp_path):
     r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "o"), "--no-plot",
-                 "-snes_monitr", "-ngf_ptc_dtau0", "5", "-ngf_quiet"])
+                 "-snes_monitr", "-ksp_typ", "gmres", "-ngf_ptc_dtau0", "5", "-ngf_quiet"])
+    assert r.returncode == 5, r.stderr
+    line = r.stderr.strip().splitlines()
+    assert len(line) == 1 and line[0].startswith("ngfpetsc: error: PETSc never read")
+    assert "-snes_monitr" in line[0] and "-ksp_typ gmres" in line[0]
+    assert "ngf_ptc_dtau0" not in line[0]                 # ours count as read
+    assert (tmp_path / "o" / "summary.json").is_file()    # the run itself is complete
+    assert "Option Table" not in r.stdout                 # no PETSc table unless asked
+    r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "o"), "--no-plot",
+                 "-snes_monitr", "-ngf_allow_unused", "-ngf_quiet"])
+    assert r.returncode == 0 and "warning: PETSc never read -snes_monitr" in r.stderr
+
+
+def test_petsc_options_that_are_read_leave_no_report(small_scene, tmp_path):
+    r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "o"), "--no-plot",
+                 "-snes_monitor", "-ksp_type", "gmres", "-ngf_quiet"])
     assert r.returncode == 0, r.stderr
-    out = r.stdout + r.stderr
-    assert "Option left: name:-snes_monitr" in out
-    assert "ngf_ptc_dtau0" not in out.split("unused database option")[-1]   # ours count as read
+    assert "never read" not in r.stderr and "Option Table entries" not in r.stdout
+    r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "o"), "--no-plot",
+                 "-log_view", "-options_left", "-ngf_quiet"])     # read only at exit
+    assert r.returncode == 0 and "never read" not in r.stderr, r.stderr
 
 
 def test_unresolved_grid_fails_with_the_reason_and_no_fields(small_scene, tmp_path):
