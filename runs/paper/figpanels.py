@@ -10,15 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from figrecords import floor_cut_index, wall_record
+from ngfpetsc.plotting import STYLE, V_LABEL, field_levels, nice_step, panel_letter  # noqa: F401
 
 
-STYLE = {"font.family": "STIXGeneral", "mathtext.fontset": "stix", "font.size": 9,
-         "axes.labelsize": 9, "axes.titlesize": 9, "legend.fontsize": 7.5,
-         "xtick.labelsize": 8, "ytick.labelsize": 8, "lines.linewidth": 1.2,
-         "lines.markersize": 4, "axes.linewidth": 0.6, "xtick.direction": "in",
-         "ytick.direction": "in", "xtick.top": True, "ytick.right": True,
-         "xtick.major.width": 0.6, "ytick.major.width": 0.6, "legend.frameon": False,
-         "legend.handlelength": 2.6, "axes.grid": False}
 DPI = 200
 MODEL = {"steady": {"ls": "-", "label": "steady NGF"},
          "dynamic": {"ls": (0, (1, 1.6)), "lw": 1.5, "label": r"dynamic NGF ($t = 1000\,t_0$)"},
@@ -27,29 +21,9 @@ ANGLE = {"26.1": {"color": "#0072B2", "marker": "o"}, "28.0": {"color": "#D55E00
 Q_STYLE = {"4.4": ("#0072B2", "-", "o"), "15": ("#009E73", (0, (5, 2)), "s"),
            "40": ("#E69F00", (0, (5, 1.5, 1, 1.5)), "^"), "91": ("#D55E00", (0, (1, 1.3)), "D")}
 STICK = {"marker": "D", "ms": 5, "mfc": "none", "mec": "k", "mew": 0.9, "ls": "none", "zorder": 6}
-V_LABEL = r"$v/\sqrt{Gd}$"
 V_WALL_LABEL = r"$v_{\rm wall}/\sqrt{Gd}$"
 ISOLINE_NOTE = r"(a), (b): solid isolines at the colour levels, dashed $v/\sqrt{Gd} = 10^{-k}$"
 Z_LABEL = r"$z/d$"
-
-
-def panel_letter(ax, letter: str):
-    ax.text(-0.02, 1.015, f"({letter})", transform=ax.transAxes, ha="right", va="bottom",
-            fontsize=10)
-
-
-def nice_step(vmax: float, n: int) -> float:
-    """A round step (1, 2, 2.5, 5 x 10^k) that splits [0, vmax] into at most about n parts."""
-    raw = vmax / n
-    mag = 10.0 ** math.floor(math.log10(raw))
-    return next(m * mag for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * mag >= raw * 0.999)
-
-
-def field_levels(vmax: float) -> tuple[np.ndarray, np.ndarray]:
-    """Contour levels at a round step from 0 past vmax, and colour-bar ticks on every other."""
-    step = nice_step(vmax, 12)
-    levels = np.arange(0.0, vmax + step, step)
-    return levels, levels[::2]
 
 
 def stick_depth(run: dict) -> float | None:
