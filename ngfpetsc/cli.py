@@ -22,6 +22,7 @@ USAGE = """usage: ngfpetsc run SCENE.toml [--out DIR] [--set section.key=value .
   --initial DIR     start from an earlier run's results in DIR (same W and H; see
                     solver.initial in docs/usage.md)
   --no-plot         skip flow.png
+  --error-estimate  also solve the grids 2h and 4h: a grid-error estimate of every quantity
   PETSc options     anything else, e.g. -snes_monitor -log_view -help
                     (-ngf_* options are ngfpetsc's own: an unknown one is refused)
 """
@@ -77,6 +78,8 @@ def split_args(argv: list[str]):
             sets.append(_initial_key(a.split("=", 1)[1]))
         elif a == "--no-plot":
             no_plot = True
+        elif a == "--error-estimate":
+            sets.append("solver.error_estimate=true")
         elif a == "--help":
             raise UsageError("")
         elif a.startswith("--"):
@@ -100,7 +103,8 @@ def split_args(argv: list[str]):
     return cmd, scene, out, sets, no_plot, petsc
 
 
-FLAGS = ("--out", "--set", "--initial", "--no-plot", "--help", "--version")
+FLAGS = ("--out", "--set", "--initial", "--no-plot", "--error-estimate", "--help",
+         "--version")
 
 
 def _initial_key(directory: str) -> str:
@@ -291,6 +295,10 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
 
     from .solution import stage_summary
     from .output import write_results
+    if sol.converged and not sol.static and scene.solver.get("error_estimate"):
+        from .error_estimate import for_solution
+        PETSc.Sys.Print("ngfpetsc: error estimate: solving the grids of spacing 2h and 4h")
+        sol.error_estimate = for_solution(sol)
     summary = write_results(sol, out_dir, plot=not no_plot)
     if not sol.converged:
         return fail(3, f"{failure_message(sol)} ({out_dir / 'summary.json'} records it with "
@@ -305,6 +313,8 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
         print(f"ngfpetsc: converged (pointwise error {sol.pointwise_error:.1e}) in {its} Newton "
               f"iterations{over}, {sol.wall_time_s:.2f} s: Q* = {s['Q_star']:.6g}, "
               f"v_max = {s['v_max']:.6g}, h = {h}, lambda = {lam}")
+        if sol.error_estimate:
+            print("ngfpetsc: " + _estimate_line(s, sol.error_estimate))
         if levels:
             print("ngfpetsc: stages: " + stage_summary(levels))
         if sol.control:
@@ -326,6 +336,23 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
                   f"{d['rate_max']:.1e}{versus}")
         print(f"ngfpetsc: wrote {out_dir}/")
     return 0
+
+
+def _estimate_line(summary: dict, est: dict) -> str:
+    """The final line's error estimate: ``Q* = 11.5352 +- 0.0007 (GCI, order 2 design, ...)``."""
+    from .error_estimate import plus_minus
+    if "unavailable" in est:
+        return f"error estimate: unavailable ({est['unavailable']})"
+    parts = []
+    for key, name in (("Q_star", "Q*"), ("v_max", "v_max"), ("h_flow", "h"),
+                      ("lambda", "lambda"), ("stick_depth", "stick depth")):
+        rec = est.get(key)
+        value = summary.get(key) if key != "stick_depth" else (rec or {}).get("values", [None])[0]
+        if rec and value is not None:
+            parts.append(f"{name} = {plus_minus(value, rec)} (order {rec['order']:.2g} "
+                         f"{rec['order_source']})")
+    grids = ", ".join(f"{sp[0]:g}" for sp in est["spacings"])
+    return f"grid error (GCI over {grids} d): " + "; ".join(parts)
 
 
 if __name__ == "__main__":

@@ -129,6 +129,7 @@ def summary_dict(sol, data: dict) -> dict:
             "phases": sol.phases,
             "peak_rss_mb_per_rank": round(float(data.get("peak_rss_mb", 0.0)), 1),
         },
+        "error_estimate": sol.error_estimate,
         "dynamic_form": sol.dynamic,
         "control": sol.control,
         "code": provenance.code(),

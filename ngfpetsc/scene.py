@@ -155,6 +155,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                           "start of a cold solve: the x-invariant 'column' (default), or, to "
                           "test robustness, 'uniform' (v and g at the column's means) or "
                           "'zero_velocity' (v = 0, the column's g)"),
+        "error_estimate": (bool, False, None,
+                           "also solve the grids of spacing 2h and 4h and report a Richardson "
+                           "estimate (grid-convergence index) of each quantity's grid error "
+                           "(the --error-estimate option)"),
         "initial": (str, None, None,
                     "an earlier run's output directory (same W and H): its fields start this "
                     "solve, interpolated if the spacing differs; a dynamic run continues its "

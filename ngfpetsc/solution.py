@@ -20,8 +20,16 @@ _REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.Co
             if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)}
 
 
+POINTWISE = "CONVERGED_POINTWISE"
+"""The reason of a solve that passed ngfpetsc's pointwise test (``newton.ConvergenceTest``
+returns PETSc's CONVERGED_FNORM_RELATIVE for it, which names a test that is not run)."""
+
+
 def reason_name(code: int) -> str:
-    """PETSc's name of a SNES converged reason (the number if it has none)."""
+    """PETSc's name of a SNES converged reason (the number if it has none), with
+    :data:`POINTWISE` for the code of ngfpetsc's pointwise test."""
+    if code == PETSc.SNES.ConvergedReason.CONVERGED_FNORM_RELATIVE:
+        return POINTWISE
     return _REASONS.get(code, str(code))
 
 
@@ -62,6 +70,8 @@ class Solution:
     phases: list = field(default_factory=list)
     dynamic: dict | None = None
     factor_code: int = 0     # MUMPS INFOG(1) of a failed factorisation (0: none failed)
+    error_estimate: dict | None = None
+    """Grid-error estimates of the reported quantities (``ngfpetsc.error_estimate``)."""
     nodal_X: PETSc.Vec | None = None
     """The nodal-sqrt(P) solution on the same grid that the cell-mean stage started from
     (``solver._finish_cell_mean``): the start of finer grids (``coarse=``), which the

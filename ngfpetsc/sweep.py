@@ -32,8 +32,8 @@ from .column import NoFlowError, require_steady_flow
 from .output import atomic_path, clear_other_kind, write_results
 from .scene import Scene, SceneError
 
-COLUMNS = ["value", "converged", "theta_deg", "Q_star", "Q_prime", "v_max", "v_max_prime",
-           "h_flow", "lambda", "snes_its", "wall_time_s", "reason"]
+COLUMNS = ["value", "converged", "theta_deg", "Q_star", "Q_star_error", "Q_prime", "v_max",
+           "v_max_prime", "h_flow", "lambda", "snes_its", "wall_time_s", "reason"]
 
 
 def point_scenes(scene: Scene) -> list[Scene]:
@@ -197,11 +197,17 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
             prev = None
             continue
         computed += 1
+        if sol.converged and not sol.static and sc.solver.get("error_estimate"):
+            from .error_estimate import for_solution
+            sol.error_estimate = for_solution(sol)
         summary = write_results(sol, out_dir / "points" / f"{k:03d}", plot=plot,
                                 sweep_point=True)
         row = None
         if rank == 0:
             row = {c: summary.get(c) for c in COLUMNS if c in summary}
+            q_err = ((sol.error_estimate or {}).get("Q_star") or {}).get("abs")
+            if q_err is not None:
+                row["Q_star_error"] = q_err
             search = sol.control or {}       # flow-rate control: the whole search's cost
             row.update({"value": value, "converged": bool(sol.converged), "reason": sol.reason,
                         "snes_its": int(search.get("snes_its_total", sol.snes_its_total)),

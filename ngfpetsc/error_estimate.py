@@ -1,0 +1,121 @@
+"""A grid-error estimate for the reported numbers (``solver.error_estimate``, ``--error-estimate``).
+
+The scene is solved again on the grids of spacing 2h and, where the grid sequence has it, 4h
+(the doubling levels of ``sequencing.levels``, at most 1 d), each with the scene's own
+equations to its own tolerance. For each reported quantity f (Q*, v_max, h, lambda, the depth
+from which the walls stick) with values f_1 (h), f_2 (2h), f_3 (4h), Roache's grid-convergence
+index of the fine value is (Roache, J. Fluids Eng. 116, 1994; ASME V&V 20)::
+
+    abs = F_s |f_1 - f_2| / (2^p - 1),      rel = abs / |f_1|
+
+* p observed, p = log2((f_3 - f_2) / (f_2 - f_1)), and F_s = 1.25 where the three values
+  converge monotonically (the two differences of one sign) with 0.5 <= p <= 4;
+* otherwise the scheme's design order (2; 1.5 with the nodal sqrt(P) of the source) and
+  F_s = 3: two grids only, or differences of opposite sign (oscillatory convergence: W = 19,
+  H = 20, 28 deg has Q* errors in x and z of opposite sign, runs/accuracy/results/
+  order_study.md).
+
+The estimate costs the solves of the coarser grids: about a third of the scene's own solve.
+"""
+from __future__ import annotations
+
+import math
+
+from .scene import Scene
+from .sequencing import levels
+
+QUANTITIES = ("Q_star", "v_max", "h_flow", "lambda", "stick_depth")
+SAFETY_OBSERVED, SAFETY_DESIGN = 1.25, 3.0
+ORDER_RANGE = (0.5, 4.0)
+
+
+def design_order(scene: Scene) -> float:
+    """The scheme's order: 2, or 1.5 where the source takes the nodal sqrt(P)."""
+    return 1.5 if scene.solver.get("source_sqrt_P") == "node" else 2.0
+
+
+def coarser_spacings(scene: Scene) -> list[tuple[float, float]]:
+    """The spacings 2h and 4h of the scene's grid sequence (finest first; none on a grid
+    with no doubling level at or below 1 d)."""
+    g = scene.geometry
+    seq = levels(g.W, g.H, g.dx, g.dz, coarsest=1.0)[::-1]
+    out = []
+    for k, (dx, dz) in enumerate(seq[1:3], start=1):
+        if math.isclose(dx, g.dx * 2**k) and math.isclose(dz, g.dz * 2**k):
+            out.append((dx, dz))
+    return out
+
+
+def richardson(values: list, design: float) -> dict | None:
+    """The grid-convergence index of ``values[0]`` from the values on grids of spacing h, 2h
+    (and 4h): {abs, rel, order, order_source, safety_factor} (module docstring); None when
+    a value is missing."""
+    if len(values) < 2 or any(v is None or not math.isfinite(v) for v in values):
+        return None
+    f1, f2 = values[0], values[1]
+    order, source, safety = design, "design", SAFETY_DESIGN
+    if len(values) >= 3:
+        d21, d32 = f1 - f2, f2 - values[2]
+        if d21 != 0.0 and d32 != 0.0 and (d21 > 0) == (d32 > 0):
+            p = math.log2(d32 / d21)
+            if ORDER_RANGE[0] <= p <= ORDER_RANGE[1]:
+                order, source, safety = p, "observed", SAFETY_OBSERVED
+    err = safety * abs(f1 - f2) / (2.0**order - 1.0)
+    return {"abs": err, "rel": err / abs(f1) if f1 else None, "order": order,
+            "order_source": source, "safety_factor": safety, "values": list(values)}
+
+
+def reported(data: dict) -> dict:
+    """The quantities of :data:`QUANTITIES` from ``output.collect``'s record of one solve."""
+    s = data["scalars"]
+    walls = data.get("walls") or {}
+    sticks = [w.get("stick_from_depth") for w in walls.values()] if walls else []
+    sticks = [d for d in sticks if d is not None]
+    return {"Q_star": s.get("Q_star"), "v_max": s.get("v_max"), "h_flow": s.get("h_flow"),
+            "lambda": s.get("lambda"), "stick_depth": min(sticks) if sticks else None}
+
+
+def estimate(scene: Scene, fine: dict, solve, collect, comm=None) -> dict:
+    """The error estimate of the solved scene whose quantities are ``fine`` (:func:`reported`):
+    ``solve(scene)`` solves each coarser grid, ``collect(solution)`` gathers its record
+    (``output.collect``; collective, the record on rank 0). Returns {quantity: richardson
+    record or None, "spacings": [...], "design_order": p_d}, or {"unavailable": why}."""
+    spacings = coarser_spacings(scene)
+    if not spacings:
+        return {"unavailable": "no coarser grid of spacing 2h at or below 1 d"}
+    rows = [fine]
+    for dx, dz in spacings:
+        sol = solve(scene.replace(**{"geometry.spacing": [dx, dz]}))
+        if not sol.converged:
+            return {"unavailable": f"the {dx:g} x {dz:g} d grid did not converge ({sol.reason})"}
+        data = collect(sol)
+        rows.append(reported(data) if data is not None else None)
+    if comm is not None:
+        rows = comm.bcast(rows if comm.Get_rank() == 0 else None, root=0)
+    p_d = design_order(scene)
+    out = {q: richardson([r[q] for r in rows], p_d) for q in QUANTITIES}
+    out["spacings"] = [[scene.geometry.dx, scene.geometry.dz]] + [list(s) for s in spacings]
+    out["design_order"] = p_d
+    return out
+
+
+def for_solution(sol) -> dict:
+    """:func:`estimate` of a converged solve (collective), its coarser grids solved quietly
+    with ``solver.solve``."""
+    from .output import collect
+    from .solver import solve
+    data = collect(sol)
+    fine = reported(data) if data is not None else None
+    return estimate(sol.scene, fine, lambda sc: solve(sc, verbose=False), collect,
+                    comm=sol.grid.da.getComm().tompi4py())
+
+
+def plus_minus(value: float, record: dict | None) -> str:
+    """``11.5352 +- 0.0009``: the value to the digits its error estimate leaves meaningful."""
+    if not record:
+        return f"{value:.6g}"
+    err = record["abs"]
+    if not err > 0.0:
+        return f"{value:.6g} +- 0"
+    digits = max(0, -int(math.floor(math.log10(err))))
+    return f"{value:.{digits}f} +- {err:.1g}"

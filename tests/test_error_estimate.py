@@ -1,0 +1,54 @@
+"""The grid-error estimate (Richardson / Roache's GCI) of the reported quantities."""
+import pytest
+
+from conftest import read_summary, run_cli
+from ngfpetsc.error_estimate import SAFETY_DESIGN, SAFETY_OBSERVED, plus_minus, richardson
+
+# Richardson limits of W = 19, H = 20, 28 deg from the committed order study
+# (runs/accuracy/results/order_study.md, ladder `iso` down to 1/64 d)
+Q_LIMIT = 11.534345
+V_MAX_LIMIT = 2.46378
+
+
+def test_an_exact_second_order_sequence_gives_order_2_and_the_true_error_times_fs():
+    limit, c = 3.0, 0.7
+    values = [limit + c * h**2 for h in (0.125, 0.25, 0.5)]
+    r = richardson(values, design=2.0)
+    assert r["order_source"] == "observed" and r["order"] == pytest.approx(2.0)
+    assert r["abs"] == pytest.approx(SAFETY_OBSERVED * c * 0.125**2)
+
+
+def test_oscillating_or_two_grid_values_take_the_design_order_and_fs_3():
+    r = richardson([1.0, 1.003, 0.995], design=2.0)       # differences of opposite sign
+    assert r["order_source"] == "design" and r["order"] == 2.0
+    assert r["abs"] == pytest.approx(SAFETY_DESIGN * 0.003 / 3.0)
+    r = richardson([1.0, 1.003], design=1.5)
+    assert r["order"] == 1.5 and r["safety_factor"] == SAFETY_DESIGN
+    assert richardson([1.0, None], design=2.0) is None
+
+
+def test_plus_minus_keeps_the_digits_the_error_leaves():
+    assert plus_minus(11.535185, {"abs": 6.6e-4}) == "11.5352 +- 0.0007"
+    assert plus_minus(2.4626518, {"abs": 1.4e-3}) == "2.463 +- 0.001"
+
+
+def test_the_paper_scene_estimate_brackets_the_true_error(tmp_path):
+    r = run_cli(["run", "runs/paper/fig2_theta28.0.toml", "--out", str(tmp_path / "o"),
+                 "--no-plot", "--error-estimate", "-ngf_quiet"])
+    assert r.returncode == 0, r.stderr
+    s = read_summary(tmp_path / "o")
+    est = s["error_estimate"]
+    assert est["spacings"] == [[0.125, 0.125], [0.25, 0.25], [0.5, 0.5]]
+    for key, limit in (("Q_star", Q_LIMIT), ("v_max", V_MAX_LIMIT)):
+        true = abs(s[key] - limit)
+        assert true / 5 <= est[key]["abs"] <= 5 * true, (key, est[key], true)
+    line = next(ln for ln in r.stdout.splitlines() if "grid error" in ln)
+    assert "Q* = 11.535" in line and "+-" in line
+
+
+def test_no_coarser_grid_means_no_estimate(tmp_path, small_scene):
+    r = run_cli(["run", str(small_scene), "--out", str(tmp_path / "o"), "--no-plot",
+                 "--error-estimate", "--set", "geometry.spacing=1", "--set", "geometry.W=8",
+                 "-ngf_quiet"])
+    assert r.returncode == 0, r.stderr
+    assert "unavailable" in read_summary(tmp_path / "o")["error_estimate"]
