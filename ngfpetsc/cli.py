@@ -268,6 +268,10 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
             point_scenes(scene)
         except SceneError as exc:
             return fail(2, str(exc))
+        per_point, size = sweep.get("ranks_per_point"), PETSc.COMM_WORLD.getSize()
+        if per_point and size % per_point:
+            return fail(2, f"sweep.ranks_per_point = {per_point} does not divide the {size} "
+                           "MPI ranks into whole groups")
         rows = run_sweep(scene, out_dir, plot=not no_plot)
         failed = [r for r in rows if not r.get("converged")]
         if failed:

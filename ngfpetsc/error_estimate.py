@@ -104,10 +104,11 @@ def for_solution(sol) -> dict:
     with ``solver.solve``."""
     from .output import collect
     from .solver import solve
+    comm = sol.grid.da.getComm()
     data = collect(sol)
     fine = reported(data) if data is not None else None
-    return estimate(sol.scene, fine, lambda sc: solve(sc, verbose=False), collect,
-                    comm=sol.grid.da.getComm().tompi4py())
+    return estimate(sol.scene, fine, lambda sc: solve(sc, verbose=False, comm=comm), collect,
+                    comm=comm.tompi4py())
 
 
 def plus_minus(value: float, record: dict | None) -> str:

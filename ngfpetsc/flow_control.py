@@ -73,8 +73,9 @@ def estimate_angle(scene: Scene, target: float, drag_factor: float = 0.6) -> flo
 
 
 def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
-                    verbose: bool = True) -> Solution:
-    """Solve ``scene`` (which names control.Q_star) for the angle that gives that Q*."""
+                    verbose: bool = True, comm=None) -> Solution:
+    """Solve ``scene`` (which names control.Q_star) for the angle that gives that Q*
+    (``comm``: the communicator of every solve, default PETSc's world)."""
     g = scene.geometry
     plan = levels(g.W, g.H, g.dx, g.dz, coarsest=1.0)
     history: list = []
@@ -84,27 +85,28 @@ def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
         if verbose:
             PETSc.Sys.Print(f"  flow-rate control: search on the {plan[0][0]:g} x "
                             f"{plan[0][1]:g} d grid first")
-        b = _bracket_search(coarse, max(rtol, 1e-3), max_solves, history, verbose)
+        b = _bracket_search(coarse, max(rtol, 1e-3), max_solves, history, verbose, comm=comm)
         slope = _slope(history)
         theta = b[0]
         if b[2] is not None and slope > 0:          # (nan fails the test too)
-            result = _secant(scene, theta, slope, rtol, history, verbose, coarse=b[2])
+            result = _secant(scene, theta, slope, rtol, history, verbose, coarse=b[2],
+                             comm=comm)
             fine = [h for h in history if h["spacing"] == [g.dx, g.dz]]
             if result is None and fine:             # fall back from the best fine angle
                 theta = min(fine, key=lambda h: abs(math.log(max(h["Q_star"], 1e-300)
                                                              / scene.Q_star)))["theta_deg"]
             if result is None:
                 result = _bracket_search(scene, rtol, max_solves, history, verbose,
-                                         theta=theta, step=0.1)
+                                         theta=theta, step=0.1, comm=comm)
     if result is None:
-        result = _bracket_search(scene, rtol, max_solves, history, verbose)
+        result = _bracket_search(scene, rtol, max_solves, history, verbose, comm=comm)
     return _finish(scene, result, rtol, history)
 
 
 def _evaluate(scene: Scene, theta_deg: float, history: list, verbose: bool, X0=None,
-              coarse=None):
+              coarse=None, comm=None):
     target = scene.Q_star
-    sol = solve(scene.at_angle(theta_deg), X0=X0, verbose=False, coarse=coarse)
+    sol = solve(scene.at_angle(theta_deg), X0=X0, verbose=False, coarse=coarse, comm=comm)
     if not sol.converged:
         msg = (f"control.Q_star: the solve at theta = {theta_deg:.4f} deg did not converge "
                f"({sol.reason}) while searching for Q* = {target:g}")
@@ -139,7 +141,7 @@ def _slope(history: list) -> float:
 
 
 def _secant(scene: Scene, theta: float, slope: float, rtol: float, history: list,
-            verbose: bool, coarse: Solution | None = None):
+            verbose: bool, coarse: Solution | None = None, comm=None):
     """Secant steps on ln(Q*/target) from a coarse-grid angle and slope; None on trouble.
 
     ``coarse``: the coarse-grid solution at ``theta``, from which the first solve starts
@@ -153,7 +155,7 @@ def _secant(scene: Scene, theta: float, slope: float, rtol: float, history: list
         try:
             sol, q = _evaluate(scene, theta, history, verbose,
                                X0=None if sol is None else sol.X,
-                               coarse=coarse if sol is None else None)
+                               coarse=coarse if sol is None else None, comm=comm)
         except NoFlowError:
             return None
         f = math.log(q / target) if q > 0 else -10.0
@@ -187,14 +189,14 @@ def _finish(scene: Scene, b, rtol: float, history: list) -> Solution:
 
 
 def _bracket_search(scene: Scene, rtol: float, max_solves: int, history: list, verbose: bool,
-                    theta: float | None = None, step: float = 0.5):
+                    theta: float | None = None, step: float = 0.5, comm=None):
     """Steps 1 and 2 of the module docstring on the scene's grid; returns (theta, Q*, sol)."""
     target = scene.Q_star
     lo_deg, hi_cap = angle_range(scene.material)
     n0 = len(history)
 
     def evaluate(theta_deg, X0=None):
-        return _evaluate(scene, theta_deg, history, verbose, X0=X0)
+        return _evaluate(scene, theta_deg, history, verbose, X0=X0, comm=comm)
 
     # 1. bracket from the column estimate, in steps towards the target
     if theta is None:

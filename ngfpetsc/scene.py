@@ -170,6 +170,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
     "sweep": {
         "key": (str, None, None, "the dotted scene key to sweep, e.g. 'control.theta_deg'"),
         "values": (list, None, None, "the values of sweep.key, one table row each"),
+        "ranks_per_point": (int, None, _positive,
+                            "MPI ranks that solve one point: N ranks run N / ranks_per_point "
+                            "points at a time, each group a block of the values in order "
+                            "(default: every rank on each point)"),
     },
     "output": {
         "dir": (str, None, None, "output directory (the --out option wins); default results/<scene>"),

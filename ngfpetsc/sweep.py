@@ -15,7 +15,10 @@ every value in turn:
   point is recomputed, and the message names what changed. An interrupted sweep loses at
   most the point it was on;
 * a point whose angle admits no steady flow (tan theta >= mu_2) is refused before any solve,
-  naming it; a point that fails at solve time becomes a row with ``converged = false``.
+  naming it; a point that fails at solve time becomes a row with ``converged = false``;
+* ``sweep.ranks_per_point = k`` spreads the points over groups of k ranks (:func:`run_sweep`),
+  each point's row then lives in its directory (``points/<k>/row.json``) and rank 0 builds the
+  table from those.
 """
 from __future__ import annotations
 
@@ -40,7 +43,7 @@ def point_scenes(scene: Scene) -> list[Scene]:
     """The scenes of every sweep point (raises SceneError naming the sweep key if one is bad)."""
     key, values = scene.data["sweep"]["key"], scene.data["sweep"]["values"]
     other = {"control.Q_star": "control.theta_deg", "control.theta_deg": "control.Q_star"}
-    changes = {"sweep.key": None, "sweep.values": None}
+    changes = {"sweep.key": None, "sweep.values": None, "sweep.ranks_per_point": None}
     if key in other:                     # sweeping one control replaces the other
         changes[other[key]] = None
     out = []
@@ -103,14 +106,26 @@ def changed_keys(old: dict | None, new: dict) -> list[str]:
     return out
 
 
-def _done_rows(path: Path, key: str) -> dict:
+def _done_rows(out_dir: Path, key: str) -> dict:
+    """The converged rows of an earlier run of this sweep: the points' own rows, and the
+    table's (an older sweep wrote only the table)."""
+    out = {}
     try:
-        data = json.loads(path.read_text())
+        data = json.loads((out_dir / "sweep.json").read_text())
+        if data.get("key") == key:
+            out = {json.dumps(r["value"]): r for r in data.get("rows", []) if r.get("converged")}
     except (OSError, ValueError):
-        return {}
-    if data.get("key") != key:
-        return {}
-    return {json.dumps(r["value"]): r for r in data.get("rows", []) if r.get("converged")}
+        pass
+    points = out_dir / "points"
+    if points.is_dir():
+        for d in sorted(points.iterdir()):
+            try:
+                r = json.loads((d / ROW_FILE).read_text())
+            except (OSError, ValueError):
+                continue
+            if r.get("converged") and (r.get("fingerprint") or {}).get("scene") is not None:
+                out[json.dumps(r["value"])] = r
+    return out
 
 
 def _remove_points_beyond(points_dir: Path, n: int):
@@ -135,7 +150,35 @@ def point_line(row: dict) -> str:
     return ", ".join(words) + f" ({row['snes_its']} Newton, {row['wall_time_s']:.2f} s)"
 
 
-def _write_table(out_dir: Path, key: str, rows: list[dict]):
+ROW_FILE = "row.json"
+"""A point's table row, in its directory (written by the rank that solved it)."""
+
+
+def _write_row(out_dir: Path, row: dict):
+    point_dir = out_dir / "points" / f"{row['point']:03d}"
+    point_dir.mkdir(parents=True, exist_ok=True)
+    with atomic_path(point_dir / ROW_FILE) as tmp:
+        tmp.write_text(json.dumps(row, indent=1) + "\n")
+
+
+def _rows_on_disk(out_dir: Path, records: list[dict]) -> list[dict]:
+    """The rows this sweep has finished, in point order: a point directory's row counts only
+    when its record is the one this sweep's point would have (not an older sweep's)."""
+    rows = []
+    for k, record in enumerate(records):
+        try:
+            row = json.loads((out_dir / "points" / f"{k:03d}" / ROW_FILE).read_text())
+        except (OSError, ValueError):
+            continue
+        if row.get("point") == k and row.get("fingerprint") == record:
+            rows.append(row)
+    return rows
+
+
+def _write_table(out_dir: Path, key: str, records: list[dict]) -> list[dict]:
+    """sweep.json and sweep.csv from the finished points' rows (``records``: the points'
+    fingerprints); returns the rows."""
+    rows = _rows_on_disk(out_dir, records)
     with atomic_path(out_dir / "sweep.json") as tmp:
         tmp.write_text(json.dumps({"key": key, "rows": rows}, indent=2) + "\n")
     buf = io.StringIO()
@@ -145,54 +188,100 @@ def _write_table(out_dir: Path, key: str, rows: list[dict]):
         w.writerow(r)
     with atomic_path(out_dir / "sweep.csv") as tmp:
         tmp.write_text(buf.getvalue())
+    return rows
 
 
 def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
-    """Run every point of ``scene``'s sweep (collective); returns the table rows."""
-    from .flow_control import solve_flow_rate
-    from .solver import solve
+    """Run every point of ``scene``'s sweep (collective over PETSc's world); returns the table
+    rows (on every rank).
+
+    With ``sweep.ranks_per_point = k`` (default: every rank) the world's N ranks form N / k
+    groups, each on its own communicator; group g solves the g-th contiguous block of the
+    points in order, each point warm-started from the one before it in the block (so the
+    first point of every block starts cold). Each group's first rank writes its points'
+    directories (``points/<k>/`` with ``row.json``, the point's table row); the world's rank 0
+    writes the table from the rows on disk after each of its own points and at the end."""
+    from mpi4py import MPI
     key = scene.data["sweep"]["key"]
     points = point_scenes(scene)
-    rank = PETSc.COMM_WORLD.getRank()
+    world = PETSc.COMM_WORLD.tompi4py()
     out_dir = Path(out_dir)
-    if rank == 0:
+    if world.Get_rank() == 0:
         out_dir.mkdir(parents=True, exist_ok=True)
         clear_other_kind(out_dir, sweep=True)
         _remove_points_beyond(out_dir / "points", len(points))
-    done = PETSc.COMM_WORLD.tompi4py().bcast(
-        _done_rows(out_dir / "sweep.json", key) if rank == 0 else None, root=0)
-    warm_ok = not key.startswith("geometry.")
-    rows, prev, t0, computed = [], None, time.perf_counter(), 0
+    done = world.bcast(_done_rows(out_dir, key) if world.Get_rank() == 0 else None, root=0)
+    per_point = int(scene.data["sweep"].get("ranks_per_point") or world.Get_size())
+    groups = world.Get_size() // per_point
+    color = world.Get_rank() // per_point
+    sub = world.Split(color, world.Get_rank()) if groups > 1 else None
+    comm = PETSc.Comm(sub) if sub is not None else PETSc.COMM_WORLD
     n = len(points)
-    for k, (value, sc) in enumerate(zip(scene.data["sweep"]["values"], points)):
+    mine = [k for k in range(n) if k * groups // n == color]
+    records = [fingerprint(sc) for sc in points]
+    t0 = time.perf_counter()
+    try:
+        computed = _run_points(scene, points, records, mine, done, out_dir, plot, comm,
+                               label=f"[group {color + 1}/{groups}] " if groups > 1 else "")
+        counts = world.allreduce(computed, op=MPI.SUM)
+    finally:
+        if world.Get_rank() == 0:      # also after Ctrl-C: every finished point is in the table
+            rows = _write_table(out_dir, key, records)
+    rows = world.bcast(rows if world.Get_rank() == 0 else None, root=0)
+    if sub is not None:
+        sub.Free()
+    failed = sum(1 for r in rows if not r.get("converged"))
+    PETSc.Sys.Print(f"sweep: {n} points ({counts} computed, {failed} failed) in "
+                    f"{time.perf_counter() - t0:.1f} s; table {out_dir / 'sweep.csv'}")
+    return rows
+
+
+def _run_points(scene: Scene, points: list, records: list, mine: list, done: dict,
+                out_dir: Path, plot: bool, comm, label: str) -> int:
+    """Solve the points ``mine`` (indices, in order) on ``comm``, each warm-started from the
+    one before it; writes each point's directory and row. Returns the number computed."""
+    from .flow_control import solve_flow_rate
+    from .solver import solve
+    key, values = scene.data["sweep"]["key"], scene.data["sweep"]["values"]
+    rank = comm.getRank()
+    world0 = PETSc.COMM_WORLD.getRank() == 0
+
+    def say(msg):
+        if rank == 0:
+            print(label + msg, flush=True)
+
+    warm_ok = not key.startswith("geometry.")
+    prev, t0, computed, n = None, time.perf_counter(), 0, len(points)
+    for j, k in enumerate(mine):
+        value, sc, record = values[k], points[k], records[k]
         tag = json.dumps(value)
-        record = fingerprint(sc)
         if tag in done and done[tag].get("fingerprint") == record and done[tag].get("point") == k:
-            PETSc.Sys.Print(f"sweep point {k + 1}/{n}: {key} = {value}: done before, skipped")
-            rows.append(done[tag])
+            say(f"sweep point {k + 1}/{n}: {key} = {value}: done before, skipped")
+            if rank == 0:
+                _write_row(out_dir, done[tag])
             prev = None
             continue
         elapsed = time.perf_counter() - t0
         left = "" if computed == 0 else \
-            f", about {elapsed / computed * (n - k):.0f} s left"
+            f", about {elapsed / computed * (len(mine) - j):.0f} s left"
         again = ""
         if tag in done:
             again = "; the earlier result is recomputed, its run differs: " + \
                 "; ".join(changed_keys(done[tag].get("fingerprint"), record))
-        PETSc.Sys.Print(f"sweep point {k + 1}/{n}: {key} = {value} "
-                        f"({elapsed:.0f} s elapsed{left}){again}")
+        say(f"sweep point {k + 1}/{n}: {key} = {value} ({elapsed:.0f} s elapsed{left}){again}")
         X0 = prev.X if (warm_ok and prev is not None and prev.converged and not prev.static) else None
+        point_dir = out_dir / "points" / f"{k:03d}"
         try:
             if sc.Q_star is not None:
-                sol = solve_flow_rate(sc, verbose=False)
+                sol = solve_flow_rate(sc, verbose=False, comm=comm)
             else:
-                sol = solve(sc, X0=X0, verbose=False)
+                sol = solve(sc, X0=X0, verbose=False, comm=comm)
         except NoFlowError as exc:      # a failed point is a row, not the end of the sweep
-            PETSc.Sys.Print(f"sweep point {k + 1}/{n}: no steady flow: {exc}")
-            rows.append({"value": value, "converged": False, "reason": f"no steady flow: {exc}",
-                         "point": k, "fingerprint": record})
+            say(f"sweep point {k + 1}/{n}: no steady flow: {exc}")
             if rank == 0:
-                _write_table(out_dir, key, rows)
+                _write_row(out_dir, {"value": value, "converged": False,
+                                     "reason": f"no steady flow: {exc}", "point": k,
+                                     "fingerprint": record})
             computed += 1
             prev = None
             continue
@@ -200,9 +289,7 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
         if sol.converged and not sol.static and sc.solver.get("error_estimate"):
             from .error_estimate import for_solution
             sol.error_estimate = for_solution(sol)
-        summary = write_results(sol, out_dir / "points" / f"{k:03d}", plot=plot,
-                                sweep_point=True)
-        row = None
+        summary = write_results(sol, point_dir, plot=plot, sweep_point=True)
         if rank == 0:
             row = {c: summary.get(c) for c in COLUMNS if c in summary}
             q_err = ((sol.error_estimate or {}).get("Q_star") or {}).get("abs")
@@ -213,14 +300,9 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
                         "snes_its": int(search.get("snes_its_total", sol.snes_its_total)),
                         "wall_time_s": search.get("wall_time_s", sol.wall_time_s),
                         "point": k, "fingerprint": record})
-        rows.append(PETSc.COMM_WORLD.tompi4py().bcast(row, root=0))
-        if rank == 0:
-            _write_table(out_dir, key, rows)
-        PETSc.Sys.Print(f"sweep point {k + 1}/{n}: " + point_line(rows[-1]))
+            _write_row(out_dir, row)
+            say(f"sweep point {k + 1}/{n}: " + point_line(row))
+        if world0:
+            _write_table(out_dir, key, records)
         prev = sol
-    if rank == 0:          # also when every point was skipped: the table is this sweep's
-        _write_table(out_dir, key, rows)
-    failed = sum(1 for r in rows if not r.get("converged"))
-    PETSc.Sys.Print(f"sweep: {n} points ({computed} computed, {failed} failed) in "
-                    f"{time.perf_counter() - t0:.1f} s; table {out_dir / 'sweep.csv'}")
-    return rows
+    return computed

@@ -111,6 +111,8 @@ def test_points_computed_by_other_code_are_recomputed(tmp_path):
     path = tmp_path / "sw" / "sweep.json"
     for row in t1["rows"]:                      # as if an earlier version had written them
         row["fingerprint"]["source_sha256"] = "0" * 64
+        (tmp_path / "sw" / "points" / f"{row['point']:03d}" / "row.json").write_text(
+            json.dumps(row))
     path.write_text(json.dumps(t1))
     p = tmp_path / "sweep.toml"
     r2 = run_cli(["run", str(p), "--out", str(tmp_path / "sw"), "--no-plot"])
@@ -156,3 +158,40 @@ def test_the_sweep_header_names_the_swept_values_and_each_point_its_result(tmp_p
     assert "sweep control.theta_deg = 25, 26" in r.stdout and "theta = 26 deg," in r.stdout
     for row in t["rows"]:
         assert f"Q* = {row['Q_star']:.6g}" in r.stdout
+
+
+def _table(tmp_path, out, ranks=None, per_point=None):
+    p = tmp_path / "sweep4.toml"
+    p.write_text(SWEEP.format(values="[25.5, 26.0, 27.0, 28.0]"))
+    extra = ["--set", f"sweep.ranks_per_point={per_point}"] if per_point else []
+    r = run_cli(["run", str(p), "--out", str(tmp_path / out), "--no-plot", *extra], ranks=ranks)
+    assert r.returncode == 0, r.stderr
+    return r, json.loads((tmp_path / out / "sweep.json").read_text())["rows"]
+
+
+def test_a_sweep_spread_over_mpi_groups_gives_the_serial_table(tmp_path):
+    """Issue: sweeps ran every point on all ranks. With sweep.ranks_per_point = 1, N ranks
+    run N points at a time, each group its block of the values in order; the first point of
+    each block starts cold instead of warm, so the table equals the serial one to the solve's
+    tolerance (pointwise 1e-9: Q* to about 1e-9), far inside 1e-7."""
+    _, serial = _table(tmp_path, "serial")
+    for ranks in (2, 3):
+        r, rows = _table(tmp_path, f"n{ranks}", ranks=ranks, per_point=1)
+        assert f"[group {ranks}/{ranks}]" in r.stdout
+        assert [row["value"] for row in rows] == [row["value"] for row in serial]
+        for a, b in zip(serial, rows):
+            assert b["converged"]
+            for key in ("Q_star", "v_max", "h_flow"):
+                assert abs(b[key] / a[key] - 1) < 1e-7, (ranks, a["value"], key)
+    # a rerun on one rank reuses the points the groups computed
+    r, rows = _table(tmp_path, "n3")
+    assert r.stdout.count("done before, skipped") == 4
+
+
+def test_ranks_per_point_must_divide_the_ranks(tmp_path):
+    p = tmp_path / "sweep4.toml"
+    p.write_text(SWEEP.format(values="[25.5, 26.0, 27.0]"))
+    r = run_cli(["run", str(p), "--out", str(tmp_path / "o"), "--no-plot",
+                 "--set", "sweep.ranks_per_point=2"], ranks=3)
+    assert r.returncode == 2
+    assert "sweep.ranks_per_point = 2 does not divide the 3 MPI ranks" in r.stderr
