@@ -6,8 +6,8 @@ renamed, so a crash never leaves a half-written file under the final name):
 * ``summary.json``  - scalars, wall stick/slip, solver record, the scene as run, PETSc options;
 * ``fields.h5``     - datasets x, z, v, g, mu (``v[j, i]`` at ``(x[i], z[j])``) and group
   ``profiles`` (z, v_wall, v_center, x, v_surf; v_surf is extrapolated to z = 0);
-* ``fields.xdmf`` + ``fields_mesh.h5`` - the same fields on a quad mesh for ParaView (meshio);
-  points are (x, -z, 0) so that the free surface is on top;
+* ``fields.xdmf`` + ``fields_mesh.h5`` - the same fields on a quad mesh for ParaView (XDMF 3
+  with named datasets); points are (x, -z, 0) so that the free surface is on top;
 * ``flow.png``      - v contours and v_wall(z) in linear and semi-log axes.
 """
 from __future__ import annotations
@@ -199,10 +199,32 @@ def write_summary(path: Path, summary: dict):
                                   allow_nan=False) + "\n")
 
 
-def write_fields(path: Path, data: dict):
+UNITS = ("lengths in d (the grain diameter); v in sqrt(G d); g in sqrt(G / d); mu, Q*, "
+         "P / (rho_s G d) dimensionless; z is the depth below the free surface")
+
+
+def file_attributes(sol) -> dict:
+    """What identifies a fields file: the scene (as TOML text), the case, the units, the code
+    (``provenance.code``) and PETSc's version."""
+    from .scene import to_toml
+    sc, gr = sol.scene, sol.grid
+    attrs = {"scene_toml": to_toml(sc.data), "theta_deg": float(sc.theta_deg), "W": gr.W,
+             "H": gr.H, "spacing": [gr.dx, gr.dz], "units": UNITS,
+             "petsc_version": ".".join(str(v) for v in PETSc.Sys.getVersion())}
+    code = provenance.code()
+    attrs.update({"ngfpetsc_version": code["ngfpetsc_version"],
+                  "source_sha256": code["source_sha256"]})
+    if "commit" in code:
+        attrs.update({"commit": code["commit"], "dirty": bool(code.get("dirty"))})
+    return attrs
+
+
+def write_fields(path: Path, data: dict, attrs: dict | None = None):
     import h5py
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
+            for k, val in (attrs or {}).items():
+                f.attrs[k] = val
             for k in ("x", "z", "v", "g", "mu"):
                 f.create_dataset(k, data=data[k])
             f["v"].attrs["layout"] = "v[j, i] at (x[i], z[j]); z = depth below the free surface"
@@ -214,23 +236,51 @@ def write_fields(path: Path, data: dict):
             grp.attrs["v_surf"] = SURFACE_NOTE
 
 
+XDMF = """<?xml version="1.0"?>
+<Xdmf Version="3.0">
+  <Domain>
+    <Grid Name="heap_flow" GridType="Uniform">
+      <Topology TopologyType="Quadrilateral" NumberOfElements="{cells}">
+        <DataItem Dimensions="{cells} 4" NumberType="Int" Precision="8" Format="HDF">{h5}:/quads</DataItem>
+      </Topology>
+      <Geometry GeometryType="XYZ">
+        <DataItem Dimensions="{points} 3" NumberType="Float" Precision="8" Format="HDF">{h5}:/points</DataItem>
+      </Geometry>
+{attributes}
+    </Grid>
+  </Domain>
+</Xdmf>
+"""
+XDMF_ATTRIBUTE = """      <Attribute Name="{name}" AttributeType="Scalar" Center="Node">
+        <DataItem Dimensions="{points}" NumberType="Float" Precision="8" Format="HDF">{h5}:/{name}</DataItem>
+      </Attribute>"""
+
+
 def write_xdmf(path: Path, data: dict):
-    """fields.xdmf + fields_mesh.h5 (meshio), each complete before it is renamed into place."""
-    import meshio
+    """fields.xdmf + fields_mesh.h5 for ParaView: the nodes as points (x, -z, 0) (the free
+    surface on top), the cells between them as quadrilaterals, v, g and mu at the points, each
+    dataset under its own name (``/points``, ``/quads``, ``/v``, ``/g``, ``/mu``). Each file is
+    complete before it is renamed into place."""
+    import h5py
     x, z = data["x"], data["z"]
     nx, nz = x.size, z.size
     X, Z = np.meshgrid(x, z)
     points = np.column_stack([X.ravel(), -Z.ravel(), np.zeros(X.size)])
     idx = np.arange(nx * nz).reshape(nz, nx)
     quads = np.column_stack([idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(),
-                             idx[1:, 1:].ravel(), idx[1:, :-1].ravel()])
-    mesh = meshio.Mesh(points, [("quad", quads)],
-                       point_data={k: data[k].ravel() for k in ("v", "g", "mu")})
-    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".xdmf.") as tmpdir:
-        tmp = Path(tmpdir) / "fields_mesh.xdmf"
-        meshio.write(tmp, mesh, file_format="xdmf")
-        os.replace(Path(tmpdir) / "fields_mesh.h5", path.parent / "fields_mesh.h5")
-        os.replace(tmp, path)
+                             idx[1:, 1:].ravel(), idx[1:, :-1].ravel()]).astype(np.int64)
+    h5_name = "fields_mesh.h5"
+    with atomic_path(path.parent / h5_name) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.create_dataset("points", data=points)
+            f.create_dataset("quads", data=quads)
+            for k in ("v", "g", "mu"):
+                f.create_dataset(k, data=np.asarray(data[k], dtype=float).ravel())
+    attributes = "\n".join(XDMF_ATTRIBUTE.format(name=k, points=points.shape[0], h5=h5_name)
+                           for k in ("v", "g", "mu"))
+    with atomic_path(path) as tmp:
+        tmp.write_text(XDMF.format(cells=quads.shape[0], points=points.shape[0], h5=h5_name,
+                                   attributes=attributes))
 
 
 def write_results(sol, out_dir: Path, plot: bool = True,
@@ -259,7 +309,7 @@ def write_results(sol, out_dir: Path, plot: bool = True,
         return summary
     written = set()
     if opts.get("fields", True):
-        write_fields(out_dir / "fields.h5", data)
+        write_fields(out_dir / "fields.h5", data, file_attributes(sol))
         written.add("fields.h5")
     if opts.get("xdmf", True):
         write_xdmf(out_dir / "fields.xdmf", data)

@@ -405,6 +405,59 @@ def apply_overrides(raw: dict, assignments: list[str]) -> dict:
     return raw
 
 
+def to_toml(data: dict) -> str:
+    """A scene's data (``Scene.data``) as TOML text that ``tomllib`` reads back to the same
+    dict: top-level tables of scalars and lists, nested tables (``solver.options``) as
+    dotted headers; None values are left out (TOML has no null).
+
+    >>> text = to_toml({"geometry": {"W": 19.0, "spacing": [0.5, 0.5]},
+    ...                 "solver": {"preset": "mg", "options": {"ksp_rtol": 1e-6}}})
+    >>> print(text)
+    [geometry]
+    W = 19.0
+    spacing = [0.5, 0.5]
+    <BLANKLINE>
+    [solver]
+    preset = "mg"
+    <BLANKLINE>
+    [solver.options]
+    ksp_rtol = 1e-06
+    <BLANKLINE>
+    >>> tomllib.loads(text)["solver"]["options"]
+    {'ksp_rtol': 1e-06}
+    """
+    import json
+
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)            # a TOML basic string is a JSON string
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        raise TypeError(f"to_toml: cannot write {type(v).__name__}")
+
+    def table(name, d, lines):
+        lines.append(f"[{name}]")
+        nested = []
+        for k, v in d.items():
+            if isinstance(v, dict):
+                nested.append((k, v))
+            elif v is not None:
+                lines.append(f"{k} = {value(v)}")
+        lines.append("")
+        for k, v in nested:
+            table(f"{name}.{k}", v, lines)
+
+    lines: list[str] = []
+    for name, d in data.items():
+        if isinstance(d, dict) and d:
+            table(name, d, lines)
+    return "\n".join(lines)
+
+
 def load_scene(path: str | Path, overrides: list[str] | None = None) -> Scene:
     """Read, override and validate a TOML scene file."""
     path = Path(path)

@@ -33,10 +33,21 @@ def test_run_writes_every_output(small_scene, tmp_path):
             assert k in f["profiles"]
         # v_center is v at x = W/2 = 3 d, a node of this grid
         assert np.allclose(f["profiles/v_center"][:], f["v"][:, 12])
-    import meshio
+    import meshio                     # an independent XDMF reader
     mesh = meshio.read(out / "fields.xdmf")
     assert mesh.points.shape[0] == nx * nz
     assert np.allclose(mesh.point_data["v"], np.asarray(h5py.File(out / "fields.h5")["v"]).ravel())
+    with h5py.File(out / "fields_mesh.h5") as f:          # datasets under their own names
+        assert sorted(f) == ["g", "mu", "points", "quads", "v"]
+    import tomllib
+    from ngfpetsc.scene import scene_from_dict
+    with h5py.File(out / "fields.h5") as f:               # the file says what it is
+        assert f.attrs["W"] == 6.0 and f.attrs["theta_deg"] == read_summary(out)["theta_deg"]
+        assert list(f.attrs["spacing"]) == [0.25, 0.25]
+        assert f.attrs["ngfpetsc_version"] and f.attrs["petsc_version"].startswith("3.")
+        assert "sqrt(G d)" in f.attrs["units"]
+        again = scene_from_dict(tomllib.loads(f.attrs["scene_toml"]))
+    assert again.data == read_summary(out)["scene"]
     assert (out / "flow.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not [p for p in out.iterdir() if p.name.startswith(".")]   # no temporary leftovers
 
