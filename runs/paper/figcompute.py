@@ -1,7 +1,9 @@
 """The solves behind the figures: ``compute_fig2``, ``compute_fig3`` and ``compute_fig45`` (one
 per figure group, in ``COMPUTE``) run the scenes, the flow-rate-controlled runs and the theta
 sweeps, and return what the cache keeps of them (grids, v as float32, profiles, scalars, wall
-stick/slip): everything the records and the plots need. Nothing here reads a cache or draws."""
+stick/slip): everything the records and the plots need. Nothing here reads a cache or draws.
+``comm``: the communicator of every solve (default PETSc's world; ``figures.py`` under
+``mpiexec`` gives each rank its groups on its own)."""
 from __future__ import annotations
 
 import time
@@ -13,10 +15,10 @@ from figrecords import wall_record
 from ngfpetsc.quantities import decay_length
 
 
-def solve_scene(scene, X0=None):
+def solve_scene(scene, X0=None, comm=None):
     from ngfpetsc.output import collect
     from ngfpetsc.solver import solve
-    sol = solve(scene, X0=X0, verbose=False)
+    sol = solve(scene, X0=X0, verbose=False, comm=comm)
     if not sol.converged:
         raise RuntimeError(f"{scene.name}: {sol.reason}")
     return sol, collect(sol)
@@ -32,12 +34,12 @@ def run_entry(sol, d: dict, kind: str) -> dict:
             "scalars": dict(d["scalars"]), "walls": d["walls"], "wall_slip_delta": float(delta)}
 
 
-def fig2_case(base, kind: str, sets: dict, label: str, angle: str, sp: float):
+def fig2_case(base, kind: str, sets: dict, label: str, angle: str, sp: float, comm=None):
     """One fig2 solve; the local rheology falls back to twice the spacing. (label, entry) or
     None if nothing converged."""
     t0 = time.perf_counter()
     try:
-        sol, d = solve_scene(base.replace(**sets) if sets else base)
+        sol, d = solve_scene(base.replace(**sets) if sets else base, comm=comm)
     except RuntimeError as exc:             # plot what converged, say what did not
         if kind != "local":
             print(f"  fig2 theta = {angle}: {label}: not converged ({exc}); left out", flush=True)
@@ -46,7 +48,8 @@ def fig2_case(base, kind: str, sets: dict, label: str, angle: str, sp: float):
               flush=True)
         label += f", {2 * sp:g} d"
         try:
-            sol, d = solve_scene(base.replace(**dict(sets, **{"geometry.spacing": 2 * sp})))
+            sol, d = solve_scene(base.replace(**dict(sets, **{"geometry.spacing": 2 * sp})),
+                                 comm=comm)
         except RuntimeError as exc2:
             print(f"  fig2 theta = {angle}: {label}: not converged ({exc2}); left out", flush=True)
             return None
@@ -58,7 +61,7 @@ def fig2_case(base, kind: str, sets: dict, label: str, angle: str, sp: float):
     return label, entry
 
 
-def compute_fig2(quick: bool) -> dict:
+def compute_fig2(quick: bool, comm=None) -> dict:
     from ngfpetsc.scene import load_scene
     sp = 0.25 if quick else 0.125
     angles = {}
@@ -71,14 +74,14 @@ def compute_fig2(quick: bool) -> dict:
                 ("steady", "steady NGF", {}),
                 ("dynamic", "dynamic NGF (1000 t_0)", {"effects.form": "dynamic"}),
                 ("local", f"local rheology (eps = {base.effects.local_eps:g})", local)):
-            got = fig2_case(base, kind, sets, label, angle, sp)
+            got = fig2_case(base, kind, sets, label, angle, sp, comm=comm)
             if got:
                 runs[got[0]] = got[1]
         angles[angle] = {"runs": runs, "local_eps": base.effects.local_eps}
     return {"spacing": sp, "angles": angles}
 
 
-def compute_fig3(quick: bool) -> dict:
+def compute_fig3(quick: bool, comm=None) -> dict:
     from ngfpetsc.flow_control import solve_flow_rate
     from ngfpetsc.output import collect
     from ngfpetsc.scene import load_scene
@@ -88,7 +91,7 @@ def compute_fig3(quick: bool) -> dict:
         sc = load_scene(ROOT / "runs" / "paper" / f"fig3_w142_Q{q}.toml", [f"geometry.spacing={sp}"])
         t0 = time.perf_counter()
         try:
-            sol = solve_flow_rate(sc, verbose=True)
+            sol = solve_flow_rate(sc, verbose=comm is None, comm=comm)
             if not sol.converged:
                 raise RuntimeError(sol.reason)
         except Exception as exc:       # NoFlowError or a failed solve: plot the others
@@ -135,7 +138,7 @@ SWEEP_KEYS = ("Q_star", "Q_prime", "v_max", "v_max_prime", "h_flow", "lambda")
 
 
 def theta_sweep(W: float, spacing, thetas, H: float = 20.0, local: bool = False,
-                profiles: bool = False):
+                profiles: bool = False, comm=None):
     """One row per angle (scalars, lambda by window, wall stick/slip; with ``profiles`` also
     z, v_center and the lambda window). NGF sweeps are warm-started from the previous angle
     and must converge; the local rheology starts cold (warm starts failed there) and an angle
@@ -145,7 +148,7 @@ def theta_sweep(W: float, spacing, thetas, H: float = 20.0, local: bool = False,
     for th in thetas:
         t0 = time.perf_counter()
         try:
-            sol, d = solve_scene(sweep_scene(W, H, spacing, th, local), X0=X)
+            sol, d = solve_scene(sweep_scene(W, H, spacing, th, local), X0=X, comm=comm)
         except RuntimeError as exc:
             if not local:
                 raise
@@ -177,15 +180,17 @@ def local_spacing(W: float, H: float) -> list[float]:
     return [dx, H / round(H / dx)]
 
 
-def compute_fig45(quick: bool) -> dict:
-    rows = theta_sweep(19.0, 0.25, W19_THETAS)
-    deep = theta_sweep(19.0, 0.5, W19_THETAS, H=60.0)       # lambda away from the floor
-    wide = theta_sweep(142.0, 1.0, W142_THETAS[::3] if quick else W142_THETAS, H=140.0)
+def compute_fig45(quick: bool, comm=None) -> dict:
+    rows = theta_sweep(19.0, 0.25, W19_THETAS, comm=comm)
+    deep = theta_sweep(19.0, 0.5, W19_THETAS, H=60.0, comm=comm)  # lambda away from the floor
+    wide = theta_sweep(142.0, 1.0, W142_THETAS[::3] if quick else W142_THETAS, H=140.0,
+                       comm=comm)
     thetas = LOCAL_THETAS[::2] if quick else LOCAL_THETAS
     local = {f"{W:g}": {"spacing": local_spacing(W, H),
-                        "rows": theta_sweep(W, local_spacing(W, H), thetas, H=H, local=True)}
+                        "rows": theta_sweep(W, local_spacing(W, H), thetas, H=H, local=True,
+                                            comm=comm)}
              for W, H in ((19.0, 20.0), (142.0, 140.0))}
-    widths = [theta_sweep(W, 1.0, [24.0], H=max(60.0, W), profiles=True)[0]
+    widths = [theta_sweep(W, 1.0, [24.0], H=max(60.0, W), profiles=True, comm=comm)[0]
               for W in LAMBDA_WIDTHS]       # H = max(60, W): every fit window far above the floor
     return {"sweep_w19": rows, "sweep_w19_H60": deep, "sweep_w142": wide, "local": local,
             "lambda_vs_W": {"W": LAMBDA_WIDTHS, "rows": widths, "theta_deg": 24.0,

@@ -85,6 +85,54 @@ def make_group(group: str, replot: bool, quick: bool) -> tuple[dict | None, floa
     return c, seconds
 
 
+def share(groups: list[str], ranks: int) -> list[list[str]]:
+    """The groups of each rank: longest first, each to the rank with the least work so far
+    (the last whole run's times from figures.json; equal weights without one).
+
+    >>> share(["fig2", "fig3", "fig45"], 2)      # doctest: +SKIP
+    [['fig2'], ['fig45', 'fig3']]
+    """
+    cost = old_record().get("timing_s", {})
+    weight = {g: float(cost.get(TIMING_NAMES[g], 1.0)) for g in groups}
+    load, out = [0.0] * ranks, [[] for _ in range(ranks)]
+    for g in sorted(groups, key=weight.get, reverse=True):
+        k = load.index(min(load))
+        out[k].append(g)
+        load[k] += weight[g]
+    return out
+
+
+def compute_in_parallel(groups: list[str], quick: bool) -> dict | None:
+    """Under ``mpiexec -n N``: every rank computes its share of the groups (:func:`share`) on
+    its own communicator and writes their caches; returns {group: compute seconds} on rank 0
+    (None elsewhere). A rank's failure is raised on rank 0 with its message."""
+    from mpi4py import MPI
+    from petsc4py import PETSc
+    world = MPI.COMM_WORLD
+    mine = share(groups, world.Get_size())[world.Get_rank()]
+    done, error = {}, None
+    for group in mine:
+        print(f"{TIMING_NAMES[group]}: started on rank {world.Get_rank()}", flush=True)
+        t1 = time.perf_counter()
+        try:
+            c = dict(COMPUTE[group](quick, comm=PETSc.COMM_SELF), mode="quick" if quick else "full")
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:               # reported by rank 0, after the others finish
+            error = f"{group} (rank {world.Get_rank()}): {type(exc).__name__}: {exc}"
+            break
+        save_cache(group, c)
+        done[group] = round(time.perf_counter() - t1, 1)
+        print(f"{TIMING_NAMES[group]}: computed ({done[group]:.0f} s)", flush=True)
+    results = world.gather((done, error), root=0)
+    if world.Get_rank() != 0:
+        return None
+    errors = [e for _, e in results if e]
+    if errors:
+        raise RuntimeError("; ".join(errors))
+    return {g: s for d, _ in results for g, s in d.items()}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", default="fig2,fig3,fig4,fig5")
@@ -97,7 +145,15 @@ def main():
     FIG.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     todo = set(a.only.split(","))
-    timing = {"mode": "quick" if a.quick else "full", "ranks": 1}
+    from mpi4py import MPI
+    ranks = MPI.COMM_WORLD.Get_size()
+    timing = {"mode": "quick" if a.quick else "full", "ranks": ranks}
+    computed = None
+    if ranks > 1 and not a.replot:       # the groups side by side, then plotted on rank 0
+        computed = compute_in_parallel([g for g, figs in GROUPS.items() if todo & set(figs)],
+                                       a.quick)
+        if computed is None:
+            return
     whole = todo >= {"fig2", "fig3", "fig4", "fig5"}
     # wall time per figure group (one process, this machine); a partial run (--only) keeps
     # the record of the last whole run and files its own times apart; --replot keeps both
@@ -107,7 +163,9 @@ def main():
         if not todo & set(figs):
             continue
         print(f"{TIMING_NAMES[group]}: {'replotting' if a.replot else 'started'}", flush=True)
-        c, seconds = make_group(group, a.replot, a.quick)
+        c, seconds = make_group(group, a.replot or computed is not None, a.quick)
+        if computed is not None:
+            seconds = computed[group]
         if c is None:
             continue
         rec = json_ready(RECORDS[group](c))
@@ -116,7 +174,7 @@ def main():
         modes[TIMING_NAMES[group]] = c.get("mode")
         record["figure_modes"] = modes
         if not a.replot:
-            timing[TIMING_NAMES[group]] = seconds
+            timing[TIMING_NAMES[group]] = seconds      # compute time (its rank's, in parallel)
         write_record(record)            # after every group: a later failure keeps what was made
         print(f"{TIMING_NAMES[group]}: done (total {time.perf_counter() - t0:.0f} s)", flush=True)
     if whole and not a.replot:
