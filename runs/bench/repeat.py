@@ -9,6 +9,13 @@ one after the other; the 1- and 2-rank runs alternate, so a slow spell of the ma
 tenants of the host: steal time) hits both. Reported per run: the Newton iterations and seconds
 of every stage and the solve time; then the median, the range and the median 1-to-2-rank
 speed-up over the pairs.
+
+    python runs/bench/repeat.py --against <commit> [--repeats 4]
+        [--set key=value ...] [--name STEM]  # -> runs/bench/results/repeat_against_<scene>.*
+
+runs this tree and ``<commit>`` (a temporary git worktree) alternately, each on 1 and 2
+ranks: the ratio now / then of the same scene in the same spell of the machine, which a
+comparison with an older result file (another day, another load) cannot give.
 """
 from __future__ import annotations
 
@@ -25,25 +32,37 @@ ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "runs" / "bench" / "results"
 
 
-def one_run(scene: Path, ranks: int) -> dict:
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+def one_run(scene: Path, ranks: int, root: Path = ROOT, sets=()) -> dict:
+    """One solve of ``scene`` (``sets``: --set assignments) with the package of the tree
+    ``root``."""
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               PYTHONPATH=str(root))
     with tempfile.TemporaryDirectory() as out:
         cmd = ["mpiexec", "-n", str(ranks), sys.executable, "-m", "ngfpetsc", "run", str(scene),
                "--out", out, "--no-plot", "-ngf_quiet"]
-        subprocess.run(cmd, cwd=ROOT, env=env, check=True, capture_output=True)
+        for item in sets:
+            cmd += ["--set", item]
+        subprocess.run(cmd, cwd=root, env=env, check=True, capture_output=True)
         s = json.loads((Path(out) / "summary.json").read_text())
     levels = s["solver"]["levels"]
     return {"ranks": ranks, "newton": sum(l["snes_its"] for l in levels),
             "stages": [[l["spacing"][0], l["snes_its"], round(l["wall_time_s"], 2)]
                        for l in levels],
-            "solve_s": round(sum(l["wall_time_s"] for l in levels), 2), "Q_star": s["Q_star"]}
+            "solve_s": round(sum(l["wall_time_s"] for l in levels), 2), "Q_star": s["Q_star"],
+            "peak_rss_mb_per_rank": s["solver"].get("peak_rss_mb_per_rank")}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--scene", default=str(ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"))
+    ap.add_argument("--against", default=None, help="a commit to run alternately with this tree")
+    ap.add_argument("--set", action="append", default=[], help="a scene key=value (--against)")
+    ap.add_argument("--name", default=None, help="result file stem (--against; default "
+                    "repeat_against_<scene>)")
     args = ap.parse_args(argv)
+    if args.against:
+        return against(args)
     runs = []
     for k in range(args.repeats):
         for ranks in (1, 2):
@@ -71,6 +90,55 @@ def main(argv=None):
            f"to {max(t2):.2f}); median speed-up of the pairs {summary['median_speedup']:.2f}x."]
     with atomic_path(RESULTS / "repeat.md") as tmp:
         tmp.write_text("\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+def against(args):
+    """This tree and ``args.against`` alternately, 1 and 2 ranks (module docstring)."""
+    import shutil
+    then_root = Path(tempfile.mkdtemp(prefix="ngf_against_")) / "tree"
+    subprocess.run(["git", "worktree", "add", "--detach", str(then_root), args.against],
+                   cwd=ROOT, check=True, capture_output=True)
+    try:
+        runs = []
+        for k in range(args.repeats):
+            for ranks in (1, 2):
+                for label, root in (("now", ROOT), ("then", then_root)):
+                    r = dict(one_run(Path(args.scene), ranks, root, args.set), code=label)
+                    runs.append(r)
+                    print(f"repeat {k + 1} ranks {ranks} {label}: {r['solve_s']:.2f} s, "
+                          f"Newton {r['newton']}", flush=True)
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(then_root)], cwd=ROOT,
+                       capture_output=True)
+        shutil.rmtree(then_root.parent, ignore_errors=True)
+    summary = {"scene": str(Path(args.scene).relative_to(ROOT)), "repeats": args.repeats,
+               "against": args.against, "sets": args.set}
+    sets = "".join(f" --set {x}" for x in args.set)
+    md = [f"`python runs/bench/repeat.py --against {args.against}{sets}`: `{summary['scene']}`, "
+          f"default preset, this tree (now) and {args.against} (then) alternating, 1 and 2 "
+          f"ranks, {args.repeats} times.", "",
+          "| ranks | code | Newton | median solve s | range s | peak MB per rank | Q* |",
+          "|---|---|---|---|---|---|---|"]
+    for ranks in (1, 2):
+        t = {c: [r["solve_s"] for r in runs if r["ranks"] == ranks and r["code"] == c]
+             for c in ("now", "then")}
+        pairs = [a / b for a, b in zip(t["now"], t["then"])]
+        summary[f"ranks_{ranks}"] = {
+            "median_now": statistics.median(t["now"]), "median_then": statistics.median(t["then"]),
+            "median_ratio_now_over_then": round(statistics.median(pairs), 3)}
+        for c in ("now", "then"):
+            rr = [r for r in runs if r["ranks"] == ranks and r["code"] == c]
+            rss = max(r["peak_rss_mb_per_rank"] or 0 for r in rr)
+            md.append(f"| {ranks} | {c} | {rr[0]['newton']} | {statistics.median(t[c]):.2f} | "
+                      f"{min(t[c]):.2f} to {max(t[c]):.2f} | {rss:.0f} | {rr[0]['Q_star']:.10g} |")
+    md += [""] + [f"{ranks} rank(s): median of the paired ratios now / then "
+                  f"{summary[f'ranks_{ranks}']['median_ratio_now_over_then']:.3f}"
+                  for ranks in (1, 2)]
+    from ngfpetsc.output import write_json_and_markdown
+    name = args.name or f"repeat_against_{Path(args.scene).stem}"
+    write_json_and_markdown(RESULTS, name, {"summary": summary, "runs": runs},
+                            "\n".join(md) + "\n")
     print("\n".join(md))
 
 
