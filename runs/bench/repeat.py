@@ -58,9 +58,11 @@ def main(argv=None):
     ap.add_argument("--scene", default=str(ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"))
     ap.add_argument("--against", default=None, help="a commit to run alternately with this tree")
     ap.add_argument("--set", action="append", default=[], help="a scene key=value (--against)")
+    ap.add_argument("--ranks", default="1,2", help="rank counts (--against)")
     ap.add_argument("--name", default=None, help="result file stem (--against; default "
                     "repeat_against_<scene>)")
     args = ap.parse_args(argv)
+    args.scene = str(Path(args.scene).resolve())
     if args.against:
         return against(args)
     runs = []
@@ -101,8 +103,9 @@ def against(args):
                    cwd=ROOT, check=True, capture_output=True)
     try:
         runs = []
+        rank_list = [int(r) for r in args.ranks.split(",")]
         for k in range(args.repeats):
-            for ranks in (1, 2):
+            for ranks in rank_list:
                 for label, root in (("now", ROOT), ("then", then_root)):
                     r = dict(one_run(Path(args.scene), ranks, root, args.set), code=label)
                     runs.append(r)
@@ -116,11 +119,11 @@ def against(args):
                "against": args.against, "sets": args.set}
     sets = "".join(f" --set {x}" for x in args.set)
     md = [f"`python runs/bench/repeat.py --against {args.against}{sets}`: `{summary['scene']}`, "
-          f"default preset, this tree (now) and {args.against} (then) alternating, 1 and 2 "
-          f"ranks, {args.repeats} times.", "",
+          f"default preset, this tree (now) and {args.against} (then) alternating, "
+          f"{args.ranks} ranks, {args.repeats} times.", "",
           "| ranks | code | Newton | median solve s | range s | peak MB per rank | Q* |",
           "|---|---|---|---|---|---|---|"]
-    for ranks in (1, 2):
+    for ranks in rank_list:
         t = {c: [r["solve_s"] for r in runs if r["ranks"] == ranks and r["code"] == c]
              for c in ("now", "then")}
         pairs = [a / b for a, b in zip(t["now"], t["then"])]
@@ -134,7 +137,7 @@ def against(args):
                       f"{min(t[c]):.2f} to {max(t[c]):.2f} | {rss:.0f} | {rr[0]['Q_star']:.10g} |")
     md += [""] + [f"{ranks} rank(s): median of the paired ratios now / then "
                   f"{summary[f'ranks_{ranks}']['median_ratio_now_over_then']:.3f}"
-                  for ranks in (1, 2)]
+                  for ranks in rank_list]
     from ngfpetsc.output import write_json_and_markdown
     name = args.name or f"repeat_against_{Path(args.scene).stem}"
     write_json_and_markdown(RESULTS, name, {"summary": summary, "runs": runs},
