@@ -15,9 +15,13 @@ D J, D = diag(1 / max_j |J_ij|)::
   walls, the symmetry column, the surface row and the floor row are coarse nodes.
 * Coarse operators: Galerkin, P^T (D J) P (``-pc_mg_galerkin both`` of the inner PCMG), so the
   coefficient P/g and the v-g coupling through mu = |grad v| / g survive coarsening.
-* Smoother: one Richardson sweep of ILU(0) (block Jacobi + ILU(0) across ranks) before and
+* Smoother: one Richardson sweep of ILU(1) (block Jacobi + ILU(1) across ranks) before and
   after the coarse correction: the v-g coupling is local to a point, which ILU on the
-  interleaved ordering resolves on every level. MUMPS LU on the coarsest level.
+  interleaved ordering resolves on every level. MUMPS LU on the coarsest level. Level 1, since
+  the Jacobian holds only the equations' entries (``assembly.CSRPattern.owned_csr``): ILU(0)
+  of that sparser pattern is a weaker smoother than ILU(0) of the DMDA's 9-point box was, and
+  the cold start of W = 200, H = 60 at 1 d then failed its PTC phase on one rank (96 Newton
+  steps with the fallback, 33 with ILU(1); runs/bench/results/cold_start.md).
 
 The inner PCMG has the options prefix of this PC followed by ``gmg_``: every PCMG option is
 reachable, e.g. ``-gmg_mg_levels_ksp_max_it 2`` or ``-gmg_pc_mg_cycle_type w``. Own options
@@ -49,6 +53,7 @@ LEVEL_DEFAULTS = {
     "mg_levels_ksp_max_it": 1,
     "mg_levels_pc_type": "bjacobi",
     "mg_levels_sub_pc_type": "ilu",
+    "mg_levels_sub_pc_factor_levels": 1,
     "mg_coarse_ksp_type": "preonly",
     "mg_coarse_pc_type": "lu",
     "mg_coarse_pc_factor_mat_solver_type": "mumps",

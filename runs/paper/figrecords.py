@@ -88,7 +88,8 @@ def record_fig3(c: dict) -> dict:
 
 
 def collapse(a: list[dict], b: list[dict]) -> dict:
-    """Largest differences between two Fig. 4 curves over their common range of Q'.
+    """Largest differences between two Fig. 4 curves over their common range of Q', and the
+    range of the ratio v'_max(a) / v'_max(b) there.
 
     tan(theta) and ln v'_max of curve b are interpolated linearly in ln Q' onto the points of
     curve a that lie inside b's range of Q'."""
@@ -108,7 +109,9 @@ def collapse(a: list[dict], b: list[dict]) -> dict:
             "points": int(inside.sum()),
             "max_abs_diff_tan_theta": float(np.max(np.abs(ta - tb))),
             "max_rel_diff_tan_theta": float(np.max(np.abs(ta / tb - 1))),
-            "max_rel_diff_v_max_prime": float(np.max(np.abs(np.exp(va - vb) - 1)))}
+            "max_rel_diff_v_max_prime": float(np.max(np.abs(np.exp(va - vb) - 1))),
+            "v_max_prime_ratio_range": [float(np.exp(va - vb).min()),
+                                        float(np.exp(va - vb).max())]}
 
 
 def window_fit(z, vc, window) -> tuple[float, float] | None:
