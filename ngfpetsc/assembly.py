@@ -170,32 +170,6 @@ class CSRPattern:
         self._lng_entry = number(uniq[self._v_entry] + 1)
         self._v_node = self.indices[self._v_entry] // 2
 
-    def owned_nnz(self, p: "Patch") -> int:
-        """Entries in the rows of the patch's owned nodes."""
-        rows = self._owned_rows(p)
-        return int(np.sum(self.indptr[rows + 1] - self.indptr[rows]))
-
-    @staticmethod
-    def _owned_rows(p: "Patch") -> np.ndarray:
-        return (2 * p.own[:, None] + np.arange(2)).ravel()     # DMDA order of the owned rows
-
-    def owned_csr(self, p: "Patch", lgmap: PETSc.LGMap) -> tuple[np.ndarray, np.ndarray]:
-        """The structure of the owned rows in global numbering (indptr, sorted columns): the
-        matrix's exact nonzero structure. The DMDA's own matrix preallocates the 9-point box
-        of both fields, 18 entries a row where the equations have 10 on average (W = 142,
-        H = 140, 0.25 d: 5.7M against 3.2M): explicit zeros that every product, copy and
-        ILU(0) of the multigrid would carry."""
-        rows = self._owned_rows(p)
-        start, end = self.indptr[rows], self.indptr[rows + 1]
-        counts = end - start
-        idx = np.repeat(start - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts) \
-            + np.arange(int(counts.sum()))
-        cols = lgmap.apply(self.indices[idx].astype(PETSc.IntType))
-        row_of = np.repeat(np.arange(rows.size), counts)
-        cols = cols[np.lexsort((cols, row_of))]
-        indptr = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
-        return indptr, cols.astype(PETSc.IntType)
-
     def matches(self, coo: JacobianCOO) -> bool:
         """Whether ``coo`` holds the triplets this structure was built from."""
         if [r.size for r in coo.rows] != self.sizes:
@@ -408,8 +382,6 @@ def insert_jacobian(J: PETSc.Mat, coo: JacobianCOO, p: Patch,
     the same list. Returns the pattern used."""
     if pattern is None or not pattern.matches(coo):
         pattern = CSRPattern(coo, p.geometry)
-    if J.getInfo(PETSc.Mat.InfoType.LOCAL)["nz_allocated"] != pattern.owned_nnz(p):
-        J.setPreallocationCSR(pattern.owned_csr(p, J.getLGMap()[0]))
     J.zeroEntries()
     J.setValuesLocalCSR(pattern.indptr, pattern.indices, pattern.values(coo, p.ell, p.g),
                         addv=PETSc.InsertMode.ADD_VALUES)

@@ -17,13 +17,7 @@ D J, D = diag(1 / max_j |J_ij|)::
   coefficient P/g and the v-g coupling through mu = |grad v| / g survive coarsening.
 * Smoother: one Richardson sweep of ILU(0) (block Jacobi + ILU(0) across ranks) before and
   after the coarse correction: the v-g coupling is local to a point, which ILU on the
-  interleaved ordering resolves on every level. MUMPS LU on the coarsest level. The row-scaled
-  copy the hierarchy is built from has the DMDA's 9-point box of both fields (18 entries a
-  row), although the Jacobian itself holds only the equations' 10 (``assembly.CSRPattern.
-  owned_csr``): ILU(0) and the Galerkin products of the sparse pattern were weaker, and the
-  cold start's PTC then failed where it had converged: W = 200, H = 60, 1 d on one rank; with
-  ILU(1) instead W = 142, H = 140, 24 deg on 3 ranks in 8 of 8 perturbed starts
-  (runs/bench/results/cold_spread_*.md).
+  interleaved ordering resolves on every level. MUMPS LU on the coarsest level.
 
 The inner PCMG has the options prefix of this PC followed by ``gmg_``: every PCMG option is
 reachable, e.g. ``-gmg_mg_levels_ksp_max_it 2`` or ``-gmg_pc_mg_cycle_type w``. Own options
@@ -236,12 +230,10 @@ class GalerkinMG:
             operator = A
         else:
             if self.As is None:
-                # on the DMDA's 9-point box, a superset of A's entries: the hierarchy's
-                # Galerkin products and ILU(0) smoothers then have the box's fill (module
-                # docstring, "Smoother")
-                self.As = self.da.createMatrix()
+                self.As = A.duplicate(copy=True)
                 self.d, self.work = A.createVecLeft(), A.createVecLeft()
-            A.copy(self.As, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
+            else:
+                A.copy(self.As, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
             row_scale(A, self.d)
             self.As.diagonalScale(L=self.d)
             operator = self.As

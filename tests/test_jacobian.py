@@ -133,28 +133,3 @@ def test_the_step_study_solves_the_row_scaled_newton_system():
     problem = HeapFlowProblem(sc, scene_grid(sc, g.H, g.dx, g.dz, PETSc.COMM_WORLD))
     r = study.step_study(problem, initial_guess(problem))
     assert r["scaled_relative_residual"] < 1e-10
-
-
-def test_the_jacobian_matrix_holds_only_the_equations_entries():
-    """The DMDA's matrix preallocates the 9-point box of both fields (18 entries a row); the
-    equations couple a node to its 4 neighbours (and the one-sided gradient's second
-    neighbour at walls and surface). The assembled matrix must hold only those entries: the
-    box's explicit zeros cost every product, copy and ILU(0) of the multigrid their share."""
-    from petsc4py import PETSc
-    sol, _ = solved(scene(W=6.0, H=5.0, spacing=0.5))
-    pb, gr = sol.problem, sol.grid
-    J = gr.da.createMatrix()
-    box = J.getInfo(PETSc.Mat.InfoType.LOCAL)["nz_allocated"]
-    pb.jacobian(None, sol.X, J, J)
-    ai, aj, av = J.getValuesCSR()
-    n_rows = ai.size - 1
-    assert aj.size < 0.7 * box
-    # no structural entry that the equations never fill: every column of every row is a node
-    # within one cell in x or z (the box's diagonal neighbours are gone) or the one-sided
-    # stencil's second neighbour in a wall column or the top row
-    M = gr.ncols
-    node_r = (np.repeat(np.arange(n_rows), np.diff(ai)) + J.getOwnershipRange()[0]) // 2
-    node_c = aj // 2
-    di, dj = node_c % M - node_r % M, node_c // M - node_r // M
-    assert not np.any((di != 0) & (dj != 0))
-    assert np.all((np.abs(di) <= 2) & (np.abs(dj) <= 2))
