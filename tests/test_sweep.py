@@ -195,3 +195,44 @@ def test_ranks_per_point_must_divide_the_ranks(tmp_path):
                  "--set", "sweep.ranks_per_point=2"], ranks=3)
     assert r.returncode == 2
     assert "sweep.ranks_per_point = 2 does not divide the 3 MPI ranks" in r.stderr
+
+
+def test_ctrl_c_in_a_grouped_sweep_keeps_the_finished_points(tmp_path):
+    """Ctrl-C under mpiexec ends the job (OpenMPI stops every rank); what a group finished
+    stays: its point directory and row, and, for rank 0's group, the table."""
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import pytest
+
+    from conftest import ROOT, cli_env
+    if shutil.which("mpiexec") is None:
+        pytest.skip("mpiexec not available")
+    scene = tmp_path / "sweep.toml"
+    # group 1 solves a 20 d layer (about a second), group 2 the 140 d one (several seconds)
+    scene.write_text((ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml").read_text()
+                     .replace("[output]", "[sweep]\nkey = \"geometry.H\"\nvalues = [20.0, 140.0]\n"
+                              "ranks_per_point = 1\n\n[output]"))
+    out = tmp_path / "sw"
+    p = subprocess.Popen(["mpiexec", "-n", "2", sys.executable, "-m", "ngfpetsc", "run",
+                          str(scene), "--out", str(out), "--set", "geometry.spacing=1",
+                          "--no-plot"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         text=True, env=cli_env(), cwd=ROOT)
+    deadline = time.monotonic() + 300
+    for line in p.stdout:
+        if "[group 1/2] sweep point 1/2: theta" in line or time.monotonic() > deadline:
+            break
+    p.send_signal(signal.SIGINT)
+    p.communicate(timeout=120)
+    assert p.returncode != 0
+    table = json.loads((out / "sweep.json").read_text())
+    assert table["rows"][0]["value"] == 20.0 and table["rows"][0]["converged"]
+    for row in table["rows"]:               # (the 140 d point too, had it finished first)
+        assert (out / "points" / f"{row['point']:03d}" / "row.json").exists()
+    # a rerun computes only what is missing
+    r = run_cli(["run", str(scene), "--out", str(out), "--set", "geometry.spacing=1",
+                 "--no-plot"])
+    assert r.returncode == 0 and "1/2: geometry.H = 20.0: done before, skipped" in r.stdout
