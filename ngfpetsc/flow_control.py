@@ -38,10 +38,16 @@ from .solver import solve
 FINE_SECANT_STEPS = 6
 
 
+STEEPEST_SHARE = 0.9
+"""The search for a target Q* stays below tan(theta) = mu_s + STEEPEST_SHARE (mu_2 - mu_s):
+towards mu_2 the steady flow rate grows without bound (``column.require_steady_flow``)."""
+
+
 def angle_range(m) -> tuple[float, float]:
-    """(yield angle, steepest angle searched) in deg: tan = mu_s and mu_s + 0.9 (mu_2 - mu_s)."""
+    """(yield angle, steepest angle searched) in deg: tan = mu_s and
+    mu_s + STEEPEST_SHARE (mu_2 - mu_s)."""
     return (math.degrees(math.atan(m.mu_s)),
-            math.degrees(math.atan(m.mu_s + 0.9 * (m.mu_2 - m.mu_s))))
+            math.degrees(math.atan(m.mu_s + STEEPEST_SHARE * (m.mu_2 - m.mu_s))))
 
 
 def estimate_angle(scene: Scene, target: float, drag_factor: float = 0.6) -> float:

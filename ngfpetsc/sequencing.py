@@ -76,7 +76,11 @@ def prolong(coarse: Grid, Xc: PETSc.Vec, fine: Grid) -> PETSc.Vec:
     return Xf
 
 
-def depth_steps(H: float, dz: float, first: float = 20.0) -> list[float]:
+FIRST_DEPTH = 20.0
+"""The shallowest layer (d) of a continuation in depth; layers no deeper are solved directly."""
+
+
+def depth_steps(H: float, dz: float, first: float = FIRST_DEPTH) -> list[float]:
     """Layer depths for continuation in depth: first, 2 first, 4 first, ..., H (whole cells).
 
     >>> depth_steps(140.0, 1.0)

@@ -40,7 +40,7 @@ from .options import ROLE_PREFIXES
 from .problem import HeapFlowProblem, cell_mean_source
 from .restart import SavedRun
 from .scene import Scene, SceneError
-from .sequencing import depth_steps, extend_depth, levels, prolong
+from .sequencing import FIRST_DEPTH, depth_steps, extend_depth, levels, prolong
 from .solution import Solution, stage_record
 from .strategy import LOCAL_EPS_FIRST, Strategy
 
@@ -177,9 +177,9 @@ def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: 
         prev = None       # a given coarse solution serves the first pass only
         failed_first = not sol.converged and len(records) == n_before + 1
         if not (failed_first and depths == [g.H] and cfg.depth_continuation == "auto"
-                and g.H > 20.0 and X0 is None and mms is None and not eps_steps):
+                and g.H > FIRST_DEPTH and X0 is None and mms is None and not eps_steps):
             break
-        # The direct solve of a deep layer failed: continuation in depth from 20 d instead
+        # The direct solve of a deep layer failed: continuation in depth from FIRST_DEPTH instead
         # (W = 19, H = 60 at 24 deg: the direct solve stalls, 20 -> 40 -> 60 d converges).
         if verbose:
             PETSc.Sys.Print(f"  direct solve failed ({sol.reason}); continuation in depth")
@@ -357,7 +357,7 @@ def depth_plan(scene: Scene, dz: float, mode: str = "auto") -> list[float]:
     [140.0]
     """
     g, m = scene.geometry, scene.material
-    if mode == "none" or g.H <= 20.0:
+    if mode == "none" or g.H <= FIRST_DEPTH:
         return [g.H]
     if mode == "always":
         return depth_steps(g.H, dz)
@@ -365,7 +365,7 @@ def depth_plan(scene: Scene, dz: float, mode: str = "auto") -> list[float]:
             "no_slip": m.mu_s}[scene.effects.walls] / g.W
     z = (np.arange(int(round(g.H / dz))) + 0.5) * dz
     v, _ = column_profile(z, dz, g.H, scene.theta, m, wall_drag=drag)
-    first = max(20.0, 2.0 * flowing_depth(z, v, g.H))
+    first = max(FIRST_DEPTH, 2.0 * flowing_depth(z, v, g.H))
     if g.H < DEPTH_RATIO * first:
         return [g.H]
     return depth_steps(g.H, dz, first=first)

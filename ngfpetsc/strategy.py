@@ -61,6 +61,11 @@ search cuts it to 0.1 or 0.01. W = 19, 0.125 d, 28 deg, eps 5e-3 -> 2.5e-3: 30 N
 iterations at steps of 0.01 without converging; 5e-3 -> 4e-3: full steps, merit down 10x per
 iteration."""
 THETA_START_OFFSET = 4.0   # theta continuation starts this many degrees steeper
+THETA_START_CAP = 0.8
+"""... but at most at tan(theta) = mu_s + THETA_START_CAP (mu_2 - mu_s): a start for a solve
+that failed, where the column guess converges in few steps. Not the steepest angle flow-rate
+control searches (``flow_control.STEEPEST_SHARE``, 0.9): that one bounds where a target Q*
+may lie, this one where a failed solve is restarted."""
 THETA_MAX_STEPS = 40
 
 
@@ -248,11 +253,11 @@ class Strategy:
 
         Near the onset of flow the flowing solution sits close to a bifurcation and Newton's
         basin shrinks; steeper flows converge from the column guess in a few steps. Start at
-        theta + ``THETA_START_OFFSET`` (capped at mu_s + 0.8 dmu), warm-start every step
+        theta + ``THETA_START_OFFSET`` (capped at ``THETA_START_CAP``), warm-start every step
         from the last converged one, double the step after a success, halve it after a
         failure. Returns ``first`` (with the steps recorded) if the target is not reached."""
         target, m = scene.theta_deg, scene.material
-        top = math.degrees(math.atan(m.mu_s + 0.8 * (m.mu_2 - m.mu_s)))
+        top = math.degrees(math.atan(m.mu_s + THETA_START_CAP * (m.mu_2 - m.mu_s)))
         start = min(target + THETA_START_OFFSET, top) if target < top else \
             max(target - THETA_START_OFFSET, 0.5 * target)
         its, kits, steps = first.snes_its, first.ksp_its, []
