@@ -160,7 +160,9 @@ def markdown(rows: list[dict], title: str) -> str:
         cells = []
         for c in cols:
             x = r.get(c)
-            cells.append("" if x is None else (f"{x:.3g}" if isinstance(x, float) else str(x)))
+            digits = 10 if c == "Q_star" else 3     # Q* to the digits its errors are read from
+            cells.append("" if x is None else (f"{x:.{digits}g}" if isinstance(x, float)
+                                               else str(x)))
         out += "| " + " | ".join(cells) + " |\n"
     return out
 
