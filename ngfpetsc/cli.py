@@ -259,7 +259,6 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
                            "a sweep and the solves of flow-rate control start from each other")
         try:
             initial = restart.read(scene.solver["initial"])
-            restart.check(initial, scene)
         except SceneError as exc:
             return fail(2, str(exc))
     if scene.data.get("sweep"):
@@ -318,7 +317,7 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
               f"iterations{over}, {sol.wall_time_s:.2f} s: Q* = {s['Q_star']:.6g}, "
               f"v_max = {s['v_max']:.6g}, h = {h}, lambda = {lam}")
         if sol.error_estimate:
-            print("ngfpetsc: " + _estimate_line(s, sol.error_estimate))
+            print("ngfpetsc: " + _estimate_line(sol.error_estimate))
         if levels:
             print("ngfpetsc: stages: " + stage_summary(levels))
         if sol.control:
@@ -342,7 +341,7 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
     return 0
 
 
-def _estimate_line(summary: dict, est: dict) -> str:
+def _estimate_line(est: dict) -> str:
     """The final line's error estimate: ``Q* = 11.5352 +- 0.0007 (GCI, order 2 design, ...)``."""
     from .error_estimate import plus_minus
     if "unavailable" in est:
@@ -351,10 +350,9 @@ def _estimate_line(summary: dict, est: dict) -> str:
     for key, name in (("Q_star", "Q*"), ("v_max", "v_max"), ("h_flow", "h"),
                       ("lambda", "lambda"), ("stick_depth", "stick depth")):
         rec = est.get(key)
-        value = summary.get(key) if key != "stick_depth" else (rec or {}).get("values", [None])[0]
-        if rec and value is not None:
-            parts.append(f"{name} = {plus_minus(value, rec)} (order {rec['order']:.2g} "
-                         f"{rec['order_source']})")
+        if rec:                                  # rec["values"][0]: the scene grid's value
+            parts.append(f"{name} = {plus_minus(rec['values'][0], rec)} (order "
+                         f"{rec['order']:.2g} {rec['order_source']})")
     grids = ", ".join(f"{sp[0]:g}" for sp in est["spacings"])
     return f"grid error (GCI over {grids} d): " + "; ".join(parts)
 

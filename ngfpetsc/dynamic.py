@@ -33,7 +33,7 @@ from .multigrid import GalerkinMG, factorise_instead
 from .options import OptionsScope
 from .presets import PRESETS
 from .problem import HeapFlowProblem
-from .solution import Solution
+from .solution import Solution, ts_reason_name
 
 
 KSP_RTOL = 1e-10
@@ -101,20 +101,12 @@ def relax(problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool = True,
     rate_max = parallel.largest(gr.da.getComm(), local)
     out = {"steps": ts.getStepNumber(), "rejected": ts.getStepRejections(),
            "t_end_over_t0": ts.getTime() / t0, "wall_time_s": wall,
-           "rate_max": rate_max, "converged_reason": _ts_reason(ts.getConvergedReason())}
+           "rate_max": rate_max, "converged_reason": ts_reason_name(ts.getConvergedReason())}
     for obj in (ts, F, J):
         obj.destroy()
     if not math.isfinite(rate_max):
         raise FloatingPointError("dynamic form: the integration produced a non-finite state")
     return out
-
-
-def _ts_reason(code: int) -> str:
-    """PETSc's name of a TS converged reason (the number if it has none)."""
-    R = PETSc.TS.ConvergedReason
-    names = {getattr(R, k): k for k in dir(R) if not k.startswith("_")
-             and isinstance(getattr(R, k), int)}
-    return names.get(code, str(code))
 
 
 def _make_ts(problem: HeapFlowProblem, t0: float, t_end: float, rtol: float, atol: float):

@@ -16,8 +16,19 @@ from .problem import HeapFlowProblem
 from .quantities import flow_rate as flow_rate_of
 from .scene import Scene
 
-_REASONS = {getattr(PETSc.SNES.ConvergedReason, k): k for k in dir(PETSc.SNES.ConvergedReason)
-            if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)}
+def _names(enum) -> dict:
+    """{code: name} of a petsc4py enumeration class (``PETSc.SNES.ConvergedReason``, ...)."""
+    return {getattr(enum, k): k for k in dir(enum)
+            if not k.startswith("_") and isinstance(getattr(enum, k), int)}
+
+
+_REASONS = _names(PETSc.SNES.ConvergedReason)
+_TS_REASONS = _names(PETSc.TS.ConvergedReason)
+
+
+def ts_reason_name(code: int) -> str:
+    """PETSc's name of a TS converged reason (the number if it has none)."""
+    return _TS_REASONS.get(code, str(code))
 
 
 POINTWISE = "CONVERGED_POINTWISE"

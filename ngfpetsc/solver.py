@@ -88,7 +88,8 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     cfg = strategy.config
     verbose = verbose and not cfg.quiet
     warm_its = warm_ksp = 0
-    grid = scene_grid(scene, g.H, g.dx, g.dz, comm, mms) if X0 is not None else None
+    if initial is None:      # (a saved start has built the scene's grid already)
+        grid = scene_grid(scene, g.H, g.dx, g.dz, comm, mms) if X0 is not None else None
     if X0 is not None and X0.getSize() != grid.dofs:
         X0 = None        # a start from another grid layout: solve cold
     if X0 is not None and mms is None and cfg.grid_sequence == "auto":

@@ -16,12 +16,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import statistics
 import subprocess
 import sys
 import tempfile
+from contextlib import ExitStack
 from pathlib import Path
+
+from repeat import other_tree   # (this directory: the worktree of another commit)
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "runs" / "bench" / "results"
@@ -60,27 +62,18 @@ def main(argv=None):
     sets = [f"control.theta_deg={a.theta}", f"geometry.W={a.W}", f"geometry.H={a.H}",
             "geometry.spacing=1"]
     eps = [s * k * 1e-10 for k in range(1, a.perturbations // 2 + 1) for s in (1, -1)]
-    trees = [("now", ROOT)]
-    tmp = None
-    if a.against:
-        tmp = Path(tempfile.mkdtemp(prefix="ngf_spread_")) / "tree"
-        subprocess.run(["git", "worktree", "add", "--detach", str(tmp), a.against], cwd=ROOT,
-                       check=True, capture_output=True)
-        trees.append(("then", tmp))
-    runs = []
-    try:
+    with ExitStack() as stack:
+        trees = [("now", ROOT)]
+        if a.against:
+            trees.append(("then", stack.enter_context(other_tree(a.against))))
+        runs = []
         for e in eps:
             for ranks in [int(r) for r in a.ranks.split(",")]:
                 for label, root in trees:
                     r = dict(one_run(root, ranks, sets, e), code=label, ranks=ranks)
                     runs.append(r)
-                    print(f"{label} {ranks} rank(s) eps {e:+.0e}: {r['newton']} {r.get('phases')}",
-                          flush=True)
-    finally:
-        if tmp is not None:
-            subprocess.run(["git", "worktree", "remove", "--force", str(tmp)], cwd=ROOT,
-                           capture_output=True)
-            shutil.rmtree(tmp.parent, ignore_errors=True)
+                    print(f"{label} {ranks} rank(s) eps {e:+.0e}: {r['newton']} "
+                          f"{r.get('phases')}", flush=True)
     case = f"W{a.W:g}_H{a.H:g}_theta{a.theta:g}"
     md = [f"`python runs/bench/cold_spread.py --theta {a.theta:g} --W {a.W:g} --H {a.H:g} --ranks "
           f"{a.ranks}{' --against ' + a.against if a.against else ''}`: the cold 1 d level, "

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from contextlib import contextmanager
 import os
 import statistics
 import subprocess
@@ -95,13 +96,24 @@ def main(argv=None):
     print("\n".join(md))
 
 
+@contextmanager
+def other_tree(commit: str):
+    """A temporary git worktree of ``commit`` (its path), removed afterwards."""
+    import shutil
+    root = Path(tempfile.mkdtemp(prefix="ngf_tree_")) / "tree"
+    subprocess.run(["git", "worktree", "add", "--detach", str(root), commit], cwd=ROOT,
+                   check=True, capture_output=True)
+    try:
+        yield root
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(root)], cwd=ROOT,
+                       capture_output=True)
+        shutil.rmtree(root.parent, ignore_errors=True)
+
+
 def against(args):
     """This tree and ``args.against`` alternately, 1 and 2 ranks (module docstring)."""
-    import shutil
-    then_root = Path(tempfile.mkdtemp(prefix="ngf_against_")) / "tree"
-    subprocess.run(["git", "worktree", "add", "--detach", str(then_root), args.against],
-                   cwd=ROOT, check=True, capture_output=True)
-    try:
+    with other_tree(args.against) as then_root:
         runs = []
         rank_list = [int(r) for r in args.ranks.split(",")]
         for k in range(args.repeats):
@@ -111,10 +123,6 @@ def against(args):
                     runs.append(r)
                     print(f"repeat {k + 1} ranks {ranks} {label}: {r['solve_s']:.2f} s, "
                           f"Newton {r['newton']}", flush=True)
-    finally:
-        subprocess.run(["git", "worktree", "remove", "--force", str(then_root)], cwd=ROOT,
-                       capture_output=True)
-        shutil.rmtree(then_root.parent, ignore_errors=True)
     summary = {"scene": str(Path(args.scene).relative_to(ROOT)), "repeats": args.repeats,
                "against": args.against, "sets": args.set}
     sets = "".join(f" --set {x}" for x in args.set)
