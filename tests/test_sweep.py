@@ -236,3 +236,19 @@ def test_ctrl_c_in_a_grouped_sweep_keeps_the_finished_points(tmp_path):
     r = run_cli(["run", str(scene), "--out", str(out), "--set", "geometry.spacing=1",
                  "--no-plot"])
     assert r.returncode == 0 and "1/2: geometry.H = 20.0: done before, skipped" in r.stdout
+
+
+def test_a_flow_rate_sweep_row_counts_the_whole_search(tmp_path):
+    """Issue: a control.Q_star sweep's row gave the last solve's Newton steps and time, not
+    the search's."""
+    p = tmp_path / "q.toml"
+    p.write_text(SWEEP.replace("theta_deg = 26.0", "Q_star = 0.3").replace(
+        'key = "control.theta_deg"', 'key = "control.Q_star"').format(values="[0.3, 0.5]"))
+    r = run_cli(["run", str(p), "--out", str(tmp_path / "o"), "--no-plot"])
+    assert r.returncode == 0, r.stderr
+    rows = json.loads((tmp_path / "o" / "sweep.json").read_text())["rows"]
+    for row in rows:
+        s = json.loads((tmp_path / "o" / "points" / f"{row['point']:03d}" / "summary.json")
+                       .read_text())
+        assert row["snes_its"] == s["control"]["snes_its_total"]
+        assert row["snes_its"] > s["solver"]["snes_its_total"]      # more than its last solve
