@@ -14,7 +14,12 @@ import sys
 from pathlib import Path
 
 USAGE = """usage: ngfpetsc run SCENE.toml [--out DIR] [--set section.key=value ...] [PETSc options]
+       ngfpetsc fit SCENE.toml [--out DIR] [--set section.key=value ...] [PETSc options]
        ngfpetsc --version
+
+  run               solve the scene (or its [sweep]) and write the fields and summary.json
+  fit               fit the parameters of the scene's [fit] table to its data with TAO and
+                    write fit.json and fit.png (docs/calibration.md; -tao_* options reach TAO)
 
   SCENE.toml        scene file (docs/usage.md lists every key)
   --out DIR         output directory (default: output.dir of the scene, else results/<scene>)
@@ -43,8 +48,8 @@ def split_args(argv: list[str]):
     if argv[0] == "--version":
         raise VersionRequest()
     cmd, rest = argv[0], argv[1:]
-    if cmd != "run":
-        raise UsageError(f"unknown command {cmd!r}")
+    if cmd not in COMMANDS:
+        raise UsageError(f"unknown command {cmd!r}" + _did_you_mean(cmd, COMMANDS))
     scene = out = None
     if rest and not rest[0].startswith("-"):      # SCENE.toml comes right after "run"
         scene, rest = rest[0], rest[1:]
@@ -105,6 +110,10 @@ def split_args(argv: list[str]):
 
 FLAGS = ("--out", "--set", "--initial", "--no-plot", "--error-estimate", "--help",
          "--version")
+COMMANDS = ("run", "fit")
+FIT_REFUSES = ("solver.initial", "solver.error_estimate")
+"""Keys (and so flags) of a single run that a fit does not take: its solves start from each
+other, and the misfit is the grid's own."""
 
 
 def _initial_key(directory: str) -> str:
@@ -173,6 +182,17 @@ def main(argv: list[str] | None = None) -> int:
             scene = load_scene(scene_path, sets)
         except SceneError as exc:
             return fail(2, str(exc))
+        if cmd == "run" and scene.data.get("fit"):
+            return fail(2, f"{scene_path}: has a [fit] table: calibrate with `ngfpetsc fit "
+                           f"{scene_path}` (or leave [fit] out to solve it)")
+        if cmd == "fit":
+            if not scene.data.get("fit"):
+                return fail(2, f"fit: {scene_path} has no [fit] table (docs/calibration.md)")
+            for key in FIT_REFUSES:
+                section, name = key.split(".")
+                if scene.data[section].get(name):
+                    return fail(2, f"{key}: not for a fit (its solves start from each "
+                                   "other; the misfit is on the scene's own grid)")
 
     import petsc4py
     # With PETSc options on the command line, PETSc lists at exit those no solve read
@@ -203,7 +223,11 @@ def main(argv: list[str] | None = None) -> int:
     if refusal and not cfg.skip_size_check:
         return fail(2, refusal)
     try:
-        status = _run(scene, scene_path, out_dir, no_plot, rank, fail)
+        if cmd == "fit":
+            from .fit_cli import run_fit_command
+            status = run_fit_command(scene, scene_path, out_dir, no_plot, fail)
+        else:
+            status = _run(scene, scene_path, out_dir, no_plot, rank, fail)
     except KeyboardInterrupt:
         return fail(130, "interrupted (Ctrl-C): the unfinished solve wrote nothing; files "
                          "already written are complete")

@@ -31,12 +31,19 @@ SWEEP_OUTPUTS = ("sweep.json", "sweep.csv", "points")
 """What a sweep writes into its directory (``ngfpetsc.sweep``)."""
 
 
-def clear_other_kind(out_dir: Path, sweep: bool):
+FIT_OUTPUTS = ("fit.json", "fit.png")
+"""What a calibration writes into its directory (``ngfpetsc.fit``)."""
+
+
+def clear_other_kind(out_dir: Path, sweep: bool = False, fit: bool = False):
     """A directory holds one run's outputs, whatever kind: before a sweep writes into it, a
-    single run's files go (summary.json and ``RESULT_FILES``); before a single run, a sweep's
-    table and point directories (``SWEEP_OUTPUTS``). Rank 0 only."""
+    single run's files go (summary.json and ``RESULT_FILES``) and a fit's (``FIT_OUTPUTS``);
+    before a single run, a sweep's table and point directories (``SWEEP_OUTPUTS``) and a
+    fit's; before a fit, both of the others. Rank 0 only."""
     import shutil
-    names = ("summary.json",) + RESULT_FILES if sweep else SWEEP_OUTPUTS
+    single = ("summary.json",) + RESULT_FILES
+    names = (single + SWEEP_OUTPUTS if fit else
+             single + FIT_OUTPUTS if sweep else SWEEP_OUTPUTS + FIT_OUTPUTS)
     for name in names:
         path = Path(out_dir) / name
         if path.is_dir():

@@ -175,6 +175,21 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                             "points at a time, each group a block of the values in order "
                             "(default: every rank on each point)"),
     },
+    "fit": {
+        "parameters": (list, None, None,
+                       "calibration (``ngfpetsc fit``): the numeric [material] and [effects] "
+                       "keys to fit, e.g. [\"effects.mu_w\", \"material.A\"]"),
+        "data": ("paths", None, None,
+                 "calibration: CSV file(s) of measurements, relative to the scene file; the "
+                 "columns say what was measured (theta_deg,Q_star | theta_deg,z,v_wall | "
+                 "theta_deg,x,v_surf, each with an optional sigma); docs/calibration.md"),
+        "start": (dict, {}, None,
+                  "calibration: starting value per parameter (default: the scene's value)"),
+        "bounds": (dict, {}, None,
+                   "calibration: [lower, upper] per parameter (default: the key's own range)"),
+        "weights": (dict, {}, None,
+                    "calibration: weight per data kind (Q_star, v_wall, v_surf; default 1)"),
+    },
     "output": {
         "dir": (str, None, None, "output directory (the --out option wins); default results/<scene>"),
         "fields": (bool, True, None, "write fields.h5 (x, z, v, g, mu and profiles)"),
@@ -258,6 +273,10 @@ def _check_type(where, kind, value):
     elif kind is int:
         ok = isinstance(value, int) and not isinstance(value, bool)
         expected = "an integer"
+    elif kind == "paths":
+        ok = isinstance(value, str) or (isinstance(value, list) and bool(value)
+                                        and all(isinstance(v, str) for v in value))
+        expected = "a file name or a list of file names"
     else:
         ok = isinstance(value, kind)
         expected = {str: "a string", bool: "true or false", dict: "a table", list: "a list"}[kind]
@@ -265,6 +284,56 @@ def _check_type(where, kind, value):
         raise SceneError(f"{where}: must be {expected} (got {value!r})")
     if kind == NUMBER and not math.isfinite(value):
         raise SceneError(f"{where}: must be finite (got {value!r})")
+
+
+FIT_SECTIONS = ("material", "effects")
+"""Sections whose numeric keys ``ngfpetsc fit`` may fit (the physics, not grid or control)."""
+
+
+def _check_fit(fit: dict, data: dict) -> None:
+    """The [fit] table: parameters that are numeric physics keys, their starts and bounds,
+    data files named, no angle control (the data's angles are the solves), no sweep."""
+    if "parameters" not in fit or "data" not in fit:
+        raise SceneError("fit: needs both fit.parameters and fit.data")
+    params = fit["parameters"]
+    if not params:
+        raise SceneError("fit.parameters: must not be empty")
+    for key in params:
+        parts = key.split(".") if isinstance(key, str) else []
+        if len(parts) != 2 or parts[0] not in FIT_SECTIONS or parts[1] not in SCHEMA[parts[0]] \
+                or SCHEMA[parts[0]][parts[1]][0] != NUMBER:
+            raise SceneError(f"fit.parameters: {key!r} is not a numeric key of "
+                             f"[{'] or ['.join(FIT_SECTIONS)}] (e.g. 'effects.mu_w', 'material.A')")
+    if len(set(params)) != len(params):
+        raise SceneError("fit.parameters: a key is listed twice")
+    for table in ("start", "bounds"):
+        for key, value in fit[table].items():
+            where = f"fit.{table}.{key}"
+            if key not in params:
+                raise SceneError(f"{where}: not one of fit.parameters")
+            if table == "start":
+                _check_type(where, NUMBER, value)
+            elif not (isinstance(value, list) and len(value) == 2 and all(
+                    isinstance(b, (int, float)) and not isinstance(b, bool) for b in value)
+                    and value[0] < value[1]):
+                raise SceneError(f"{where}: must be [lower, upper] with lower < upper "
+                                 f"(got {value!r})")
+    for key, value in fit["bounds"].items():
+        start = fit["start"].get(key)
+        if start is not None and not value[0] <= start <= value[1]:
+            raise SceneError(f"fit.bounds.{key}: [{value[0]:g}, {value[1]:g}] excludes the start "
+                             f"{start:g}")
+    for kind, value in fit["weights"].items():
+        if kind not in ("Q_star", "v_wall", "v_surf"):
+            raise SceneError(f"fit.weights.{kind}: unknown data kind (Q_star, v_wall, v_surf)")
+        _check_type(f"fit.weights.{kind}", NUMBER, value)
+        if value <= 0:
+            raise SceneError(f"fit.weights.{kind}: must be > 0 (got {value!r})")
+    if data["control"]:
+        raise SceneError("control: a scene with a [fit] table takes its angles from the data "
+                         "(fit.data's theta_deg column): leave [control] out")
+    if data["sweep"]:
+        raise SceneError("sweep: a scene with a [fit] table cannot also be a sweep")
 
 
 def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
@@ -304,7 +373,12 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
         data[section] = out
 
     g, m, e, ctl = data["geometry"], data["material"], data["effects"], data["control"]
-    if ("theta_deg" in ctl) == ("Q_star" in ctl):
+    if not raw.get("fit"):
+        data["fit"] = {}
+    fit = data["fit"]
+    if fit:
+        _check_fit(fit, data)
+    elif ("theta_deg" in ctl) == ("Q_star" in ctl):
         raise SceneError("control.theta_deg: give exactly one of control.theta_deg (angle "
                          "control) and control.Q_star (flow-rate control)"
                          + (", not both" if "theta_deg" in ctl else ""))

@@ -1,0 +1,431 @@
+"""Calibration: fit scene parameters to measurements (``ngfpetsc fit SCENE.toml``).
+
+The scene's ``[fit]`` table names the parameters p (numeric [material] / [effects] keys) and
+the data (``ngfpetsc.fit_data``: flow curves Q*(theta), wall and surface velocity profiles).
+Each distinct angle of the data is one forward solve of the scene's steady equations,
+warm-started from the same angle's solution of the previous evaluation (else from the
+previous angle's). The misfit is the weighted least squares
+
+    m(p) = 1/2 sum_i r_i(p)^2,    r_i = sqrt(w_kind) (pred_i - data_i) / sigma_i   (Q*)
+                                  r_i = sqrt(w_kind) (ln pred_i - ln data_i) / sigma_i (profiles)
+
+(``fit_data`` says why relative for Q* and in ln v for profiles). PETSc's TAO minimises it
+within bounds; every TAO option is reachable (``-tao_type``, ``-tao_monitor``, ``-tao_gatol``,
+``-tao_max_it``). The default is Gauss-Newton, TAO's ``brgn`` (bounded, regularised), fed
+with the residuals and their Jacobian d r / d p from the tangent sensitivities
+(``ngfpetsc.sensitivity``: one linear solve per parameter and angle with the converged
+Jacobian, no new nonlinear solve). Gradient-based types (``-tao_type blmvm``, ``bqnls``) get
+dm/dp from the adjoint (one transposed solve per angle).
+
+TAO runs on each rank on the same (replicated) parameter vector, the forward solves on all
+ranks. Parameters are scaled by their starting values inside TAO (x = p / |p_0|), so that
+mu_w ~ 0.3 and A ~ 0.5 weigh alike.
+
+Uncertainty: the Gauss-Newton covariance ``C = s^2 (J^T J)^-1`` at the fitted point, J = d r /
+d p, scaled by the residual variance s^2 = sum r_i^2 / (n - n_p) (with sigma columns that
+match the data's scatter, s^2 is about 1); standard errors sqrt(C_kk) and correlations.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .fit_data import FitData, read as read_data
+from .scene import SCHEMA, Scene, SceneError, scene_from_dict
+
+
+class FitError(RuntimeError):
+    """A forward solve failed during the fit (no steady flow at a data angle for some
+    parameter values, or a solve that did not converge); the message says where."""
+
+
+class FitInterrupted(RuntimeError):
+    """Ctrl-C during the fit."""
+
+
+def _default_bounds(key: str) -> tuple[float, float]:
+    section, name = key.split(".")
+    check = SCHEMA[section][name][2]
+    if check is None:
+        return -math.inf, math.inf
+    if check(0.0):                       # must be > 0
+        return 1e-12, math.inf if not check(2.0) else 1.0
+    if check(-1.0):                      # must be >= 0 (or a fraction)
+        return 0.0, math.inf if not check(2.0) else 1.0
+    return -math.inf, math.inf
+
+
+@dataclass
+class FitSetup:
+    """What a [fit] table asks: the scene to solve (without [fit] and [control]), the
+    parameter keys with start, bounds and scale, the data and the weights per kind."""
+    scene: Scene
+    keys: list[str]
+    start: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    data: FitData
+    weights: dict
+
+    @property
+    def scale(self) -> np.ndarray:
+        return np.where(self.start != 0, np.abs(self.start), 1.0)
+
+    def scene_at(self, p: np.ndarray, theta_deg: float) -> Scene:
+        d = {k: dict(v) for k, v in self.scene.data.items()}
+        for key, value in zip(self.keys, p):
+            section, name = key.split(".")
+            d[section][name] = float(value)
+        d["control"] = {"theta_deg": float(theta_deg)}
+        return scene_from_dict(d, name=self.scene.name)
+
+
+def setup_from_scene(scene: Scene, base: Path) -> FitSetup:
+    """The :class:`FitSetup` of a scene with a [fit] table (data paths relative to ``base``,
+    the scene file's directory). Raises SceneError naming the key or file at fault."""
+    fit = scene.data["fit"]
+    keys = list(fit["parameters"])
+    start, lower, upper = [], [], []
+    for key in keys:
+        section, name = key.split(".")
+        value = fit["start"].get(key, scene.data[section].get(name))
+        if value is None:
+            raise SceneError(f"fit.start.{key}: no starting value (the scene has none)")
+        lo, hi = fit["bounds"].get(key, _default_bounds(key))
+        if not lo <= value <= hi:
+            raise SceneError(f"fit.bounds.{key}: [{lo:g}, {hi:g}] excludes the start {value:g}")
+        start.append(float(value))
+        lower.append(float(lo))
+        upper.append(float(hi))
+    data = read_data(fit["data"], base)
+    d = {k: dict(v) for k, v in scene.data.items() if k not in ("fit", "control")}
+    solve_scene = scene_from_dict(dict(d, control={"theta_deg": data.angles[0]}),
+                                  name=scene.name)
+    setup = FitSetup(solve_scene, keys, np.array(start), np.array(lower), np.array(upper),
+                     data, {k: float(fit["weights"].get(k, 1.0))
+                            for k in ("Q_star", "v_wall", "v_surf")})
+    for theta in data.angles:            # every angle must admit steady flow at the start
+        sc = setup.scene_at(setup.start, theta)
+        t, m = math.tan(sc.theta), sc.material
+        if not m.mu_s < t < m.mu_2:
+            raise SceneError(f"fit.data: theta_deg = {theta:g} has no steady flow at the start "
+                             f"(tan(theta) = {t:.4f} is not between mu_s = {m.mu_s:g} and "
+                             f"mu_2 = {m.mu_2:g})")
+    return setup
+
+
+@dataclass
+class Evaluation:
+    """The forward map at one parameter point: predictions, residuals, misfit."""
+    p: np.ndarray
+    pred: np.ndarray
+    r: np.ndarray
+    dr_dpred: np.ndarray
+    solutions: dict = field(repr=False)      # theta -> Solution
+
+    @property
+    def misfit(self) -> float:
+        return 0.5 * float(self.r @ self.r)
+
+
+class ForwardMap:
+    """Parameters -> forward solves at every data angle -> residuals, with derivatives.
+
+    The last evaluation is kept, so the residual, Jacobian, objective and gradient callbacks
+    of one TAO iterate share one set of solves; each angle's last converged solution starts
+    the next solve at that angle."""
+
+    def __init__(self, setup: FitSetup, comm=None, verbose: bool = True):
+        from .config import read as read_config
+        from .strategy import Strategy
+        self.setup, self.comm, self.verbose = setup, comm, verbose
+        self.strategy = Strategy(read_config(setup.scene.solver))
+        self.warm: dict = {}
+        self.last: Evaluation | None = None
+        self.solves = 0
+        self.evaluations: list[dict] = []     # every point evaluated: p and misfit
+        self.sens: dict = {}                   # theta -> Sensitivity at self.last
+        self.obs: dict = {}                    # (theta, grid id) -> Observables
+
+    def evaluate(self, p: np.ndarray) -> Evaluation:
+        from .column import NoFlowError
+        from .observables import Observables
+        from .solver import failure_message, solve
+        p = np.asarray(p, dtype=float)
+        if self.last is not None and np.array_equal(self.last.p, p):
+            return self.last
+        self._drop_sensitivities()
+        data = self.setup.data
+        pred = np.zeros(len(data.observations))
+        solutions, prev = {}, None
+        for theta in data.angles:
+            scene = self.setup.scene_at(p, theta)
+            X0 = self.warm.get(theta, prev)
+            try:
+                sol = solve(scene, X0=X0, verbose=False, comm=self.comm)
+            except NoFlowError as exc:
+                raise FitError(f"no steady flow at theta_deg = {theta:g} for "
+                               f"{self.describe(p)}: {exc}") from None
+            self.solves += 1
+            if sol.static or not sol.converged:
+                why = ("tan(theta) <= mu_s, nothing flows" if sol.static
+                       else failure_message(sol))
+                raise FitError(f"the forward solve at theta_deg = {theta:g} failed for "
+                               f"{self.describe(p)}: {why}")
+            idx = data.at(theta)
+            obs = self.obs.get(theta)
+            if obs is None or obs.grid is not sol.grid:
+                obs = self.obs[theta] = Observables(sol.grid, [data.observations[k] for k in idx])
+            pred[idx] = obs.predict(sol.X)
+            solutions[theta] = sol
+            self.warm[theta] = prev = sol.X
+        r, dr = self._residuals(pred)
+        self.last = Evaluation(p.copy(), pred, r, dr, solutions)
+        self.evaluations.append({"parameters": p.tolist(), "misfit": self.last.misfit,
+                                 "forward_solves": self.solves, "pred": pred.tolist()})
+        return self.last
+
+    def _residuals(self, pred: np.ndarray):
+        obs = self.setup.data.observations
+        r, dr = np.zeros(len(obs)), np.zeros(len(obs))
+        for k, o in enumerate(obs):
+            w = math.sqrt(self.setup.weights[o.kind])
+            if o.kind == "Q_star":
+                r[k] = w * (pred[k] - o.value) / o.sigma
+                dr[k] = w / o.sigma
+            else:
+                if not pred[k] > 0:
+                    where = "z" if o.kind == "v_wall" else "x"
+                    raise FitError(f"the model's {o.kind} at theta_deg = {o.theta_deg:g}, "
+                                   f"{where} = {o.position:g} is {pred[k]:.3g}, not > 0: no "
+                                   "log-misfit there (leave that point out)")
+                r[k] = w * (math.log(pred[k]) - math.log(o.value)) / o.sigma
+                dr[k] = w / (o.sigma * pred[k])
+        return r, dr
+
+    def _sensitivity(self, theta):
+        from .sensitivity import Sensitivity
+        s = self.sens.get(theta)
+        if s is None:
+            sol = self.last.solutions[theta]
+            s = self.sens[theta] = Sensitivity(
+                sol, lambda sc, g=sol.grid: self.strategy.problem(sc, g))
+        return s
+
+    def _drop_sensitivities(self):
+        for s in self.sens.values():
+            s.destroy()
+        self.sens = {}
+
+    def gradient(self, p: np.ndarray) -> np.ndarray:
+        """dm/dp by the adjoint: one transposed solve per angle."""
+        ev = self.evaluate(p)
+        grad = np.zeros(len(self.setup.keys))
+        for theta in self.setup.data.angles:
+            idx = self.setup.data.at(theta)
+            weights = ev.r[idx] * ev.dr_dpred[idx]
+            grad += self._sensitivity(theta).adjoint_gradient(
+                self.obs[theta], weights, self.setup.keys)
+        return grad
+
+    def jacobian(self, p: np.ndarray) -> np.ndarray:
+        """d r_i / d p_k (observations x parameters) by the tangent: one solve per parameter
+        and angle."""
+        ev = self.evaluate(p)
+        out = np.zeros((len(ev.r), len(self.setup.keys)))
+        for theta in self.setup.data.angles:
+            idx = self.setup.data.at(theta)
+            dpred = self._sensitivity(theta).tangent(self.obs[theta], self.setup.keys)
+            out[idx] = ev.dr_dpred[idx, None] * dpred
+        return out
+
+    def describe(self, p) -> str:
+        return ", ".join(f"{k} = {v:.6g}" for k, v in zip(self.setup.keys, p))
+
+    def destroy(self):
+        self._drop_sensitivities()
+
+
+def covariance(J: np.ndarray, r: np.ndarray) -> tuple[np.ndarray | None, float | None]:
+    """Gauss-Newton covariance s^2 (J^T J)^-1 with s^2 = |r|^2 / (n - n_p); (None, None) when
+    there are no more data than parameters or J^T J is singular."""
+    n, k = J.shape
+    if n <= k:
+        return None, None
+    s2 = float(r @ r) / (n - k)
+    try:
+        return s2 * np.linalg.inv(J.T @ J), s2
+    except np.linalg.LinAlgError:
+        return None, s2
+
+
+@dataclass
+class FitResult:
+    setup: FitSetup
+    p: np.ndarray
+    misfit: float
+    reason: str
+    iterations: int
+    tao_type: str
+    history: list
+    forward_solves: int
+    evaluations: list
+    start_pred: np.ndarray | None
+    pred: np.ndarray | None
+    stderr: np.ndarray | None = None
+    correlation: np.ndarray | None = None
+    residual_variance: float | None = None
+    failure: str | None = None
+    wall_time_s: float = 0.0
+
+    @property
+    def converged(self) -> bool:
+        return self.failure is None and self.reason.startswith("CONVERGED")
+
+
+def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
+    """Minimise the misfit with TAO from the setup's start; returns the result, with the
+    best point evaluated so far when a forward solve fails or Ctrl-C stops it."""
+    from petsc4py import PETSc
+
+    from . import interrupt
+    fwd = ForwardMap(setup, comm, verbose)
+    s = setup.scale
+    n_p, n_obs = len(setup.keys), len(setup.data.observations)
+    self_comm = PETSc.COMM_SELF
+    x = PETSc.Vec().createSeq(n_p, comm=self_comm)
+    x.setArray(setup.start / s)
+    stop: dict = {}
+    history: list = []
+    t0 = time.perf_counter()
+
+    def guarded(fn):
+        def call(*args):
+            try:
+                return fn(*args)
+            except KeyboardInterrupt:
+                stop["why"] = "interrupted"
+                raise
+            except FitError as exc:
+                stop["why"] = str(exc)
+                raise
+        return call
+
+    def params(vec) -> np.ndarray:
+        return vec.getArray(readonly=True) * s
+
+    def residual(tao, X, R):
+        R.setArray(fwd.evaluate(params(X)).r)
+
+    def jacobian(tao, X, J, P):
+        Jm = fwd.jacobian(params(X)) * s[None, :]
+        J.setValues(range(n_obs), range(n_p), Jm.ravel())
+        J.assemble()
+
+    def objective_gradient(tao, X, G):
+        ev = fwd.evaluate(params(X))
+        G.setArray(fwd.gradient(params(X)) * s)
+        return ev.misfit
+
+    def objective(tao, X):
+        return fwd.evaluate(params(X)).misfit
+
+    def gradient(tao, X, G):
+        G.setArray(fwd.gradient(params(X)) * s)
+
+    def monitor(tao):
+        its, f, gnorm, _, _, _ = tao.getSolutionStatus()
+        p = params(tao.getSolution())
+        m = next((e["misfit"] for e in reversed(fwd.evaluations)
+                  if np.allclose(e["parameters"], p, rtol=0, atol=0)), None)
+        history.append({"it": its, "parameters": p.tolist(), "misfit": m,
+                        "gradient_norm": gnorm, "forward_solves": fwd.solves})
+        if verbose:
+            PETSc.Sys.Print(f"  fit {its:3d}  {fwd.describe(p)}  misfit "
+                            + (f"{m:.4e}" if m is not None else "?")
+                            + f"  |grad| {gnorm:.2e}  forward solves {fwd.solves}")
+        if interrupt.requested(comm):
+            stop["why"] = "interrupted"
+            tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_USER)
+
+    tao = PETSc.TAO().create(comm=self_comm)
+    tao.setType(PETSc.TAO.Type.BRGN)
+    R = PETSc.Vec().createSeq(n_obs, comm=self_comm)
+    Jm = PETSc.Mat().createDense((n_obs, n_p), comm=self_comm)
+    Jm.setUp()
+    tao.setResidual(guarded(residual), R)
+    tao.setJacobianResidual(guarded(jacobian), Jm, Jm)
+    tao.setObjectiveGradient(guarded(objective_gradient), None)
+    tao.setObjective(guarded(objective))
+    tao.setGradient(guarded(gradient), None)
+    lo = PETSc.Vec().createSeq(n_p, comm=self_comm)
+    hi = PETSc.Vec().createSeq(n_p, comm=self_comm)
+    lo.setArray(np.where(np.isfinite(setup.lower), setup.lower / s, PETSc.NINFINITY))
+    hi.setArray(np.where(np.isfinite(setup.upper), setup.upper / s, PETSc.INFINITY))
+    tao.setVariableBounds(lo, hi)
+    tao.setSolution(x)
+    tao.setFromOptions()
+    tao.setUp()
+    # brgn solves the Gauss-Newton problem with its subsolver, which iterates and decides
+    inner = tao.getBRGNSubsolver() if tao.getType() == PETSc.TAO.Type.BRGN else tao
+    inner.setMonitor(monitor)
+    failure = None
+    try:
+        tao.solve(x)
+    except PETSc.Error:
+        if "why" not in stop:
+            raise
+    if stop.get("why"):
+        failure = stop["why"]
+    reason = _reason_name(inner.getConvergedReason())
+    tao_type = tao.getType()
+    iterations = inner.getIterationNumber()
+    best = min(fwd.evaluations, key=lambda e: e["misfit"]) if fwd.evaluations else None
+    result = FitResult(setup=setup, p=np.array(best["parameters"]) if best else setup.start,
+                       misfit=best["misfit"] if best else math.nan, reason=reason,
+                       iterations=iterations, tao_type=tao_type, history=history,
+                       forward_solves=fwd.solves, evaluations=fwd.evaluations,
+                       start_pred=None, pred=None, failure=failure)
+    if fwd.evaluations and failure != "interrupted":
+        _uncertainty(result, fwd)
+    if fwd.evaluations:
+        result.start_pred = np.array(fwd.evaluations[0]["pred"])     # (the first is the start)
+        if result.pred is None:
+            result.pred = np.array(best["pred"])
+    result.wall_time_s = time.perf_counter() - t0
+    for obj in (tao, x, R, Jm, lo, hi):
+        obj.destroy()
+    fwd.destroy()
+    if failure == "interrupted":
+        raise FitInterrupted(result)
+    return result
+
+
+def _uncertainty(result: FitResult, fwd: ForwardMap):
+    """Predictions, standard errors and correlations at the best point (its forward solves
+    again if the last evaluation was elsewhere: warm, a few Newton steps)."""
+    try:
+        ev = fwd.evaluate(result.p)
+        J = fwd.jacobian(result.p)
+    except FitError as exc:          # (cannot happen at an evaluated point; kept honest)
+        result.failure = result.failure or str(exc)
+        return
+    result.pred = ev.pred
+    C, s2 = covariance(J, ev.r)
+    result.residual_variance = s2
+    if C is not None:
+        se = np.sqrt(np.maximum(np.diag(C), 0.0))
+        result.stderr = se
+        with np.errstate(invalid="ignore", divide="ignore"):
+            result.correlation = C / np.outer(se, se)
+
+
+def _reason_name(code: int) -> str:
+    from petsc4py import PETSc
+    names = {getattr(PETSc.TAO.Reason, n): n for n in dir(PETSc.TAO.Reason)
+             if not n.startswith("_")}
+    return names.get(code, str(code))
