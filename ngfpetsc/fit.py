@@ -47,6 +47,10 @@ class FitInterrupted(RuntimeError):
     """Ctrl-C during the fit."""
 
 
+FAILED_MISFIT_FACTOR = 1e6
+"""A point whose forward solve fails is given this many times the largest misfit seen."""
+
+
 def _default_bounds(key: str) -> tuple[float, float]:
     section, name = key.split(".")
     check = SCHEMA[section][name][2]
@@ -126,6 +130,7 @@ class Evaluation:
     r: np.ndarray
     dr_dpred: np.ndarray
     solutions: dict = field(repr=False)      # theta -> Solution
+    failed: str | None = None                # why a forward solve failed at p
 
     @property
     def misfit(self) -> float:
@@ -150,15 +155,36 @@ class ForwardMap:
         self.evaluations: list[dict] = []     # every point evaluated: p and misfit
         self.sens: dict = {}                   # theta -> Sensitivity at self.last
         self.obs: dict = {}                    # (theta, grid id) -> Observables
+        self.failures: list[dict] = []         # points whose forward solve failed
 
     def evaluate(self, p: np.ndarray) -> Evaluation:
-        from .column import NoFlowError
-        from .observables import Observables
-        from .solver import failure_message, solve
+        """The forward map at p. A point whose forward solve fails gets a misfit
+        ``FAILED_MISFIT_FACTOR`` times the largest seen (residuals scaled up, no derivatives),
+        so that TAO's line search backs off from it; :meth:`failed_at` tells the driver."""
         p = np.asarray(p, dtype=float)
         if self.last is not None and np.array_equal(self.last.p, p):
             return self.last
         self._drop_sensitivities()
+        try:
+            return self._evaluate(p)
+        except FitError as exc:
+            self.failures.append({"parameters": p.tolist(), "reason": str(exc)})
+            worst = max([e["misfit"] for e in self.evaluations] + [1.0])
+            n = len(self.setup.data.observations)
+            r = np.full(n, math.sqrt(2.0 * FAILED_MISFIT_FACTOR * worst / n))
+            self.last = Evaluation(p.copy(), np.full(n, math.nan), r, np.zeros(n), {},
+                                   failed=str(exc))
+            return self.last
+
+    def failed_at(self, p) -> str | None:
+        """The reason the forward solve failed at p (None if it did not, or was not run)."""
+        return next((f["reason"] for f in reversed(self.failures)
+                     if np.array_equal(f["parameters"], np.asarray(p, dtype=float))), None)
+
+    def _evaluate(self, p: np.ndarray) -> Evaluation:
+        from .column import NoFlowError
+        from .observables import Observables
+        from .solver import failure_message, solve
         data = self.setup.data
         pred = np.zeros(len(data.observations))
         solutions, prev = {}, None
@@ -166,7 +192,9 @@ class ForwardMap:
             scene = self.setup.scene_at(p, theta)
             X0 = self.warm.get(theta, prev)
             try:
-                sol = solve(scene, X0=X0, verbose=False, comm=self.comm)
+                # trial points outside the physical domain make NaNs the solver handles
+                with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+                    sol = solve(scene, X0=X0, verbose=False, comm=self.comm)
             except NoFlowError as exc:
                 raise FitError(f"no steady flow at theta_deg = {theta:g} for "
                                f"{self.describe(p)}: {exc}") from None
@@ -225,6 +253,8 @@ class ForwardMap:
         """dm/dp by the adjoint: one transposed solve per angle."""
         ev = self.evaluate(p)
         grad = np.zeros(len(self.setup.keys))
+        if ev.failed:
+            return grad
         for theta in self.setup.data.angles:
             idx = self.setup.data.at(theta)
             weights = ev.r[idx] * ev.dr_dpred[idx]
@@ -237,6 +267,8 @@ class ForwardMap:
         and angle."""
         ev = self.evaluate(p)
         out = np.zeros((len(ev.r), len(self.setup.keys)))
+        if ev.failed:
+            return out
         for theta in self.setup.data.angles:
             idx = self.setup.data.at(theta)
             dpred = self._sensitivity(theta).tangent(self.obs[theta], self.setup.keys)
@@ -281,6 +313,8 @@ class FitResult:
     residual_variance: float | None = None
     failure: str | None = None
     wall_time_s: float = 0.0
+    failed_points: list = field(default_factory=list)
+    """Trial points whose forward solve failed (TAO's line search backed off from them)."""
 
     @property
     def converged(self) -> bool:
@@ -376,11 +410,12 @@ def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
     failure = None
     try:
         tao.solve(x)
-    except PETSc.Error:
+    except (PETSc.Error, FitError, KeyboardInterrupt):
         if "why" not in stop:
             raise
     if stop.get("why"):
         failure = stop["why"]
+    failure = failure or fwd.failed_at(params(x))     # TAO stopped where no solve converged
     reason = _reason_name(inner.getConvergedReason())
     tao_type = tao.getType()
     iterations = inner.getIterationNumber()
@@ -389,7 +424,8 @@ def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
                        misfit=best["misfit"] if best else math.nan, reason=reason,
                        iterations=iterations, tao_type=tao_type, history=history,
                        forward_solves=fwd.solves, evaluations=fwd.evaluations,
-                       start_pred=None, pred=None, failure=failure)
+                       start_pred=None, pred=None, failure=failure,
+                       failed_points=fwd.failures)
     if fwd.evaluations and failure != "interrupted":
         _uncertainty(result, fwd)
     if fwd.evaluations:

@@ -47,6 +47,7 @@ def fit_dict(res: FitResult) -> dict:
         "wall_time_s": round(res.wall_time_s, 3),
         "history": res.history,
         "evaluations": history,
+        "failed_points": res.failed_points,
         "data": data,
         "scene_toml": to_toml(s.scene.data),
         "code": provenance.code(),
