@@ -19,6 +19,10 @@ Modules, one job each:
 * ``multigrid``     geometric multigrid on the coupled Jacobian (the default preset ``mg``)
 * ``interrupt``     Ctrl-C that stops a run at the next Newton iteration or time step
 * ``sizing``        the pre-flight estimate of unknowns and memory
+* ``fit``, ``fit_data``, ``observables``, ``sensitivity``, ``fit_output``, ``fit_cli``
+                    calibration (``ngfpetsc fit``): the misfit and TAO, the measurements, the
+                    observables as functionals of v, adjoint and tangent derivatives, fit.json
+                    and fit.png, the command
 """
 import os as _os
 

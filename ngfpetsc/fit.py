@@ -74,6 +74,8 @@ class FitSetup:
     upper: np.ndarray
     data: FitData
     weights: dict
+    ranks_per_angle: int | None = None
+    """MPI ranks per forward solve: N ranks solve N / k angles at a time (default all)."""
 
     @property
     def scale(self) -> np.ndarray:
@@ -111,7 +113,8 @@ def setup_from_scene(scene: Scene, base: Path) -> FitSetup:
                                   name=scene.name)
     setup = FitSetup(solve_scene, keys, np.array(start), np.array(lower), np.array(upper),
                      data, {k: float(fit["weights"].get(k, 1.0))
-                            for k in ("Q_star", "v_wall", "v_surf")})
+                            for k in ("Q_star", "v_wall", "v_surf")},
+                     ranks_per_angle=fit.get("ranks_per_angle"))
     for theta in data.angles:            # every angle must admit steady flow at the start
         sc = setup.scene_at(setup.start, theta)
         t, m = math.tan(sc.theta), sc.material
@@ -147,8 +150,21 @@ class ForwardMap:
     def __init__(self, setup: FitSetup, comm=None, verbose: bool = True):
         from .config import read as read_config
         from .strategy import Strategy
-        self.setup, self.comm, self.verbose = setup, comm, verbose
+        from petsc4py import PETSc
+        self.setup, self.verbose = setup, verbose
         self.strategy = Strategy(read_config(setup.scene.solver))
+        world = comm or PETSc.COMM_WORLD
+        self.world = world.tompi4py()
+        size, rank = self.world.Get_size(), self.world.Get_rank()
+        per = setup.ranks_per_angle or size
+        groups = size // per
+        self.sub = self.world.Split(rank // per, rank) if groups > 1 else None
+        self.comm = PETSc.Comm(self.sub) if self.sub is not None else world
+        angles = setup.data.angles
+        n, color = len(angles), rank // per
+        self.mine = [a for k, a in enumerate(angles) if k * groups // n == color]
+        """This group's angles: a contiguous block (a warm chain), ascending."""
+        self.lead = self.comm.getRank() == 0    # speaks for its group in the world's sums
         self.warm: dict = {}
         self.last: Evaluation | None = None
         self.solves = 0
@@ -182,40 +198,56 @@ class ForwardMap:
                      if np.array_equal(f["parameters"], np.asarray(p, dtype=float))), None)
 
     def _evaluate(self, p: np.ndarray) -> Evaluation:
-        from .column import NoFlowError
-        from .observables import Observables
-        from .solver import failure_message, solve
-        data = self.setup.data
-        pred = np.zeros(len(data.observations))
-        solutions, prev = {}, None
-        for theta in data.angles:
-            scene = self.setup.scene_at(p, theta)
-            X0 = self.warm.get(theta, prev)
-            try:
-                # trial points outside the physical domain make NaNs the solver handles
-                with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-                    sol = solve(scene, X0=X0, verbose=False, comm=self.comm)
-            except NoFlowError as exc:
-                raise FitError(f"no steady flow at theta_deg = {theta:g} for "
-                               f"{self.describe(p)}: {exc}") from None
-            self.solves += 1
-            if sol.static or not sol.converged:
-                why = ("tan(theta) <= mu_s, nothing flows" if sol.static
-                       else failure_message(sol))
-                raise FitError(f"the forward solve at theta_deg = {theta:g} failed for "
-                               f"{self.describe(p)}: {why}")
-            idx = data.at(theta)
-            obs = self.obs.get(theta)
-            if obs is None or obs.grid is not sol.grid:
-                obs = self.obs[theta] = Observables(sol.grid, [data.observations[k] for k in idx])
-            pred[idx] = obs.predict(sol.X)
-            solutions[theta] = sol
-            self.warm[theta] = prev = sol.X
+        pred = np.zeros(len(self.setup.data.observations))
+        solutions, prev, solved, failure = {}, None, 0, None
+        try:
+            for theta in self.mine:
+                solved += 1
+                prev = self._solve_angle(p, theta, prev, pred, solutions)
+        except FitError as exc:
+            failure = str(exc)
+        # every group's outcome to every rank (each group's first rank speaks for it)
+        said = self.world.allgather((failure, solved, pred) if self.lead else None)
+        said = [s for s in said if s is not None]
+        self.solves += sum(s[1] for s in said)
+        failure = next((s[0] for s in said if s[0]), None)
+        if failure:
+            raise FitError(failure)
+        pred = np.sum([s[2] for s in said], axis=0)
         r, dr = self._residuals(pred)
         self.last = Evaluation(p.copy(), pred, r, dr, solutions)
         self.evaluations.append({"parameters": p.tolist(), "misfit": self.last.misfit,
                                  "forward_solves": self.solves, "pred": pred.tolist()})
         return self.last
+
+    def _solve_angle(self, p, theta, prev, pred, solutions):
+        """One forward solve on this group's ranks; fills its observations into ``pred``."""
+        from .column import NoFlowError
+        from .observables import Observables
+        from .solver import failure_message, solve
+        data = self.setup.data
+        scene = self.setup.scene_at(p, theta)
+        X0 = self.warm.get(theta, prev)
+        try:
+            # trial points outside the physical domain make NaNs the solver handles
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+                sol = solve(scene, X0=X0, verbose=False, comm=self.comm)
+        except NoFlowError as exc:
+            raise FitError(f"no steady flow at theta_deg = {theta:g} for "
+                           f"{self.describe(p)}: {exc}") from None
+        if sol.static or not sol.converged:
+            why = ("tan(theta) <= mu_s, nothing flows" if sol.static
+                   else failure_message(sol))
+            raise FitError(f"the forward solve at theta_deg = {theta:g} failed for "
+                           f"{self.describe(p)}: {why}")
+        idx = data.at(theta)
+        obs = self.obs.get(theta)
+        if obs is None or obs.grid is not sol.grid:
+            obs = self.obs[theta] = Observables(sol.grid, [data.observations[k] for k in idx])
+        pred[idx] = obs.predict(sol.X)
+        solutions[theta] = sol
+        self.warm[theta] = sol.X
+        return sol.X
 
     def _residuals(self, pred: np.ndarray):
         obs = self.setup.data.observations
@@ -255,12 +287,17 @@ class ForwardMap:
         grad = np.zeros(len(self.setup.keys))
         if ev.failed:
             return grad
-        for theta in self.setup.data.angles:
+        for theta in self.mine:
             idx = self.setup.data.at(theta)
             weights = ev.r[idx] * ev.dr_dpred[idx]
             grad += self._sensitivity(theta).adjoint_gradient(
                 self.obs[theta], weights, self.setup.keys)
-        return grad
+        return self._world_sum(grad)
+
+    def _world_sum(self, local: np.ndarray) -> np.ndarray:
+        """The sum over groups of each group's (replicated) contribution, on every rank."""
+        from . import parallel
+        return parallel.total(self.world, local if self.lead else np.zeros_like(local))
 
     def jacobian(self, p: np.ndarray) -> np.ndarray:
         """d r_i / d p_k (observations x parameters) by the tangent: one solve per parameter
@@ -269,17 +306,20 @@ class ForwardMap:
         out = np.zeros((len(ev.r), len(self.setup.keys)))
         if ev.failed:
             return out
-        for theta in self.setup.data.angles:
+        for theta in self.mine:
             idx = self.setup.data.at(theta)
             dpred = self._sensitivity(theta).tangent(self.obs[theta], self.setup.keys)
             out[idx] = ev.dr_dpred[idx, None] * dpred
-        return out
+        return self._world_sum(out)
 
     def describe(self, p) -> str:
         return ", ".join(f"{k} = {v:.6g}" for k, v in zip(self.setup.keys, p))
 
     def destroy(self):
         self._drop_sensitivities()
+        if self.sub is not None:
+            self.sub.Free()
+            self.sub = None
 
 
 def covariance(J: np.ndarray, r: np.ndarray) -> tuple[np.ndarray | None, float | None]:

@@ -19,11 +19,17 @@ def run_fit_command(scene, scene_path: str, out_dir: Path, no_plot: bool, fail) 
     except SceneError as exc:
         return fail(2, str(exc))
     d = setup.data
+    per, size = setup.ranks_per_angle, PETSc.COMM_WORLD.getSize()
+    if per and size % per:
+        return fail(2, f"fit.ranks_per_angle = {per} does not divide the {size} MPI ranks "
+                       "into whole groups")
     PETSc.Sys.Print(f"ngfpetsc: fit {scene_path}: {', '.join(setup.keys)} to "
                     f"{len(d.observations)} data ({', '.join(d.kinds())}) at {len(d.angles)} "
                     f"angles, W = {scene.geometry.W:g}, H = {scene.geometry.H:g}, spacing = "
                     f"{scene.geometry.dx:g} x {scene.geometry.dz:g}, "
-                    f"{PETSc.COMM_WORLD.getSize()} rank(s)")
+                    f"{size} rank(s)"
+                    + (f" in {size // per} groups of {per}, each a block of the angles"
+                       if per and size // per > 1 else ""))
     interrupted = False
     try:
         res = run_fit(setup, comm=PETSc.COMM_WORLD)

@@ -11,6 +11,11 @@ from .fit import FitResult
 from .output import _finite, _json_default, atomic_path, clear_other_kind, savefig
 
 
+SYMBOL = {"effects.mu_w": r"$\mu_w$", "material.A": r"$A$", "material.mu_s": r"$\mu_s$",
+          "material.mu_2": r"$\mu_2$", "material.I_0": r"$I_0$", "material.phi": r"$\phi$"}
+"""How the figure names a parameter."""
+
+
 def fit_dict(res: FitResult) -> dict:
     from . import provenance
     from .scene import to_toml
@@ -117,7 +122,8 @@ def fit_figure(res: FitResult, path: Path):
             ax.legend(fontsize=8, frameon=False)
             if len(kinds) > 1:
                 panel_letter(ax, "abc"[n])
-        title = ", ".join(f"{k} = {v:.4g}" + (f" $\\pm$ {e:.2g}" if e is not None else "")
+        title = ", ".join(f"{SYMBOL.get(k, k)} = {v:.4g}"
+                          + (f" $\\pm$ {e:.2g}" if e is not None else "")
                           for k, v, e in zip(s.keys, res.p, res.stderr if res.stderr is not None
                                              else [None] * len(s.keys)))
         fig.suptitle(title, fontsize=9)

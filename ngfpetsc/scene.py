@@ -189,6 +189,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                    "calibration: [lower, upper] per parameter (default: the key's own range)"),
         "weights": (dict, {}, None,
                     "calibration: weight per data kind (Q_star, v_wall, v_surf; default 1)"),
+        "ranks_per_angle": (int, None, _positive,
+                            "calibration: MPI ranks per forward solve; N ranks solve N / k data "
+                            "angles at a time, each group a block of the angles in order "
+                            "(default: every rank on each angle)"),
     },
     "output": {
         "dir": (str, None, None, "output directory (the --out option wins); default results/<scene>"),

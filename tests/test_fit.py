@@ -221,3 +221,53 @@ def test_run_and_fit_each_refuse_the_other_kind_of_scene(tmp_path):
     assert r.returncode == 2 and "ngfpetsc fit" in r.stderr
     r = run_cli(["fit", str(plain), "--out", str(tmp_path / "b")])
     assert r.returncode == 2 and "no [fit] table" in r.stderr
+
+
+@pytest.mark.parametrize("per_angle", [None, 1])
+def test_a_fit_on_two_ranks_finds_the_serial_fit(synthetic, tmp_path, per_angle):
+    """mpiexec -n 2: every forward solve on both ranks (default), or the angles spread over two
+    groups of one rank (fit.ranks_per_angle = 1, each group a warm chain of its block): the
+    same (mu_w, A) as the truth to 1e-6, as the serial fit."""
+    flow, wall = synthetic
+    _write(tmp_path / "flow.csv", "theta_deg,Q_star", flow)
+    _write(tmp_path / "wall.csv", "theta_deg,z,v_wall", wall)
+    p = _fit_scene(tmp_path, list(TRUE), {"effects.mu_w": 0.25, "material.A": 0.6},
+                   ["flow.csv", "wall.csv"],
+                   extra="" if per_angle is None else f"ranks_per_angle = {per_angle}\n")
+    out = tmp_path / "out"
+    r = run_cli(["fit", str(p), "--out", str(out)], ranks=2)
+    assert r.returncode == 0, r.stderr
+    fit = json.loads((out / "fit.json").read_text())
+    got = [fit["parameters"][k]["value"] for k in TRUE]
+    assert np.allclose(got, list(TRUE.values()), rtol=1e-6, atol=0), got
+
+
+def test_ctrl_c_stops_the_fit_with_the_best_point_written(synthetic, tmp_path):
+    """SIGINT after the first progress line: exit 130, one line naming fit.json, and fit.json
+    holds the best point evaluated so far (converged false, failure 'interrupted')."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from conftest import ROOT, cli_env
+    flow, wall = synthetic
+    _write(tmp_path / "flow.csv", "theta_deg,Q_star", flow)
+    _write(tmp_path / "wall.csv", "theta_deg,z,v_wall", wall)
+    p = _fit_scene(tmp_path, list(TRUE), {"effects.mu_w": 0.25, "material.A": 0.6},
+                   ["flow.csv", "wall.csv"])
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "ngfpetsc", "fit", str(p), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=cli_env(), cwd=ROOT)
+    deadline = time.monotonic() + 120
+    for line in proc.stdout:
+        if line.startswith("  fit   0") or time.monotonic() > deadline:
+            break
+    proc.send_signal(signal.SIGINT)
+    rest, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, rest
+    assert "interrupted (Ctrl-C)" in rest and "fit.json" in rest
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["converged"] is False and fit["failure"] == "interrupted"
+    assert fit["misfit"] == min(e["misfit"] for e in fit["evaluations"])
