@@ -312,6 +312,31 @@ class ForwardMap:
             out[idx] = ev.dr_dpred[idx, None] * dpred
         return self._world_sum(out)
 
+    def check_derivatives(self, p: np.ndarray, rel_step: float = 1e-4) -> list[dict]:
+        """The adjoint gradient and the tangent Jacobian at p against central differences of
+        the whole forward map (new nonlinear solves at p_k +- rel_step p_k, to the scene's
+        tolerance: give it a tight ``solver.pointwise_rtol``). One row per parameter: both
+        values and the relative errors (the tangent's as the largest over residuals)."""
+        p = np.asarray(p, dtype=float)
+        self.evaluate(p)
+        grad, J = self.gradient(p), self.jacobian(p)
+        rows = []
+        for k, key in enumerate(self.setup.keys):
+            h = rel_step * p[k]
+            e = np.zeros_like(p)
+            e[k] = h
+            rp = self.evaluate(p + e).r.copy()
+            rm = self.evaluate(p - e).r.copy()
+            fd = (0.5 * rp @ rp - 0.5 * rm @ rm) / (2 * h)
+            col = (rp - rm) / (2 * h)
+            rows.append({"parameter": key, "value": float(p[k]), "fd_gradient": float(fd),
+                         "adjoint_gradient": float(grad[k]),
+                         "adjoint_relative_error": abs(fd - grad[k]) / abs(fd),
+                         "tangent_relative_error": float(np.max(np.abs(col - J[:, k]))
+                                                         / np.max(np.abs(col))),
+                         "tangent_gradient": float(J[:, k] @ self.evaluate(p).r)})
+        return rows
+
     def describe(self, p) -> str:
         return ", ".join(f"{k} = {v:.6g}" for k, v in zip(self.setup.keys, p))
 

@@ -29,6 +29,7 @@ import math
 
 from petsc4py import PETSc
 
+from . import config
 from .column import NoFlowError
 from .scene import Scene
 from .sequencing import levels
@@ -86,7 +87,8 @@ def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
     plan = levels(g.W, g.H, g.dx, g.dz, coarsest=1.0)
     history: list = []
     result = None
-    if len(plan) > 1 and scene.solver.get("grid_sequence", "auto") == "auto":
+    sequence = config.read(scene.solver).grid_sequence     # scene < -ngf_grid_sequence
+    if len(plan) > 1 and sequence == "auto":
         coarse = scene.replace(**{"geometry.spacing": list(plan[0])})
         if verbose:
             PETSc.Sys.Print(f"  flow-rate control: search on the {plan[0][0]:g} x "

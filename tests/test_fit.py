@@ -83,10 +83,11 @@ def _fit_scene(tmp_path, parameters, start, data, extra=""):
 
 def test_adjoint_gradient_and_tangent_match_finite_differences_of_the_forward_map():
     """dm/dp (adjoint, one transposed solve per angle) and d r / dp (tangent) against central
-    differences of the whole forward map (new nonlinear solves at p +- h, converged to 1e-12
-    pointwise): relative error at most 1e-5 for mu_w, A and mu_s, with Q*, v_wall and
-    v_surf data at two angles. (Measured: 4e-7, 8e-8, 2.7e-6; the FD's own truncation error,
-    h = 1e-4 p, is of that size for mu_s.)"""
+    differences of the whole forward map (``ForwardMap.check_derivatives``: new nonlinear
+    solves at p +- 1e-4 p, converged to 1e-12 pointwise): relative error at most 1e-5 for
+    mu_w, A and mu_s, with Q*, v_wall and v_surf data at two angles. (Measured: 4e-7, 8e-8,
+    2.7e-6, runs/calibration/results/derivatives.md; the FD's own truncation error is of that
+    size for mu_s.)"""
     from ngfpetsc.fit import FitSetup, ForwardMap
     from ngfpetsc.fit_data import FitData, Observation
     scene = _scene(27.0, **{"solver.pointwise_rtol": 1e-12})
@@ -95,24 +96,17 @@ def test_adjoint_gradient_and_tangent_match_finite_differences_of_the_forward_ma
            Observation("v_wall", 27.0, 3.0, 0.7, 1.0),
            Observation("v_wall", 27.0, 9.25, 0.1, 1.0),
            Observation("v_surf", 28.0, 4.0, 1.5, 1.0)]
-    keys = ["effects.mu_w", "material.A", "material.mu_s"]
     p0 = np.array([0.3, 0.5, 0.3819])
-    setup = FitSetup(scene, keys, p0, np.zeros(3), np.full(3, np.inf), FitData(obs),
-                     {"Q_star": 1.0, "v_wall": 1.0, "v_surf": 1.0})
+    setup = FitSetup(scene, ["effects.mu_w", "material.A", "material.mu_s"], p0, np.zeros(3),
+                     np.full(3, np.inf), FitData(obs), {"Q_star": 1.0, "v_wall": 1.0,
+                                                        "v_surf": 1.0})
     fwd = ForwardMap(setup, verbose=False)
-    r0 = fwd.evaluate(p0).r.copy()
-    grad, J = fwd.gradient(p0), fwd.jacobian(p0)
-    assert np.allclose(J.T @ r0, grad, rtol=1e-10, atol=0)     # the two routes agree
-    for k in range(3):
-        h = 1e-4 * p0[k]
-        e = np.zeros(3)
-        e[k] = h
-        rp = fwd.evaluate(p0 + e).r.copy()
-        rm = fwd.evaluate(p0 - e).r.copy()
-        fd = (0.5 * rp @ rp - 0.5 * rm @ rm) / (2 * h)
-        assert abs(fd - grad[k]) <= 1e-5 * abs(fd), (keys[k], fd, grad[k])
-        col = (rp - rm) / (2 * h)
-        assert np.max(np.abs(col - J[:, k])) <= 1e-5 * np.max(np.abs(col)), keys[k]
+    for row in fwd.check_derivatives(p0):
+        assert row["adjoint_relative_error"] <= 1e-5, row
+        assert row["tangent_relative_error"] <= 1e-5, row
+        # the two routes to dm/dp agree to roundoff
+        assert abs(row["tangent_gradient"] - row["adjoint_gradient"]) <= \
+            1e-10 * abs(row["adjoint_gradient"]), row
     fwd.destroy()
 
 

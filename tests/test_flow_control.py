@@ -69,6 +69,23 @@ def test_fine_grid_search_starts_from_the_coarse_grid_angle():
     assert math.isclose(again.flow_rate(), q, rel_tol=1e-7)
 
 
+def test_no_grid_sequence_on_the_command_line_also_keeps_the_search_on_the_scene_grid():
+    """Issue: flow-rate control read grid_sequence from the scene alone, so
+    -ngf_grid_sequence none (which wins over the scene everywhere else) still ran the search
+    on the coarse grid first."""
+    from petsc4py import PETSc
+    sc = scene_from_dict({"geometry": {"W": 8.0, "H": 8.0, "spacing": 0.5},
+                          "control": {"Q_star": 0.8}})
+    opts = PETSc.Options()
+    opts["ngf_grid_sequence"] = "none"
+    try:
+        sol = solve_flow_rate(sc, verbose=False)
+    finally:
+        del opts["ngf_grid_sequence"]
+    assert sol.converged
+    assert {tuple(h["spacing"]) for h in sol.control["history"]} == {(0.5, 0.5)}
+
+
 def test_a_target_below_what_converges_gets_the_smallest_rate_reached(tmp_path):
     """Issue: control.Q_star = 1e-6 on W = 19, H = 20 ended in DIVERGED_FNORM_NAN. The NaN came
     from the guess (a column stopped entirely by the wall drag: g at the floor, 1e-308) and

@@ -24,7 +24,18 @@ GEOMETRY = {"W": 19.0, "H": 20.0, "spacing": 0.5}
 
 
 def derivative_check() -> list[dict]:
-    from ngfpetsc.fit import FitSetup, ForwardMap
+    from ngfpetsc.fit import ForwardMap
+    setup, p0 = gradient_check_setup()
+    fwd = ForwardMap(setup, verbose=False)
+    rows = fwd.check_derivatives(p0)
+    fwd.destroy()
+    return rows
+
+
+def gradient_check_setup():
+    """The case of the check (also tests/test_fit.py's): Q*, v_wall and v_surf data at 27 and
+    28 deg, the forward solves converged to 1e-12."""
+    from ngfpetsc.fit import FitSetup
     from ngfpetsc.fit_data import FitData, Observation
     from ngfpetsc.scene import scene_from_dict
     scene = scene_from_dict({"geometry": GEOMETRY, "effects": {"mu_w": 0.3},
@@ -37,27 +48,8 @@ def derivative_check() -> list[dict]:
            Observation("v_surf", 28.0, 4.0, 1.5, 1.0)]
     keys = ["effects.mu_w", "material.A", "material.mu_s"]
     p0 = np.array([0.3, 0.5, 0.3819])
-    setup = FitSetup(scene, keys, p0, np.zeros(3), np.full(3, np.inf), FitData(obs),
-                     {"Q_star": 1.0, "v_wall": 1.0, "v_surf": 1.0})
-    fwd = ForwardMap(setup, verbose=False)
-    fwd.evaluate(p0)
-    grad, J = fwd.gradient(p0), fwd.jacobian(p0)
-    rows = []
-    for k, key in enumerate(keys):
-        h = 1e-4 * p0[k]
-        e = np.zeros(3)
-        e[k] = h
-        rp = fwd.evaluate(p0 + e).r.copy()
-        rm = fwd.evaluate(p0 - e).r.copy()
-        fd = (0.5 * rp @ rp - 0.5 * rm @ rm) / (2 * h)
-        col = (rp - rm) / (2 * h)
-        rows.append({"parameter": key, "value": p0[k], "fd_gradient": fd,
-                     "adjoint_gradient": float(grad[k]),
-                     "adjoint_relative_error": abs(fd - grad[k]) / abs(fd),
-                     "tangent_relative_error": float(np.max(np.abs(col - J[:, k]))
-                                                     / np.max(np.abs(col)))})
-    fwd.destroy()
-    return rows
+    return FitSetup(scene, keys, p0, np.zeros(3), np.full(3, np.inf), FitData(obs),
+                    {"Q_star": 1.0, "v_wall": 1.0, "v_surf": 1.0}), p0
 
 
 def worked_example() -> list[dict]:
