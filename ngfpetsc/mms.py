@@ -12,6 +12,12 @@ Sources (continuous residual of the exact fields, integrated by the midpoint rul
 
     r_v = -div((P/g) grad v) - phi sin(theta),       r_g = -A^2 lap g + c(mu) g - S(mu, P)
     wall: r_w = mu_w P -+ (P/g) dv/dx   at x = 0 / x = W
+
+``form = "dynamic"``: the steady equations of the dynamic form instead (what its time
+integration converges to), ``r_g = -A^2 lap g + k(mu) g + b mu g^2 / sqrt(P)`` with the signed
+rate k = ``rheology.dynamic_rate``; the sink's singular weight 1 / sqrt(P) is integrated as
+its control-volume mean, as the scheme does (``fluidity.dynamic_relaxation``), the rest by the
+midpoint rule.
 """
 from __future__ import annotations
 
@@ -38,6 +44,8 @@ class Manufactured:
     b: float = 0.3
     e: float = 0.2
     mu_max: float = 0.55
+    form: str = "steady"
+    """Which g equation the fields solve: the steady form's, or the dynamic form's steady one."""
 
     @property
     def g0(self) -> float:
@@ -64,8 +72,10 @@ class Manufactured:
         f = self._fields(x, z, self.g0)
         return f["v"], f["g"]
 
-    def sources(self, x, z):
-        """(r_v, r_g, r_wall) at points (x, z); r_wall is meaningful on x = 0 and x = W."""
+    def sources(self, x, z, inv_sqrt_P=None):
+        """(r_v, r_g, r_wall) at points (x, z); r_wall is meaningful on x = 0 and x = W.
+        ``inv_sqrt_P``: the weight of the dynamic form's sink at each point (default
+        1 / sqrt(P) there)."""
         m, th = self.m, self.theta
         f = self._fields(x, z, self.g0)
         pc = m.phi * math.cos(th)
@@ -77,7 +87,11 @@ class Manufactured:
         div = kx * f["vx"] + kz * f["vz"] + k * (f["vxx"] + f["vzz"])
         r_v = -div - m.phi * math.sin(th)
         mu = np.hypot(f["vx"], f["vz"]) / g
-        r_g = -m.A**2 * f["lapg"] + rh.relaxation_rate(mu, m) * g - rh.local_source(mu, P, m)
+        if self.form == "dynamic":
+            w = 1.0 / np.sqrt(P) if inv_sqrt_P is None else inv_sqrt_P
+            r_g = -m.A**2 * f["lapg"] + rh.dynamic_rate(mu, m) * g + m.b * mu * g * g * w
+        else:
+            r_g = -m.A**2 * f["lapg"] + rh.relaxation_rate(mu, m) * g - rh.local_source(mu, P, m)
         side = np.where(np.isclose(x, 0.0), -1.0, 1.0)
         r_w = self.mu_w * P + side * k * f["vx"]
         return r_v, r_g, r_w
@@ -88,7 +102,7 @@ def manufactured_source(mf: Manufactured):
     def term(p: Patch, coo=None):
         own = p.own
         x, z = p.grid.x[p.i[own]], p.grid.z[p.j[own]]
-        r_v, r_g, _ = mf.sources(x, z)
+        r_v, r_g, _ = mf.sources(x, z, p.inv_sqrt_P_cv[own] if mf.form == "dynamic" else None)
         area = p.area(own)
         p.add_nodal(V, own, -area * r_v)
         p.add_nodal(G, own, -area * r_g)

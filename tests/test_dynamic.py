@@ -47,6 +47,33 @@ def test_dynamic_and_steady_forms_differ_but_stay_close(relaxed):
     assert 1e-3 < abs(rel) < 0.3
 
 
+def test_newton_on_the_dynamic_forms_steady_equations_finds_the_time_integrations_end(relaxed):
+    """Two independent routes to the dynamic form's steady state with friction walls: its
+    steady rows solved by Newton straight from the steady form's solution (no time
+    integration), and the TS run to 1000 t_0. Same state: Q* to 1e-6 relative (the TS end
+    rate is below 1e-6, its error control 1e-4 of a decaying transient), v everywhere to 1e-5
+    of max v. The 6-9 % offset between the forms is therefore the equations', not the
+    integration's."""
+    from ngfpetsc import config
+    from ngfpetsc.newton import Run
+    from ngfpetsc.output import gather_state
+    from ngfpetsc.strategy import Strategy
+    ts, u_ts = relaxed[1.0]
+    steady, _ = solved(scene(W=6.0, H=8.0, spacing=0.5, theta=28.0))
+    dyn = scene(W=6.0, H=8.0, spacing=0.5, theta=28.0, effects={"form": "dynamic"})
+    strategy = Strategy(config.read(dyn.solver))
+    problem = strategy.problem(dyn, steady.grid)
+    assert problem.dynamic
+    sol = strategy.solve_level(problem, steady.X.copy(), verbose=False,
+                               allow_continuation=False, run=Run())
+    assert sol.converged, sol.reason
+    q_newton, q_ts = sol.flow_rate(), ts.flow_rate()
+    assert abs(q_newton / q_ts - 1.0) < 1e-6, (q_newton, q_ts)
+    assert abs(q_newton / steady.flow_rate() - 1.0) > 1e-3      # and not the steady form's
+    u = gather_state(sol.grid, sol.X)
+    assert np.abs(u[..., V] - u_ts[..., V]).max() < 1e-5 * u_ts[..., V].max()
+
+
 def test_implicit_steps_with_the_multigrid_give_the_lu_end_state():
     # The mg preset's implicit steps use GMRES + the Galerkin multigrid (here forced onto a
     # small grid: 3 levels); each step's Newton iteration converges to the SNES tolerances
