@@ -67,6 +67,8 @@ class MeritLineSearch:
                 if ok:
                     break
                 alpha *= 0.5
+            if not self.merit:      # (the merit backtracking rejects non-finite merits itself)
+                alpha = self._finite_residual(T, X, Y, alpha, comm)
             alpha_domain = alpha
             if self.merit:
                 alpha = self._backtrack(X, Y, T, alpha, comm)
@@ -83,6 +85,27 @@ class MeritLineSearch:
                 Y.scale(alpha)
                 return True
             return changed
+
+    def _finite_residual(self, T, X, Y, alpha: float, comm) -> float:
+        """Halve a step without merit backtracking (PTC) until the residual at the trial point
+        T = X - alpha Y is finite on every rank. The domain check guarantees finite fields,
+        not a finite residual: with the extended iterates of no-slip walls a PTC step reached
+        mu = 1e14 mu_2, the next residual overflowed, and the solve ended in
+        DIVERGED_FNORM_NAN. The evaluation is the one SNES makes next (``evaluate``'s cache),
+        so a finite step costs nothing."""
+        pb = self.problem
+        for _ in range(MAX_HALVINGS):
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                p, _ = pb.evaluate(T)
+                finite = bool(np.all(np.isfinite(p.owned_rows(p.R))))
+            if parallel.on_all(comm, finite and pb.step_ok(p)):
+                return alpha
+            alpha *= 0.5
+            if pb.eliminate_g:
+                self._trial(T, X, Y, alpha)
+            else:
+                T.waxpy(-alpha, Y, X)
+        return alpha
 
     def _project(self, T: PETSc.Vec):
         """Wall ell >= 0 (what SNESVI's line search does to a trial point)."""

@@ -63,6 +63,12 @@ where it fails it fails at once (mu_w = 1, W = 19, 0.25 d: the pointwise error j
 stayed there for 60 iterations), where it works it may still crawl for a while (W = 142,
 H = 140, 21.70 deg, 0.5 d: pointwise 0.74 -> 0.04 in 4 iterations, then 2 % per iteration; a
 10-iteration halving window stopped it there, and SNESVI then took 36 s more)."""
+DIVERGENCE_FACTOR = 1e8
+"""A phase whose |F| grows this many times over its first value has diverged (PETSc's own
+``-snes_divergence_tolerance`` rule, which a custom convergence test does not get): no-slip
+walls at 0.25 d, whose extended iterates may cross mu_2, took PTC from |F| = 0.6 to 1e19 in 2
+steps and on to an overflow, DIVERGED_FNORM_NAN; now the phase ends at the first step past the
+factor, DIVERGED_DTOL, and the fallbacks start from a finite state."""
 LOCAL_STALL_WINDOW = 30
 """The local law's Newton phase (g eliminated) is allowed 30 iterations to halve its residual:
 each step moves the yield surface only by about eps, and at eps <= 3e-4 on 0.125 d the merit
@@ -321,6 +327,8 @@ class ConvergenceTest:
         if not math.isfinite(fnorm):
             return R.DIVERGED_FNORM_NAN
         ptc = self.ptc
+        if self.history and fnorm > DIVERGENCE_FACTOR * self.history[0]["fnorm"]:
+            return R.DIVERGED_DTOL
         err, scaled_norm = self.problem.residual_measures(snes.getSolution())
         entry = {"it": it, "fnorm": fnorm, "pointwise": err, "scaled_norm": scaled_norm,
                  "ksp_its": snes.getLinearSolveIterations()}   # cumulative

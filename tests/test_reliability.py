@@ -111,3 +111,23 @@ def test_ctrl_c_in_a_sweep_keeps_the_finished_points(tmp_path):
     assert [r["value"] for r in table["rows"]] == [1.0] and table["rows"][0]["converged"]
     assert (out / "points" / "000" / "summary.json").exists()
     assert not (out / "points" / "001").exists()
+
+
+def test_a_diverging_pseudo_transient_phase_ends_finite_not_in_nan(tmp_path):
+    """No-slip walls at 0.25 d (a known failure, docs/robustness.md): the 0.25 d stage's PTC
+    left the physical domain, |F| grew from 0.6 to 1e19 and the next residual overflowed, so
+    the solve ended in DIVERGED_FNORM_NAN. Now a step is halved until its residual is finite
+    and a phase whose |F| grows 1e8-fold ends as DIVERGED_DTOL: still exit 3, but from a finite
+    state, and the reason says divergence, not NaN."""
+    import json
+
+    from conftest import ROOT, run_cli
+    out = tmp_path / "ns"
+    r = run_cli(["run", str(ROOT / "runs" / "paper" / "fig2_theta28.0.toml"), "--out", str(out),
+                 "--set", "effects.walls=no_slip", "--set", "effects.mu_w=",
+                 "--set", "geometry.spacing=0.25", "--set", "control.theta_deg=26",
+                 "--no-plot"])
+    assert r.returncode == 3, r.stderr
+    assert "FNORM_NAN" not in r.stderr and "DIVERGED_DTOL" in r.stderr
+    solver = json.loads((out / "summary.json").read_text())["solver"]
+    assert not solver["converged"] and "FNORM_NAN" not in solver["reason"]
