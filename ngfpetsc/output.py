@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from petsc4py import PETSc
 
-from . import parallel, provenance
+from . import parallel, provenance, wall_friction
 from . import quantities as qty
 from .grid import G, V, gather_fields
 
@@ -95,7 +95,9 @@ def collect(sol) -> dict | None:
     if sc.effects.walls == "friction" and not sol.static:
         P = sc.material.phi * math.cos(sc.theta) * z
         delta = sol.problem.wall_slip_delta if sol.problem is not None else 0.0
-        walls = {side: qty.wall_state(z, v[:, i], Rv[:, i], sc.effects.mu_w, P, gr.dz, delta)
+        law = wall_friction.law_of(sc.effects)
+        walls = {side: qty.wall_state(z, v[:, i], Rv[:, i], law.coefficient(v[:, i])[0], P,
+                                      gr.dz, delta)
                  for side, i in (("left", 0), ("right", gr.nx))}
     bounds = {
         "min_v": float(v.min()),

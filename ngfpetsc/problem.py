@@ -95,10 +95,10 @@ class HeapFlowProblem:
         smooth_wall = eff.walls == "friction" and eff.rheology == "local" and eff.local_eps > 0
         self.wall_slip_delta = WALL_CREEP_FACTOR * float(eff.local_eps) ** 2 if smooth_wall else 0.0
         if smooth_wall:
-            terms.append(partial(wall_friction.regularised_coulomb, mu_w=eff.mu_w,
-                                 delta=self.wall_slip_delta))
+            terms.append(partial(wall_friction.regularised_coulomb,
+                                 law=wall_friction.law_of(eff), delta=self.wall_slip_delta))
         elif eff.walls == "friction":
-            terms.append(partial(wall_friction.coulomb_traction, mu_w=eff.mu_w))
+            terms.append(partial(wall_friction.coulomb_traction, law=wall_friction.law_of(eff)))
         if mms is not None:
             from .mms import manufactured_source
             terms.append(manufactured_source(mms))

@@ -111,7 +111,16 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                   "side-wall law: Coulomb 'friction' (SNESVI), 'frictionless', or 'no_slip'"),
         "mu_w": (NUMBER, None, _nonnegative,
                  "wall friction coefficient for walls = 'friction' (default 0.32, the paper's "
-                 "fit); not allowed with the other wall laws"),
+                 "fit); not allowed with the other wall laws; with wall_law = "
+                 "'rate_dependent' the static value mu_w0"),
+        "wall_law": (str, "constant", _one_of("constant", "rate_dependent"),
+                     "friction walls: 'constant' mu_w (the paper's), or 'rate_dependent' "
+                     "mu_w(v) = mu_w + (mu_w1 - mu_w) v / (v + v_w0) of the slip velocity v "
+                     "(docs/model.md)"),
+        "mu_w1": (NUMBER, None, _nonnegative,
+                  "wall_law = 'rate_dependent': the friction coefficient at fast slip (v >> v_w0)"),
+        "v_w0": (NUMBER, None, _positive,
+                 "wall_law = 'rate_dependent': the slip velocity scale, in sqrt(G d)"),
     },
     "control": {
         "theta_deg": (NUMBER, None, _angle,
@@ -228,6 +237,9 @@ class Effects:
     t0: float = 1.0
     t_end: float = 1000.0
     local_eps: float = 1e-4
+    wall_law: str = "constant"
+    mu_w1: float | None = None
+    v_w0: float | None = None
 
 
 @dataclass(frozen=True)
@@ -399,6 +411,15 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
     elif "mu_w" in e:
         raise SceneError(f"effects.mu_w: only allowed with effects.walls = 'friction' "
                          f"(walls = {e['walls']!r})")
+    rate = e["wall_law"] == "rate_dependent"
+    if rate and e["walls"] != "friction":
+        raise SceneError(f"effects.wall_law: 'rate_dependent' needs effects.walls = 'friction' "
+                         f"(walls = {e['walls']!r})")
+    for key in ("mu_w1", "v_w0"):
+        if rate and key not in e:
+            raise SceneError(f"effects.{key}: required with effects.wall_law = 'rate_dependent'")
+        if not rate and key in e:
+            raise SceneError(f"effects.{key}: only with effects.wall_law = 'rate_dependent'")
     sp = g["spacing"] if isinstance(g["spacing"], list) else [g["spacing"]]
     dx, dz = float(sp[0]), float(sp[-1])
     for key, length, h, what in (("W", g["W"], dx, "dx"), ("H", g["H"], dz, "dz")):
@@ -437,7 +458,10 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
         material=Material(**{k: float(v) for k, v in m.items()}),
         effects=Effects(rheology=e["rheology"], form=e["form"], walls=e["walls"],
                         mu_w=float(e.get("mu_w", 0.0)), t0=float(e["t0"]),
-                        t_end=float(e["t_end"]), local_eps=float(e["local_eps"])),
+                        t_end=float(e["t_end"]), local_eps=float(e["local_eps"]),
+                        wall_law=e["wall_law"],
+                        mu_w1=float(e["mu_w1"]) if "mu_w1" in e else None,
+                        v_w0=float(e["v_w0"]) if "v_w0" in e else None),
         theta_deg=float(ctl["theta_deg"]) if "theta_deg" in ctl else None,
         Q_star=float(ctl["Q_star"]) if "Q_star" in ctl else None,
         solver=data["solver"],

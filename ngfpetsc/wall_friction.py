@@ -19,6 +19,8 @@ wall exactly on v = 0 even where g is 1e-40. See :func:`add_ell_row`.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from petsc4py import PETSc
 
@@ -45,15 +47,67 @@ def add_ell_row(p: Patch, coo: JacobianCOO, rows: np.ndarray, nodes: np.ndarray,
     coo.add(rows, rows + 1, -b * x / p.g[nodes])
 
 
-def coulomb_traction(p: Patch, mu_w: float, coo: JacobianCOO | None = None):
-    """Sliding traction ``mu_w P dz`` on each wall node (constant: no Jacobian entry)."""
+@dataclass(frozen=True)
+class FrictionLaw:
+    """The wall friction coefficient as a function of the slip velocity v >= 0.
+
+    ``constant`` (the paper's, default): mu_w. ``rate_dependent``::
+
+        mu_w(v) = mu_w0 + (mu_w1 - mu_w0) v / (v + v0)
+
+    the family of Artoni & Richard (Phys. Rev. Lett. 115, 2015; cited by the paper's section
+    3.1 as what its constant mu_w idealises): the static value mu_w0 = ``effects.mu_w`` at
+    v = 0, rising (or falling) to mu_w1 = ``effects.mu_w1`` when the wall slips much faster than
+    v0 = ``effects.v_w0`` (in sqrt(G d)). Written with v / (v + v0) instead of
+    1 / (1 + v0 / v) it is smooth through v = 0 with the finite slope (mu_w1 - mu_w0) / v0:
+    no regularisation is needed, and at a sticking node (v = 0) the limit traction is
+    mu_w0 P, so the stick/slip complementarity stays exact. mu_w1 = mu_w0 is the constant law.
+    """
+    mu_w: float
+    mu_w1: float | None = None
+    v0: float | None = None
+
+    @property
+    def rate_dependent(self) -> bool:
+        return self.mu_w1 is not None
+
+    def coefficient(self, v: np.ndarray):
+        """(mu_w(v), d mu_w / dv) at slip velocities v (v < 0, a linear solver's roundoff at a
+        sticking node, counts as 0)."""
+        if not self.rate_dependent:
+            return np.full_like(v, self.mu_w, dtype=float), np.zeros_like(v, dtype=float)
+        u = np.maximum(v, 0.0)
+        d = self.mu_w1 - self.mu_w
+        return self.mu_w + d * u / (u + self.v0), np.where(v > 0, d * self.v0 / (u + self.v0)**2,
+                                                           d / self.v0)
+
+
+def law_of(effects) -> FrictionLaw:
+    """The friction law of a scene's [effects] (walls = "friction")."""
+    if getattr(effects, "wall_law", "constant") == "rate_dependent":
+        return FrictionLaw(effects.mu_w, effects.mu_w1, effects.v_w0)
+    return FrictionLaw(effects.mu_w)
+
+
+def coulomb_traction(p: Patch, law: FrictionLaw, coo: JacobianCOO | None = None):
+    """Sliding traction ``mu_w(v) P dz`` on each wall node (the constant law: no Jacobian
+    entry; the rate-dependent one: d/dv = mu_w'(v) P dz)."""
     nodes = wall_nodes(p)
-    p.add_nodal(V, nodes, mu_w * p.P_node[nodes] * p.grid.dz)
+    if not law.rate_dependent:      # (the product in this order: bit for bit the old term)
+        p.add_nodal(V, nodes, law.mu_w * p.P_node[nodes] * p.grid.dz)
+        return
+    mu, dmu = law.coefficient(p.v[nodes])
+    p.add_nodal(V, nodes, mu * p.P_node[nodes] * p.grid.dz)
+    if coo is not None:
+        rows = 2 * nodes + V
+        coo.add(rows, rows, dmu * p.P_node[nodes] * p.grid.dz)
 
 
-def regularised_coulomb(p: Patch, mu_w: float, delta: float, coo: JacobianCOO | None = None):
+def regularised_coulomb(p: Patch, law: FrictionLaw, delta: float,
+                        coo: JacobianCOO | None = None):
     """Smoothed Coulomb traction ``mu_w P dz v / sqrt(v^2 + delta^2)`` on each wall node.
 
+    ``law``: the friction coefficient, constant or rate dependent (:class:`FrictionLaw`).
     Used with the local rheology, whose rigid zones make the exact complementarity degenerate:
     below the flow cut-off the regularised bulk creeps (v ~ eps^2) and the wall there sits at
     v ~ 0 *and* at the traction limit mu_w P at once, so the stick/slip set is undetermined
@@ -65,12 +119,15 @@ def regularised_coulomb(p: Patch, mu_w: float, delta: float, coo: JacobianCOO | 
     """
     nodes = wall_nodes(p)
     v = p.v[nodes]
-    scale = mu_w * p.P_node[nodes] * p.grid.dz
+    mu, dmu = law.coefficient(v)
+    scale = (law.mu_w if not law.rate_dependent else mu) * p.P_node[nodes] * p.grid.dz
     root = np.sqrt(v * v + delta * delta)
     p.add_nodal(V, nodes, scale * v / root)
     if coo is not None:
         rows = 2 * nodes + V
         coo.add(rows, rows, scale * delta * delta / root**3)
+        if law.rate_dependent:
+            coo.add(rows, rows, dmu * p.P_node[nodes] * p.grid.dz * v / root)
 
 
 def no_slip(p: Patch, coo: JacobianCOO | None = None):

@@ -26,6 +26,12 @@ CASES = {
     "friction, local (smoothed wall law)": dict(walls="friction", theta=28.0,
                                                 effects={"rheology": "local", "local_eps": 1e-2}),
     "anisotropic cells dx = 4 dz": dict(walls="friction", spacing=[1.0, 0.25], W=6.0),
+    # the slip velocities at the wall are O(0.1-1) here: v_w0 = 0.3 puts them on the curve
+    "friction, rate-dependent wall law": dict(walls="friction", effects={
+        "wall_law": "rate_dependent", "mu_w1": 0.5, "v_w0": 0.3}),
+    "friction, local, rate-dependent wall law": dict(walls="friction", theta=28.0, effects={
+        "rheology": "local", "local_eps": 1e-2, "wall_law": "rate_dependent", "mu_w1": 0.5,
+        "v_w0": 0.3}),
 }
 
 

@@ -96,16 +96,18 @@ def test_a_failed_mumps_factorisation_is_reported_as_what_it_is():
 
 def test_ctrl_c_in_a_sweep_keeps_the_finished_points(tmp_path):
     scene = tmp_path / "sweep.toml"
-    # a geometry key: the second point is a cold solve (no warm start) of the 0.5 d grid, its
-    # 1 d level and then the 0.5 d one (4 s and more; the 140 d, 1 d point before it: 1 to
-    # 3 s), so the signal sent as soon as it starts lands inside it on a loaded machine too
+    # a geometry key: the second point is a cold solve (no warm start) of the 0.25 d grid,
+    # its 1, 0.5 and 0.25 d levels (20 s and more; the 140 d, 1 d point before it: 1 to 3 s),
+    # so the signal sent as soon as it starts lands inside it on a loaded machine too (with a
+    # 0.5 d second point, 4 s, a loaded full-suite run twice saw exit 0, the sweep complete:
+    # not reproduced alone or beside other solves)
     scene.write_text(WIDE.read_text().replace("[output]", "[sweep]\nkey = \"geometry.spacing\"\n"
-                                               "values = [1.0, 0.5]\n\n[output]"))
+                                               "values = [1.0, 0.25]\n\n[output]"))
     out = tmp_path / "sw"
     p = start_until(scene, out, "sweep point 2/2: geometry.spacing")   # the second started
     p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=60)
-    assert p.returncode == 130, err
+    rest, err = p.communicate(timeout=120)
+    assert p.returncode == 130, (err, rest)
     import json
     table = json.loads((out / "sweep.json").read_text())
     assert [r["value"] for r in table["rows"]] == [1.0] and table["rows"][0]["converged"]

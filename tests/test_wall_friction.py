@@ -203,3 +203,57 @@ def test_an_interpolated_stage_tries_snesvi_before_pseudo_transient_on_every_row
     first = runs.index(("ptc", False, "fluidity"))
     assert runs[first + 1] == ("newton", True, "all")          # SNESVI right after
     assert ("ptc", False, "all") not in runs[first:]
+
+
+RATE = {"wall_law": "rate_dependent", "mu_w1": 0.5, "v_w0": 0.3}
+
+
+def test_a_rate_dependent_law_with_equal_coefficients_is_the_constant_law():
+    """mu_w1 = mu_w0: mu_w(v) = mu_w0 at every v, so the solution is the constant law's (the
+    same discrete equations; to the solve's tolerance, 1e-10 of max v)."""
+    _, a = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0))
+    _, b = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0,
+                        effects={"wall_law": "rate_dependent", "mu_w1": 0.32, "v_w0": 0.3}))
+    va, vb = a[..., V], b[..., V]
+    assert np.allclose(va, vb, rtol=0, atol=1e-10 * va.max())
+
+
+def test_a_rate_dependent_law_keeps_the_complementarity_exact():
+    """mu_w(v) = mu_w0 + (mu_w1 - mu_w0) v / (v + v0), mu_w0 = 0.32 < mu_w1 = 0.5: sticking
+    nodes hold with a traction below mu_w0 P, slipping ones carry exactly mu_w(v) P (their rows
+    vanish), to the solve's tolerance; the flow lies between the constant laws at mu_w0 and
+    mu_w1 (mu_w0 <= mu_w(v) <= mu_w1), and the stick set includes the constant law's."""
+    from ngfpetsc.wall_friction import law_of
+    sc = scene(W=6.0, H=8.0, spacing=0.25, theta=28.0, effects=RATE)
+    sol, u = solved(sc)
+    p, _ = sol.problem.evaluate(sol.X)
+    R, S = p.owned_rows(p.R)[..., V], p.owned_rows(p.R_abs)[..., V]
+    v, r, s = u[:, 0, V], R[:, 0], S[:, 0]
+    stick = v == 0.0
+    assert np.all(v >= 0.0) and stick.sum() > 0 and (~stick).sum() > 0
+    assert np.all(r >= -RTOL * s)
+    assert np.all(np.abs(r[~stick]) <= RTOL * s[~stick])
+    assert np.all(np.abs(v * r) <= RTOL * s * v.max())
+    mu, _ = law_of(sc.effects).coefficient(v[~stick])
+    assert np.all((mu > 0.32) & (mu < 0.5))                 # the slipping nodes are on the curve
+    q = u[..., V].mean()
+    _, lo = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0, mu_w=0.5))
+    _, hi = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0, mu_w=0.32))
+    assert lo[..., V].mean() < q < hi[..., V].mean()
+    assert np.all(stick[hi[:, 0, V] == 0.0])
+
+
+def test_the_rate_dependent_law_is_checked_like_every_scene_key():
+    import pytest
+
+    from ngfpetsc.scene import SceneError
+    for effects, key in (({"wall_law": "rate_dependent", "v_w0": 0.3}, "effects.mu_w1"),
+                         ({"wall_law": "rate_dependent", "mu_w1": 0.5}, "effects.v_w0"),
+                         ({"mu_w1": 0.5}, "effects.mu_w1"),
+                         ({"wall_law": "rate_dependent", "mu_w1": 0.5, "v_w0": -1.0},
+                          "effects.v_w0"),
+                         ({"wall_law": "sticky"}, "effects.wall_law")):
+        with pytest.raises(SceneError, match=key.replace(".", r"\.")):
+            scene(effects=effects)
+    with pytest.raises(SceneError, match=r"effects\.wall_law"):
+        scene(walls="no_slip", effects=RATE)
