@@ -256,10 +256,38 @@ def error_panel(ax, rows: list[dict], series, values, ylabel: str):
               frameon=False, columnspacing=1.0)
 
 
+def h_panel(ax, rows: list[dict], series, values, ylabel: str):
+    """Errors against the spacing h (the larger of dx, dz), log-log, with h^1.5 and h^2 guides
+    through the finest point of the first series (the orders the scheme has: 1.5 with the
+    nodal sqrt(P) of the source, 2 with its cell mean)."""
+    hs = [float(max(np.atleast_1d(r["spacing"]))) for r in rows]
+    anchor = None
+    for key, label, marker, ls in series:
+        pts = [(h, values(key, k)) for k, h in enumerate(hs)]
+        pts = [(h, e) for h, e in pts if e]
+        if not pts:
+            continue
+        ax.loglog(*zip(*pts), marker=marker, ls=ls, ms=4, mfc="white", label=label)
+        anchor = anchor or min(pts)
+    if anchor:
+        h0, e0 = anchor
+        hh = np.array([min(hs), max(hs)])
+        for p, ls in ((1.5, (0, (4, 2))), (2.0, (0, (1, 1.5)))):
+            ax.loglog(hh, e0 * (hh / h0) ** p, color="0.55", lw=0.8, ls=ls,
+                      label=rf"$\propto h^{{{p:g}}}$")
+    ax.set_xlabel(r"$h/d$ (the larger spacing)")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, which="major", alpha=0.25)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
+              frameon=False, columnspacing=1.0)
+
+
 def plot(rows: list[dict], path: Path, title: str):
-    """Two panels against solve time: relative errors (Q*, v_max, lambda, the creeping tail of
-    v_wall) and absolute ones (Q*, v_max, lambda in their units, the surface layer of v_wall in
-    units of v_wall(0)), each against the finest level; the levels joined in spacing order."""
+    """Three panels: the relative errors (Q*, v_max, lambda, the creeping tail of v_wall)
+    against the spacing h with h^1.5 and h^2 guides, the same against solve time (what
+    accuracy costs), and the absolute ones (Q*, v_max, lambda in their units, the surface
+    layer of v_wall in units of v_wall(0)) against solve time; each against the finest level,
+    the levels joined in spacing order."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -277,10 +305,11 @@ def plot(rows: list[dict], path: Path, title: str):
              "xtick.direction": "in", "ytick.direction": "in", "xtick.top": True,
              "ytick.right": True}
     with plt.rc_context(style):
-        fig, ax = plt.subplots(1, 2, figsize=(8.0, 3.6), gridspec_kw={"wspace": 0.28})
-        error_panel(ax[0], rows, RELATIVE, rel, "relative error")
-        error_panel(ax[1], rows, ABSOLUTE, ab, "absolute error")
-        for a, letter in zip(ax, "ab"):
+        fig, ax = plt.subplots(1, 3, figsize=(12.0, 3.6), gridspec_kw={"wspace": 0.28})
+        h_panel(ax[0], rows, RELATIVE, rel, "relative error")
+        error_panel(ax[1], rows, RELATIVE, rel, "relative error")
+        error_panel(ax[2], rows, ABSOLUTE, ab, "absolute error")
+        for a, letter in zip(ax, "abc"):
             a.text(-0.02, 1.015, f"({letter})", transform=a.transAxes, ha="right", va="bottom",
                    fontsize=10)
         fig.suptitle(title, fontsize=9)
