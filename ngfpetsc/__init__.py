@@ -1,28 +1,32 @@
 """ngfpetsc: steady non-local granular fluidity (NGF) heap flows on PETSc.
 
-Modules, one job each:
+Modules, one job each (docs/architecture.md has the layers and where to change what):
 
 * ``rheology``      pointwise constitutive laws (numpy only)
-* ``scene``         scene files: schema, validation, overrides
-* ``grid``          the DMDA (fields v, g) and the geometry of the finite volumes
+* ``quantities``    reported numbers from arrays (Q*, v_max, h, lambda, wall stick/slip)
+* ``parallel``      the collective reductions every module uses
+* ``scene``, ``presets``   scene files (schema, validation, overrides) and option sets as data
+* ``grid``          the DMDA (fields v, g; stored unknowns ell, ln g) and the finite-volume geometry
 * ``assembly``      vectorised residual/Jacobian building blocks on a ghosted patch
-* ``momentum``, ``fluidity``, ``wall_friction``   one module per physics term
+* ``momentum``, ``fluidity``, ``wall_friction``   one module per physics term (the wall laws,
+                    constant and rate-dependent friction, in ``wall_friction``)
 * ``problem``       the terms a scene switches on, and the SNES callbacks
-* ``column``        the x-invariant column (initial guess, frictionless limit)
-* ``solver``        SNES / SNESVI, convergence test, continuation
-* ``quantities``, ``output``, ``plotting``   reported numbers and files
-* ``mms``           manufactured solutions (verification)
-* ``pseudo_transient``  the SER controller of the pseudo-transient globalisation
+* ``mms``           manufactured solutions (verification, steady and dynamic forms)
+* ``options``, ``config``   PETSc option layering; the ``-ngf_*`` table read into a SolverConfig
+* ``multigrid``, ``amg``   geometric multigrid on the coupled Jacobian (preset ``mg``); pyamg as a PC
+* ``solution``, ``guess``, ``linesearch``, ``pseudo_transient``, ``newton``, ``strategy``
+                    one solve: the record, the start, the step length, PTC, one SNES run,
+                    globalisation and fallbacks
+* ``column``, ``sequencing``, ``restart``, ``solver``   the plan of a solve: the x-invariant
+                    column, grid levels, a start from a saved run, ``solve``
 * ``dynamic``       the dynamic form under PETSc TS
-* ``flow_control``, ``sweep``   flow-rate control and parameter sweeps
-* ``amg``           pyamg as a PETSc Python preconditioner
-* ``multigrid``     geometric multigrid on the coupled Jacobian (the default preset ``mg``)
-* ``interrupt``     Ctrl-C that stops a run at the next Newton iteration or time step
-* ``sizing``        the pre-flight estimate of unknowns and memory
+* ``flow_control``, ``sweep``, ``error_estimate``   flow-rate control, sweeps, grid-error bars
 * ``fit``, ``fit_data``, ``observables``, ``sensitivity``, ``fit_output``, ``fit_cli``
                     calibration (``ngfpetsc fit``): the misfit and TAO, the measurements, the
                     observables as functionals of v, adjoint and tangent derivatives, fit.json
                     and fit.png, the command
+* ``output``, ``plotting``, ``provenance``   files, figures, the code's identity
+* ``interrupt``, ``sizing``, ``cli``   Ctrl-C, the pre-flight memory estimate, the command line
 """
 import os as _os
 

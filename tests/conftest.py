@@ -36,6 +36,17 @@ def solved(sc, **kw):
     return sol, gather_state(sol.grid, sol.X)
 
 
+def key_numbers(sol, u):
+    """The numbers two solvers of the same scene must agree on: Q* (a rectangle sum), v_max
+    (the top row's maximum) and v_wall at z = 5 and 7 d."""
+    from ngfpetsc.quantities import interp_x
+    v = u[..., 0]
+    gr = sol.grid
+    v_wall = interp_x(gr.x, v, 1.0)
+    return {"Q": v.sum() * gr.dz * gr.dx / gr.W, "v_max": v[0].max(),
+            "v_wall_5": np.interp(5.0, gr.z, v_wall), "v_wall_7": np.interp(7.0, gr.z, v_wall)}
+
+
 def observed_orders(errors):
     e = np.asarray(errors, dtype=float)
     return np.log2(e[:-1] / e[1:])

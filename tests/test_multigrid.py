@@ -14,9 +14,8 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from conftest import read_summary, run_cli, scene, solved
+from conftest import key_numbers, read_summary, run_cli, scene, solved
 from ngfpetsc.multigrid import Level, coarse_subset, dmda_numbering, hierarchy, interpolation_1d
-from test_presets import key_numbers
 
 
 def test_coarse_subset_keeps_both_ends():

@@ -7,21 +7,11 @@ at the issue's 1e-7.
 """
 import math
 
-import numpy as np
 import pytest
 
-from conftest import read_summary, run_cli, scene, solved
-from ngfpetsc.quantities import interp_x
+from conftest import key_numbers, read_summary, run_cli, scene, solved
 
 PRESETS = ["fieldsplit_hypre", "fieldsplit_gamg", "fieldsplit_hypre_telescope"]
-
-
-def key_numbers(sol, u):
-    v = u[..., 0]
-    gr = sol.grid
-    v_wall = interp_x(gr.x, v, 1.0)
-    return {"Q": v.sum() * gr.dz * gr.dx / gr.W, "v_max": v[0].max(),
-            "v_wall_5": np.interp(5.0, gr.z, v_wall), "v_wall_7": np.interp(7.0, gr.z, v_wall)}
 
 
 @pytest.fixture(scope="module")
