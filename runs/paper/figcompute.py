@@ -169,7 +169,12 @@ def theta_sweep(W: float, spacing, thetas, H: float = 20.0, local: bool = False,
 
 
 W19_THETAS = [30.0, 29.0, 28.0, 27.0, 26.0, 25.0, 24.0, 23.0, 22.5, 22.0]
-W142_THETAS = [30.0, 29.0, 28.0, 27.0, 26.0, 25.0, 24.0, 23.5, 23.0, 22.5, 22.0, 21.75]
+W142_THETAS = [30.0, 29.5, 29.0, 28.5, 28.0, 27.5, 27.0, 26.5, 26.0, 25.0, 24.0, 23.5, 23.0,
+               22.5, 22.0, 21.75]
+"""W = 142 at 1 d, steep first (each angle warm-started from the one before): to 30 deg, so that
+the widths overlap over Q' = 5e-5 to 1e-2 in Fig. 4; half-degree steps above 26 deg, where from
+1 deg away the warm start failed at 29 and 27 deg and the cold fallback took 30 s each (2.5 to
+3 s per angle with half-degree steps; one-off)."""
 LOCAL_THETAS = [30.0, 28.0, 26.0, 24.0, 23.0, 22.0]
 LAMBDA_WIDTHS = [12.0, 19.0, 38.0, 71.0, 142.0]
 
