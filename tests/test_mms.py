@@ -13,41 +13,26 @@ from conftest import observed_orders, scene, solved
 from ngfpetsc.mms import Manufactured
 
 
-@pytest.mark.parametrize("walls", ["friction", "frictionless"])
-def test_manufactured_solution_converges_at_second_order(walls):
+@pytest.mark.parametrize("walls, form", [("friction", "steady"), ("frictionless", "steady"),
+                                         ("friction", "dynamic")])
+def test_manufactured_solution_converges_at_second_order(walls, form):
+    """``form = "dynamic"``: the steady equations of the dynamic form (what its time
+    integration converges to; the 6-9 % lower Q* of docs/validation.md is the difference
+    between the two forms' steady equations) solved by Newton on a manufactured solution with
+    friction walls (the wall slipping, every term active, mu across mu_s so the signed rate
+    k(mu) changes sign): independent of the time integration, the same order as the steady
+    form. (The frictionless column's exact offset is checked in runs/validation/forms.py.)"""
     errors = []
     for n in (8, 16, 32, 64):
-        sc = scene(W=2.0, H=2.0, spacing=2.0 / n, walls=walls)
-        mf = Manufactured(W=2.0, H=2.0, theta=sc.theta, m=sc.material, mu_w=sc.effects.mu_w)
-        sol, u = solved(sc, mms=mf)
-        x, z = np.meshgrid(sol.grid.x, sol.grid.z)
-        v, g = mf.exact(x, z)
-        errors.append([np.abs(u[..., 0] - v).max() / np.abs(v).max(),
-                       np.abs(u[..., 1] - g).max() / np.abs(g).max()])
-    orders = observed_orders(errors)
-    print("MMS errors (v, g):", errors, "orders:", orders.tolist())
-    assert np.all(orders > 1.7), orders
-    assert np.all(np.abs(orders[-1] - 2.0) < 0.2), orders
-
-
-def test_the_dynamic_forms_steady_equations_converge_at_second_order_with_friction_walls():
-    """The steady states of the dynamic form (what its time integration converges to; the
-    6-9 % lower Q* of docs/validation.md is the difference between the two forms' steady
-    equations) solved by Newton on a manufactured solution with friction walls (the wall
-    slipping, every term active, mu across mu_s so the signed rate k(mu) changes sign):
-    independent of the time integration, the same order as the steady form. (The frictionless
-    column's exact offset is checked in runs/validation/forms.py.)"""
-    errors = []
-    for n in (8, 16, 32, 64):
-        sc = scene(W=2.0, H=2.0, spacing=2.0 / n, effects={"form": "dynamic"})
+        sc = scene(W=2.0, H=2.0, spacing=2.0 / n, walls=walls, effects={"form": form})
         mf = Manufactured(W=2.0, H=2.0, theta=sc.theta, m=sc.material, mu_w=sc.effects.mu_w,
-                          form="dynamic")
+                          form=form)
         sol, u = solved(sc, mms=mf)
         x, z = np.meshgrid(sol.grid.x, sol.grid.z)
         v, g = mf.exact(x, z)
         errors.append([np.abs(u[..., 0] - v).max() / np.abs(v).max(),
                        np.abs(u[..., 1] - g).max() / np.abs(g).max()])
     orders = observed_orders(errors)
-    print("dynamic MMS errors (v, g):", errors, "orders:", orders.tolist())
+    print(f"MMS errors (v, g), {walls}, {form}:", errors, "orders:", orders.tolist())
     assert np.all(orders > 1.7), orders
     assert np.all(np.abs(orders[-1] - 2.0) < 0.2), orders
