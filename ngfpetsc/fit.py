@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from .fit_data import FitData, read as read_data
-from .scene import SCHEMA, Scene, SceneError, scene_from_dict
+from .scene import Scene, SceneError, scene_from_dict, value_range
 
 
 class FitError(RuntimeError):
@@ -49,18 +49,6 @@ class FitInterrupted(RuntimeError):
 
 FAILED_MISFIT_FACTOR = 1e6
 """A point whose forward solve fails is given this many times the largest misfit seen."""
-
-
-def _default_bounds(key: str) -> tuple[float, float]:
-    section, name = key.split(".")
-    check = SCHEMA[section][name][2]
-    if check is None:
-        return -math.inf, math.inf
-    if check(0.0):                       # must be > 0
-        return 1e-12, math.inf if not check(2.0) else 1.0
-    if check(-1.0):                      # must be >= 0 (or a fraction)
-        return 0.0, math.inf if not check(2.0) else 1.0
-    return -math.inf, math.inf
 
 
 @dataclass
@@ -101,7 +89,7 @@ def setup_from_scene(scene: Scene, base: Path) -> FitSetup:
         value = fit["start"].get(key, scene.data[section].get(name))
         if value is None:
             raise SceneError(f"fit.start.{key}: no starting value (the scene has none)")
-        lo, hi = fit["bounds"].get(key, _default_bounds(key))
+        lo, hi = fit["bounds"].get(key, value_range(key))
         if not lo <= value <= hi:
             raise SceneError(f"fit.bounds.{key}: [{lo:g}, {hi:g}] excludes the start {value:g}")
         start.append(float(value))
@@ -406,11 +394,8 @@ def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
         def call(*args):
             try:
                 return fn(*args)
-            except KeyboardInterrupt:
+            except KeyboardInterrupt:      # (a failed forward solve is an Evaluation, not this)
                 stop["why"] = "interrupted"
-                raise
-            except FitError as exc:
-                stop["why"] = str(exc)
                 raise
         return call
 
@@ -430,17 +415,11 @@ def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
         G.setArray(fwd.gradient(params(X)) * s)
         return ev.misfit
 
-    def objective(tao, X):
-        return fwd.evaluate(params(X)).misfit
-
-    def gradient(tao, X, G):
-        G.setArray(fwd.gradient(params(X)) * s)
-
     def monitor(tao):
         its, f, gnorm, _, _, _ = tao.getSolutionStatus()
         p = params(tao.getSolution())
         m = next((e["misfit"] for e in reversed(fwd.evaluations)
-                  if np.allclose(e["parameters"], p, rtol=0, atol=0)), None)
+                  if np.array_equal(e["parameters"], p)), None)
         history.append({"it": its, "parameters": p.tolist(), "misfit": m,
                         "gradient_norm": gnorm, "forward_solves": fwd.solves})
         if verbose:
@@ -459,8 +438,6 @@ def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
     tao.setResidual(guarded(residual), R)
     tao.setJacobianResidual(guarded(jacobian), Jm, Jm)
     tao.setObjectiveGradient(guarded(objective_gradient), None)
-    tao.setObjective(guarded(objective))
-    tao.setGradient(guarded(gradient), None)
     lo = PETSc.Vec().createSeq(n_p, comm=self_comm)
     hi = PETSc.Vec().createSeq(n_p, comm=self_comm)
     lo.setArray(np.where(np.isfinite(setup.lower), setup.lower / s, PETSc.NINFINITY))
@@ -475,7 +452,7 @@ def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
     failure = None
     try:
         tao.solve(x)
-    except (PETSc.Error, FitError, KeyboardInterrupt):
+    except (PETSc.Error, KeyboardInterrupt):
         if "why" not in stop:
             raise
     if stop.get("why"):
@@ -509,12 +486,10 @@ def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
 def _uncertainty(result: FitResult, fwd: ForwardMap):
     """Predictions, standard errors and correlations at the best point (its forward solves
     again if the last evaluation was elsewhere: warm, a few Newton steps)."""
-    try:
-        ev = fwd.evaluate(result.p)
-        J = fwd.jacobian(result.p)
-    except FitError as exc:          # (cannot happen at an evaluated point; kept honest)
-        result.failure = result.failure or str(exc)
+    ev = fwd.evaluate(result.p)
+    if ev.failed:        # the warm re-solve failed where the first one converged: no error bars
         return
+    J = fwd.jacobian(result.p)
     result.pred = ev.pred
     C, s2 = covariance(J, ev.r)
     result.residual_variance = s2

@@ -10,7 +10,7 @@ from pathlib import Path
 def run_fit_command(scene, scene_path: str, out_dir: Path, no_plot: bool, fail) -> int:
     from petsc4py import PETSc
 
-    from .fit import FitError, FitInterrupted, run_fit, setup_from_scene
+    from .fit import FitInterrupted, run_fit, setup_from_scene
     from .fit_output import write_fit
     from .scene import SceneError
     rank = PETSc.COMM_WORLD.getRank()
@@ -35,8 +35,6 @@ def run_fit_command(scene, scene_path: str, out_dir: Path, no_plot: bool, fail) 
         res = run_fit(setup, comm=PETSc.COMM_WORLD)
     except FitInterrupted as exc:
         res, interrupted = exc.args[0], True
-    except FitError as exc:       # (run_fit returns failures with the best point instead)
-        return fail(3, str(exc))
     summary = write_fit(res, out_dir, plot=not no_plot) if rank == 0 else None
     line = ", ".join(
         f"{k} = {v:.6g}" + (f" +- {e:.2g}" if e is not None else "")

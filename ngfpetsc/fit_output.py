@@ -4,11 +4,10 @@ model). Rank 0, atomically; the directory holds this fit's outputs only
 (``output.clear_other_kind``)."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from .fit import FitResult
-from .output import _finite, _json_default, atomic_path, clear_other_kind, savefig
+from .output import clear_other_kind, savefig, write_summary
 
 
 SYMBOL = {"effects.mu_w": r"$\mu_w$", "material.A": r"$A$", "material.mu_s": r"$\mu_s$",
@@ -67,9 +66,7 @@ def write_fit(res: FitResult, out_dir: Path, plot: bool = True) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     clear_other_kind(out_dir, fit=True)
     d = fit_dict(res)
-    with atomic_path(out_dir / "fit.json") as tmp:
-        tmp.write_text(json.dumps(_finite(d), indent=1, default=_json_default,
-                                  allow_nan=False) + "\n")
+    write_summary(out_dir / "fit.json", d)
     if plot and res.pred is not None:
         fit_figure(res, out_dir / "fit.png")
     return d

@@ -24,7 +24,6 @@ from petsc4py import PETSc
 from . import parallel
 from .fit_data import Observation
 from .grid import G, V, Grid, dv_dstate, fields_from_state
-from .quantities import flow_rate
 
 
 def _x_weights(x: np.ndarray, x0: float) -> list[tuple[int, float]]:
@@ -125,12 +124,3 @@ class Observables:
         arr[:, V], arr[:, G] = c * a, c * b
         return out
 
-
-def check_against_quantities(grid: Grid, X: PETSc.Vec) -> float:
-    """|Q* from the functional - Q* of ``quantities.flow_rate``| (a self-check, rank 0's
-    value on every rank)."""
-    obs = Observables(grid, [Observation("Q_star", 0.0, None, 1.0, 1.0)])
-    q = float(obs.predict(X)[0])
-    u = grid.gather(X, to_all=True)
-    v, _ = fields_from_state(u[..., V], u[..., G])
-    return abs(q - flow_rate(grid.x, grid.dz, v))

@@ -302,6 +302,22 @@ def _check_type(where, kind, value):
         raise SceneError(f"{where}: must be finite (got {value!r})")
 
 
+def value_range(key: str) -> tuple[float, float]:
+    """The range a numeric scene key ``section.name`` admits, from its schema check:
+    (1e-12, inf) for "> 0", (0, inf) for ">= 0", (0, 1) for a fraction, else unbounded
+    (what ``ngfpetsc fit`` bounds a parameter by, and where its finite differences stop)."""
+    section, name = key.split(".")
+    check = SCHEMA[section][name][2]
+    if check is None:
+        return -math.inf, math.inf
+    upper = 1.0 if check(2.0) else math.inf
+    if check(0.0):
+        return 1e-12, upper
+    if check(-1.0):
+        return 0.0, upper
+    return -math.inf, math.inf
+
+
 FIT_SECTIONS = ("material", "effects")
 """Sections whose numeric keys ``ngfpetsc fit`` may fit (the physics, not grid or control)."""
 
@@ -334,11 +350,6 @@ def _check_fit(fit: dict, data: dict) -> None:
                     and value[0] < value[1]):
                 raise SceneError(f"{where}: must be [lower, upper] with lower < upper "
                                  f"(got {value!r})")
-    for key, value in fit["bounds"].items():
-        start = fit["start"].get(key)
-        if start is not None and not value[0] <= start <= value[1]:
-            raise SceneError(f"fit.bounds.{key}: [{value[0]:g}, {value[1]:g}] excludes the start "
-                             f"{start:g}")
     for kind, value in fit["weights"].items():
         if kind not in ("Q_star", "v_wall", "v_surf"):
             raise SceneError(f"fit.weights.{kind}: unknown data kind (Q_star, v_wall, v_surf)")

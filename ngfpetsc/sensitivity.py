@@ -30,7 +30,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from .observables import Observables
-from .scene import SCHEMA, Scene
+from .scene import Scene, value_range
 from .solution import Solution
 
 FD_STEP = 1e-6
@@ -40,13 +40,6 @@ FD_STEP = 1e-6
 def parameter_value(scene: Scene, key: str) -> float:
     section, name = key.split(".")
     return float(scene.data[section][name])
-
-
-def _lower_limit(key: str) -> float:
-    """The smallest value the scene accepts for ``key`` (-inf if unbounded)."""
-    section, name = key.split(".")
-    check = SCHEMA[section][name][2]
-    return 0.0 if check is not None and check(-1.0) else -np.inf
 
 
 class Sensitivity:
@@ -81,7 +74,7 @@ class Sensitivity:
         scene = self.sol.scene
         p = parameter_value(scene, key)
         h = FD_STEP * max(abs(p), 1e-2)
-        lo = p - h if p - h >= _lower_limit(key) else p
+        lo = p - h if p - h >= value_range(key)[0] else p
         hi = p + h
         out = []
         for value in (hi, lo):

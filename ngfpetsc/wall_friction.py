@@ -84,7 +84,7 @@ class FrictionLaw:
 
 def law_of(effects) -> FrictionLaw:
     """The friction law of a scene's [effects] (walls = "friction")."""
-    if getattr(effects, "wall_law", "constant") == "rate_dependent":
+    if effects.wall_law == "rate_dependent":
         return FrictionLaw(effects.mu_w, effects.mu_w1, effects.v_w0)
     return FrictionLaw(effects.mu_w)
 
