@@ -39,6 +39,46 @@ class Faces:
 
 
 @dataclass
+class RatioTerms:
+    """One component of the nodal stress ratio on owned nodes, two terms k per node::
+
+        mu_c = sum_k w_k (m_k v[b_k] - v[a_k]) / gbar_k,    gbar_k = (g[c0_k] + g[c1_k]) / 2
+
+    Each array is (2, n_owned); m is 1, or 0 for the floor's v(H) = 0."""
+
+    a: np.ndarray
+    b: np.ndarray
+    w: np.ndarray
+    m: np.ndarray
+    c0: np.ndarray
+    c1: np.ndarray
+
+    def gbar(self, g: np.ndarray) -> np.ndarray:
+        return 0.5 * (g[self.c0] + g[self.c1])
+
+    def dv(self, v: np.ndarray) -> np.ndarray:
+        return self.m * v[self.b] - v[self.a]
+
+    def value(self, v: np.ndarray, g: np.ndarray) -> np.ndarray:
+        return np.sum(self.w * (self.dv(v) / self.gbar(g)), axis=0)
+
+
+@dataclass
+class StressRatio:
+    """mu = |(mu_x, mu_z)| on owned nodes from the face stresses of the momentum flux
+    (:attr:`PatchGeometry.stress_ratio_stencil`)."""
+
+    mux: np.ndarray
+    muz: np.ndarray
+    x: RatioTerms
+    z: RatioTerms
+
+    @cached_property
+    def mu(self) -> np.ndarray:
+        return np.hypot(self.mux, self.muz)
+
+
+@dataclass
 class Gradient:
     """Nodal gradient of v on owned nodes: ``vx = sum_k wx[k] v[nbx[k]]`` (same for z)."""
 
@@ -209,8 +249,12 @@ class PatchGeometry:
     nodes, faces, gradient stencils and pressures. Built once per problem (``HeapFlowProblem``)
     and shared by the :class:`Patch` of every evaluation."""
 
-    def __init__(self, grid: Grid, phi: float, theta: float):
+    def __init__(self, grid: Grid, phi: float, theta: float, face_stress_ratio: bool = True):
+        """``face_stress_ratio``: mu at a node from the mean of its faces' stress ratios
+        (:attr:`stress_ratio_stencil`, the default); else |grad v| / g with the nodal
+        gradient (:attr:`gradient_stencil`, scene key ``solver.stress_ratio``)."""
         da = grid.da
+        self.face_stress_ratio = face_stress_ratio
         (self.gxs, self.gys), (self.gnx, self.gny) = da.getGhostCorners()
         (self.xs, self.ys), (self.xm, self.ym) = da.getCorners()
         self.grid = grid
@@ -313,6 +357,55 @@ class PatchGeometry:
         nbz = own[None, :] + oz.astype(int) * self.gnx
         return nbx, wx, nbz, wz
 
+    @cached_property
+    def stress_ratio_stencil(self) -> tuple[RatioTerms, RatioTerms]:
+        """The terms of the nodal stress ratio's x and z components (:class:`RatioTerms`,
+        :attr:`Patch.stress_ratio`).
+
+        Inside, the terms are the two faces' ratios ``(v_b - v_a) / (h gbar)``, gbar the face
+        fluidity of the momentum flux: the ratio is the face stress over the face pressure, so
+        in a layer of uniform tau / P every face has the same ratio and so has the node,
+        whatever the profile of g. The nodal |grad v| / g_n instead weighs the two face
+        fluidities against the node's: in the 1-D layer it gives
+        ``tan(theta) (g_- + 2 g + g_+) / (4 g) = tan(theta) (1 + dz^2 g'' / (4 g))``, an error
+        that the source's c(mu) ~ |mu - mu_s| amplifies where mu is near mu_s (docs/numerics.md).
+
+        The top row extrapolates the ratios of the faces at dz and 2 dz to the node (1.5,
+        -0.5); the bottom row interpolates the face above (at -dz/2) and the floor's half face
+        (v(H) = 0, the node's g; its ratio belongs to +dz/4) to the node (1/3, 2/3, the half
+        face's length dz/2 making the weight 4/(3 dz)). The wall columns keep the one-sided
+        difference over the node's own g, ``(-3 v_0 + 4 v_1 - v_2) / (2 dx g_0)``: with the
+        wall faces' fluidities the no-slip corner diverged. The symmetry line has mu_x = 0.
+        With a uniform g every weight is that of :attr:`gradient_stencil`.
+        """
+        gr, own, nx = self.grid, self.own, self.gnx
+        i, j = self.i[own], self.j[own]
+
+        def terms(step, h):
+            a, b = np.stack([own - step, own]), np.stack([own, own + step])
+            return RatioTerms(a=a, b=b, w=np.full(a.shape, 0.5 / h), m=np.ones(a.shape),
+                              c0=a.copy(), c1=b.copy())
+
+        def put(t, where, a, b, w, c0, c1, m=(1.0, 1.0)):
+            for name, rows in (("a", a), ("b", b), ("c0", c0), ("c1", c1)):
+                getattr(t, name)[:, where] = np.stack(rows)[:, where]
+            t.w[:, where] = np.array(w)[:, None]
+            t.m[:, where] = np.array(m)[:, None]
+
+        tx = terms(1, gr.dx)
+        left, right, centre = i == 0, i == gr.nx, gr.is_centre(i)
+        wall = (1.5 / gr.dx, -0.5 / gr.dx)
+        put(tx, left, (own, own + 1), (own + 1, own + 2), wall, (own, own), (own, own))
+        put(tx, right, (own - 1, own - 2), (own, own - 1), wall, (own, own), (own, own))
+        put(tx, centre, (own, own), (own, own), (0.0, 0.0), (own, own), (own, own))
+        tz = terms(nx, gr.dz)
+        top, bottom = j == 0, j == gr.nz - 1
+        put(tz, top, (own, own + nx), (own + nx, own + 2 * nx), (1.5 / gr.dz, -0.5 / gr.dz),
+            (own, own + nx), (own + nx, own + 2 * nx))
+        put(tz, bottom, (own - nx, own), (own, own), (1.0 / (3 * gr.dz), 4.0 / (3 * gr.dz)),
+            (own - nx, own), (own, own), m=(1.0, 0.0))
+        return tx, tz
+
 
 class Patch:
     """State (v, g) of one rank's ghosted patch for one residual/Jacobian evaluation, with the
@@ -345,8 +438,17 @@ class Patch:
         return Gradient(vx=vx, vz=vz, nbx=nbx, wx=wx, nbz=nbz, wz=wz)
 
     @cached_property
+    def stress_ratio(self) -> StressRatio:
+        """mu from the faces' stress ratios (``PatchGeometry.stress_ratio_stencil``)."""
+        tx, tz = self.geometry.stress_ratio_stencil
+        return StressRatio(mux=tx.value(self.v, self.g), muz=tz.value(self.v, self.g), x=tx, z=tz)
+
+    @cached_property
     def mu(self) -> np.ndarray:
-        """Stress ratio mu = |grad v| / g on owned nodes."""
+        """Stress ratio mu on owned nodes: :attr:`stress_ratio` (the default) or
+        |grad v| / g with the nodal gradient."""
+        if self.geometry.face_stress_ratio:
+            return self.stress_ratio.mu
         return self.gradient.s / self.g[self.own]
 
     # --- accumulation helpers --------------------------------------------------------------

@@ -300,10 +300,12 @@ class ForwardMap:
             out[idx] = ev.dr_dpred[idx, None] * dpred
         return self._world_sum(out)
 
-    def check_derivatives(self, p: np.ndarray, rel_step: float = 1e-4) -> list[dict]:
+    def check_derivatives(self, p: np.ndarray, rel_step: float = 1e-6) -> list[dict]:
         """The adjoint gradient and the tangent Jacobian at p against central differences of
         the whole forward map (new nonlinear solves at p_k +- rel_step p_k, to the scene's
-        tolerance: give it a tight ``solver.pointwise_rtol``). One row per parameter: both
+        tolerance: give it a tight ``solver.pointwise_rtol``). The map is piecewise smooth
+        (a kink wherever a wall node switches between stick and slip, as close as 1e-4
+        relative in a parameter), so the step is small. One row per parameter: both
         values and the relative errors (the tangent's as the largest over residuals)."""
         p = np.asarray(p, dtype=float)
         self.evaluate(p)

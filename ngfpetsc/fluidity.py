@@ -9,8 +9,9 @@ four sides, i.e. no diffusive flux through any boundary face. Per control volume
 
     R_g = sum_faces A^2 (g_a - g_b) |f|/h  +  |CV| (c(mu_n) g_n - S(mu_n, P_n))
 
-where mu_n uses the second-order nodal gradient of ``Patch.gradient`` and the sqrt(P) inside S
-is its control-volume mean (``PatchGeometry.P_cell_mean_root``), exact for the z^(1/2) profile
+where mu_n is the mean of the node's face stress ratios (``Patch.stress_ratio``; the nodal
+|grad v| / g of ``Patch.gradient`` with ``solver.stress_ratio = "node"`` and for the local law)
+and the sqrt(P) inside S is its control-volume mean (``PatchGeometry.P_cell_mean_root``), exact for the z^(1/2) profile
 at the free surface (the nodal value with ``solver.source_sqrt_P = "node"``).
 """
 from __future__ import annotations
@@ -234,11 +235,34 @@ def fluidity_rate(p: Patch, t0: float, coo: JacobianCOO | None = None):
 
 
 def add_through_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_dmu: np.ndarray):
-    """Add the Jacobian of rows that depend on the owned nodes' mu = |grad v| / g.
+    """Add the Jacobian of rows that depend on the owned nodes' stress ratio mu.
 
-    dmu/dg = -mu / g on the node itself; dmu/dv_k = (v_x w_x,k + v_z w_z,k) / (s g) over the
-    gradient stencil (0 where s = |grad v| = 0).
+    Face form (``Patch.stress_ratio``, mu = |(mu_x, mu_z)|, each component
+    ``sum_k w_k (m_k v_b - v_a) / gbar_k``, ``gbar_k = (g_c0 + g_c1) / 2``,
+    ``assembly.RatioTerms``): dmu = (mu_x dmu_x + mu_z dmu_z) / mu, with
+    ``d/dv_b = m w / gbar``, ``d/dv_a = -w / gbar`` and
+    ``d/dg_c0 = d/dg_c1 = -(w / 2) (m v_b - v_a) / gbar^2``.
+    Nodal form (mu = |grad v| / g): dmu/dg = -mu / g on the node itself;
+    dmu/dv_k = (v_x w_x,k + v_z w_z,k) / (s g) over the gradient stencil.
+    Both are 0 where mu = 0.
     """
+    if not p.geometry.face_stress_ratio:
+        return _add_through_nodal_mu(p, coo, rows, dR_dmu)
+    sr = p.stress_ratio
+    mu = sr.mu
+    r = rows[None, :]
+    for comp, t in ((sr.mux, sr.x), (sr.muz, sr.z)):
+        d = dR_dmu * np.divide(comp, mu, out=np.zeros_like(mu), where=mu > 0)
+        gbar = t.gbar(p.g)
+        dv = d[None, :] * t.w / gbar
+        dg = -0.5 * dv * (t.dv(p.v) / gbar)
+        coo.add(r, 2 * t.b + V, t.m * dv)
+        coo.add(r, 2 * t.a + V, -dv)
+        coo.add(r, 2 * t.c0 + G, dg)
+        coo.add(r, 2 * t.c1 + G, dg)
+
+
+def _add_through_nodal_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_dmu: np.ndarray):
     g = p.g[p.own]
     coo.add(rows, rows, -dR_dmu * p.mu / g)
     grad = p.gradient

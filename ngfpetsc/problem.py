@@ -67,6 +67,30 @@ def cell_mean_source(scene: Scene) -> bool:
             and scene.solver.get("source_sqrt_P", "cell_mean") == "cell_mean")
 
 
+def face_stress_ratio(scene: Scene) -> bool:
+    """Whether mu at a node is the mean of its faces' stress ratios
+    (``solver.stress_ratio = "face"``, the default; ``assembly.PatchGeometry.stress_ratio_stencil``)
+    rather than |grad v| / g with the nodal gradient: the non-local law only. The local law
+    eliminates g from the node's own shear rate (``fluidity.local_fluidity_root``), which needs
+    mu as a function of that node's g alone."""
+    return (scene.effects.rheology == "nonlocal" and scene.material.A > 0
+            and scene.solver.get("stress_ratio", "face") == "face")
+
+
+def stepping_stone_changes(scene: Scene) -> dict:
+    """The scene keys that give the stages before the last one the nodal scheme where the
+    scene's own equations are the second-order one (``cell_mean_source``,
+    ``face_stress_ratio``): from an interpolated start or the column guess the second-order
+    equations are much harder to reach (docs/numerics.md), from the nodal solution on the
+    same grid they take a few Newton steps. Empty when the scene has no such last stage."""
+    changes = {}
+    if cell_mean_source(scene):
+        changes["solver.source_sqrt_P"] = "node"
+    if face_stress_ratio(scene):
+        changes["solver.stress_ratio"] = "node"
+    return changes
+
+
 class HeapFlowProblem:
     """Residual, Jacobian, bounds and domain checks for one scene on one grid."""
 
@@ -126,7 +150,9 @@ class HeapFlowProblem:
                             and mms is None and eliminate_g)
         self._pattern = None        # CSR structure of the Jacobian's triplets (assembly)
         self._local = grid.da.createLocalVec()
-        self._geometry = PatchGeometry(grid, m.phi, self.theta)
+        self._geometry = PatchGeometry(
+            grid, m.phi, self.theta,
+            face_stress_ratio=face_stress_ratio(scene))
         self._last_patch = None     # the last evaluated patch (``evaluate``)
 
     def share_jacobian_structure(self, other: "HeapFlowProblem") -> None:
@@ -339,4 +365,5 @@ class HeapFlowProblem:
         return wall_friction.lower_bounds(self.grid)
 
 
-__all__ = ["HeapFlowProblem", "G", "cell_mean_source"]
+__all__ = ["HeapFlowProblem", "G", "cell_mean_source", "face_stress_ratio",
+           "stepping_stone_changes"]

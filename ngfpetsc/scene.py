@@ -160,6 +160,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                           "non-local steady law: sqrt(P) of the source S(mu, P) as its exact "
                           "control-volume mean (second order; reached from the 'node' solution "
                           "on the scene's grid) or at the node (order 3/2 from the free surface)"),
+        "stress_ratio": (str, "face", _one_of("face", "node"),
+                         "mu at a node: 'face' = the mean of its faces' stress ratios "
+                         "(v_b - v_a) / (h gbar), consistent with the momentum flux; 'node' = "
+                         "|grad v| / g with the nodal gradient (the scheme of earlier versions)"),
         "initial_guess": (str, "column", _one_of("column", "uniform", "zero_velocity"),
                           "start of a cold solve: the x-invariant 'column' (default), or, to "
                           "test robustness, 'uniform' (v and g at the column's means) or "

@@ -162,7 +162,7 @@ def stage_summary(levels: list) -> str:
         dx, dz = lv["spacing"]
         grid = f"{dx:g} d" if dx == dz else f"{dx:g} x {dz:g} d"
         what = grid + (f", H = {lv['H']:g}" if lv["H"] != levels[-1]["H"] else "") + \
-            (" cell mean" if lv.get("source_sqrt_P") == "cell_mean" else "") + \
+            (" 2nd order" if "source_sqrt_P" in lv or "stress_ratio" in lv else "") + \
             (f" eps {lv['local_eps']:.3g}" if "local_eps" in lv else "") + \
             (" warm" if lv.get("warm_start") else "")
         out.append(f"{what}: {phase_summary(lv.get('phases', [])) or lv['snes_its']}, "

@@ -12,9 +12,10 @@ defaults < scene ``solver.*`` < ``-ngf_*`` options) and builds the plan:
   continuation in eps on the scene's grid;
 * a warm start (``X0``: sweeps, flow-rate control): pseudo-transient continuation on the
   scene's grid, a cold solve if it fails;
-* the non-local law: every stage above with the nodal sqrt(P) of the source, then a last stage
-  on the scene's grid with its cell mean (``problem.cell_mean_source``,
-  :func:`_finish_cell_mean`), started from the nodal solution.
+* the non-local law: every stage above with the nodal scheme (sqrt(P) of the source at the
+  node, mu = |grad v| / g), then a last stage on the scene's grid with the second-order one
+  (the cell-mean sqrt(P) and the face stress ratio, ``problem.stepping_stone_changes``,
+  :func:`_finish_second_order`), started from the nodal solution.
 
 Every stage but the last (but not a warm start's nodal stage: :func:`_warm_start`) is solved
 to ``-ngf_intermediate_rtol`` (:func:`intermediate_rtol`), the last to the scene's
@@ -37,7 +38,7 @@ from .grid import Grid, can_mirror, create_grid
 from .guess import initial_guess, make_feasible, perturb
 from .newton import MUMPS_WORKSPACE_RETRIES, Run
 from .options import ROLE_PREFIXES
-from .problem import HeapFlowProblem, cell_mean_source
+from .problem import HeapFlowProblem, stepping_stone_changes
 from .restart import SavedRun
 from .scene import Scene, SceneError
 from .sequencing import FIRST_DEPTH, depth_steps, extend_depth, levels, prolong
@@ -128,7 +129,7 @@ def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
     g = scene.geometry
     t_warm = time.perf_counter()
     X = X0.copy()
-    cell_mean_next = cell_mean_source(scene)
+    cell_mean_next = bool(stepping_stone_changes(scene))
     # The nodal solve converges to the scene's pointwise_rtol even where the cell-mean stage
     # follows: two PTC steps from dtau 1000 reach 3e-3 pointwise with |F| still 0.35 (W = 142,
     # H = 140, 1 d, 23.5 -> 23 deg), and the cell-mean stage's Newton steps from there were cut
@@ -142,13 +143,13 @@ def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
         sol = strategy.warm_start(own, X, verbose)
         if sol.converged:
             return _with_stages(sol, [stage_record(sol, g.H, [g.dx, g.dz], warm_start=True,
-                                                   source_sqrt_P="cell_mean")], t_warm)
+                                                   **own_scheme(scene))], t_warm)
         X0.copy(X)
     sol = strategy.warm_start(strategy.problem(start_scene(scene), grid), X, verbose)
     if sol.converged:
         records = [stage_record(sol, g.H, [g.dx, g.dz], warm_start=True)]
         if cell_mean_next:
-            sol, record = _finish_cell_mean(scene, sol, strategy, verbose)
+            sol, record = _finish_second_order(scene, sol, strategy, verbose)
             records.append(record)
         return _with_stages(sol, records, t_warm)
     if verbose:
@@ -189,8 +190,8 @@ def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: 
     if eps_steps and sol.converged:
         sol, eps_records = strategy.continue_local_eps(scene, sol, verbose, n_stage=len(records))
         records += eps_records
-    if sol.converged and cell_mean_source(scene):     # the scene's own equations last
-        sol, record = _finish_cell_mean(scene, sol, strategy, verbose, mms)
+    if sol.converged and stepping_stone_changes(scene):     # the scene's own equations last
+        sol, record = _finish_second_order(scene, sol, strategy, verbose, mms)
         records.append(record)
     sol = _with_stages(sol, records, t0)
     sol.continuation = continued
@@ -234,7 +235,7 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         on_scene_grid = (dx, dz) == (g.dx, g.dz) and H == g.H
         # a stage that only starts another (a coarser grid, a shallower layer, the nodal
         # equations before the cell-mean stage) is solved to intermediate_rtol
-        last = on_scene_grid and not cell_mean_source(scene)
+        last = on_scene_grid and not stepping_stone_changes(scene)
         run = Run(prefix=ROLE_PREFIXES["scene" if on_scene_grid else "coarse"],
                   accept_plain=prev is None or LINESEARCH_PLAIN_ON_REFINED,
                   pointwise_rtol=None if last else intermediate_rtol(strategy.config),
@@ -252,24 +253,32 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
 
 
 def start_scene(scene: Scene) -> Scene:
-    """The scene with the nodal sqrt(P) where its own equations take the cell mean
-    (``problem.cell_mean_source``): the stages before the last solve these. From an
+    """The scene with the nodal scheme where its own equations are the second-order one
+    (``problem.stepping_stone_changes``): the stages before the last solve these. From an
     interpolated start the cell-mean equations took 96 Newton iterations on W = 142, H = 140,
     0.5 d (and 148 from the column guess on 1 d), from the nodal solution on the same grid 3
-    (runs/accuracy/results/cell_mean_stage_w142.md)."""
-    if not cell_mean_source(scene):
-        return scene
-    return scene.replace(**{"solver.source_sqrt_P": "node"})
+    (runs/accuracy/results/cell_mean_stage_w142.md); with the face stress ratio as well the
+    0.5 d stage's Newton phase stalled (10 steps, then PTC) where the nodal one takes 9."""
+    changes = stepping_stone_changes(scene)
+    return scene.replace(**changes) if changes else scene
 
 
-def _finish_cell_mean(scene: Scene, prev: Solution, strategy: Strategy, verbose: bool,
+def own_scheme(scene: Scene) -> dict:
+    """What the last stage's record says of its equations: the scene's own choices where the
+    stepping stones' differ (``source_sqrt_P = "cell_mean"``, ``stress_ratio = "face"``)."""
+    own = {"solver.source_sqrt_P": "cell_mean", "solver.stress_ratio": "face"}
+    return {key.split(".")[1]: own[key] for key in stepping_stone_changes(scene)}
+
+
+def _finish_second_order(scene: Scene, prev: Solution, strategy: Strategy, verbose: bool,
                       mms=None) -> tuple[Solution, dict]:
-    """The last stage: the scene's own equations (cell-mean sqrt(P)) on its grid, from the
-    nodal solution ``prev`` on the same grid. Returns the stage's solution and its record."""
+    """The last stage: the scene's own equations (the cell-mean sqrt(P), the face stress
+    ratio) on its grid, from the nodal solution ``prev`` on the same grid. Returns the stage's
+    solution and its record."""
     g = scene.geometry
     if verbose:
-        PETSc.Sys.Print("  last stage: the source's sqrt(P) as its cell mean, from the nodal "
-                        "solution")
+        PETSc.Sys.Print("  last stage: the second-order scheme (cell-mean sqrt(P), face stress "
+                        "ratio), from the nodal solution")
     X = prev.X.copy()
     problem = strategy.problem(scene, prev.grid, mms=mms)
     if prev.problem is not None:
@@ -279,8 +288,8 @@ def _finish_cell_mean(scene: Scene, prev: Solution, strategy: Strategy, verbose:
     sol.nodal_X = prev.X
     sol.continuation = prev.continuation
     if not sol.converged:
-        sol.reason += " (in the last stage: the cell-mean sqrt(P) from the nodal solution)"
-    return sol, stage_record(sol, prev.grid.H, [g.dx, g.dz], source_sqrt_P="cell_mean")
+        sol.reason += " (in the last stage: the second-order scheme from the nodal solution)"
+    return sol, stage_record(sol, prev.grid.H, [g.dx, g.dz], **own_scheme(scene))
 
 
 def _stage_start(problem, prev: Solution | None, X0, mms, cfg) -> PETSc.Vec:

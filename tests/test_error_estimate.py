@@ -43,7 +43,7 @@ def test_the_paper_scene_estimate_brackets_the_true_error(tmp_path):
         true = abs(s[key] - limit)
         assert true / 5 <= est[key]["abs"] <= 5 * true, (key, est[key], true)
     line = next(ln for ln in r.stdout.splitlines() if "grid error" in ln)
-    assert "Q* = 11.535" in line and "+-" in line
+    assert "Q* = 11.53" in line and "+-" in line
 
 
 def test_no_coarser_grid_means_no_estimate(tmp_path, small_scene):

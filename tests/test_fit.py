@@ -84,10 +84,16 @@ def _fit_scene(tmp_path, parameters, start, data, extra=""):
 def test_adjoint_gradient_and_tangent_match_finite_differences_of_the_forward_map():
     """dm/dp (adjoint, one transposed solve per angle) and d r / dp (tangent) against central
     differences of the whole forward map (``ForwardMap.check_derivatives``: new nonlinear
-    solves at p +- 1e-4 p, converged to 1e-12 pointwise): relative error at most 1e-5 for
-    mu_w, A and mu_s, with Q*, v_wall and v_surf data at two angles. (Measured: 4e-7, 8e-8,
-    2.7e-6, runs/calibration/results/derivatives.md; the FD's own truncation error is of that
-    size for mu_s.)"""
+    solves at p +- 1e-6 p, converged to 1e-12 pointwise): relative error at most 1e-5 for
+    mu_w, A and mu_s, with Q*, v_wall and v_surf data at two angles.
+
+    The forward map is only piecewise smooth: each wall node that changes between stick and
+    slip as a parameter moves is a kink (in this scene several within 1e-3 relative in mu_w,
+    slopes of Q* jumping by 0.4 %), and the adjoint, with the active set frozen, is the
+    derivative of the piece the solution is on. Steps of 1e-4 p straddled such kinks at this
+    point (errors 2e-4 against at most 2e-9 at 1e-6 p, measured), so the steps are 1e-6 p;
+    the solves' 1e-12 tolerance bounds the differences' noise near 1e-12 / 1e-6 = 1e-6 of
+    the observables' scale."""
     from ngfpetsc.fit import FitSetup, ForwardMap
     from ngfpetsc.fit_data import FitData, Observation
     scene = _scene(27.0, **{"solver.pointwise_rtol": 1e-12})
@@ -101,7 +107,7 @@ def test_adjoint_gradient_and_tangent_match_finite_differences_of_the_forward_ma
                      np.full(3, np.inf), FitData(obs), {"Q_star": 1.0, "v_wall": 1.0,
                                                         "v_surf": 1.0})
     fwd = ForwardMap(setup, verbose=False)
-    for row in fwd.check_derivatives(p0):
+    for row in fwd.check_derivatives(p0, rel_step=1e-6):
         assert row["adjoint_relative_error"] <= 1e-5, row
         assert row["tangent_relative_error"] <= 1e-5, row
         # the two routes to dm/dp agree to roundoff

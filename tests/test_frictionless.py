@@ -36,15 +36,25 @@ def test_local_rheology_matches_bagnold_at_order_three_halves():
     assert e[-1, 0] < 1e-3
 
 
+def falls_like(e, levels, p):
+    """Each error at most the coarsest one scaled by (h / h_0)^p (5 % slack)."""
+    h = levels[0] / np.asarray(levels, dtype=float)
+    return np.all(e <= 1.05 * e[0] * h**p)
+
+
 def test_nonlocal_column_matches_independent_1d_solution():
-    # Smooth except for the sqrt(z) source g_loc ~ sqrt(P): v converges at order 2, g at an
-    # order between 3/2 (the midpoint sum of sqrt near z = 0) and 2.
-    e = column_errors(24.0, (10, 20, 40, 80), nonlocal_column)
+    # Smooth except for the sqrt(z) source g_loc ~ sqrt(P): v converges at order 2, g with an
+    # error a h^(3/2) + b h^2 (the sqrt near z = 0; in this x-invariant column the face stress
+    # ratio gives mu = tan(theta) exactly, so the g equation is linear and its h^2 part small):
+    # successive orders between 1.5 and 1.9 (1.50, 1.71 on 40-80-160), so the error is asked to
+    # fall at least like h^(3/2) from the coarsest level.
+    levels = (10, 20, 40, 80, 160)
+    e = column_errors(24.0, levels, nonlocal_column)
     ov, og = observed_orders(e[:, 0]), observed_orders(e[:, 1])
     print("A = 0.48 column errors:", e.tolist(), "orders v:", ov, "g:", og)
     assert np.all(ov > 1.85), ov
-    assert np.all(og > 1.5), og
-    assert e[-1, 0] < 1e-3
+    assert falls_like(e[:, 1], levels, 1.5), og
+    assert e[-1, 0] < 1e-4 and e[-1, 1] < 1e-4
 
 
 def dynamic_column_reference(z, H, theta, m):
@@ -56,16 +66,18 @@ def test_dynamic_form_column_matches_collocation_at_order_two():
     # The steady state of the dynamic form on the x-invariant column against scipy's
     # solve_bvp (tests/reference.py). Its sink b mu g^2 / sqrt(P) is singular at the free
     # surface; with the singular weight averaged exactly over each control volume the scheme
-    # keeps order 2 in v and g (g' = 0 at z = 0 and the weight's integral is exact). With the
-    # midpoint value 1 / sqrt(P) the error in g stalled at 6 to 11 % in the top cell and v
-    # at 0.4 % (orders 0.2).
-    e = column_errors(24.0, (10, 20, 40, 80), dynamic_column_reference,
-                      effects={"form": "dynamic"})
+    # keeps order 2 in v, and g converges with an h^(3/2) part from the weight's z^(-1/2)
+    # against the nodal g^2 (successive orders 1.59 to 1.65 from 10 to 160 cells, the error
+    # 1.2e-4 at 160; with the nodal |grad v| / g for mu the h^2 part was larger and hid it,
+    # orders 1.82 to 1.97, 1.9e-4). With the midpoint value 1 / sqrt(P) the error in g stalled
+    # at 6 to 11 % in the top cell and v at 0.4 % (orders 0.2).
+    levels = (10, 20, 40, 80, 160)
+    e = column_errors(24.0, levels, dynamic_column_reference, effects={"form": "dynamic"})
     ov, og = observed_orders(e[:, 0]), observed_orders(e[:, 1])
     print("dynamic column errors:", e.tolist(), "orders v:", ov, "g:", og)
     assert np.all(ov > 1.85), ov
-    assert np.all(og > 1.75), og
-    assert e[-1, 0] < 1e-3
+    assert falls_like(e[:, 1], levels, 1.5), og
+    assert e[-1, 0] < 1e-4 and e[-1, 1] < 2e-4
 
 
 def test_steady_and_dynamic_forms_differ_by_the_collocation_offset():
@@ -178,3 +190,22 @@ def test_the_source_integrates_sqrt_P_exactly_over_each_control_volume(source_sq
     else:
         assert np.allclose(ratio[top], 3 / (2 * math.sqrt(2)), rtol=1e-12)
         assert np.all(np.abs(ratio[~top] - 1) < 0.01)
+
+
+@pytest.mark.parametrize("stress_ratio", ["face", "node"])
+def test_the_stress_ratio_is_exact_in_the_uniform_layer(stress_ratio):
+    # In the x-invariant column tau / P = tan(theta) at every depth, and the discrete momentum
+    # balance makes every face's stress ratio (v_b - v_a) / (h gbar) exactly tan(theta). The
+    # face form (the default) averages those, so mu = tan(theta) to round-off at every node,
+    # whatever g does; the nodal |grad v| / g_n of the earlier versions is off by
+    # dz^2 g'' / (4 g) (0.7 % where g decays over 3 d at 0.5 d), which the source amplifies
+    # near mu_s: the 0.9 % v_max deficit of the wide channel (docs/numerics.md).
+    sc = scene(W=2.0, H=10.0, spacing=0.5, theta=24.0, walls="frictionless",
+               solver={"stress_ratio": stress_ratio})
+    sol, _ = solved(sc)
+    mu = sol.problem.patch(sol.X).mu
+    err = np.abs(mu / math.tan(sc.theta) - 1.0).max()
+    if stress_ratio == "face":
+        assert err < 1e-10, err
+    else:
+        assert err > 1e-3, err

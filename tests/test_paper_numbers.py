@@ -1,15 +1,17 @@
 """Regression values of the paper's scenes: a change of the scheme shows up here, and updating
 the stored numbers is then a deliberate act (with the reason in the commit).
 
-Tolerances from the grid-error analysis (docs/accuracy.md, runs/accuracy/results/w19.md): at
-0.5 d the grid error of Q* at W = 19, 28 deg is 7e-5 relative to its Richardson limit, that of
-v_max 1 %; the solver's own noise (pointwise_rtol 1e-9, rank counts, BLAS) is below 1e-10. A
+Tolerances from the grid-error analysis (runs/accuracy/results/order_study.md): at 0.5 d the
+grid error of Q* at W = 19, 28 deg is 1.4e-3 relative to its Richardson limit, that of v_max
+3e-3; the solver's own noise (pointwise_rtol 1e-9, rank counts, BLAS) is below 1e-10. A
 relative tolerance of 1e-6 therefore passes any change of the solution path and fails any
-change of the discrete equations larger than a seventieth of their 0.5 d grid error. The angle
+change of the discrete equations larger than a thousandth of their 0.5 d grid error. The angle
 for Q* = 91 is found to the flow-rate control's rtol 1e-4 on Q*, about 1e-4 deg (d ln Q* /
-d theta is about 1 per degree there); its 1 d grid error is about 7e-3 deg (the 23.7053 stored
-here against 23.7121 on 0.5 d, docs/figures/figures.json, fig3), so 3e-4 deg passes the first
-and fails a scheme change of a twentieth of the second.
+d theta is about 1 per degree there), so 3e-4 deg passes any change of the search's path; its
+1 d grid error is about 3e-4 deg since the face stress ratio (the 23.71435 stored here against
+23.71463 on 0.5 d, docs/figures/figures.json, fig3; the nodal form's 1 d angle was 23.7053,
+7e-3 deg off), so the test fails any change of the scheme that moves the 1 d angle by more
+than its own grid error.
 """
 from __future__ import annotations
 
@@ -20,11 +22,13 @@ from conftest import ROOT
 PAPER = ROOT / "runs" / "paper"
 REL = 1e-6
 
-# Q* and v_max at 0.5 d. 28 deg: runs/accuracy/results/order_study.md (ladder iso, 0.5 d,
-# 11.533522982 and 2.4401893). 26.1 deg: recorded with the cell-mean sqrt(P) scheme.
+# Q* and v_max at 0.5 d with the second-order scheme (cell-mean sqrt(P), face stress ratio).
+# runs/validation/results/stress_ratio.md (28 deg also order_study.md, ladder iso, 0.5 d); the
+# nodal stress ratio gave 4.44959464969 and 1.09544736 at 26.1 deg, 0.30 % and 1.1 % below
+# the grid limits 4.46285 and 1.1080, where these are 0.22 % and 0.33 % above.
 PAPER_05 = {
-    "fig2_theta28.0.toml": (11.5335229818, 2.44018929),
-    "fig2_theta26.1.toml": (4.44959464969, 1.09544736),
+    "fig2_theta28.0.toml": (11.5504579564, 2.47104091),
+    "fig2_theta26.1.toml": (4.47286472927, 1.11166756),
 }
 
 
@@ -47,5 +51,22 @@ def test_the_angle_for_q_91_on_the_coarse_grid():
     sol = solve_flow_rate(load_scene(PAPER / "fig3_w142_Q91.toml", ["geometry.spacing=1"]),
                           verbose=False)
     assert sol.converged, sol.reason
-    assert sol.control["theta_deg"] == pytest.approx(23.705275, abs=3e-4)
+    assert sol.control["theta_deg"] == pytest.approx(23.714352, abs=3e-4)
     assert sol.flow_rate() == pytest.approx(91.0, rel=1e-4)
+
+
+def test_the_wide_channel_v_max_at_half_a_grain_is_within_its_grid_error():
+    """W = 142, H = 140 at Q* = 4.4 (21.6996 deg), 0.5 d: v_max against the grid limit 0.48568
+    of runs/validation/results/vmax_surface.md (the nodal stress ratio's ladder has the same
+    limit, 0.48567). The 0.5 d grid error is 5.4e-4 relative with the face stress ratio and
+    converges at order 1.6 to 1.7; the nodal form was 0.91 % low (an independent solver 0.04 %
+    from the limit). 2e-3 passes the first with a margin for the limit's own uncertainty
+    (its last difference 5.6e-5) and fails the second."""
+    from ngfpetsc.output import collect
+    from ngfpetsc.scene import load_scene
+    from ngfpetsc.solver import solve
+    sol = solve(load_scene(PAPER / "fig3_w142_theta21.75.toml",
+                           ["geometry.spacing=0.5", "control.theta_deg=21.6996"]), verbose=False)
+    assert sol.converged, sol.reason
+    v_max = collect(sol)["scalars"]["v_max"]
+    assert abs(v_max / 0.48568 - 1.0) < 2e-3, v_max

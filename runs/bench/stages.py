@@ -26,7 +26,7 @@ def main():
     rows = []
     for summary in sorted(results.glob("runs/*/o/summary.json")):
         sv = json.loads(summary.read_text())["solver"]
-        stages = [{"spacing": lv["spacing"][0], "cell_mean": lv.get("source_sqrt_P") == "cell_mean",
+        stages = [{"spacing": lv["spacing"][0], "cell_mean": "source_sqrt_P" in lv or "stress_ratio" in lv,
                    "newton": lv["snes_its"], "seconds": round(lv["wall_time_s"], 2)}
                   for lv in sv.get("levels", [])]
         rows.append({"run": summary.parent.parent.name, "converged": sv["converged"],
