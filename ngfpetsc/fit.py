@@ -234,8 +234,8 @@ class ForwardMap:
             obs = self.obs[theta] = Observables(sol.grid, [data.observations[k] for k in idx])
         pred[idx] = obs.predict(sol.X)
         solutions[theta] = sol
-        self.warm[theta] = sol.X
-        return sol.X
+        self.warm[theta] = sol.start_state
+        return sol.start_state
 
     def _residuals(self, pred: np.ndarray):
         obs = self.setup.data.observations

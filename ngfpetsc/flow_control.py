@@ -162,7 +162,7 @@ def _secant(scene: Scene, theta: float, slope: float, rtol: float, history: list
     for _ in range(FINE_SECANT_STEPS):
         try:
             sol, q = _evaluate(scene, theta, history, verbose,
-                               X0=None if sol is None else sol.X,
+                               X0=None if sol is None else sol.start_state,
                                coarse=coarse if sol is None else None, comm=comm)
         except NoFlowError:
             return None
@@ -229,7 +229,7 @@ def _bracket_search(scene: Scene, rtol: float, max_solves: int, history: list, v
         if len(history) - n0 >= max_solves:
             break
         theta = min(theta + direction * step, hi_cap)
-        sol, q = evaluate(theta, X0=sol.X)
+        sol, q = evaluate(theta, X0=sol.start_state)
     if b is None:
         b = (theta, q, sol)
     if a is None:
@@ -242,7 +242,7 @@ def _bracket_search(scene: Scene, rtol: float, max_solves: int, history: list, v
     while abs(b[1] / target - 1.0) >= rtol and len(history) - n0 < max_solves:
         theta = b[0] - fb * (b[0] - a[0]) / (fb - fa)
         warm = b if a[2] is None or abs(theta - b[0]) < abs(theta - a[0]) else a
-        sol, q = evaluate(theta, X0=warm[2].X)
+        sol, q = evaluate(theta, X0=warm[2].start_state)
         c = (theta, q, sol)
         fc = f(c)
         if fc * fb < 0:

@@ -84,11 +84,21 @@ class Solution:
     error_estimate: dict | None = None
     """Grid-error estimates of the reported quantities (``ngfpetsc.error_estimate``)."""
     nodal_X: PETSc.Vec | None = None
-    """The nodal-sqrt(P) solution on the same grid that the cell-mean stage started from
-    (``solver._finish_cell_mean``): the start of finer grids (``coarse=``), which the
-    cell-mean state is not (W = 142, H = 140, 0.5 d from the interpolated cell-mean 1 d
-    solution: 96 Newton iterations on the nodal stage, from the nodal one 11;
-    runs/accuracy/results/cell_mean_stage_w142.md)."""
+    """The nodal scheme's solution on the same grid that the second-order stage started from
+    (``solver._finish_second_order``): the start of finer grids and of warm starts
+    (:attr:`start_state`), which the second-order state is not (W = 142, H = 140, 0.5 d from
+    the interpolated cell-mean 1 d solution: 96 Newton iterations on the nodal stage, from
+    the nodal one 11, runs/accuracy/results/cell_mean_stage_w142.md)."""
+
+    @property
+    def start_state(self) -> PETSc.Vec:
+        """What a solve at a nearby angle or parameter (``solver.solve(X0=...)``) or on a
+        finer grid continues from: the nodal solution where there is one, else X. A warm
+        start first solves the nodal equations; from the second-order state (face stress
+        ratio) the W = 142, H = 140, 1 d sweep's warm start from 30 to 29.5 deg stalled in its
+        PTC and fell back to a cold solve (163 Newton iterations, 36 s), from the nodal state
+        it took 24 (3.1 s; one-off)."""
+        return self.nodal_X if self.nodal_X is not None else self.X
 
     @property
     def state_is_result(self) -> bool:

@@ -297,7 +297,7 @@ def _stage_start(problem, prev: Solution | None, X0, mms, cfg) -> PETSc.Vec:
     to this grid, a given start, the manufactured solution's guess, or the column guess
     (``-ngf_guess_drag``, ``-ngf_guess_floor``, ``-ngf_start_perturbation``)."""
     grid = problem.grid
-    start = None if prev is None else (prev.nodal_X if prev.nodal_X is not None else prev.X)
+    start = None if prev is None else prev.start_state
     if prev is not None and prev.grid.H < grid.H:
         return make_feasible(problem, extend_depth(prev.grid, start, grid))
     if prev is not None:

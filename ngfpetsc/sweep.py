@@ -269,7 +269,8 @@ def _run_points(scene: Scene, points: list, records: list, mine: list, done: dic
             again = "; the earlier result is recomputed, its run differs: " + \
                 "; ".join(changed_keys(done[tag].get("fingerprint"), record))
         say(f"sweep point {k + 1}/{n}: {key} = {value} ({elapsed:.0f} s elapsed{left}){again}")
-        X0 = prev.X if (warm_ok and prev is not None and prev.converged and not prev.static) else None
+        X0 = prev.start_state if (warm_ok and prev is not None and prev.converged
+                                  and not prev.static) else None
         point_dir = out_dir / "points" / f"{k:03d}"
         try:
             if sc.Q_star is not None:

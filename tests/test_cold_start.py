@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from conftest import scene
+from conftest import ROOT, scene
 
 
 def _cold_first_level(perturbation: float):
@@ -111,3 +111,20 @@ def test_a_guess_drag_of_zero_means_no_wall_drag():
     _, g = fields_from_state(a[:, 0, 0], a[:, 0, G])
     _, g0 = column_profile(problem.grid.z, 1.0, 20.0, math.radians(24.0), sc.material)
     assert np.allclose(g, g0, rtol=1e-12)
+
+
+def test_a_warm_start_continues_from_the_nodal_solution():
+    """A warm start (sweeps, flow-rate control, fits) first solves the nodal equations, so it
+    continues from the nodal solution of the previous angle (``Solution.start_state``), not
+    from its second-order state: from that, W = 142, H = 140, 1 d, 30 -> 29.5 deg stalled in
+    its PTC and fell back to a cold solve (163 Newton iterations against 24)."""
+    from ngfpetsc.scene import load_scene
+    from ngfpetsc.solver import solve
+    base = ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"
+    first = solve(load_scene(base, ["geometry.spacing=1", "control.theta_deg=30"]), verbose=False)
+    assert first.converged and first.nodal_X is not None
+    assert first.start_state is first.nodal_X
+    sol = solve(load_scene(base, ["geometry.spacing=1", "control.theta_deg=29.5"]),
+                X0=first.start_state, verbose=False)
+    assert sol.converged, sol.reason
+    assert all(lv.get("warm_start") for lv in sol.levels[:-1]), sol.levels   # no cold fallback

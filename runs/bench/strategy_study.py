@@ -89,7 +89,7 @@ def mu_w_chain(steps: list[float]) -> dict:
         its += sol.snes_its_total
         per.append([mw, sol.snes_its_total, bool(sol.converged)])
         ok = ok and sol.converged
-        X = sol.X
+        X = sol.start_state
     return {"converged": ok, "newton": its, "solve_s": round(time.perf_counter() - t0, 2),
             "steps": per}
 

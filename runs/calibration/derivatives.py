@@ -5,7 +5,8 @@
 1. At W = 19, H = 20, 0.5 d, mu_w = 0.3, A = 0.5, mu_s = 0.3819, with Q*, v_wall and v_surf
    data at 27 and 28 deg: dm/dp by the adjoint and d r / dp by the tangent
    (``ngfpetsc.sensitivity``) against central differences of the whole forward map (new
-   nonlinear solves at p +- 1e-4 p, converged to 1e-12 pointwise).
+   nonlinear solves at p +- 1e-6 p, converged to 1e-12 pointwise: the default step of
+   ``ForwardMap.check_derivatives``, small enough to stay between the stick/slip kinks).
 2. The worked example of docs/calibration.md: mu_w from a synthetic 3-angle flow curve (the
    model's Q* at 0.32, 26 to 28 deg), from 0.2, with TAO ``brgn`` (the default) and ``blmvm``.
 

@@ -62,7 +62,7 @@ def synthetic(geometry, angles, profile_angles, depths, xs):
                               "control": {"theta_deg": theta}})
         sol = solve(sc, X0=X, verbose=False)
         assert sol.converged, sol.reason
-        X = sol.X
+        X = sol.start_state
         data = collect(sol)
         if theta in angles:
             rows["Q_star"].append((theta, data["scalars"]["Q_star"]))

@@ -154,7 +154,7 @@ def theta_sweep(W: float, spacing, thetas, H: float = 20.0, local: bool = False,
                 raise
             print(f"  {what}: theta = {th}: not converged ({exc}); left out", flush=True)
             continue
-        X = None if local else sol.X
+        X = None if local else sol.start_state
         s = d["scalars"]
         row = {"theta_deg": th, **{k: s[k] for k in SWEEP_KEYS},
                "lambda_by_window": lambda_by_window(d, H), "wall": wall_record(d["walls"])}

@@ -108,7 +108,7 @@ def study() -> dict:
     angle_runs, X = [], None
     for th in W19_THETAS[::-1]:                      # steep to shallow, warm-started
         sol, r = solve(19.0, 60.0, 0.5, th, X0=X)
-        X = sol.X
+        X = sol.start_state
         angle_runs.append(r)
         print(f"W = 19, H = 60, theta = {th:g}: Q* = {r['Q_star']:.4g}", flush=True)
     old_runs = []

@@ -36,7 +36,7 @@ def sweep(W, H, spacing, angles, mu_w):
                               "effects": {"mu_w": mu_w}, "control": {"theta_deg": th}})
         sol = solve(sc, X0=X, verbose=False)
         assert sol.converged, (W, th, mu_w, sol.reason)
-        X = sol.X
+        X = sol.start_state
         out.append((th, sol.flow_rate() / W**2.5))
     return out
 
