@@ -4,9 +4,9 @@
     python runs/bench/stages.py --dir D   # after bench.py --out D
 
 ``bench.json`` keeps the totals and the last stage; this table lists each stage of every
-configuration (grid level, depth, and the cell-mean sqrt(P) stage on the scene's grid, marked
-"cm"), so that the docs can say where the Newton iterations and the seconds go. Writes
-``runs/bench/results/stages.{json,md}``.
+configuration (grid level, depth, and the second-order stage on the scene's grid - the
+cell-mean sqrt(P) and the face stress ratio - marked "2nd"), so that the docs can say where
+the Newton iterations and the seconds go. Writes ``stages.{json,md}`` into the directory read.
 """
 from __future__ import annotations
 
@@ -26,7 +26,8 @@ def main():
     rows = []
     for summary in sorted(results.glob("runs/*/o/summary.json")):
         sv = json.loads(summary.read_text())["solver"]
-        stages = [{"spacing": lv["spacing"][0], "cell_mean": "source_sqrt_P" in lv or "stress_ratio" in lv,
+        stages = [{"spacing": lv["spacing"][0],
+                   "second_order": "source_sqrt_P" in lv or "stress_ratio" in lv,
                    "newton": lv["snes_its"], "seconds": round(lv["wall_time_s"], 2)}
                   for lv in sv.get("levels", [])]
         rows.append({"run": summary.parent.parent.name, "converged": sv["converged"],
@@ -35,7 +36,7 @@ def main():
     md = ["| run | Newton per stage (spacing d: iterations, s) | Newton in all | solve s |",
           "|---|---|---|---|"]
     for r in rows:
-        st = "; ".join(f"{s['spacing']:g}{' cm' if s['cell_mean'] else ''}: {s['newton']}, "
+        st = "; ".join(f"{s['spacing']:g}{' 2nd' if s['second_order'] else ''}: {s['newton']}, "
                        f"{s['seconds']:.2f}" for s in r["stages"])
         md.append(f"| {r['run']} | {st} | {r['newton_total']} | {r['solve_s']:.2f} |")
     text = "\n".join(md) + "\n"
