@@ -81,13 +81,14 @@ def compute_fig2(quick: bool, comm=None) -> dict:
     return {"spacing": sp, "angles": angles}
 
 
-def compute_fig3(quick: bool, comm=None) -> dict:
+def compute_fig3(quick: bool, comm=None, targets=FIG3_TARGETS) -> dict:
+    """The fig3 flow-rate controls (``targets``: their Q*, by default all four)."""
     from ngfpetsc.flow_control import solve_flow_rate
     from ngfpetsc.output import collect
     from ngfpetsc.scene import load_scene
     sp = 1.0 if quick else 0.5
     runs = {}
-    for q in FIG3_TARGETS:
+    for q in targets:
         sc = load_scene(ROOT / "runs" / "paper" / f"fig3_w142_Q{q}.toml", [f"geometry.spacing={sp}"])
         t0 = time.perf_counter()
         try:

@@ -68,6 +68,11 @@ from figrecords import RECORDS, json_ready, old_record, write_record   # noqa: E
 
 GROUPS = {"fig2": ("fig2",), "fig3": ("fig3",), "fig45": ("fig4", "fig5")}
 TIMING_NAMES = {"fig2": "fig2", "fig3": "fig3", "fig45": "fig4,fig5"}
+SPLIT = {"fig3": {"fig3a": ("4.4", "15"), "fig3b": ("40", "91")}}
+"""Groups computed in parts under ``mpiexec`` (each part a work unit of its own, merged into
+the group's cache afterwards): fig3's four independent flow-rate controls, about a quarter of
+the whole run each pair; as one unit they followed fig4/fig5 on the same rank (317 s in all
+against fig2's 176 s on the other, docs/validation.md)."""
 
 
 def make_group(group: str, replot: bool, quick: bool) -> tuple[dict | None, float]:
@@ -85,15 +90,49 @@ def make_group(group: str, replot: bool, quick: bool) -> tuple[dict | None, floa
     return c, seconds
 
 
+def work_units(groups: list[str]) -> list[str]:
+    """The groups, with those of :data:`SPLIT` replaced by their parts."""
+    return [u for g in groups for u in SPLIT.get(g, {g: None})]
+
+
+def unit_weight(unit: str, cost: dict) -> float:
+    """The last whole run's compute time of a unit (a part: its share of the group's)."""
+    for group, parts in SPLIT.items():
+        if unit in parts:
+            return float(cost.get(TIMING_NAMES[group], len(parts))) / len(parts)
+    return float(cost.get(TIMING_NAMES[unit], 1.0))
+
+
+def compute_unit(unit: str, quick: bool, comm) -> dict:
+    for group, parts in SPLIT.items():
+        if unit in parts:
+            return COMPUTE[group](quick, comm=comm, targets=parts[unit])
+    return COMPUTE[unit](quick, comm=comm)
+
+
+def merge_parts(done: dict) -> dict:
+    """On rank 0, after every rank: each split group's cache from its parts' caches, its
+    compute time the sum of theirs."""
+    for group, parts in SPLIT.items():
+        if not all(p in done for p in parts):
+            continue
+        caches = [load_cache(p) for p in parts]
+        save_cache(group, dict(caches[0], runs={q: run for c in caches
+                                                for q, run in c["runs"].items()}))
+        done[group] = round(sum(done.pop(p) for p in parts), 1)
+    return done
+
+
 def share(groups: list[str], ranks: int) -> list[list[str]]:
-    """The groups of each rank: longest first, each to the rank with the least work so far
+    """The work units of each rank: longest first, each to the rank with the least work so far
     (the last whole run's times from figures.json; equal weights without one).
 
     >>> share(["fig2", "fig3", "fig45"], 2)      # doctest: +SKIP
-    [['fig2'], ['fig45', 'fig3']]
+    [['fig2', 'fig3b'], ['fig45', 'fig3a']]
     """
     cost = old_record().get("timing_s", {})
-    weight = {g: float(cost.get(TIMING_NAMES[g], 1.0)) for g in groups}
+    groups = work_units(groups)
+    weight = {g: unit_weight(g, cost) for g in groups}
     load, out = [0.0] * ranks, [[] for _ in range(ranks)]
     for g in sorted(groups, key=weight.get, reverse=True):
         k = load.index(min(load))
@@ -103,19 +142,21 @@ def share(groups: list[str], ranks: int) -> list[list[str]]:
 
 
 def compute_in_parallel(groups: list[str], quick: bool) -> dict | None:
-    """Under ``mpiexec -n N``: every rank computes its share of the groups (:func:`share`) on
-    its own communicator and writes their caches; returns {group: compute seconds} on rank 0
-    (None elsewhere). A rank's failure is raised on rank 0 with its message."""
+    """Under ``mpiexec -n N``: every rank computes its share of the work units (:func:`share`;
+    the groups, :data:`SPLIT` ones in parts) on its own communicator and writes their caches;
+    returns {group: compute seconds} on rank 0, the parts merged (None elsewhere). A rank's
+    failure is raised on rank 0 with its message."""
     from mpi4py import MPI
     from petsc4py import PETSc
     world = MPI.COMM_WORLD
     mine = share(groups, world.Get_size())[world.Get_rank()]
     done, error = {}, None
     for group in mine:
-        print(f"{TIMING_NAMES[group]}: started on rank {world.Get_rank()}", flush=True)
+        name = TIMING_NAMES.get(group, group)
+        print(f"{name}: started on rank {world.Get_rank()}", flush=True)
         t1 = time.perf_counter()
         try:
-            c = dict(COMPUTE[group](quick, comm=PETSc.COMM_SELF), mode="quick" if quick else "full")
+            c = dict(compute_unit(group, quick, PETSc.COMM_SELF), mode="quick" if quick else "full")
         except KeyboardInterrupt:
             raise
         except Exception as exc:               # reported by rank 0, after the others finish
@@ -123,14 +164,14 @@ def compute_in_parallel(groups: list[str], quick: bool) -> dict | None:
             break
         save_cache(group, c)
         done[group] = round(time.perf_counter() - t1, 1)
-        print(f"{TIMING_NAMES[group]}: computed ({done[group]:.0f} s)", flush=True)
+        print(f"{name}: computed ({done[group]:.0f} s)", flush=True)
     results = world.gather((done, error), root=0)
     if world.Get_rank() != 0:
         return None
     errors = [e for _, e in results if e]
     if errors:
         raise RuntimeError("; ".join(errors))
-    return {g: s for d, _ in results for g, s in d.items()}
+    return merge_parts({g: s for d, _ in results for g, s in d.items()})
 
 
 def main():
