@@ -237,6 +237,19 @@ def fig5_W_panel(ax, c: dict, rec: dict):
     for L, mk in (("10", "s"), ("20", "^")):
         lam = [r["lambda_by_window"].get(L, np.nan) for r in rows]
         ax.plot(W, lam, mk, color="0.35", mfc="none", ms=4.5, label=rf"${L}d$ window")
+    deep = rec.get("deep", {})
+    if deep.get("lambda"):
+        lam = [np.nan if v is None else v for v in deep["lambda"]]
+        lo, hi = deep["decades"]
+        label = rf"decay at large depth ($10^{{-{lo}}}$ to $10^{{-{hi}}}$ of $v_c(0)$)"
+        if "exponent" in deep:
+            label += rf", $\propto W^{{{deep['exponent']:.2f}}}$"
+        ax.plot(W, lam, "D", color="#D55E00", mfc="none", ms=4.5, label=label)
+    if "lambda_19_range" in rec:
+        a, b = rec["lambda_19_range"]
+        ax.annotate(rf"$\lambda(19d) = {a:.2f}$ to ${b:.2f}\,d$ by window", xy=(19.0, a),
+                    xytext=(0.35, 0.06), textcoords="axes fraction", fontsize=7,
+                    arrowprops=dict(arrowstyle="-", color="0.5", lw=0.6))
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.xaxis.set_major_locator(mt.FixedLocator(W))

@@ -9,8 +9,22 @@ import json
 
 import numpy as np
 
-from figcommon import LAMBDA_WINDOWS, RECORD_PATH
-from ngfpetsc.quantities import fixed_power_law_fit, power_law_fit
+from figcommon import LAMBDA_WINDOWS, RECORD_PATH, floor_margin_depth
+from ngfpetsc.quantities import decay_length, fixed_power_law_fit, power_law_fit
+
+DEEP_DECADES = (6, 8)
+"""The paper's own lambda, the decay at large depth: fitted on the centre line between 10^-6
+and 10^-8 of its surface value (as ``runs/validation/lambda_windows.py`` does), above the
+floor margin."""
+
+
+def deep_lambda(row: dict) -> float | None:
+    """lambda over the :data:`DEEP_DECADES` window of a row's centre-line profile."""
+    z, vc = np.asarray(row["z"], float), np.asarray(row["v_center"], float)
+    below = [np.flatnonzero(vc < 10.0**-k * vc[0]) for k in DEEP_DECADES]
+    if not (below[0].size and below[1].size) or z[below[1][0]] > floor_margin_depth(row["H"]):
+        return None
+    return decay_length(z, vc, (float(z[below[0][0]]), float(z[below[1][0]])))["lambda"]
 
 
 def wall_record(walls: dict | None) -> dict | None:
@@ -140,6 +154,19 @@ def record_lambda_vs_W(lw: dict) -> dict:
     ok = [(w, l) for w, l in zip(widths, lam) if l]
     if len(ok) >= 2:
         rec["quarter_power_fit"] = fixed_power_law_fit(*zip(*ok))
+    deep = [deep_lambda(r) for r in rows]
+    rec["deep"] = {"decades": list(DEEP_DECADES), "lambda": deep}
+    fit = power_law_fit(widths, deep)
+    if fit:
+        rec["deep"].update(exponent=fit["exponent"], stderr=fit["stderr"],
+                           log_prefactor=fit["log_prefactor"])
+    if 19.0 in widths:             # lambda(19) by window: the claim "about 2 d" depends on it
+        r19 = rows[widths.index(19.0)]
+        by = {f"{L:g} d below z_top": r19["lambda_by_window"].get(f"{L:g}") for L in LAMBDA_WINDOWS}
+        by["decay at large depth"] = deep[widths.index(19.0)]
+        rec["lambda_19_by_window"] = by
+        vals = [v for v in by.values() if v]
+        rec["lambda_19_range"] = [min(vals), max(vals)]
     return rec
 
 
