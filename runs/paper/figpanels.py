@@ -101,15 +101,13 @@ def v_wall_curve(run: dict):
     return z, vw, stick
 
 
-def draw_v_wall(ax, run: dict, log: bool, color, marker, ls, lw=1.2, z_shown=None):
-    """v_wall(z) with sparse markers (about nine over the depth shown) and the stick/slip
-    boundary; the local law's curve ends with a bar where it was cut at the creep floor."""
+def draw_v_wall(ax, run: dict, log: bool, color, ls, lw=1.2):
+    """v_wall(z) as a line (model curves carry no markers: in the paper's figures symbols are
+    measurements) and the stick/slip boundary; the local law's curve ends with a bar where it
+    was cut at the creep floor."""
     z, vw, stick = v_wall_curve(run)
     vv = np.where(vw > 0, vw, np.nan) if log else vw
-    shown = np.count_nonzero(z <= (z_shown or z[-1]))
-    every = max(1, shown // 9)
-    ax.plot(vv, z, color=color, ls=ls, lw=lw, marker=marker, markevery=(every // 2, every),
-            ms=3.2, mfc="white", mew=0.8)
+    ax.plot(vv, z, color=color, ls=ls, lw=lw)
     if stick is not None and (stick[0] > 0 or not log):
         ax.plot([stick[0]], [stick[1]], **STICK)
     if floor_cut_index(run) is not None:            # the cut end of the local curve
@@ -143,8 +141,8 @@ def model_handles(kinds) -> list:
 
 
 def angle_handles(angles) -> list:
-    return [proxy(color=ANGLE[a]["color"], marker=ANGLE[a]["marker"], mfc="white", ms=3.5,
-                  ls="-", label=rf"$\theta = {a}^\circ$") for a in angles]
+    return [proxy(color=ANGLE[a]["color"], ls="-", label=rf"$\theta = {a}^\circ$")
+            for a in angles]
 
 
 def stick_handle():

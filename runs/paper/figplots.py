@@ -25,14 +25,13 @@ def fig2_local_note(c: dict) -> str:
 
 def fig2_profile_panels(ax_lin, ax_log, c: dict, angles) -> list:
     """(c) linear and (d) semi-log v_wall(z) of every model at ``angles``; returns the legend
-    handles (line style: model; colour and marker: angle)."""
+    handles (line style: model; colour: angle)."""
     floor = None
     for angle in angles:
         for run in c["angles"][angle]["runs"].values():
             m = MODEL[run["kind"]]
             for ax, log in ((ax_lin, False), (ax_log, True)):
-                draw_v_wall(ax, run, log, ANGLE[angle]["color"], ANGLE[angle]["marker"], m["ls"],
-                            m.get("lw", 1.2))
+                draw_v_wall(ax, run, log, ANGLE[angle]["color"], m["ls"], m.get("lw", 1.2))
             if run["kind"] == "local":
                 floor = run["wall_slip_delta"]
     H = next(iter(c["angles"][angles[0]]["runs"].values()))["H"]
@@ -107,6 +106,11 @@ def flowing_depth(runs: dict) -> float:
     return min(10.0 * math.ceil(deepest / 10.0 + 1e-9), max(r["H"] for r in runs.values()))
 
 
+LOG_CLIP = 1e-8
+"""The semi-log v_wall panels end at this fraction of the largest v_wall: below it the tail is
+straight (the same decay, decade after decade) and carries nothing new."""
+
+
 def fig3_figure(c: dict, path: Path):
     import matplotlib.pyplot as plt
     import matplotlib.ticker as mt
@@ -119,33 +123,38 @@ def fig3_figure(c: dict, path: Path):
         panel_field(fig, ax, runs[q])
         ax.set_title(q_label(q, runs[q]))
         panel_letter(ax, "ab"[k])
-    ax_lin, ax_log, ax_surf = (fig.add_subplot(gs[1, 2 * k:2 * k + 2]) for k in range(3))
+    # the paper's panel letters: (c) v_wall linear, (d) v_surf(x), (e) v_wall semi-log
+    ax_lin, ax_surf, ax_log = (fig.add_subplot(gs[1, 2 * k:2 * k + 2]) for k in range(3))
     z_flow = flowing_depth(runs)
     for q, run in runs.items():
-        col, ls, mk = Q_STYLE[q]
-        draw_v_wall(ax_lin, run, False, col, mk, ls, z_shown=z_flow)
-        draw_v_wall(ax_log, run, True, col, mk, ls)
+        col, ls, _ = Q_STYLE[q]
+        draw_v_wall(ax_lin, run, False, col, ls)
+        draw_v_wall(ax_log, run, True, col, ls)
         pr = run["profiles"]
-        n = max(1, pr["x"].size // 8)
-        ax_surf.plot(pr["x"], pr["v_surf"], color=col, ls=ls, marker=mk, markevery=(n // 2, n),
-                     ms=3.2, mfc="white", mew=0.8, label=q_label(q, run))
+        ax_surf.plot(pr["x"], pr["v_surf"], color=col, ls=ls, label=q_label(q, run))
     W, H = next(iter(runs.values()))["W"], next(iter(runs.values()))["H"]
     style_depth_axis(ax_lin, z_flow, False)
     ax_lin.set_xlim(left=0)
-    style_depth_axis(ax_log, H, True)
+    v_top = max(float(np.max(r["profiles"]["v_wall"])) for r in runs.values())
+    z_clip = max(cutoff_depth(r["profiles"]["z"], r["profiles"]["v_wall"], LOG_CLIP * v_top
+                              / float(np.max(r["profiles"]["v_wall"]))) or H for r in runs.values())
+    style_depth_axis(ax_log, min(H, 10.0 * math.ceil(z_clip / 10.0)), True)
+    ax_log.set_xlim(LOG_CLIP * v_top, 2.0 * v_top)     # the decades that carry information
     ax_log.xaxis.set_major_locator(mt.LogLocator(numticks=6))
     ax_surf.set(xlabel=r"$x/d$", ylabel=r"$v_{\rm surf}/\sqrt{Gd}$", xlim=(0, W))
     ax_surf.set_ylim(bottom=0)
     ax_surf.set_xticks([0.0, 0.25 * W, 0.5 * W, 0.75 * W, W])      # walls, quarters, centre
     ax_surf.set_xticklabels(["0", "", f"{0.5 * W:g}", "", f"{W:g}"])
-    handles = [proxy(color=Q_STYLE[q][0], ls=Q_STYLE[q][1], marker=Q_STYLE[q][2], mfc="white",
-                     ms=3.2, label=q_label(q, runs[q])) for q in runs]
+    handles = [proxy(color=Q_STYLE[q][0], ls=Q_STYLE[q][1], label=q_label(q, runs[q]))
+               for q in runs]
     fig.legend(handles=handles + [stick_handle()], loc="lower center", ncol=3,
                bbox_to_anchor=(0.5, -0.005), columnspacing=1.2)
-    for a, letter in zip((ax_lin, ax_log, ax_surf), "cde"):
+    for a, letter in zip((ax_lin, ax_surf, ax_log), "cde"):
         panel_letter(a, letter)
     fig.text(0.5, 0.0, rf"$W = 142d$, $H = 140d$, grid ${c['spacing']:g}\,d$, $\theta$ by "
-             r"flow-rate control. " + ISOLINE_NOTE, ha="center", va="top", fontsize=8)
+             r"flow-rate control to the flow rate $Q^* = \frac{1}{W}\int v\,dx\,dz\,/\,"
+             r"(d^2\sqrt{Gd})$." + "\n" + ISOLINE_NOTE + r"; (e) down to $10^{-8}$ of the "
+             r"largest $v_{\rm wall}$", ha="center", va="top", fontsize=8)
     fig.subplots_adjust(bottom=0.17, top=0.96, left=0.09, right=0.98)
     save(fig, path)
 
@@ -166,18 +175,17 @@ def fig4_curves(c: dict, fig3: dict | None) -> list:
                 [r["v_max_prime"] for r in rows])
     loc = c["local"]
     out = [(r"NGF, $W = 19d$ ($0.25\,d$)", *cols(c["sweep_w19"]),
-            dict(color="#0072B2", ls="-", marker="o", ms=3.5, mfc="white")),
+            dict(color="#0072B2", ls="-")),
            (r"NGF, $W = 142d$ ($1\,d$)", *cols(c["sweep_w142"]),
-            dict(color="#D55E00", ls=(0, (5, 2)), marker="s", ms=3.5, mfc="white"))]
+            dict(color="#D55E00", ls=(0, (5, 2))))]
     if fig3:
         runs = list(fig3.values())
         out.append((r"NGF, $W = 142d$ ($0.5\,d$, fig. 3 runs)",
                     [r["Q_prime"] for r in runs], tan_deg([r["control"]["theta_deg"] for r in runs]),
                     [r["v_max_prime"] for r in runs],
                     dict(color="k", ls="none", marker="^", ms=5)))
-    for W, st in (("19", dict(color="#009E73", ls=(0, (1, 1.3)), lw=1.5, marker="x", ms=4.5)),
-                  ("142", dict(color="#CC79A7", ls="none", marker="D", ms=5.5, mfc="none",
-                               mew=1.0))):
+    for W, st in (("19", dict(color="#009E73", ls=(0, (1, 1.3)), lw=1.5)),
+                  ("142", dict(color="#CC79A7", ls=(0, (5, 1.5, 1, 1.5)), lw=1.2))):
         rows = loc[W]["rows"]
         if rows:
             out.append((rf"local, $W = {W}d$ (${loc[W]['spacing'][0]:.2g}\,d$, "
@@ -208,12 +216,12 @@ def fig4_figure(c: dict, fig3: dict | None, path: Path):
 def fig5_Q_panel(ax, c: dict):
     rows, deep = c["sweep_w19"], c["sweep_w19_H60"]
     q = lambda rr: [r["Q_prime"] for r in rr]                    # noqa: E731
-    ax.plot(q(rows), [r["h_flow"] for r in rows], color="#0072B2", ls="-", marker="o",
-            mfc="white", label=r"$h/d$ ($H = 20d$)")
+    ax.plot(q(rows), [r["h_flow"] for r in rows], color="#0072B2", ls="-",
+            label=r"$h/d$ ($H = 20d$)")
     ax.plot(q(rows), [r["lambda"] or np.nan for r in rows], color="#D55E00", ls=(0, (5, 2)),
-            marker="s", mfc="white", label=r"$\lambda/d$ ($H = 20d$)")
+            label=r"$\lambda/d$ ($H = 20d$)")
     ax.plot(q(deep), [r["lambda"] or np.nan for r in deep], color="#009E73", ls=(0, (1, 1.3)),
-            lw=1.5, marker="^", label=r"$\lambda/d$ ($H = 60d$, $0.5\,d$)")
+            lw=1.5, label=r"$\lambda/d$ ($H = 60d$, $0.5\,d$)")
     ax.set_xscale("log")
     ax.set(xlabel=r"$Q'$", ylabel=r"$h/d$, $\lambda/d$", ylim=(0, None))
     ax.legend(loc="upper left")

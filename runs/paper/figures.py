@@ -18,15 +18,18 @@ v_wall panel; the stick/slip boundary is where the grains stop slipping on the s
   dashed isolines v = 10^-k for the creeping bulk and the wall's sticking part as a thick bar;
   (c) v_wall(z) = v(x = 1 d, z) linear and (d) semi-log for the steady form (solid), the dynamic
   form (dotted; TS to 1000 t_0) and the local rheology (dashed; A = 0, ``local_eps`` = 1e-4, the
-  grid twice as coarse if the paper grid fails, said in the label), each angle one colour and
-  marker; open diamonds mark the stick/slip boundary. The local curve stops before it falls
+  grid twice as coarse if the paper grid fails, said in the label), each angle one colour;
+  model curves carry no markers (the paper's symbols are measurements); open diamonds mark the
+  stick/slip boundary. The local curve stops before it falls
   below FLOOR_CUT = 5 times the creep floor of the regularised wall law (slip velocity
   100 eps^2 = 1e-6, the grey line), where it bends into that floor. ``fig2_theta26.1.png`` and
   ``fig2_theta28.0.png`` show one angle each (field, linear, semi-log).
 * ``fig3.png``: W = 142, H = 140, 0.5 d (``--quick``: 1 d), Q* = 4.4, 15, 40 and 91 with theta
   found by flow-rate control (``runs/paper/fig3_w142_Q*.toml``): (a), (b) linear v for 4.4 and
-  91 (dashed isolines and stick bars as in fig2); (c) v_wall(z) linear over the flowing layer
-  (down to the deepest stick/slip boundary), (d) semi-log over the whole depth; (e) v_surf(x).
+  91 (dashed isolines and stick bars as in fig2); the paper's panel letters: (c) v_wall(z)
+  linear over the flowing layer (down to the deepest stick/slip boundary), (d) v_surf(x), (e)
+  v_wall semi-log down to 1e-8 of its largest value (``figplots.LOG_CLIP``); Q* defined in the
+  caption.
 * ``fig4.png``: (a) tan(theta) and (b) v'_max against Q' for the NGF model, W = 19 (0.25 d, H = 20,
   22 to 30 deg) and W = 142 (1 d, H = 140, 21.75 to 26 deg; warm-started sweeps), the four 0.5 d
   flow-rate-controlled runs of fig3 as markers, and the local rheology for W = 19 (0.5 d) and
