@@ -92,12 +92,18 @@ def fixed_power_law_fit(ws, ls, p: float = 0.25) -> dict:
             "rms_log_residual": float(np.sqrt(np.mean((r - c) ** 2)))}
 
 
+def floor_margin_depth(H: float) -> float:
+    """The deepest z of any lambda fit, H - max(3 d, 0.1 H): the no-slip floor bends the tail
+    above it."""
+    return H - max(3.0, 0.1 * H)
+
+
 def default_window(z: np.ndarray, mu_center: np.ndarray, mu_s: float,
                    H: float) -> tuple[float, float]:
     """Fit window of lambda (see module docstring)."""
     creeping = np.flatnonzero(mu_center < mu_s)
     z_top = float(z[creeping[0]]) if creeping.size else float(H)
-    z_bottom = min(H - max(3.0, 0.1 * H), z_top + LAMBDA_WINDOW)
+    z_bottom = min(floor_margin_depth(H), z_top + LAMBDA_WINDOW)
     return z_top, max(z_bottom, z_top)
 
 

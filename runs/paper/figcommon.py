@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ngfpetsc.quantities import floor_margin_depth  # noqa: F401  (the lambda fits' floor)
+
 ROOT = Path(__file__).resolve().parents[2]
 FIG = ROOT / "docs" / "figures"
 CACHE = ROOT / "runs" / "paper" / "results" / "figures_cache"
@@ -15,7 +17,3 @@ FIG3_TARGETS = ("4.4", "15", "40", "91")      # Q* of the fig3 runs (fig3_w142_Q
 LAMBDA_WINDOWS = (5.0, 10.0, 20.0)            # lambda fit windows below z_top, in d
 LOCAL_CELLS = 38            # cells across the width of both local-rheology curves (W = 19: 0.5 d)
 
-
-def floor_margin_depth(H: float) -> float:
-    """Deepest z of a lambda fit (ngfpetsc.quantities.default_window): the floor bends the tail."""
-    return H - max(3.0, 0.1 * H)

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ngfpetsc.quantities import floor_margin_depth
 from results_io import OUT, ROOT, run, write_results  # noqa: E402
 
 sys.path.insert(0, str(ROOT))
@@ -70,7 +71,7 @@ def fit(z, v, lo, hi) -> float | None:
 def windows(run: dict, profile: str) -> dict:
     """name -> (lo, hi) of every window for one solution's profile."""
     z, v = run["z"], run[profile]
-    floor = run["H"] - max(3.0, 0.1 * run["H"])
+    floor = floor_margin_depth(run["H"])
     out = {}
     for a in DECADES:
         below = [np.flatnonzero(v < 10.0**-k * v[0]) for k in (a, a + 2)]
@@ -136,7 +137,7 @@ def study() -> dict:
     # the earlier version's definition: from z_top down to the floor margin, H = max(20, W)
     old = []
     for r in old_runs:
-        floor = r["H"] - max(3.0, 0.1 * r["H"])
+        floor = floor_margin_depth(r["H"])
         old.append(fit(r["z"], r["center"], r["z_top"], floor) if r["z_top"] is not None else None)
     return {"widths": list(WIDTHS), "theta_W_deg": 24.0, "W19_thetas": list(W19_THETAS),
             "W19_Q_star": [r["Q_star"] for r in angle_runs],
