@@ -11,8 +11,9 @@ four sides, i.e. no diffusive flux through any boundary face. Per control volume
 
 where mu_n is the mean of the node's face stress ratios (``Patch.stress_ratio``; the nodal
 |grad v| / g of ``Patch.gradient`` with ``solver.stress_ratio = "node"`` and for the local law)
-and the sqrt(P) inside S is its control-volume mean (``PatchGeometry.P_cell_mean_root``), exact for the z^(1/2) profile
-at the free surface (the nodal value with ``solver.source_sqrt_P = "node"``).
+and the sqrt(P) inside S is its control-volume mean (``PatchGeometry.P_cell_mean_root``),
+exact for the z^(1/2) profile at the free surface (the nodal value with
+``solver.source_sqrt_P = "node"``).
 """
 from __future__ import annotations
 

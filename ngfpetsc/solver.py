@@ -123,19 +123,19 @@ def _saved_start(scene: Scene, saved: SavedRun, comm):
 
 def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
                 verbose: bool, saved: bool = False) -> Solution:
-    """PTC from ``X0`` on the scene's grid (``Strategy.warm_start``), then the cell-mean stage
+    """PTC from ``X0`` on the scene's grid (``Strategy.warm_start``), then the second-order stage
     where the scene has one; X0 is not changed. ``saved``: X0 is an earlier run's result
     (``initial``), solved directly with the scene's own equations when it nearly solves them."""
     g = scene.geometry
     t_warm = time.perf_counter()
     X = X0.copy()
-    cell_mean_next = bool(stepping_stone_changes(scene))
-    # The nodal solve converges to the scene's pointwise_rtol even where the cell-mean stage
+    second_order_next = bool(stepping_stone_changes(scene))
+    # The nodal solve converges to the scene's pointwise_rtol even where the second-order stage
     # follows: two PTC steps from dtau 1000 reach 3e-3 pointwise with |F| still 0.35 (W = 142,
     # H = 140, 1 d, 23.5 -> 23 deg), and the cell-mean stage's Newton steps from there were cut
     # to 0.005; its fallbacks ended in a cold start (197 Newton iterations, 31 s instead of 5).
     own = strategy.problem(scene, grid) if saved else None
-    if saved and cell_mean_next and own.pointwise_error(X) <= intermediate_rtol(strategy.config):
+    if saved and second_order_next and own.pointwise_error(X) <= intermediate_rtol(strategy.config):
         # a saved result that already solves the scene's own equations to the stepping
         # stones' accuracy: no nodal stage, which would move it by the nodal scheme's
         # O(h^1.5) and back. (Not for the warm starts of sweeps and flow-rate control: their
@@ -148,7 +148,7 @@ def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
     sol = strategy.warm_start(strategy.problem(start_scene(scene), grid), X, verbose)
     if sol.converged:
         records = [stage_record(sol, g.H, [g.dx, g.dz], warm_start=True)]
-        if cell_mean_next:
+        if second_order_next:
             sol, record = _finish_second_order(scene, sol, strategy, verbose)
             records.append(record)
         return _with_stages(sol, records, t_warm)
@@ -234,7 +234,7 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         # an interpolated start: steps are judged by the scaled merit alone
         on_scene_grid = (dx, dz) == (g.dx, g.dz) and H == g.H
         # a stage that only starts another (a coarser grid, a shallower layer, the nodal
-        # equations before the cell-mean stage) is solved to intermediate_rtol
+        # equations before the second-order stage) is solved to intermediate_rtol
         last = on_scene_grid and not stepping_stone_changes(scene)
         run = Run(prefix=ROLE_PREFIXES["scene" if on_scene_grid else "coarse"],
                   accept_plain=prev is None or LINESEARCH_PLAIN_ON_REFINED,

@@ -1,12 +1,11 @@
 """What the figure modules share: where the files live (the repository root, docs/figures
 with figures.json, the npz caches) and the few study parameters that more than one of compute,
-records and plots uses (the fig3 flow-rate targets, the lambda fit windows and the floor margin
-of a fit, the cells across the width of the local-rheology runs)."""
+records and plots uses (the fig3 flow-rate targets, the lambda fit windows, the cells across
+the width of the local-rheology runs; the floor margin of a fit is
+``ngfpetsc.quantities.floor_margin_depth``)."""
 from __future__ import annotations
 
 from pathlib import Path
-
-from ngfpetsc.quantities import floor_margin_depth  # noqa: F401  (the lambda fits' floor)
 
 ROOT = Path(__file__).resolve().parents[2]
 FIG = ROOT / "docs" / "figures"

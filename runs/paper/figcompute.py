@@ -10,7 +10,8 @@ import time
 
 import numpy as np
 
-from figcommon import FIG3_TARGETS, LAMBDA_WINDOWS, LOCAL_CELLS, ROOT, floor_margin_depth
+from figcommon import FIG3_TARGETS, LAMBDA_WINDOWS, LOCAL_CELLS, ROOT
+from ngfpetsc.quantities import floor_margin_depth
 from figrecords import wall_record
 from ngfpetsc.quantities import decay_length
 

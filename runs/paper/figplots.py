@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from figcache import load_cache
-from figcommon import FIG, FIG3_TARGETS, LOCAL_CELLS, floor_margin_depth
+from figcommon import FIG, FIG3_TARGETS, LOCAL_CELLS
+from ngfpetsc.quantities import floor_margin_depth
 from figpanels import (ANGLE, ISOLINE_NOTE, MODEL, Q_STYLE, STYLE, angle_handles, draw_v_wall,
                        floor_line, model_handles, panel_field, panel_letter, proxy, save,
                        stick_depth, stick_handle, style_depth_axis)

@@ -9,8 +9,9 @@ import json
 
 import numpy as np
 
-from figcommon import LAMBDA_WINDOWS, RECORD_PATH, floor_margin_depth
-from ngfpetsc.quantities import decay_length, fixed_power_law_fit, power_law_fit
+from figcommon import LAMBDA_WINDOWS, RECORD_PATH
+from ngfpetsc.quantities import (decay_length, fixed_power_law_fit, floor_margin_depth,
+                                  power_law_fit)
 
 DEEP_DECADES = (6, 8)
 """The paper's own lambda, the decay at large depth: fitted on the centre line between 10^-6

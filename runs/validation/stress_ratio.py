@@ -125,7 +125,8 @@ def main():
 
 def markdown(data) -> str:
     out = ["# The stress ratio at a node: faces' mean ('face') against |grad v| / g ('node')", "",
-           f"## W = 142, H = 140, {W142_THETA} deg (Q* = 4.4): which direction carries the error", "",
+           f"## W = 142, H = 140, {W142_THETA} deg (Q* = 4.4): which direction carries "
+           "the error", "",
            "| [dx, dz] | Q* face | v_max face | Q* node | v_max node |", "|---|---|---|---|---|"]
     for a, b in zip(data["w142"]["face"], data["w142"]["node"]):
         out.append(f"| {a['spacing']} | {a['Q_star']:.7f} | {a['v_max']:.7f} | "
