@@ -64,6 +64,14 @@ class FitSetup:
     weights: dict
     ranks_per_angle: int | None = None
     """MPI ranks per forward solve: N ranks solve N / k angles at a time (default all)."""
+    misfit_rtol: float = 1e-6
+    """The fit stops when an iteration lowers the misfit by less than this fraction of it
+    (``fit.misfit_rtol``): at the optimum of a fit to noisy data the gradient does not vanish,
+    because the forward map has a kink wherever a wall node switches between stick and slip.
+    On W = 19 with flow curve, wall and surface profiles the misfit then fell by 1.1e-6, 4e-7,
+    ... 1.3e-9 of itself per iteration, the parameters moving by a millionth (a thousandth of
+    their standard errors), until TAO's line search failed after 597 forward solves; the
+    stop ends it after 55 (runs/calibration/results/identifiability.md)."""
 
     @property
     def scale(self) -> np.ndarray:
@@ -102,7 +110,8 @@ def setup_from_scene(scene: Scene, base: Path) -> FitSetup:
     setup = FitSetup(solve_scene, keys, np.array(start), np.array(lower), np.array(upper),
                      data, {k: float(fit["weights"].get(k, 1.0))
                             for k in ("Q_star", "v_wall", "v_surf")},
-                     ranks_per_angle=fit.get("ranks_per_angle"))
+                     ranks_per_angle=fit.get("ranks_per_angle"),
+                     misfit_rtol=float(fit.get("misfit_rtol", 1e-6)))
     for theta in data.angles:            # every angle must admit steady flow at the start
         sc = setup.scene_at(setup.start, theta)
         t, m = math.tan(sc.theta), sc.material
@@ -431,6 +440,17 @@ def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
         if interrupt.requested(comm):
             stop["why"] = "interrupted"
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_USER)
+        elif stalled(history):
+            stop["converged"] = f"misfit decrease below {setup.misfit_rtol:g} of it"
+            tao.setConvergedReason(PETSc.TAO.Reason.CONVERGED_USER)
+
+    def stalled(h: list) -> bool:
+        """The last iteration lowered the misfit by less than ``misfit_rtol`` of it, with the
+        gradient already a thousandth of its start (not a stall far from the optimum)."""
+        if len(h) < 2 or h[-1]["misfit"] is None or h[-2]["misfit"] is None:
+            return False
+        near = h[-1]["gradient_norm"] <= 1e-3 * h[0]["gradient_norm"]
+        return near and h[-2]["misfit"] - h[-1]["misfit"] <= setup.misfit_rtol * h[-1]["misfit"]
 
     tao = PETSc.TAO().create(comm=self_comm)
     tao.setType(PETSc.TAO.Type.BRGN)
@@ -461,6 +481,8 @@ def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
         failure = stop["why"]
     failure = failure or fwd.failed_at(params(x))     # TAO stopped where no solve converged
     reason = _reason_name(inner.getConvergedReason())
+    if reason == "CONVERGED_USER" and stop.get("converged"):
+        reason = f"CONVERGED_MISFIT_RTOL ({stop['converged']})"
     tao_type = tao.getType()
     iterations = inner.getIterationNumber()
     best = min(fwd.evaluations, key=lambda e: e["misfit"]) if fwd.evaluations else None

@@ -206,6 +206,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                             "calibration: MPI ranks per forward solve; N ranks solve N / k data "
                             "angles at a time, each group a block of the angles in order "
                             "(default: every rank on each angle)"),
+        "misfit_rtol": (NUMBER, 1e-6, _positive,
+                        "calibration: stop when an iteration lowers the misfit by less than "
+                        "this fraction of it (at a noisy optimum the forward map's stick/slip "
+                        "kinks keep the gradient from vanishing); TAO's own tests also apply"),
     },
     "output": {
         "dir": (str, None, None, "output directory (the --out option wins); default results/<scene>"),

@@ -271,3 +271,37 @@ def test_ctrl_c_stops_the_fit_with_the_best_point_written(synthetic, tmp_path):
     fit = json.loads((out / "fit.json").read_text())
     assert fit["converged"] is False and fit["failure"] == "interrupted"
     assert fit["misfit"] == min(e["misfit"] for e in fit["evaluations"])
+
+
+def test_a_fit_to_noisy_data_stops_at_its_optimum(tmp_path):
+    """At the optimum of a fit to noisy data the gradient does not vanish (the forward map has
+    a kink wherever a wall node switches between stick and slip), so TAO's gradient tests never
+    pass: on this case of runs/calibration/identifiability.py (W = 19, flow curve, wall and
+    surface profiles, 1 % noise) brgn's line search failed after 12 iterations and 597 forward
+    solves (DIVERGED_LS_FAILURE, exit 3) with the misfit falling by 1.1e-6 ... 1.3e-9 of itself
+    per iteration. ``fit.misfit_rtol`` (1e-6) ends it as converged once an iteration gains
+    less, the gradient below a thousandth of its start: after 7 iterations, 55 solves."""
+    import importlib.util
+    from conftest import ROOT
+    from ngfpetsc.fit import run_fit, setup_from_scene
+    from ngfpetsc.scene import scene_from_dict
+    spec = importlib.util.spec_from_file_location(
+        "identifiability", ROOT / "runs" / "calibration" / "identifiability.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    geometry, angles, pangles, depths, xs = study.CHANNELS["W = 19, H = 20, 0.5 d"]
+    data = study.synthetic(geometry, angles, pangles, depths, xs)
+    kinds = ("Q_star", "v_wall", "v_surf")
+    for seed, kind in enumerate(kinds):
+        study.write_csv(tmp_path / f"{kind}.csv", kind, data[kind], seed=seed)
+    params = list(study.TRUE)
+    sc = scene_from_dict({"geometry": geometry, "effects": {"mu_w": 0.32},
+                          "material": {"A": 0.48},
+                          "fit": {"parameters": params,
+                                  "start": {k: study.START[k] for k in params},
+                                  "data": [f"{k}.csv" for k in kinds]}})
+    res = run_fit(setup_from_scene(sc, tmp_path), verbose=False)
+    assert res.converged, res.reason
+    assert res.forward_solves < 150, res.forward_solves
+    for k, key in enumerate(params):      # the truth within 3 standard errors
+        assert abs(res.p[k] - study.TRUE[key]) <= 3 * res.stderr[k], (key, res.p[k], res.stderr)
