@@ -70,8 +70,9 @@ class FitSetup:
     because the forward map has a kink wherever a wall node switches between stick and slip.
     On W = 19 with flow curve, wall and surface profiles the misfit then fell by 1.1e-6, 4e-7,
     ... 1.3e-9 of itself per iteration, the parameters moving by a millionth (a thousandth of
-    their standard errors), until TAO's line search failed after 597 forward solves; the
-    stop ends it after 55 (runs/calibration/results/identifiability.md)."""
+    their standard errors), until TAO's line search failed after 597 forward solves
+    (runs/calibration/results/identifiability.md of commit 8159d81); the stop ends it after
+    55 (the file now)."""
 
     @property
     def scale(self) -> np.ndarray:
