@@ -1,6 +1,5 @@
 """Everyday-use guards: Ctrl-C, the pre-flight size check."""
 import re
-import selectors
 import signal
 import subprocess
 import sys
@@ -16,25 +15,51 @@ MARKER_DEADLINE = 300.0    # s: a run that has not shown its marker by then is h
 
 def start_until(scene, out, marker: str) -> subprocess.Popen:
     """Start ``ngfpetsc run scene`` at 1 d and return once its output shows ``marker`` (the
-    run is killed and the test fails if it does not within ``MARKER_DEADLINE``)."""
+    run is killed and the test fails if it does not within ``MARKER_DEADLINE``).
+
+    The lines are read by a thread into a queue: ``select`` on the pipe with a buffered
+    ``readline`` (the earlier version) misses lines already in the reader's buffer, so the
+    marker was seen only when more output came, at the end of the run, and the signal that
+    should have stopped a sweep's second point arrived after the sweep had finished (the
+    intermittent exit 0 of the Ctrl-C sweep test). :func:`finish` waits for the run."""
+    import queue
+    import threading
     p = subprocess.Popen([sys.executable, "-m", "ngfpetsc", "run", str(scene), "--out", str(out),
                           "--set", "geometry.spacing=1", "--no-plot"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          env=cli_env(), cwd=ROOT)
+    p.lines, arrived = [], queue.Queue()
+
+    def read():
+        for line in p.stdout:
+            p.lines.append(line)
+            arrived.put(line)
+        arrived.put(None)
+
+    p.reader = threading.Thread(target=read, daemon=True)
+    p.reader.start()
     deadline = time.monotonic() + MARKER_DEADLINE
-    with selectors.DefaultSelector() as sel:
-        sel.register(p.stdout, selectors.EVENT_READ)
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0 or not sel.select(timeout=left):
-                p.kill()
-                p.communicate()
-                raise AssertionError(f"no {marker!r} in the output within {MARKER_DEADLINE} s")
-            line = p.stdout.readline()
-            if not line:
-                raise AssertionError(f"the run ended without printing {marker!r}")
-            if marker in line:
-                return p
+    p.marker_line = 0
+    while True:
+        try:
+            line = arrived.get(timeout=max(0.0, deadline - time.monotonic()))
+        except queue.Empty:
+            p.kill()
+            p.wait()
+            raise AssertionError(f"no {marker!r} in the output within {MARKER_DEADLINE} s")
+        if line is None:
+            raise AssertionError(f"the run ended without printing {marker!r}")
+        p.marker_line += 1                   # the lines read so far, the marker included
+        if marker in line:
+            return p
+
+
+def finish(p: subprocess.Popen, timeout: float = 120) -> tuple[str, str]:
+    """Wait for a run started by :func:`start_until`: (its stdout after the marker, stderr)."""
+    err = p.stderr.read()
+    p.wait(timeout=timeout)
+    p.reader.join(timeout=10)
+    return "".join(p.lines[p.marker_line:]), err
 
 
 def test_ctrl_c_stops_a_solve_quickly_and_writes_nothing(tmp_path):
@@ -46,7 +71,7 @@ def test_ctrl_c_stops_a_solve_quickly_and_writes_nothing(tmp_path):
     out = tmp_path / "o"
     p = start_until(WIDE, out, "newton   3")       # Newton is running
     p.send_signal(signal.SIGINT)
-    rest, err = p.communicate(timeout=120)
+    rest, err = finish(p)
     assert p.returncode == 130, err
     after = sum(1 for line in rest.splitlines() if re.search(r"newton +\d+ ", line))
     assert after <= 5, rest
@@ -106,7 +131,7 @@ def test_ctrl_c_in_a_sweep_keeps_the_finished_points(tmp_path):
     out = tmp_path / "sw"
     p = start_until(scene, out, "sweep point 2/2: geometry.spacing")   # the second started
     p.send_signal(signal.SIGINT)
-    rest, err = p.communicate(timeout=120)
+    rest, err = finish(p)
     assert p.returncode == 130, (err, rest)
     import json
     table = json.loads((out / "sweep.json").read_text())
