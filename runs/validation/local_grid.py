@@ -25,20 +25,61 @@ ANGLES = ("26.1", "28.0")
 
 
 def ladder(values: list[float], spacings: list[float]) -> dict:
+    """Successive differences, observed orders and the Richardson limit. Where two successive
+    differences change sign the values are not in their asymptotic range and no order or
+    limit follows from them (an earlier version reported 2.11 for v_max at 28 deg from
+    -3.4e-3 and +7.9e-4): the order is None, and the last difference bounds the error."""
     d = [values[k] - values[k + 1] for k in range(len(values) - 1)]
     p = [math.log(abs(d[k] / d[k + 1])) / math.log(spacings[k] / spacings[k + 1])
-         for k in range(len(d) - 1)]
+         if d[k] * d[k + 1] > 0 else None for k in range(len(d) - 1)]
+    out = {"values": values, "differences": d, "observed_order": p}
+    if p and p[-1] is None:
+        return dict(out, order_used=None, richardson_limit=None, relative_error=None,
+                    error_bound=abs(d[-1]) / abs(values[-1]))
     order = p[-1] if p and 0.3 < p[-1] < 4 else 2.0
     r = spacings[-2] / spacings[-1]
     limit = values[-1] + (values[-1] - values[-2]) / (r**order - 1)
-    return {"values": values, "differences": d, "observed_order": p, "order_used": order,
-            "richardson_limit": limit, "relative_error": [v / limit - 1 for v in values]}
+    return dict(out, order_used=order, richardson_limit=limit,
+                relative_error=[v / limit - 1 for v in values])
+
+
+def markdown(res: dict) -> str:
+    spacings = res["spacings"]
+    lines = ["| theta | quantity | " + " | ".join(f"{s:g} d" for s in spacings)
+             + " | observed orders | Richardson limit | error of 0.125 d |",
+             "|---" * (len(spacings) + 5) + "|"]
+    for angle, r in res["angles"].items():
+        for q in ("Q_star", "v_max"):
+            L = r[q]
+            orders = ", ".join("n/a (the differences change sign)" if p is None else f"{p:.2f}"
+                               for p in L["observed_order"])
+            if L["richardson_limit"] is None:
+                tail = f" | none | below {L['error_bound']:.2%} (the last difference) |"
+            else:
+                tail = f" | {L['richardson_limit']:.5f} | {L['relative_error'][-1]:.2%} |"
+            lines.append(f"| {angle} | {q} | " + " | ".join(f"{v:.5f}" for v in L["values"])
+                         + " | " + orders + tail)
+    return ("Local rheology (A = 0, local_eps = 1e-4), W = 19, H = 20, mu_w = 0.32\n\n"
+            + "\n".join(lines) + "\n")
+
+
+def replot():
+    """The ladders and the markdown again from the committed json (no solves)."""
+    from results_io import OUT
+    res = json.loads((OUT / "local_grid.json").read_text())
+    for r in res["angles"].values():
+        for q in ("Q_star", "v_max"):
+            r[q] = ladder([lv[q] for lv in r["levels"]], res["spacings"])
+    write_results("local_grid", res, markdown(res))
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spacings", default="0.5,0.25,0.125")
+    ap.add_argument("--replot", action="store_true", help="tables from the json, no solves")
     a = ap.parse_args()
+    if a.replot:
+        return replot()
     spacings = [float(s) for s in a.spacings.split(",")]
     from ngfpetsc.output import collect
     from ngfpetsc.scene import load_scene
@@ -62,18 +103,7 @@ def main():
         res["angles"][angle] = {"levels": rows,
                                 "Q_star": ladder([r["Q_star"] for r in rows], spacings),
                                 "v_max": ladder([r["v_max"] for r in rows], spacings)}
-    lines = ["| theta | quantity | " + " | ".join(f"{s:g} d" for s in spacings)
-             + " | observed orders | Richardson limit | error of 0.125 d |",
-             "|---" * (len(spacings) + 5) + "|"]
-    for angle, r in res["angles"].items():
-        for q in ("Q_star", "v_max"):
-            L = r[q]
-            lines.append(f"| {angle} | {q} | " + " | ".join(f"{v:.5f}" for v in L["values"])
-                         + " | " + ", ".join(f"{p:.2f}" for p in L["observed_order"])
-                         + f" | {L['richardson_limit']:.5f} | {L['relative_error'][-1]:.2%} |")
-    md = "\n".join(lines) + "\n"
-    write_results("local_grid", res, "Local rheology (A = 0, local_eps = 1e-4), W = 19, H = 20, "
-                  "mu_w = 0.32\n\n" + md)
+    write_results("local_grid", res, markdown(res))
 
 
 if __name__ == "__main__":
