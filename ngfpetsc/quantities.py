@@ -98,6 +98,18 @@ def floor_margin_depth(H: float) -> float:
     return H - max(3.0, 0.1 * H)
 
 
+def decade_window(z: np.ndarray, v: np.ndarray, first: int, last: int,
+                  H: float) -> tuple[float, float] | None:
+    """The depths where a decaying profile first falls below 10^-first and 10^-last of its top
+    value v[0]: a lambda fit window by velocity decades (the paper's lambda is the decay at
+    large depth, 10^-6 to 10^-8). None if it does not reach the second above
+    :func:`floor_margin_depth`."""
+    below = [np.flatnonzero(v < 10.0**-k * v[0]) for k in (first, last)]
+    if not (below[0].size and below[1].size) or z[below[1][0]] > floor_margin_depth(H):
+        return None
+    return float(z[below[0][0]]), float(z[below[1][0]])
+
+
 def default_window(z: np.ndarray, mu_center: np.ndarray, mu_s: float,
                    H: float) -> tuple[float, float]:
     """Fit window of lambda (see module docstring)."""

@@ -266,8 +266,8 @@ def start_scene(scene: Scene) -> Scene:
 def own_scheme(scene: Scene) -> dict:
     """What the last stage's record says of its equations: the scene's own choices where the
     stepping stones' differ (``source_sqrt_P = "cell_mean"``, ``stress_ratio = "face"``)."""
-    own = {"solver.source_sqrt_P": "cell_mean", "solver.stress_ratio": "face"}
-    return {key.split(".")[1]: own[key] for key in stepping_stone_changes(scene)}
+    names = (key.split(".")[1] for key in stepping_stone_changes(scene))
+    return {name: scene.solver[name] for name in names}
 
 
 def _finish_second_order(scene: Scene, prev: Solution, strategy: Strategy, verbose: bool,

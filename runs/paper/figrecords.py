@@ -10,8 +10,7 @@ import json
 import numpy as np
 
 from figcommon import LAMBDA_WINDOWS, RECORD_PATH
-from ngfpetsc.quantities import (decay_length, fixed_power_law_fit, floor_margin_depth,
-                                  power_law_fit)
+from ngfpetsc.quantities import decade_window, decay_length, fixed_power_law_fit, power_law_fit
 
 DEEP_DECADES = (6, 8)
 """The paper's own lambda, the decay at large depth: fitted on the centre line between 10^-6
@@ -22,10 +21,8 @@ floor margin."""
 def deep_lambda(row: dict) -> float | None:
     """lambda over the :data:`DEEP_DECADES` window of a row's centre-line profile."""
     z, vc = np.asarray(row["z"], float), np.asarray(row["v_center"], float)
-    below = [np.flatnonzero(vc < 10.0**-k * vc[0]) for k in DEEP_DECADES]
-    if not (below[0].size and below[1].size) or z[below[1][0]] > floor_margin_depth(row["H"]):
-        return None
-    return decay_length(z, vc, (float(z[below[0][0]]), float(z[below[1][0]])))["lambda"]
+    window = decade_window(z, vc, *DEEP_DECADES, row["H"])
+    return None if window is None else decay_length(z, vc, window)["lambda"]
 
 
 def wall_record(walls: dict | None) -> dict | None:

@@ -93,6 +93,10 @@ def make_group(group: str, replot: bool, quick: bool) -> tuple[dict | None, floa
     return c, seconds
 
 
+PART_OF = {part: (group, targets) for group, parts in SPLIT.items()
+           for part, targets in parts.items()}
+
+
 def work_units(groups: list[str]) -> list[str]:
     """The groups, with those of :data:`SPLIT` replaced by their parts."""
     return [u for g in groups for u in SPLIT.get(g, {g: None})]
@@ -100,16 +104,16 @@ def work_units(groups: list[str]) -> list[str]:
 
 def unit_weight(unit: str, cost: dict) -> float:
     """The last whole run's compute time of a unit (a part: its share of the group's)."""
-    for group, parts in SPLIT.items():
-        if unit in parts:
-            return float(cost.get(TIMING_NAMES[group], len(parts))) / len(parts)
+    if unit in PART_OF:
+        n = len(SPLIT[PART_OF[unit][0]])
+        return float(cost.get(TIMING_NAMES[PART_OF[unit][0]], n)) / n
     return float(cost.get(TIMING_NAMES[unit], 1.0))
 
 
 def compute_unit(unit: str, quick: bool, comm) -> dict:
-    for group, parts in SPLIT.items():
-        if unit in parts:
-            return COMPUTE[group](quick, comm=comm, targets=parts[unit])
+    if unit in PART_OF:
+        group, targets = PART_OF[unit]
+        return COMPUTE[group](quick, comm=comm, targets=targets)
     return COMPUTE[unit](quick, comm=comm)
 
 

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ngfpetsc.quantities import floor_margin_depth
+from ngfpetsc.quantities import decade_window, floor_margin_depth
 from results_io import OUT, ROOT, run, write_results  # noqa: E402
 
 sys.path.insert(0, str(ROOT))
@@ -74,9 +74,9 @@ def windows(run: dict, profile: str) -> dict:
     floor = floor_margin_depth(run["H"])
     out = {}
     for a in DECADES:
-        below = [np.flatnonzero(v < 10.0**-k * v[0]) for k in (a, a + 2)]
-        if below[0].size and below[1].size and z[below[1][0]] <= floor:
-            out[f"1e-{a}..1e-{a + 2}"] = (float(z[below[0][0]]), float(z[below[1][0]]))
+        w = decade_window(z, v, a, a + 2, run["H"])
+        if w is not None:
+            out[f"1e-{a}..1e-{a + 2}"] = w
     if run["z_top"] is not None:
         for L in LENGTHS:
             if run["z_top"] + L <= floor:

@@ -12,12 +12,10 @@ Writes ``runs/validation/results/mu_w_sensitivity.{json,md}``.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
-RESULTS = ROOT / "runs" / "validation" / "results"
+from results_io import run, write_results
 MU_W = (0.288, 0.32, 0.352)
 CASES = [   # (label, W, H, spacing, angles, Q' at which to compare)
     ("W = 19, H = 20, 0.25 d", 19.0, 20.0, 0.25, (29.0, 28.0, 27.0, 26.0, 25.0, 24.0, 23.0),
@@ -72,10 +70,8 @@ def main():
         md.append(f"| {r['case']} | {r['Q_prime']:g} | {t['0.288']:.4f} / {t['0.32']:.4f} / "
                   f"{t['0.352']:.4f} | {100 * r['shift_minus_10']:+.2f} % | "
                   f"{100 * r['shift_plus_10']:+.2f} % |")
-    from ngfpetsc.output import write_json_and_markdown
-    write_json_and_markdown(RESULTS, "mu_w_sensitivity", rows, "\n".join(md) + "\n")
-    print("\n".join(md))
+    write_results("mu_w_sensitivity", rows, "\n".join(md) + "\n", indent=1)
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -13,12 +13,10 @@ slipping wall nodes reach. Writes ``runs/validation/results/wall_law.{json,md}``
 """
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
-RESULTS = ROOT / "runs" / "validation" / "results"
+from results_io import run, write_results
 LAW = {"wall_law": "rate_dependent", "mu_w1": 0.40, "v_w0": 0.2}
 CASES = [   # (label, geometry, angles, depths for v_wall)
     ("W = 19, H = 20, 0.5 d", {"W": 19.0, "H": 20.0, "spacing": 0.5}, (26.1, 28.0),
@@ -83,10 +81,8 @@ def main():
         md.append(f"| {r['case']} | {r['theta_deg']:g} | {q0:.6g} -> {q1:.6g} | "
                   f"{100 * (q1 / q0 - 1):+.2f} % | {r['v_max'][0]:.5g} -> {r['v_max'][1]:.5g} | "
                   f"{s0:g} -> {s1:g} | {vw} | {mws} | {max(r['max_complementarity']):.1e} |")
-    from ngfpetsc.output import write_json_and_markdown
-    write_json_and_markdown(RESULTS, "wall_law", rows, "\n".join(md) + "\n")
-    print("\n".join(md))
+    write_results("wall_law", rows, "\n".join(md) + "\n", indent=1)
 
 
 if __name__ == "__main__":
-    main()
+    run(main)
