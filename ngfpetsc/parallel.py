@@ -39,3 +39,67 @@ def on_any(comm, flag: bool) -> bool:
     """Whether ``flag`` holds on at least one rank."""
     from mpi4py import MPI
     return _mpi(comm).allreduce(flag, op=MPI.LOR)
+
+
+def blocks(n: int, groups: int) -> list[list[int]]:
+    """The items 0 .. n-1 in ``groups`` contiguous blocks, in order, sizes differing by at
+    most one: how a sweep's points (``sweep.ranks_per_point``) and a study's chains are shared
+    among groups of ranks, so that every block is a chain of warm starts.
+
+    >>> blocks(5, 2)
+    [[0, 1, 2], [3, 4]]
+    >>> blocks(2, 3)
+    [[0], [1], []]
+    """
+    return [[k for k in range(n) if k * groups // n == g] for g in range(groups)]
+
+
+def groups_of(world, ranks_per_group: int):
+    """Split ``world`` (mpi4py) into groups of ``ranks_per_group`` consecutive ranks.
+
+    Returns (sub, color, count): this rank's group communicator (mpi4py; None when there is a
+    single group, which is ``world`` itself), its group number and the number of groups. The
+    caller frees ``sub``. ``ranks_per_group`` must divide the world's size."""
+    size = world.Get_size()
+    if ranks_per_group < 1 or size % ranks_per_group:
+        raise ValueError(f"{ranks_per_group} ranks per group do not divide {size} ranks")
+    count = size // ranks_per_group
+    color = world.Get_rank() // ranks_per_group
+    sub = world.Split(color, world.Get_rank()) if count > 1 else None
+    return sub, color, count
+
+
+def run_chains(chains: list, solve_chain, ranks_per_chain: int = 1) -> list:
+    """Solve independent chains of items side by side over PETSc's world.
+
+    ``chains`` is a list of work items (e.g. one theta sweep each); ``solve_chain(item, comm)``
+    solves one on the PETSc communicator ``comm`` (its own warm starts inside) and returns a
+    picklable result. The world's ranks form groups of ``ranks_per_chain`` (:func:`groups_of`);
+    group g solves the chains of block g (:func:`blocks`), in order. Returns every chain's
+    result, in the order of ``chains``, on every rank. Serially (one rank) it is a loop.
+    A failure on any rank is raised on every rank, with the failing chain's message."""
+    from petsc4py import PETSc
+    world = PETSc.COMM_WORLD.tompi4py()
+    sub, color, count = groups_of(world, ranks_per_chain)
+    comm = PETSc.Comm(sub) if sub is not None else PETSc.COMM_WORLD
+    mine, error = {}, None
+    try:
+        for k in blocks(len(chains), count)[color]:
+            try:
+                mine[k] = solve_chain(chains[k], comm)
+            except KeyboardInterrupt:
+                raise
+            except Exception as exc:         # raised on every rank below, not a hang
+                error = f"chain {k} (group {color + 1}/{count}): {type(exc).__name__}: {exc}"
+                break
+        if sub is not None:
+            mine = mine if sub.Get_rank() == 0 else {}
+        gathered = world.allgather((mine, error))
+    finally:
+        if sub is not None:
+            sub.Free()
+    errors = [e for _, e in gathered if e]
+    if errors:
+        raise RuntimeError("; ".join(errors))
+    results = {k: r for m, _ in gathered for k, r in m.items()}
+    return [results[k] for k in range(len(chains))]

@@ -30,7 +30,7 @@ from pathlib import Path
 
 from petsc4py import PETSc
 
-from . import __version__, provenance
+from . import __version__, parallel, provenance
 from .column import NoFlowError, require_steady_flow
 from .output import atomic_path, clear_other_kind, write_results
 from .scene import Scene, SceneError
@@ -212,12 +212,10 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
         _remove_points_beyond(out_dir / "points", len(points))
     done = world.bcast(_done_rows(out_dir, key) if world.Get_rank() == 0 else None, root=0)
     per_point = int(scene.data["sweep"].get("ranks_per_point") or world.Get_size())
-    groups = world.Get_size() // per_point
-    color = world.Get_rank() // per_point
-    sub = world.Split(color, world.Get_rank()) if groups > 1 else None
+    sub, color, groups = parallel.groups_of(world, per_point)
     comm = PETSc.Comm(sub) if sub is not None else PETSc.COMM_WORLD
     n = len(points)
-    mine = [k for k in range(n) if k * groups // n == color]
+    mine = parallel.blocks(n, groups)[color]
     records = [fingerprint(sc) for sc in points]
     t0 = time.perf_counter()
     try:

@@ -10,10 +10,10 @@ import time
 
 import numpy as np
 
-from figcommon import FIG3_TARGETS, LAMBDA_WINDOWS, LOCAL_CELLS, ROOT
-from ngfpetsc.quantities import floor_margin_depth
+from figcommon import FIG2_ANGLES, FIG3_TARGETS, LAMBDA_WINDOWS, LOCAL_CELLS, ROOT
 from figrecords import wall_record
-from ngfpetsc.quantities import decay_length
+from ngfpetsc.parallel import blocks
+from ngfpetsc.quantities import decay_length, floor_margin_depth
 
 
 def solve_scene(scene, X0=None, comm=None):
@@ -62,11 +62,12 @@ def fig2_case(base, kind: str, sets: dict, label: str, angle: str, sp: float, co
     return label, entry
 
 
-def compute_fig2(quick: bool, comm=None) -> dict:
+def compute_fig2(quick: bool, comm=None, targets=FIG2_ANGLES) -> dict:
+    """The fig2 runs (steady, dynamic, local) at the angles ``targets`` (default both)."""
     from ngfpetsc.scene import load_scene
     sp = 0.25 if quick else 0.125
     angles = {}
-    for angle in ("26.1", "28.0"):
+    for angle in targets:
         base = load_scene(ROOT / "runs" / "paper" / f"fig2_theta{angle}.toml",
                           [f"geometry.spacing={sp}"])
         local = {"effects.rheology": "local", "material.A": None}
@@ -187,18 +188,27 @@ def local_spacing(W: float, H: float) -> list[float]:
     return [dx, H / round(H / dx)]
 
 
-def compute_fig45(quick: bool, comm=None) -> dict:
-    rows = theta_sweep(19.0, 0.25, W19_THETAS, comm=comm)
-    deep = theta_sweep(19.0, 0.5, W19_THETAS, H=60.0, comm=comm)  # lambda away from the floor
-    wide = theta_sweep(142.0, 1.0, W142_THETAS[::3] if quick else W142_THETAS, H=140.0,
+def compute_fig45(quick: bool, comm=None, targets=(0, 1)) -> dict:
+    """The fig4 and fig5 sweeps. ``targets = (b, n)``: block b of n of every sweep's angles
+    (``ngfpetsc.parallel.blocks``, the rule of ``sweep.ranks_per_point``: contiguous, in order,
+    each block a chain of warm starts whose first angle starts cold); (0, 1) is all of them.
+    The blocks' caches concatenate to the whole (``figures.merge_parts``)."""
+    block, count = targets
+
+    def mine(thetas):
+        return [thetas[k] for k in blocks(len(thetas), count)[block]]
+
+    rows = theta_sweep(19.0, 0.25, mine(W19_THETAS), comm=comm)
+    deep = theta_sweep(19.0, 0.5, mine(W19_THETAS), H=60.0, comm=comm)  # lambda off the floor
+    wide = theta_sweep(142.0, 1.0, mine(W142_THETAS[::3] if quick else W142_THETAS), H=140.0,
                        comm=comm)
-    thetas = LOCAL_THETAS[::2] if quick else LOCAL_THETAS
+    thetas = mine(LOCAL_THETAS[::2] if quick else LOCAL_THETAS)
     local = {f"{W:g}": {"spacing": local_spacing(W, H),
                         "rows": theta_sweep(W, local_spacing(W, H), thetas, H=H, local=True,
                                             comm=comm)}
              for W, H in ((19.0, 20.0), (142.0, 140.0))}
     widths = [theta_sweep(W, 1.0, [24.0], H=max(60.0, W), profiles=True, comm=comm)[0]
-              for W in LAMBDA_WIDTHS]       # H = max(60, W): every fit window far above the floor
+              for W in mine(LAMBDA_WIDTHS)]   # H = max(60, W): every fit window far above the floor
     return {"sweep_w19": rows, "sweep_w19_H60": deep, "sweep_w142": wide, "local": local,
             "lambda_vs_W": {"W": LAMBDA_WIDTHS, "rows": widths, "theta_deg": 24.0,
                             "spacing": 1.0}}

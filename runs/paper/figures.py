@@ -71,11 +71,15 @@ from figrecords import RECORDS, json_ready, old_record, write_record   # noqa: E
 
 GROUPS = {"fig2": ("fig2",), "fig3": ("fig3",), "fig45": ("fig4", "fig5")}
 TIMING_NAMES = {"fig2": "fig2", "fig3": "fig3", "fig45": "fig4,fig5"}
-SPLIT = {"fig3": {"fig3a": ("4.4", "15"), "fig3b": ("40", "91")}}
+SPLIT = {"fig2": {"fig2a": ("26.1",), "fig2b": ("28.0",)},
+         "fig3": {"fig3a": ("4.4", "15"), "fig3b": ("40", "91")},
+         "fig45": {"fig45a": (0, 2), "fig45b": (1, 2)}}
 """Groups computed in parts under ``mpiexec`` (each part a work unit of its own, merged into
-the group's cache afterwards): fig3's four independent flow-rate controls, about a quarter of
-the whole run each pair; as one unit they followed fig4/fig5 on the same rank (317 s in all
-against fig2's 176 s on the other, docs/validation.md)."""
+the group's cache afterwards, :func:`merge_tree`): fig2 by angle, fig3's four independent
+flow-rate controls in pairs, and fig4/fig5's sweeps in two blocks of angles each
+(``ngfpetsc.parallel.blocks``, the rule of ``sweep.ranks_per_point``: every block a chain of
+warm starts in order, its first angle cold). Whole, fig2 was the longest unit (152 s of a
+219 s run on two ranks, docs/validation.md)."""
 
 
 def make_group(group: str, replot: bool, quick: bool) -> tuple[dict | None, float]:
@@ -117,15 +121,26 @@ def compute_unit(unit: str, quick: bool, comm) -> dict:
     return COMPUTE[unit](quick, comm=comm)
 
 
+def merge_tree(parts: list):
+    """One cache from its parts' caches, in part order: dicts merged key by key, lists of
+    dicts (a sweep's rows) concatenated, anything else (a spacing, the list of widths) taken
+    from the first part that has it."""
+    first = parts[0]
+    if isinstance(first, dict):
+        keys = list(dict.fromkeys(k for p in parts for k in p))
+        return {k: merge_tree([p[k] for p in parts if k in p]) for k in keys}
+    if isinstance(first, list) and any(isinstance(r, dict) for p in parts for r in p):
+        return [r for p in parts for r in p]
+    return first
+
+
 def merge_parts(done: dict) -> dict:
-    """On rank 0, after every rank: each split group's cache from its parts' caches, its
-    compute time the sum of theirs."""
+    """On rank 0, after every rank: each split group's cache from its parts' caches
+    (:func:`merge_tree`), its compute time the sum of theirs."""
     for group, parts in SPLIT.items():
         if not all(p in done for p in parts):
             continue
-        caches = [load_cache(p) for p in parts]
-        save_cache(group, dict(caches[0], runs={q: run for c in caches
-                                                for q, run in c["runs"].items()}))
+        save_cache(group, merge_tree([load_cache(p) for p in parts]))
         done[group] = round(sum(done.pop(p) for p in parts), 1)
     return done
 

@@ -1,6 +1,7 @@
 """lambda against W with its grid error: the exponent on 1, 0.5 and 0.25 d and extrapolated.
 
     python runs/validation/lambda_grid.py       # about 3 min, one job at a time
+    mpiexec -n 2 python runs/validation/lambda_grid.py   # the 15 solves two at a time
 
 The paper's claim "lambda grows roughly like W^(1/4)" was checked on 1 d grids, where lambda
 itself carries a grid error of 6 to 10 % (`runs/accuracy/results/w142.md`). Here the Fig. 5
@@ -16,24 +17,25 @@ logs, with its standard error) on each grid and on the limits. Writes
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
-RESULTS = ROOT / "runs" / "validation" / "results"
+from results_io import on_first_rank, run, write_results
+
 WIDTHS = (12.0, 19.0, 38.0, 71.0, 142.0)
 SPACINGS = (1.0, 0.5, 0.25)
 THETA = 24.0
 
 
-def lam(W: float, spacing: float, X0=None):
+def lam(case, comm=None):
+    """lambda and what goes with it for one (W, spacing), a cold solve on ``comm``."""
     from ngfpetsc.output import collect
     from ngfpetsc.scene import scene_from_dict
     from ngfpetsc.solver import solve
+    W, spacing = case
     sc = scene_from_dict({"geometry": {"W": W, "H": max(60.0, W), "spacing": spacing},
                           "effects": {"mu_w": 0.32}, "control": {"theta_deg": THETA}})
-    sol = solve(sc, verbose=False)
+    sol = solve(sc, verbose=False, comm=comm)
     assert sol.converged, sol.reason
     s = collect(sol)["scalars"]
     return {"lambda": s["lambda"], "window": s["lambda_window"], "Q_star": s["Q_star"],
@@ -60,11 +62,18 @@ def exponent(ws, ls) -> dict:
 
 
 def main():
+    """The 15 solves are independent: under ``mpiexec -n N`` N at a time
+    (``ngfpetsc.parallel.run_chains``, chains of one solve), rank 0 writes."""
+    from ngfpetsc.parallel import run_chains
+    cases = [(W, sp) for W in WIDTHS for sp in SPACINGS]
+    solved = dict(zip(cases, run_chains(cases, lam)))
+    if not on_first_rank():
+        return
     rows = []
     for W in WIDTHS:
         row = {"W": W, "H": max(60.0, W)}
         for sp in SPACINGS:
-            row[f"{sp:g}"] = lam(W, sp)
+            row[f"{sp:g}"] = solved[(W, sp)]
             print(f"W = {W:g}, {sp:g} d: lambda = {row[f'{sp:g}']['lambda']:.5f}", flush=True)
         row["richardson"] = limit([row[f"{sp:g}"]["lambda"] for sp in SPACINGS])
         rows.append(row)
@@ -87,11 +96,8 @@ def main():
            "|---|---|---|"]
     for k, f in fits.items():
         md.append(f"| {k} | {f['exponent']:.4f} | {f['stderr']:.4f} |")
-    from ngfpetsc.output import write_json_and_markdown
-    write_json_and_markdown(RESULTS, "lambda_grid", {"rows": rows, "fits": fits},
-                            "\n".join(md) + "\n")
-    print("\n".join(md))
+    write_results("lambda_grid", {"rows": rows, "fits": fits}, "\n".join(md) + "\n")
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -1,6 +1,7 @@
 """How much the wall friction moves the flow curve tan(theta)(Q'): mu_w = 0.32 +- 10 %.
 
     python runs/validation/mu_w_sensitivity.py     # about 2 min, one job at a time
+    mpiexec -n 2 python runs/validation/mu_w_sensitivity.py   # the six sweeps side by side
 
 Fig. 4 compares W = 19 and W = 142 at equal Q' = Q* / W^2.5 and finds tan(theta) within 2.1 %
 (docs/validation.md, the claims table). mu_w = 0.32 is the paper's one fitted parameter; this
@@ -15,7 +16,7 @@ import math
 
 import numpy as np
 
-from results_io import run, write_results
+from results_io import on_first_rank, run, write_results
 MU_W = (0.288, 0.32, 0.352)
 CASES = [   # (label, W, H, spacing, angles, Q' at which to compare)
     ("W = 19, H = 20, 0.25 d", 19.0, 20.0, 0.25, (29.0, 28.0, 27.0, 26.0, 25.0, 24.0, 23.0),
@@ -25,14 +26,17 @@ CASES = [   # (label, W, H, spacing, angles, Q' at which to compare)
 ]
 
 
-def sweep(W, H, spacing, angles, mu_w):
+def sweep(chain, comm=None):
+    """One theta sweep (W, H, spacing, angles, mu_w), warm-started angle to angle:
+    [(theta, Q')]."""
     from ngfpetsc.scene import scene_from_dict
     from ngfpetsc.solver import solve
+    W, H, spacing, angles, mu_w = chain
     out, X = [], None
     for th in angles:
         sc = scene_from_dict({"geometry": {"W": W, "H": H, "spacing": spacing},
                               "effects": {"mu_w": mu_w}, "control": {"theta_deg": th}})
-        sol = solve(sc, X0=X, verbose=False)
+        sol = solve(sc, X0=X, verbose=False, comm=comm)
         assert sol.converged, (W, th, mu_w, sol.reason)
         X = sol.start_state
         out.append((th, sol.flow_rate() / W**2.5))
@@ -49,9 +53,14 @@ def tan_at(rows, q_prime: float) -> float | None:
 
 
 def main():
+    """The six sweeps (two cases, three mu_w) as independent chains: under ``mpiexec -n N``
+    N at a time (``ngfpetsc.parallel.run_chains``), the same numbers as serially."""
+    from ngfpetsc.parallel import run_chains
+    chains = [(W, H, sp, angles, mu) for _, W, H, sp, angles, _ in CASES for mu in MU_W]
+    solved = iter(run_chains(chains, sweep))
     rows = []
     for label, W, H, sp, angles, targets in CASES:
-        curves = {mu: sweep(W, H, sp, angles, mu) for mu in MU_W}
+        curves = {mu: next(solved) for mu in MU_W}
         for q in targets:
             t = {mu: tan_at(curves[mu], q) for mu in MU_W}
             if None in t.values():
@@ -59,7 +68,8 @@ def main():
             rows.append({"case": label, "Q_prime": q, "tan_theta": {f"{mu:g}": t[mu] for mu in MU_W},
                          "shift_minus_10": t[MU_W[0]] / t[MU_W[1]] - 1.0,
                          "shift_plus_10": t[MU_W[2]] / t[MU_W[1]] - 1.0})
-        print(label, "done", flush=True)
+    if not on_first_rank():
+        return
     md = ["# The flow curve's sensitivity to mu_w (+-10 %)", "",
           "`python runs/validation/mu_w_sensitivity.py`: tan(theta) at equal Q' = Q*/W^2.5 "
           "for mu_w = 0.288, 0.32, 0.352 (interpolated in ln Q' between solved angles).", "",

@@ -20,6 +20,13 @@ def write_results(stem: str, data: dict, md: str, indent: int = 2) -> None:
     print(md)
 
 
+def on_first_rank() -> bool:
+    """Whether this process writes the results: rank 0 of the world under ``mpiexec`` (the
+    studies whose independent solves go side by side, ``ngfpetsc.parallel.run_chains``)."""
+    from petsc4py import PETSc
+    return PETSc.COMM_WORLD.getRank() == 0
+
+
 def run(main) -> None:
     """Run a study's ``main`` with the Ctrl-C handler installed (exit 130 when interrupted)."""
     from ngfpetsc import interrupt
