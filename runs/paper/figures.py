@@ -107,7 +107,10 @@ def work_units(groups: list[str]) -> list[str]:
 
 
 def unit_weight(unit: str, cost: dict) -> float:
-    """The last whole run's compute time of a unit (a part: its share of the group's)."""
+    """The last whole run's compute time of a unit (a part: its own, else its share of the
+    group's)."""
+    if unit in cost.get("parts", {}):
+        return float(cost["parts"][unit])
     if unit in PART_OF:
         n = len(SPLIT[PART_OF[unit][0]])
         return float(cost.get(TIMING_NAMES[PART_OF[unit][0]], n)) / n
@@ -141,6 +144,7 @@ def merge_parts(done: dict) -> dict:
         if not all(p in done for p in parts):
             continue
         save_cache(group, merge_tree([load_cache(p) for p in parts]))
+        done.setdefault("parts", {}).update({p: done[p] for p in parts})
         done[group] = round(sum(done.pop(p) for p in parts), 1)
     return done
 
@@ -238,6 +242,8 @@ def main():
         record["figure_modes"] = modes
         if not a.replot:
             timing[TIMING_NAMES[group]] = seconds      # compute time (its rank's, in parallel)
+            if computed is not None and "parts" in computed:   # the next run's shares
+                timing["parts"] = computed["parts"]
         write_record(record)            # after every group: a later failure keeps what was made
         print(f"{TIMING_NAMES[group]}: done (total {time.perf_counter() - t0:.0f} s)", flush=True)
     if whole and not a.replot:
