@@ -13,7 +13,8 @@ Modules, one job each (docs/architecture.md has the layers and where to change w
 * ``problem``       the terms a scene switches on, and the SNES callbacks
 * ``mms``           manufactured solutions (verification, steady and dynamic forms)
 * ``options``, ``config``   PETSc option layering; the ``-ngf_*`` table read into a SolverConfig
-* ``multigrid``, ``amg``   geometric multigrid on the coupled Jacobian (preset ``mg``); pyamg as a PC
+* ``multigrid``, ``amg``   geometric multigrid on the coupled Jacobian (preset ``mg``); pyamg
+                    as a PC
 * ``solution``, ``guess``, ``linesearch``, ``pseudo_transient``, ``newton``, ``strategy``
                     one solve: the record, the start, the step length, PTC, one SNES run,
                     globalisation and fallbacks

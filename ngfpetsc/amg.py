@@ -24,7 +24,6 @@ True
 """
 from __future__ import annotations
 
-import numpy as np
 import scipy.sparse as sp
 
 

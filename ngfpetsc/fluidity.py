@@ -64,7 +64,8 @@ def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None,
 
 
 def local_fluidity(p: Patch, m: rh.Material, eps: float, coo: JacobianCOO | None = None):
-    """Local rheology (A = 0) with static zones: ``|CV| ((mu_2 - mu) g - sqrt(P) I_0 s / (mu_s + s))``.
+    """Local rheology (A = 0) with static zones:
+    ``|CV| ((mu_2 - mu) g - sqrt(P) I_0 s / (mu_s + s))``.
 
     The mu(I) law says g = g_loc(mu, P) = sqrt(P) I_0 (mu - mu_s)_+ / (mu (mu_2 - mu)), and
     g = 0 (rigid, P/g infinite) wherever mu <= mu_s. With ln g as the unknown g = 0 is out of
@@ -109,7 +110,8 @@ def smooth_excess(q: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
     eps = 0 gives the kink itself, (q)_+ and its one-sided derivative.
 
     >>> s, ds = smooth_excess(np.array([-0.38, 0.0, 0.2]), 1e-4)
-    >>> float(s[0]) == 1e-8 / (2 * (np.hypot(0.38, 1e-4) + 0.38)), float(s[1]), round(float(s[2]), 6)
+    >>> (float(s[0]) == 1e-8 / (2 * (np.hypot(0.38, 1e-4) + 0.38)), float(s[1]),
+    ...  round(float(s[2]), 6))
     (True, 5e-05, 0.2)
     """
     if eps <= 0:

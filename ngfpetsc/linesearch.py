@@ -35,13 +35,14 @@ class MeritLineSearch:
         """The step length of each Newton step (SNES then takes X - Y with the basic line search).
 
         1. RSLS-active wall nodes are put exactly on their bound (:meth:`_land_on_bound`).
-        2. The step is halved until the trial point passes ``HeapFlowProblem.step_ok`` at every node of
-           every rank (a collective decision): g > 0 and finite always (ln g is the unknown),
-           and mu < mu_2 unless ``solver.iterates = "extended"``.
+        2. The step is halved until the trial point passes ``HeapFlowProblem.step_ok`` at every
+           node of every rank (a collective decision): g > 0 and finite always (ln g is the
+           unknown), and mu < mu_2 unless ``solver.iterates = "extended"``.
         3. Backtracking on the row-scaled merit ``phi(a) = || D r(X - a Y) ||^2`` with
            D = 1 / (sum of |terms| of each row at X), frozen for the step, and r the residual
-           with satisfied complementarity rows removed (``HeapFlowProblem.merit_rows``). Armijo condition
-           ``phi(a) <= (1 - 2e-4 a) phi(0)``, quadratic-fit reductions within [0.1 a, 0.5 a].
+           with satisfied complementarity rows removed (``HeapFlowProblem.merit_rows``). Armijo
+           condition ``phi(a) <= (1 - 2e-4 a) phi(0)``, quadratic-fit reductions within
+           [0.1 a, 0.5 a].
            The row scaling is what makes this globalisation work on a creeping tail: the plain
            2-norm of F is blind to rows whose terms are 1e-20 (PETSc's ``bt`` on that norm
            rejects good Newton steps near the free surface and accepts useless ones in the

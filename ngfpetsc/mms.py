@@ -1,8 +1,8 @@
 """Manufactured solutions: exact (v, g) plus the source terms that make them solve the scheme.
 
-Used by the order-of-accuracy and Jacobian tests (``solve(scene, mms=...)``). The manufactured fields
-satisfy every boundary condition of the problem exactly (v = 0 on the floor, dg/dn = 0 on all
-sides) and slip on friction walls, so every term is active: shear flux, floor, gravity,
+Used by the order-of-accuracy and Jacobian tests (``solve(scene, mms=...)``). The manufactured
+fields satisfy every boundary condition of the problem exactly (v = 0 on the floor, dg/dn = 0
+on all sides) and slip on friction walls, so every term is active: shear flux, floor, gravity,
 Coulomb wall traction, non-local diffusion and the local relaxation with mu crossing mu_s::
 
     v_m = V0 (1 + a sin(pi x / W)) cos(pi z / (2 H))
@@ -60,8 +60,10 @@ class Manufactured:
         U, Ux, Uxx = 1 + a * np.sin(kx * x), a * kx * np.cos(kx * x), -a * kx**2 * np.sin(kx * x)
         Z, Zz, Zzz = np.cos(kz * z), -kz * np.sin(kz * z), -kz**2 * np.cos(kz * z)
         qz, qx = math.pi / H, 2 * math.pi / W
-        Gz, Gzz_, Gzzz = 1 + b * np.cos(qz * z), -b * qz * np.sin(qz * z), -b * qz**2 * np.cos(qz * z)
-        Gx, Gxx_, Gxxx = 1 + e * np.cos(qx * x), -e * qx * np.sin(qx * x), -e * qx**2 * np.cos(qx * x)
+        Gz, Gzz_, Gzzz = (1 + b * np.cos(qz * z), -b * qz * np.sin(qz * z),
+                          -b * qz**2 * np.cos(qz * z))
+        Gx, Gxx_, Gxxx = (1 + e * np.cos(qx * x), -e * qx * np.sin(qx * x),
+                          -e * qx**2 * np.cos(qx * x))
         V0 = self.V0
         return dict(v=V0 * U * Z, vx=V0 * Ux * Z, vz=V0 * U * Zz, vxx=V0 * Uxx * Z,
                     vzz=V0 * U * Zzz, g=g0 * Gz * Gx, gx=g0 * Gz * Gxx_, gz=g0 * Gzz_ * Gx,

@@ -12,7 +12,8 @@ the dissipation functional)::
 with the face fluidity the arithmetic mean (g_a + g_b) / 2 (= harmonic mean of P/g) and P
 exact on the face. The free surface z = 0 is traction free (no flux: P = 0 there anyway); the
 rough floor z = H (v = 0) is a face at dz/2 below the last node row, with the exact floor
-pressure P(H) and g taken from the last row (dg/dz = 0 there makes this second order). Side walls: ``ngfpetsc.wall_friction``.
+pressure P(H) and g taken from the last row (dg/dz = 0 there makes this second order). Side
+walls: ``ngfpetsc.wall_friction``.
 """
 from __future__ import annotations
 

@@ -174,7 +174,7 @@ def hierarchy(da: PETSc.DMDA, coarse_points: int = COARSE_POINTS):
     """Interpolation matrices of the grid of ``da``, coarsest first."""
     comm = da.getComm()
     lx, ly = da.getOwnershipRanges()[:2]
-    px, py = len(lx), len(ly)
+    px = len(lx)
     rank = comm.getRank()
     level = Level(lx, ly, rank % px, rank // px)
     mats = []

@@ -96,7 +96,8 @@ def preset(name: str) -> dict:
         return PRESETS[name]
     except KeyError:
         from .scene import SceneError
-        raise SceneError(f"solver.preset: unknown preset {name!r} (known: {', '.join(PRESETS)})") from None
+        raise SceneError(f"solver.preset: unknown preset {name!r} "
+                         f"(known: {', '.join(PRESETS)})") from None
 
 
 READ_AT_EXIT = ("options_", "malloc_", "objects_", "memory_view", "log_", "citations", "nox",

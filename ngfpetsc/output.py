@@ -250,10 +250,12 @@ XDMF = """<?xml version="1.0"?>
   <Domain>
     <Grid Name="heap_flow" GridType="Uniform">
       <Topology TopologyType="Quadrilateral" NumberOfElements="{cells}">
-        <DataItem Dimensions="{cells} 4" NumberType="Int" Precision="8" Format="HDF">{h5}:/quads</DataItem>
+        <DataItem Dimensions="{cells} 4" NumberType="Int" Precision="8" \
+Format="HDF">{h5}:/quads</DataItem>
       </Topology>
       <Geometry GeometryType="XYZ">
-        <DataItem Dimensions="{points} 3" NumberType="Float" Precision="8" Format="HDF">{h5}:/points</DataItem>
+        <DataItem Dimensions="{points} 3" NumberType="Float" Precision="8" \
+Format="HDF">{h5}:/points</DataItem>
       </Geometry>
 {attributes}
     </Grid>
@@ -261,7 +263,8 @@ XDMF = """<?xml version="1.0"?>
 </Xdmf>
 """
 XDMF_ATTRIBUTE = """      <Attribute Name="{name}" AttributeType="Scalar" Center="Node">
-        <DataItem Dimensions="{points}" NumberType="Float" Precision="8" Format="HDF">{h5}:/{name}</DataItem>
+        <DataItem Dimensions="{points}" NumberType="Float" Precision="8" \
+Format="HDF">{h5}:/{name}</DataItem>
       </Attribute>"""
 
 

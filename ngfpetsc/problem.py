@@ -9,8 +9,10 @@ gravity_load           momentum source phi sin(theta)               always
 shear_flux             div((P/g) grad v)                            always
 floor_no_slip          v = 0 at z = H                               always (rough floor)
 nonlocal_diffusion     A^2 lap g                                    material.A > 0
-local_relaxation       c(mu) g - S(mu, P)                           effects.form = "steady", nonlocal
-local_fluidity         (mu_2 - mu) g - sqrt(P) I_0 s / (mu_s + s)   rheology = "local", local_eps > 0
+local_relaxation       c(mu) g - S(mu, P)                           effects.form = "steady",
+                                                                    nonlocal
+local_fluidity         (mu_2 - mu) g - sqrt(P) I_0 s / (mu_s + s)   rheology = "local",
+                                                                    local_eps > 0
 dynamic_relaxation     k(mu) g + b mu g^2 / sqrt(P)                 effects.form = "dynamic"
 fluidity_rate          t_0 dg/dt (the TS's U'; zero in a SNES solve)  effects.form = "dynamic"
 coulomb_traction       mu_w P on the walls (+ SNESVI bound v >= 0)  effects.walls = "friction"

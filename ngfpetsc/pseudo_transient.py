@@ -23,10 +23,10 @@ The step is lengthened by switched evolution relaxation (SER)::
 
     dtau_k = dtau_{k-1} r^p   (r > 1),   dtau_{k-1} r   (r <= 1),   r = ||D F_{k-1}|| / ||D F_k||
 
-with D = 1 / (row sizes), so it turns into Newton's method (dtau -> infinity, quadratic convergence) as the residual
-falls. The residual is not changed, only the Jacobian, so PTC converges to the same discrete
-solution as Newton. ||D F|| is the row-scaled norm of ``HeapFlowProblem.pointwise_error``: the
-plain 2-norm would ignore the creeping tail.
+with D = 1 / (row sizes), so it turns into Newton's method (dtau -> infinity, quadratic
+convergence) as the residual falls. The residual is not changed, only the Jacobian, so PTC
+converges to the same discrete solution as Newton. ||D F|| is the row-scaled norm of
+``HeapFlowProblem.pointwise_error``: the plain 2-norm would ignore the creeping tail.
 
 >>> ser = SER(dtau=1.0, power=2.0)
 >>> ser.update(4.0)          # first norm: nothing to compare with

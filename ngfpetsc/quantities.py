@@ -74,7 +74,7 @@ def power_law_fit(ws, ls) -> dict | None:
     >>> round(f["exponent"], 12), round(math.exp(f["log_prefactor"]), 12)
     (0.25, 3.0)
     """
-    pts = [(w, l) for w, l in zip(ws, ls) if l]
+    pts = [(w, length) for w, length in zip(ws, ls) if length]
     if len(pts) < 3:
         return None
     w, lam = zip(*pts)
@@ -119,7 +119,8 @@ def default_window(z: np.ndarray, mu_center: np.ndarray, mu_s: float,
     return z_top, max(z_bottom, z_top)
 
 
-def summarize(x, z, dz, H, v, mu, mu_s, window=None, creeping_tail: bool = True) -> tuple[dict, dict]:
+def summarize(x, z, dz, H, v, mu, mu_s, window=None,
+              creeping_tail: bool = True) -> tuple[dict, dict]:
     """Scalars for summary.json and the profiles for fields.h5.
 
     ``creeping_tail = False`` (the local rheology, which has none: below its cut-off only the

@@ -147,6 +147,7 @@ def cooperativity_length(mu, m: Material):
 
 
 def inertial_number(mu, m: Material):
-    """Inverse of mu(I) = mu_s + dmu I / (I_0 + I): ``I = I_0 (mu - mu_s) / (mu_2 - mu)``, 0 below mu_s."""
+    """Inverse of mu(I) = mu_s + dmu I / (I_0 + I): ``I = I_0 (mu - mu_s) / (mu_2 - mu)``, 0
+    below mu_s."""
     mu = np.asarray(mu, dtype=float)
     return m.I_0 * np.maximum(mu - m.mu_s, 0.0) / (m.mu_2 - mu)

@@ -77,7 +77,8 @@ NUMBER = "number"
 SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
     "geometry": {
         "W": (NUMBER, None, _positive, "channel width between the side walls, in d (required)"),
-        "H": (NUMBER, None, _positive, "depth of the layer from free surface to floor, in d (required)"),
+        "H": (NUMBER, None, _positive,
+              "depth of the layer from free surface to floor, in d (required)"),
         "spacing": ("spacing", None, _spacing,
                     "grid spacing in d: a number, or [dx, dz] for anisotropic cells (required)"),
         "symmetry": (str, "auto", _one_of("auto", "none"),
@@ -141,15 +142,16 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                           "'newton': Newton with the row-scaled merit line search; 'ptc': "
                           "pseudo-transient continuation; 'auto': newton, then ptc if it fails"),
         "continuation": (str, "auto", _one_of("auto", "none"),
-                         "'auto': if the direct solve fails, continue in theta from a steeper angle"),
+                         "'auto': if the direct solve fails, continue in theta from a steeper "
+                         "angle"),
         "complementarity": (str, "auto", _one_of("auto", "vi", "semismooth"),
                             "friction walls: 'vi' = SNESVI (vinewtonrsls, bound v_wall >= 0); "
                             "'semismooth' = min(c ell, R) rows with newtonls (fixed sparsity: "
                             "the factorisation's symbolic phase is reused); 'auto' = semismooth"),
         "depth_continuation": (str, "auto", _one_of("auto", "always", "none"),
                                "'auto': when the width-averaged column says the flow is confined "
-                               "to the top of a deep layer (H >= 2.5 H_1, H_1 = max(20 d, twice the "
-                               "depth where the column velocity falls to 1e-3 of the surface "
+                               "to the top of a deep layer (H >= 2.5 H_1, H_1 = max(20 d, twice "
+                               "the depth where the column velocity falls to 1e-3 of the surface "
                                "value)), layers H_1, 2 H_1, ... are solved first, the creeping "
                                "tail extended each time; 'always': from 20 d for any H > 20 d"),
         "iterates": (str, "auto", _one_of("auto", "physical", "extended"),
@@ -212,7 +214,8 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                         "kinks keep the gradient from vanishing); TAO's own tests also apply"),
     },
     "output": {
-        "dir": (str, None, None, "output directory (the --out option wins); default results/<scene>"),
+        "dir": (str, None, None,
+                "output directory (the --out option wins); default results/<scene>"),
         "fields": (bool, True, None, "write fields.h5 (x, z, v, g, mu and profiles)"),
         "xdmf": (bool, True, None, "write fields.xdmf + fields_mesh.h5 for ParaView"),
         "plot": (bool, True, None, "write flow.png"),

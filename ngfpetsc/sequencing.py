@@ -125,7 +125,8 @@ def extend_depth(short: Grid, Xs: PETSc.Vec, deep: Grid, margin: float = 3.0) ->
     a = Xd.getArray().reshape(ym, xm, 2)
     cols = slice(xs, xs + xm)
     g_ext = lg[j0, cols] + slope_g[cols] * depth
-    v_ext = np.where(flowing[cols], np.exp(np.where(flowing, lv0, 0.0)[cols] + slope_v[cols] * depth), 0.0)
+    v_ext = np.where(flowing[cols],
+                     np.exp(np.where(flowing, lv0, 0.0)[cols] + slope_v[cols] * depth), 0.0)
     old = np.clip(jj, 0, short.nz - 1)
     lg_new = np.where(keep[:, None], lg[old][:, cols], g_ext)
     v_new = np.where(keep[:, None], v[old][:, cols], v_ext)

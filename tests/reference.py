@@ -12,8 +12,9 @@ from ngfpetsc import rheology as rh
 def bagnold_velocity(z, H, theta, m: rh.Material):
     """Local rheology, frictionless walls: v = (2/3) I sqrt(phi cos theta) (H^1.5 - z^1.5)."""
     t = math.tan(theta)
-    I = m.I_0 * (t - m.mu_s) / (m.mu_2 - t)
-    return 2.0 / 3.0 * I * math.sqrt(m.phi * math.cos(theta)) * (H**1.5 - np.asarray(z) ** 1.5)
+    inertial = m.I_0 * (t - m.mu_s) / (m.mu_2 - t)
+    return (2.0 / 3.0 * inertial * math.sqrt(m.phi * math.cos(theta))
+            * (H**1.5 - np.asarray(z) ** 1.5))
 
 
 def nonlocal_column(z, H, theta, m: rh.Material):

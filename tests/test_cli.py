@@ -1,5 +1,4 @@
 """The command line end to end: outputs, overrides, bad input, and 1 versus 2 ranks."""
-import json
 import math
 
 import h5py
@@ -118,7 +117,8 @@ def test_two_ranks_give_the_summary_of_one(small_scene, tmp_path, extra):
     assert runs[2]["solver"]["n_ranks"] == 2
     for key in ("Q_star", "v_max", "h_flow", "v_max_prime"):
         assert math.isclose(runs[1][key], runs[2][key], rel_tol=1e-8), key
-    with h5py.File(tmp_path / "n1" / "fields.h5") as a, h5py.File(tmp_path / "n2" / "fields.h5") as b:
+    with (h5py.File(tmp_path / "n1" / "fields.h5") as a,
+          h5py.File(tmp_path / "n2" / "fields.h5") as b):
         va, vb = a["v"][:], b["v"][:]
         assert np.allclose(va, vb, rtol=1e-8, atol=1e-8 * va.max())
         assert np.allclose(a["g"][:], b["g"][:], rtol=1e-8)
@@ -131,7 +131,8 @@ def test_argument_order_is_free_around_the_scene():
     assert scene == "s.toml" and out == "o" and petsc == ["-snes_max_it", "5", "-snes_monitor"]
     _, scene, _, sets, _, petsc = split_args(["run", "s.toml", "--set", "control.theta_deg=27",
                                              "-ksp_type", "gmres"])
-    assert scene == "s.toml" and sets == ["control.theta_deg=27"] and petsc == ["-ksp_type", "gmres"]
+    assert (scene == "s.toml" and sets == ["control.theta_deg=27"]
+            and petsc == ["-ksp_type", "gmres"])
 
 
 def test_misspelt_petsc_option_is_reported(small_scene, tmp_path):

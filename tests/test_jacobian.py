@@ -79,7 +79,8 @@ def check(problem, X):
     wall[:, [0, -1], :] = True
     wall = wall.ravel()
     assert err[wall].max() < 1e-6, f"wall rows: {err[wall].max():.2e}"
-    assert err.max() < 1e-6, f"max {err.max():.2e} at row {np.unravel_index(err.argmax(), err.shape)}"
+    assert err.max() < 1e-6, (f"max {err.max():.2e} at row "
+                              f"{np.unravel_index(err.argmax(), err.shape)}")
 
 
 @pytest.mark.parametrize("name", CASES)

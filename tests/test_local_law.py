@@ -1,4 +1,5 @@
-"""The pieces of the regularised local law: the smoothed kink, the exact g root, the smoothed wall."""
+"""The pieces of the regularised local law: the smoothed kink, the exact g root, the smoothed
+wall."""
 from dataclasses import replace
 from decimal import Decimal, getcontext
 
@@ -20,7 +21,8 @@ def test_smoothed_kink_keeps_full_precision_in_rigid_zones():
     eps = 1e-4
     q = np.array([-0.38, -0.1, -1e-3, -1e-5, 0.0, 1e-5, 1e-3, 0.26])
     s, ds = fluidity.smooth_excess(q, eps)
-    exact = np.array([float((Decimal(x) + (Decimal(x)**2 + Decimal(eps)**2).sqrt()) / 2) for x in q])
+    exact = np.array([float((Decimal(x) + (Decimal(x)**2 + Decimal(eps)**2).sqrt()) / 2)
+                      for x in q])
     assert np.max(np.abs(s / exact - 1)) < 1e-15
     naive = 0.5 * (q + np.sqrt(q * q + eps * eps))
     assert abs(naive[0] / exact[0] - 1) > 1e-10          # what the stable form avoids
@@ -60,10 +62,10 @@ def test_fluidity_root_is_the_mu_of_I_law_where_the_layer_flows():
     # Far above the kink the root is g = gdot / mu(I), I = gdot / sqrt(P), up to eps^2 / q^2.
     m = Material()
     P = np.array([0.5, 2.0, 8.0])
-    I = np.array([0.05, 0.3, 2.0])
-    gdot = I * np.sqrt(P)
+    inertial = np.array([0.05, 0.3, 2.0])
+    gdot = inertial * np.sqrt(P)
     g = fluidity.local_fluidity_root(gdot, P, m, eps=1e-6)
-    mu = m.mu_s + m.dmu * I / (m.I_0 + I)
+    mu = m.mu_s + m.dmu * inertial / (m.I_0 + inertial)
     assert np.max(np.abs(g * mu / gdot - 1)) < 1e-9
 
 

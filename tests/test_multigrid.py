@@ -15,7 +15,7 @@ import pytest
 from petsc4py import PETSc
 
 from conftest import key_numbers, read_summary, run_cli, scene, solved
-from ngfpetsc.multigrid import Level, coarse_subset, dmda_numbering, hierarchy, interpolation_1d
+from ngfpetsc.multigrid import Level, coarse_subset, hierarchy, interpolation_1d
 
 
 def test_coarse_subset_keeps_both_ends():

@@ -2,8 +2,8 @@
 
 Friction walls with a field-split preset use the semismooth complementarity rows (on the half
 width); the reference is lu with SNESVI on the full width, an independent treatment of the
-same equations. Both stop at pointwise residual 1e-9, so Q*, v_max and v_wall agree to ~1e-9; asserted
-at the issue's 1e-7.
+same equations. Both stop at pointwise residual 1e-9, so Q*, v_max and v_wall agree to ~1e-9;
+asserted at the issue's 1e-7.
 """
 import math
 

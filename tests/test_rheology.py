@@ -17,9 +17,9 @@ def central(f, x, h=1e-7):
 def test_local_fluidity_inverts_mu_of_I():
     # mu(I) = mu_s + dmu I / (I_0 + I) and g_loc = sqrt(P) I / mu: gdot = mu g = I sqrt(P)
     mu = MU[MU > M.mu_s]
-    I = rh.inertial_number(mu, M)
-    assert np.allclose(M.mu_s + M.dmu * I / (M.I_0 + I), mu, rtol=1e-13)
-    assert np.allclose(rh.g_loc(mu, 4.0, M) * mu, I * 2.0, rtol=1e-13)
+    inertial = rh.inertial_number(mu, M)
+    assert np.allclose(M.mu_s + M.dmu * inertial / (M.I_0 + inertial), mu, rtol=1e-13)
+    assert np.allclose(rh.g_loc(mu, 4.0, M) * mu, inertial * 2.0, rtol=1e-13)
     assert np.all(rh.g_loc(MU[MU <= M.mu_s], 4.0, M) == 0.0)
 
 

@@ -153,7 +153,8 @@ def derive(rows: list[dict]):
 
 def markdown(rows: list[dict], title: str) -> str:
     cols = ["spacing", "rtol", "dofs", "converged", "newton", "solve_s", "peak_rss_mb", "Q_star",
-            "err_Q_star", "err_Q_star_richardson", "err_v_max", "err_lambda", "err_v_wall_surface", "err_v_wall_tail",
+            "err_Q_star", "err_Q_star_richardson", "err_v_max", "err_lambda", "err_v_wall_surface",
+            "err_v_wall_tail",
             "order_Q_star", "order_v_max", "order_lambda", "order_v_wall_tail"]
     out = f"### {title}\n\n| " + " | ".join(cols) + " |\n|" + "---|" * len(cols) + "\n"
     for r in rows:
@@ -201,11 +202,13 @@ RELATIVE = (("err_Q_star", r"$|\Delta Q^*|/Q^*$", "o", "-"),
             ("err_Q_star_richardson", r"$|\Delta Q^*|/Q^*$ (Richardson reference)", "o", ":"),
             ("err_v_max", r"$|\Delta v_{\max}|/v_{\max}$", "s", "--"),
             ("err_lambda", r"$|\Delta\lambda|/\lambda$", "^", "-."),
-            ("err_v_wall_tail", r"creeping tail: max $|\Delta v_{\rm wall}|/v_{\rm wall}$", "D", "-"))
+            ("err_v_wall_tail", r"creeping tail: max $|\Delta v_{\rm wall}|/v_{\rm wall}$",
+             "D", "-"))
 ABSOLUTE = (("Q_star", r"$|\Delta Q^*|$", "o", "-"),
             ("v_max", r"$|\Delta v_{\max}|/\sqrt{Gd}$", "s", "--"),
             ("lambda", r"$|\Delta\lambda|/d$", "^", "-."),
-            ("err_v_wall_surface", r"surface layer $z \leq 5d$: max $|\Delta v_{\rm wall}|/v_{\rm wall}(0)$",
+            ("err_v_wall_surface",
+             r"surface layer $z \leq 5d$: max $|\Delta v_{\rm wall}|/v_{\rm wall}(0)$",
              "D", "-"))
 
 
@@ -325,7 +328,8 @@ def plot_title(case: str, rows: list[dict]) -> str:
     sc = load_scene(scene)
     ref = next((r for r in reversed(rows) if r.get("converged")), {})
     return (f"W = {sc.geometry.W:g} d, H = {sc.geometry.H:g} d, theta = {sc.theta_deg:g} deg "
-            f"({scene.stem}); errors against the finest grid ({spacing_label(ref.get('spacing'))} d), "
+            f"({scene.stem}); errors against the finest grid "
+            f"({spacing_label(ref.get('spacing'))} d), "
             "pointwise_rtol 1e-9")
 
 
@@ -380,15 +384,15 @@ def main():
         r = run_level(scene, sp, 1e-9, out / a.case / f"grid_{k}", a.timeout)
         grid_rows.append(r)
         print(f"[grid {k + 1}/{len(spacings)}] spacing {sp}: "
-              f"{'ok' if r.get('converged') else r.get('reason')} {r.get('solve_s', math.nan):.2f} s "
-              f"Q* = {r.get('Q_star')}", flush=True)
+              f"{'ok' if r.get('converged') else r.get('reason')} "
+              f"{r.get('solve_s', math.nan):.2f} s Q* = {r.get('Q_star')}", flush=True)
     tol_rows = []
     for k, tol in enumerate(TOLERANCES):
         r = run_level(scene, paper, tol, out / a.case / f"tol_{k}", a.timeout)
         tol_rows.append(r)
         print(f"[tolerance {k + 1}/{len(TOLERANCES)}] rtol {tol:g}: "
-              f"{'ok' if r.get('converged') else r.get('reason')} {r.get('solve_s', math.nan):.2f} s",
-              flush=True)
+              f"{'ok' if r.get('converged') else r.get('reason')} "
+              f"{r.get('solve_s', math.nan):.2f} s", flush=True)
     ref = next((r for r in reversed(grid_rows) if r.get("converged")), None)
     if ref is None:
         sys.exit("no level converged")
@@ -397,8 +401,9 @@ def main():
     derive(grid_rows)
     strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]  # noqa: E731
     title = plot_title(a.case, grid_rows)
-    write_atomic(out / f"{a.case}.json", json.dumps({"grids": strip(grid_rows),
-                                                     "tolerances": strip(tol_rows)}, indent=2) + "\n")
+    write_atomic(out / f"{a.case}.json",
+                 json.dumps({"grids": strip(grid_rows), "tolerances": strip(tol_rows)},
+                            indent=2) + "\n")
     md = tables(a.case, grid_rows, tol_rows)
     write_atomic(out / f"{a.case}.md", md)
     plot(grid_rows, out / f"{a.case}.png", title)

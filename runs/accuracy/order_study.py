@@ -315,7 +315,8 @@ def add_orders(pairs: list[dict]):
         b["p_solution"] = order(a["dQ_solution"], b["dQ_solution"])
         b["p_quadrature"] = order(a["dQ_quadrature"], b["dQ_quadrature"])
         if "dwr" in a and "dwr" in b:
-            b["p_dwr"] = {k: {f: order(a["dwr"][k][f], b["dwr"][k][f]) for f in ("v rows", "g rows")}
+            b["p_dwr"] = {k: {f: order(a["dwr"][k][f], b["dwr"][k][f])
+                              for f in ("v rows", "g rows")}
                           for k in a["dwr"] if k in b["dwr"]}
 
 
@@ -399,14 +400,16 @@ def wall_row_split(c: dict, f: dict, ff: dict, z_stick) -> dict:
     def Fz(v, g, i):
         return Pf / (0.5 * (g[:-1, i] + g[1:, i])) * (v[:-1, i] - v[1:, i]) / dz
 
-    ez = 0.5 * dx * Fz(vr, gr, 0) - (Fz(v4, g4, 0) + 4 * Fz(v4, g4, 1) + Fz(v4, g4, 2)) / 6 * 0.5 * dx
+    ez = (0.5 * dx * Fz(vr, gr, 0)
+          - (Fz(v4, g4, 0) + 4 * Fz(v4, g4, 1) + Fz(v4, g4, 2)) / 6 * 0.5 * dx)
     tau_z = np.zeros(nz)
     tau_z[:-1] += ez
     tau_z[1:] -= ez
     Pn = pc * z
     q = dx / 4
     vx = (v4[:, 0] - 8 * v4[:, 1] + 8 * v4[:, 3] - v4[:, 4]) / (12 * q)
-    tau_x = Pn / (0.5 * (gr[:, 0] + gr[:, 1])) * (vr[:, 0] - vr[:, 1]) * dz / dx + Pn / g4[:, 2] * vx * dz
+    tau_x = (Pn / (0.5 * (gr[:, 0] + gr[:, 1])) * (vr[:, 0] - vr[:, 1]) * dz / dx
+             + Pn / g4[:, 2] * vx * dz)
     slip = tau != 0.0                # stick rows are min(c ell, R) = 0 at ell = 0
     parts = {"total": -lam * tau, "z faces": -lam * tau_z, "x face": -lam * tau_x}
     parts["remainder"] = parts["total"] - parts["z faces"] - parts["x face"]
@@ -521,13 +524,16 @@ def md_ladder(name: str, ladder: str, levels: list[dict], pairs: list[dict]) -> 
     pts = list(levels[0].get("points", {}).keys())
     cols = ["spacing", "conv", "solve_s", "stick from z", "Q*", "dQ", "p_Q", "v_max", "dv_max",
             "p_v_max", "max|dv|", "at (x,z)", "p_max|dv|"] + [f"p {k}" for k in pts]
-    out = f"#### {name}, ladder `{ladder}`\n\n| " + " | ".join(cols) + " |\n|" + "---|" * len(cols) + "\n"
+    out = (f"#### {name}, ladder `{ladder}`\n\n| " + " | ".join(cols) + " |\n|"
+           + "---|" * len(cols) + "\n")
     for k, lv in enumerate(levels):
         pr = pairs[k - 1] if 0 < k <= len(pairs) else None
         cells = [json.dumps(lv["spacing"]), "yes" if lv["converged"] else lv["reason"],
                  f3(lv["solve_s"]), f3(lv.get("stick_from_depth")),
-                 f3(lv.get("Q_star"), ".9f"), f3(pr and pr["dQ"], "+.3e"), f3(pr and pr.get("p_Q"), ".2f"),
-                 f3(lv.get("v_max"), ".7f"), f3(pr and pr["dv_max"], "+.2e"), f3(pr and pr.get("p_v_max"), ".2f"),
+                 f3(lv.get("Q_star"), ".9f"), f3(pr and pr["dQ"], "+.3e"),
+                 f3(pr and pr.get("p_Q"), ".2f"),
+                 f3(lv.get("v_max"), ".7f"), f3(pr and pr["dv_max"], "+.2e"),
+                 f3(pr and pr.get("p_v_max"), ".2f"),
                  f3(pr and pr["max_dv"], ".2e"), json.dumps(pr["max_dv_at"]) if pr else "",
                  f3(pr and pr.get("p_max_dv"), ".2f")]
         cells += [f3(pr["p_points"].get(p), ".2f") if pr and "p_points" in pr else "" for p in pts]
@@ -539,7 +545,8 @@ def md_regions(name: str, ladder: str, pairs: list[dict]) -> str:
     if not pairs:
         return ""
     keys = list(pairs[0]["dQ_regions"].keys())
-    cols = ["h -> h/2", "dQ", "positive part", "negative part", "solution part", "quadrature part"] + keys
+    cols = ["h -> h/2", "dQ", "positive part", "negative part", "solution part",
+            "quadrature part"] + keys
     out = (f"#### {name}, ladder `{ladder}`: where Q*_h - Q*_h/2 comes from "
            "(exact partition over coarse cells; order in brackets)\n\n| " + " | ".join(cols)
            + " |\n|" + "---|" * len(cols) + "\n")
@@ -548,7 +555,8 @@ def md_regions(name: str, ladder: str, pairs: list[dict]) -> str:
                  f3(pr["dQ_pos"], "+.2e"), f3(pr["dQ_neg"], "+.2e"),
                  f3(pr["dQ_solution"], "+.2e") + _p(pr.get("p_solution")),
                  f3(pr["dQ_quadrature"], "+.2e") + _p(pr.get("p_quadrature"))]
-        cells += [f3(pr["dQ_regions"][k], "+.2e") + _p(pr.get("p_regions", {}).get(k)) for k in keys]
+        cells += [f3(pr["dQ_regions"][k], "+.2e") + _p(pr.get("p_regions", {}).get(k))
+                  for k in keys]
         out += "| " + " | ".join(cells) + " |\n"
     return out + "\n"
 
@@ -590,7 +598,8 @@ def additivity(levels: dict) -> tuple[list[dict], str]:
             rows.append({"h": h, "Q_iso": iso[h]["Q_star"],
                          "E_x": xl[h]["Q_star"] - base["Q_star"],
                          "E_z": zl[h]["Q_star"] - base["Q_star"],
-                         "mixed": iso[h]["Q_star"] - xl[h]["Q_star"] - zl[h]["Q_star"] + base["Q_star"]})
+                         "mixed": (iso[h]["Q_star"] - xl[h]["Q_star"] - zl[h]["Q_star"]
+                                   + base["Q_star"])})
     for a, b in zip(rows, rows[1:]):
         b["dQ_iso"] = a["Q_iso"] - b["Q_iso"]
         b["dQ_x"] = a["E_x"] - b["E_x"]
@@ -609,10 +618,13 @@ def additivity(levels: dict) -> tuple[list[dict], str]:
     out = ("| " + " | ".join(cols) + " |\n|" + "---|" * len(cols) + "\n")
     for a, b in zip(rows, rows[1:]):
         s = b["dQ_x"] + b["dQ_z"]
-        out += "| " + " | ".join([f"{a['h']} -> {b['h']}", f"{b['dQ_iso']:+.3e}", f3(b.get("p_iso"), ".2f"),
+        out += "| " + " | ".join([f"{a['h']} -> {b['h']}", f"{b['dQ_iso']:+.3e}",
+                                  f3(b.get("p_iso"), ".2f"),
                                   f"{b['dQ_x']:+.3e}", f3(b.get("p_x"), ".2f"), f"{b['dQ_z']:+.3e}",
-                                  f3(b.get("p_z"), ".2f"), f"{s:+.3e}", f3(b.get("p_x_plus_z"), ".2f"),
-                                  f"{b['d_mixed']:+.2e}", f"{abs(b['dQ_x'] / b['dQ_iso']):.2f}"]) + " |\n"
+                                  f3(b.get("p_z"), ".2f"), f"{s:+.3e}",
+                                  f3(b.get("p_x_plus_z"), ".2f"),
+                                  f"{b['d_mixed']:+.2e}",
+                                  f"{abs(b['dQ_x'] / b['dQ_iso']):.2f}"]) + " |\n"
     return rows, out
 
 

@@ -213,7 +213,8 @@ def main():
         ap.error(f"unknown grid(s) {', '.join(unknown)}; known: {', '.join(GRIDS)}")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    configs = [(g, p, int(n)) for g in grids for n in a.ranks.split(",") for p in a.presets.split(",")]
+    configs = [(g, p, int(n)) for g in grids for n in a.ranks.split(",")
+               for p in a.presets.split(",")]
     rows, t0 = [], time.perf_counter()
     if a.append and (out / "bench.json").exists():
         keys = set(configs)
@@ -227,7 +228,8 @@ def main():
         print(f"[{k + 1}/{len(configs)}] {g} {p} n={n}: "
               f"{'ok' if row.get('converged') else row.get('reason')} "
               f"{row.get('solve_s', float('nan')):.2f} s, Newton {row.get('newton_total')}, "
-              f"KSP/Newton {row.get('ksp_per_newton')} (about {left / 60:.0f} min left)", flush=True)
+              f"KSP/Newton {row.get('ksp_per_newton')} (about {left / 60:.0f} min left)",
+              flush=True)
         write_atomic(out / "bench.json", json.dumps(rows, indent=2) + "\n")
         write_atomic(out / "bench.md", markdown(rows))
         plot(rows, out / "bench.png")

@@ -78,7 +78,8 @@ def main(argv=None):
     md = [f"`python runs/bench/cold_spread.py --theta {a.theta:g} --W {a.W:g} --H {a.H:g} --ranks "
           f"{a.ranks}{' --against ' + a.against if a.against else ''}`: the cold 1 d level, "
           f"start perturbations {', '.join(f'{e:+.0e}' for e in eps)}.", "",
-          "| code | ranks | Newton of the 1 d level, per perturbation | runs with a failed PTC phase | median |",
+          "| code | ranks | Newton of the 1 d level, per perturbation "
+          "| runs with a failed PTC phase | median |",
           "|---|---|---|---|---|"]
     summary = {}
     for label, _ in trees:

@@ -6,8 +6,9 @@
 Every case is the cold 1 d level of a wide channel, solved alone (``geometry.spacing = 1``, so
 the level is the whole nodal solve; its cell-mean stage that follows is not counted) in a
 separate process, on 1, 2 and 3 ranks and from a start perturbed at the level of roundoff
-(``-ngf_start_perturbation 1e-10``, and -1e-10: two different perturbations). The question is how many Newton steps the start costs and whether that number
-depends on roundoff (issue: at most 20 steps, counts within 3 of each other). The variants
+(``-ngf_start_perturbation 1e-10``, and -1e-10: two different perturbations). The question is
+how many Newton steps the start costs and whether that number depends on roundoff (issue: at
+most 20 steps, counts within 3 of each other). The variants
 section measures the column guess's wall drag (``-ngf_guess_drag``; the default is the
 centre-drag share of ``column.centre_drag_factor``), its tail floor (``-ngf_guess_floor``) and
 PTC from the first step on the same cases, one rank. Writes

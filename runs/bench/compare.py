@@ -67,7 +67,8 @@ def main(argv=None):
           "|---|---|---|---|---|" + "---|" * len(EVENTS)]
     for r in rows:
         md.append(f"| {r['grid']} | {r['preset']} | {r['ranks']} | {r['newton_then']} | "
-                  f"{r['newton_now']} | " + " | ".join(f"{r[e]:.2f}" if e in r else "" for e in EVENTS)
+                  f"{r['newton_now']} | "
+                  + " | ".join(f"{r[e]:.2f}" if e in r else "" for e in EVENTS)
                   + " |")
     with atomic_path(RESULTS / "compare.md") as tmp:
         tmp.write_text("\n".join(md) + "\n")

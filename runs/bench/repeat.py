@@ -46,10 +46,10 @@ def one_run(scene: Path, ranks: int, root: Path = ROOT, sets=()) -> dict:
         subprocess.run(cmd, cwd=root, env=env, check=True, capture_output=True)
         s = json.loads((Path(out) / "summary.json").read_text())
     levels = s["solver"]["levels"]
-    return {"ranks": ranks, "newton": sum(l["snes_its"] for l in levels),
-            "stages": [[l["spacing"][0], l["snes_its"], round(l["wall_time_s"], 2)]
-                       for l in levels],
-            "solve_s": round(sum(l["wall_time_s"] for l in levels), 2), "Q_star": s["Q_star"],
+    return {"ranks": ranks, "newton": sum(lv["snes_its"] for lv in levels),
+            "stages": [[lv["spacing"][0], lv["snes_its"], round(lv["wall_time_s"], 2)]
+                       for lv in levels],
+            "solve_s": round(sum(lv["wall_time_s"] for lv in levels), 2), "Q_star": s["Q_star"],
             "peak_rss_mb_per_rank": s["solver"].get("peak_rss_mb_per_rank")}
 
 
@@ -84,7 +84,8 @@ def main(argv=None):
         tmp.write_text(json.dumps({"summary": summary, "runs": runs}, indent=1) + "\n")
     md = [f"`python runs/bench/repeat.py`: `{summary['scene']}`, default preset, 1 and 2 ranks "
           f"alternating, {args.repeats} times.", "",
-          "| run | ranks | Newton | stages (spacing, Newton, s) | solve s |", "|---|---|---|---|---|"]
+          "| run | ranks | Newton | stages (spacing, Newton, s) | solve s |",
+          "|---|---|---|---|---|"]
     md += [f"| {i // 2 + 1} | {r['ranks']} | {r['newton']} | "
            + "; ".join(f"{a:g}: {b}, {c:.2f}" for a, b, c in r["stages"])
            + f" | {r['solve_s']:.2f} |" for i, r in enumerate(runs)]

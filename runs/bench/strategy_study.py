@@ -101,8 +101,10 @@ def markdown(rows: list[dict]) -> str:
         lv = "; ".join(f"{a:g} d: {b}, {c}, {d}" for a, b, c, d in r.get("levels", []))
         if "steps" in r:
             lv = "; ".join(f"mu_w {a:g}: {b}" for a, b, _ in r["steps"])
-        out.append(f"| {r['part']} | {r['label']} | {'yes' if r.get('converged') else r.get('reason')}"
-                   f" | {r.get('newton', '')} | {r.get('krylov', '')} | {r.get('solve_s', '')} | {lv} |")
+        out.append(f"| {r['part']} | {r['label']} | "
+                   f"{'yes' if r.get('converged') else r.get('reason')}"
+                   f" | {r.get('newton', '')} | {r.get('krylov', '')} | {r.get('solve_s', '')}"
+                   f" | {lv} |")
     return "\n".join(out) + "\n"
 
 

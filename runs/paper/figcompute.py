@@ -91,7 +91,8 @@ def compute_fig3(quick: bool, comm=None, targets=FIG3_TARGETS) -> dict:
     sp = 1.0 if quick else 0.5
     runs = {}
     for q in targets:
-        sc = load_scene(ROOT / "runs" / "paper" / f"fig3_w142_Q{q}.toml", [f"geometry.spacing={sp}"])
+        sc = load_scene(ROOT / "runs" / "paper" / f"fig3_w142_Q{q}.toml",
+                        [f"geometry.spacing={sp}"])
         t0 = time.perf_counter()
         try:
             sol = solve_flow_rate(sc, verbose=comm is None, comm=comm)

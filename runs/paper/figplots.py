@@ -182,7 +182,8 @@ def fig4_curves(c: dict, fig3: dict | None) -> list:
     if fig3:
         runs = list(fig3.values())
         out.append((r"NGF, $W = 142d$ ($0.5\,d$, fig. 3 runs)",
-                    [r["Q_prime"] for r in runs], tan_deg([r["control"]["theta_deg"] for r in runs]),
+                    [r["Q_prime"] for r in runs],
+                    tan_deg([r["control"]["theta_deg"] for r in runs]),
                     [r["v_max_prime"] for r in runs],
                     dict(color="k", ls="none", marker="^", ms=5)))
     for W, st in (("19", dict(color="#009E73", ls=(0, (1, 1.3)), lw=1.5)),
@@ -204,7 +205,8 @@ def fig4_figure(c: dict, fig3: dict | None, path: Path):
     ax[1].set_xscale("log")
     ax[1].set_yscale("log")
     ax[0].set(xlabel=r"$Q' = Q^*/(W/d)^{5/2}$", ylabel=r"$\tan\theta$")
-    ax[1].set(xlabel=r"$Q' = Q^*/(W/d)^{5/2}$", ylabel=r"$v'_{\max} = v_{\max}/(\sqrt{Gd}\,(W/d)^{3/2})$")
+    ax[1].set(xlabel=r"$Q' = Q^*/(W/d)^{5/2}$",
+              ylabel=r"$v'_{\max} = v_{\max}/(\sqrt{Gd}\,(W/d)^{3/2})$")
     for a, letter in zip(ax, "ab"):
         panel_letter(a, letter)
     handles, labels = ax[0].get_legend_handles_labels()

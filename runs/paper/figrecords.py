@@ -71,8 +71,10 @@ def fig2_comparisons(runs: dict) -> dict:
     dyn = next((d for k, d in runs.items() if d["kind"] == "dynamic"), None)
     if st is not None and dyn is not None:
         a, b = st["profiles"]["v_wall"], dyn["profiles"]["v_wall"]
-        out["dynamic_vs_steady_max_abs_diff_v_wall_over_max"] = float(np.max(np.abs(b - a)) / a.max())
-        out["dynamic_vs_steady_Q_star_rel_diff"] = dyn["scalars"]["Q_star"] / st["scalars"]["Q_star"] - 1
+        out["dynamic_vs_steady_max_abs_diff_v_wall_over_max"] = float(
+            np.max(np.abs(b - a)) / a.max())
+        out["dynamic_vs_steady_Q_star_rel_diff"] = (dyn["scalars"]["Q_star"]
+                                                    / st["scalars"]["Q_star"] - 1)
     for k, d in runs.items():
         for ratio in (1e-4, 1e-6):   # 1e-4: above the local law's creep floor (about 1e-6)
             out[f"depth_v_wall_below_{ratio:.0e}_of_surface [{k}]"] = cutoff_depth(
@@ -88,7 +90,8 @@ def fig2_comparisons(runs: dict) -> dict:
 def record_fig2(c: dict) -> dict:
     rec = {}
     for angle, a in c["angles"].items():
-        r = {k: dict(run["scalars"], wall=wall_record(run["walls"])) for k, run in a["runs"].items()}
+        r = {k: dict(run["scalars"], wall=wall_record(run["walls"]))
+             for k, run in a["runs"].items()}
         r["comparisons"] = fig2_comparisons(a["runs"])
         rec[f"fig2_theta{angle}"] = r
     return rec
@@ -149,7 +152,7 @@ def record_lambda_vs_W(lw: dict) -> dict:
     if fit:
         rec["fit_exponent"], rec["fit_exponent_stderr"] = fit["exponent"], fit["stderr"]
         rec["fit_log_prefactor"] = fit["log_prefactor"]
-    ok = [(w, l) for w, l in zip(widths, lam) if l]
+    ok = [(w, length) for w, length in zip(widths, lam) if length]
     if len(ok) >= 2:
         rec["quarter_power_fit"] = fixed_power_law_fit(*zip(*ok))
     deep = [deep_lambda(r) for r in rows]

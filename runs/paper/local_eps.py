@@ -91,7 +91,8 @@ def main(argv=None):
             lines.append(f"| {r['eps']:.3g} | not converged | | | | {r['newton_its']} | "
                          f"{r['time_s']:.1f} |")
             continue
-        lines.append(f"| {r['eps']:.3g} | {r['Q_star']:.7f} | {r.get('dQ_to_next', float('nan')):.3e} | "
+        lines.append(f"| {r['eps']:.3g} | {r['Q_star']:.7f} | "
+                     f"{r.get('dQ_to_next', float('nan')):.3e} | "
                      f"{r.get('observed_order', float('nan')):.2f} | {r['cutoff_depth_1e6']} | "
                      f"{r['newton_its']} | {r['time_s']:.1f} |")
     with atomic_path(out / "local_eps.md") as p:

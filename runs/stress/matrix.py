@@ -25,12 +25,14 @@ BASE = ROOT / "runs" / "paper" / "fig2_theta28.0.toml"
 CASES = [
     ("paper W19 28.0 deg", []),
     ("paper W19 26.1 deg", ["control.theta_deg=26.1"]),
-    ("near onset W10 22.0 deg 1 d", ["geometry.W=10", "geometry.spacing=1.0", "control.theta_deg=22.0"]),
+    ("near onset W10 22.0 deg 1 d", ["geometry.W=10", "geometry.spacing=1.0",
+                                     "control.theta_deg=22.0"]),
     ("near onset W19 21.5 deg 1 d", ["geometry.spacing=1.0", "control.theta_deg=21.5"]),
     ("steep W19 31 deg", ["geometry.spacing=0.25", "control.theta_deg=31.0"]),
     ("narrow W5", ["geometry.W=5", "geometry.spacing=0.25"]),
     ("wide W40 0.5 d", ["geometry.W=40", "geometry.spacing=0.5"]),
-    ("mu_w = 0 (friction law)", ["effects.mu_w=0.0", "geometry.spacing=0.5", "control.theta_deg=24"]),
+    ("mu_w = 0 (friction law)", ["effects.mu_w=0.0", "geometry.spacing=0.5",
+                                 "control.theta_deg=24"]),
     ("mu_w = 1.0", ["effects.mu_w=1.0", "geometry.spacing=0.25"]),
     ("no-slip walls 0.25 d", ["effects.walls=no_slip", "effects.mu_w=", "geometry.spacing=0.25",
                               "control.theta_deg=26"]),
@@ -137,7 +139,8 @@ def main():
     for k, (label, sets, *rest) in enumerate(cases):
         row = run_case(label, sets, out, a.timeout, ranks=rest[0] if rest else 1)
         rows.append(row)
-        print(f"[{k + 1}/{len(cases)}] {label}: {'converged' if row.get('converged') else row.get('reason')}"
+        print(f"[{k + 1}/{len(cases)}] {label}: "
+              f"{'converged' if row.get('converged') else row.get('reason')}"
               f" ({row['time_s']:.1f} s, {row.get('newton')} Newton)", flush=True)
         write_atomic(out / "matrix.json", json.dumps(rows, indent=2) + "\n")
         write_atomic(out / "matrix.md", markdown(rows))

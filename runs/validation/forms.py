@@ -94,7 +94,8 @@ def paper_rows() -> list[dict]:
             a, b = dyn[1.0], dyn[10.0]
             vw_st, vw_dy = st["profiles"]["v_wall"], a["profiles"]["v_wall"]
             row = {"theta_deg": float(angle), "spacing": sp,
-                   "Q_star_steady": st["scalars"]["Q_star"], "Q_star_dynamic": a["scalars"]["Q_star"],
+                   "Q_star_steady": st["scalars"]["Q_star"],
+                   "Q_star_dynamic": a["scalars"]["Q_star"],
                    "v_max_steady": st["scalars"]["v_max"], "v_max_dynamic": a["scalars"]["v_max"],
                    "Q_offset": a["scalars"]["Q_star"] / st["scalars"]["Q_star"] - 1,
                    "v_max_offset": a["scalars"]["v_max"] / st["scalars"]["v_max"] - 1,
@@ -113,9 +114,11 @@ def markdown(col: list[dict], paper: list[dict]) -> str:
            "| theta | Q*_dyn/Q*_st - 1 exact | 0.25 d | 0.125 d | v_dyn(0)/v_st(0) - 1 exact "
            "| 0.25 d | 0.125 d |", "|---|---|---|---|---|---|---|"]
     for r in col:
-        out.append(f"| {r['theta_deg']:g} | {r['exact_Q_offset']:.5f} | {r['ngf_0.25_Q_offset']:.5f} "
+        out.append(f"| {r['theta_deg']:g} | {r['exact_Q_offset']:.5f} "
+                   f"| {r['ngf_0.25_Q_offset']:.5f} "
                    f"| {r['ngf_0.125_Q_offset']:.5f} | {r['exact_v_surface_offset']:.5f} "
-                   f"| {r['ngf_0.25_v_surface_offset']:.5f} | {r['ngf_0.125_v_surface_offset']:.5f} |")
+                   f"| {r['ngf_0.25_v_surface_offset']:.5f} "
+                   f"| {r['ngf_0.125_v_surface_offset']:.5f} |")
     out += ["", "### Paper scenes W = 19, H = 20, mu_w = 0.32", "",
             "| theta | spacing | Q* steady | Q* dynamic | Q* offset | v_max offset "
             "| max v_wall diff / max | final rate (t_0 = 1, 10) | t_0 = 1 vs 10 |",

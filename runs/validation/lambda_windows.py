@@ -1,6 +1,7 @@
 """The creep decay length lambda as a function of its fit window.
 
     python runs/validation/lambda_windows.py [--replot]
+    mpiexec -n 2 python runs/validation/lambda_windows.py   # its 11 chains two at a time
 
 The creeping tail is not a single exponential, so lambda = -1 / (slope of ln v against z)
 depends on where it is fitted. This study fits it over a family of windows and reports, per
@@ -33,9 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from ngfpetsc.quantities import decade_window, floor_margin_depth
-from results_io import OUT, ROOT, run, write_results  # noqa: E402
+from results_io import OUT, ROOT, on_first_rank, run, write_results
 
-sys.path.insert(0, str(ROOT))
 WIDTHS = (12.0, 19.0, 38.0, 71.0, 142.0)
 W19_THETAS = (23.0, 24.0, 25.0, 26.0, 27.0, 28.0, 29.0, 30.0)
 DECADES = (2, 3, 4, 5, 6)
@@ -43,14 +43,14 @@ LENGTHS = (5.0, 10.0, 20.0)
 PROFILES = ("center", "wall")
 
 
-def solve(W, H, spacing, theta, X0=None):
+def solve(W, H, spacing, theta, X0=None, comm=None):
     from ngfpetsc.output import collect
     from ngfpetsc.quantities import interp_x
     from ngfpetsc.scene import scene_from_dict
     from ngfpetsc.solver import solve as ngf_solve
     sc = scene_from_dict({"geometry": {"W": W, "H": H, "spacing": spacing},
                           "control": {"theta_deg": theta}})
-    sol = ngf_solve(sc, X0=X0, verbose=False)
+    sol = ngf_solve(sc, X0=X0, verbose=False, comm=comm)
     if not sol.converged:
         raise RuntimeError(f"W = {W:g}, theta = {theta:g}: {sol.reason}")
     d = collect(sol)
@@ -99,23 +99,37 @@ def power_fit(ws, ls):
     return dict(fit_, points=len(fit_["W"]), quarter_log_prefactor=quarter)
 
 
-def study() -> dict:
-    t0 = time.perf_counter()
-    width_runs = []
-    for W in WIDTHS:
-        _, r = solve(W, max(60.0, W), 1.0, 24.0)
-        width_runs.append(r)
-        print(f"W = {W:g}: Q* = {r['Q_star']:.4g}, z_top = {r['z_top']}", flush=True)
-    angle_runs, X = [], None
-    for th in W19_THETAS[::-1]:                      # steep to shallow, warm-started
-        sol, r = solve(19.0, 60.0, 0.5, th, X0=X)
+def chain(item, comm=None) -> list[dict]:
+    """One chain of ``study``: ("width", W, H) a cold solve at 24 deg, 1 d; ("angles",) the
+    W = 19, H = 60, 0.5 d sweep, steep to shallow, warm-started. The runs, in order."""
+    if item[0] == "width":
+        _, W, H = item
+        _, r = solve(W, H, 1.0, 24.0, comm=comm)
+        print(f"W = {W:g}, H = {H:g}: Q* = {r['Q_star']:.4g}, z_top = {r['z_top']}", flush=True)
+        return [r]
+    runs, X = [], None
+    for th in W19_THETAS[::-1]:
+        sol, r = solve(19.0, 60.0, 0.5, th, X0=X, comm=comm)
         X = sol.start_state
-        angle_runs.append(r)
+        runs.append(r)
         print(f"W = 19, H = 60, theta = {th:g}: Q* = {r['Q_star']:.4g}", flush=True)
-    old_runs = []
-    for W in WIDTHS:                                # the earlier version's depths
-        _, r = solve(W, max(20.0, W), 1.0, 24.0)
-        old_runs.append(r)
+    return runs
+
+
+def study() -> dict | None:
+    """The solves as independent chains (``ngfpetsc.parallel.run_chains``: under
+    ``mpiexec -n N`` N at a time, the same numbers); the analysis on rank 0 (None elsewhere)."""
+    from ngfpetsc.parallel import run_chains
+    t0 = time.perf_counter()
+    widths = [("width", W, max(60.0, W)) for W in WIDTHS]
+    old = [("width", W, max(20.0, W)) for W in WIDTHS]      # the earlier version's depths
+    # the long angle chain first: two groups then get about the same work
+    solved = run_chains([("angles",)] + widths + old, chain)
+    if not on_first_rank():
+        return None
+    angle_runs = solved[0]
+    width_runs = [r[0] for r in solved[1:1 + len(WIDTHS)]]
+    old_runs = [r[0] for r in solved[1 + len(WIDTHS):]]
     lam_w = [lambdas(r) for r in width_runs]
     lam_a = [lambdas(r) for r in angle_runs]
     names = sorted({n for lw in lam_w + lam_a for p in PROFILES for n in lw[p]},
@@ -161,7 +175,8 @@ def markdown(res: dict) -> str:
         p = f"{fit_['exponent']:.3f} +- {fit_['stderr']:.3f}" if fit_ else ""
         lines.append(f"| {row['profile']} | {row['window']} | "
                      + ", ".join(f(x) for x in row["lambda_by_W"]) + f" | {p} | "
-                     f"{f(row['W19_mean'])} ({row['W19_angles']}) | {f(row['W19_relative_spread'], '.1%')} |")
+                     f"{f(row['W19_mean'])} ({row['W19_angles']}) | "
+                     f"{f(row['W19_relative_spread'], '.1%')} |")
     old = res["earlier_definition"]
     p = old["fit"]
     lines += ["", "Earlier version's definition (centre line, z_top down to the floor margin, "
@@ -219,9 +234,12 @@ def main():
     if "--replot" in sys.argv:           # redraw from the committed numbers, no solves
         res = json.loads((OUT / "lambda_windows.json").read_text())
         figure(res, OUT / "lambda_windows.png")
-        shutil.copyfile(OUT / "lambda_windows.png", ROOT / "docs" / "figures" / "lambda_windows.png")
+        shutil.copyfile(OUT / "lambda_windows.png",
+                        ROOT / "docs" / "figures" / "lambda_windows.png")
         return
     res = study()
+    if res is None:
+        return
     write_results("lambda_windows", res, markdown(res), indent=1)
     figure(res, OUT / "lambda_windows.png")
     shutil.copyfile(OUT / "lambda_windows.png", ROOT / "docs" / "figures" / "lambda_windows.png")

@@ -65,7 +65,8 @@ def main():
             t = {mu: tan_at(curves[mu], q) for mu in MU_W}
             if None in t.values():
                 continue
-            rows.append({"case": label, "Q_prime": q, "tan_theta": {f"{mu:g}": t[mu] for mu in MU_W},
+            rows.append({"case": label, "Q_prime": q,
+                         "tan_theta": {f"{mu:g}": t[mu] for mu in MU_W},
                          "shift_minus_10": t[MU_W[0]] / t[MU_W[1]] - 1.0,
                          "shift_plus_10": t[MU_W[2]] / t[MU_W[1]] - 1.0})
     if not on_first_rank():

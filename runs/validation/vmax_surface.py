@@ -84,7 +84,8 @@ def table(rows: list[dict], study: dict) -> str:
     for r in rows:
         lines.append(f"| {r['spacing']:g} | {r['newton']} | {r['solve_s']} | "
                      + " | ".join(f"{r[k]:.6f}" for k in keys) + " |")
-    lines += ["", "| quantity | successive differences | observed orders | Richardson limit (order) |",
+    lines += ["",
+              "| quantity | successive differences | observed orders | Richardson limit (order) |",
               "|---|---|---|---|"]
     for k in keys:
         s = study[k]

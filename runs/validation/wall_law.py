@@ -71,7 +71,8 @@ def main():
           "`python runs/validation/wall_law.py`: mu_w(v) = 0.32 + (0.40 - 0.32) v / (v + 0.2) "
           "(illustrative parameters) against mu_w = 0.32. Each cell: constant -> rate-dependent.",
           "", "| case | theta | Q* | change | v_max | stick from depth (d) | v_wall at depth z "
-          "| mu_w(v) on the slipping wall | complementarity |", "|---|---|---|---|---|---|---|---|---|"]
+          "| mu_w(v) on the slipping wall | complementarity |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         q0, q1 = r["Q_star"]
         vw = "; ".join(f"{z}: {a:.4g} -> {b:.4g}" for z, (a, b) in r["v_wall"].items())
