@@ -4,7 +4,7 @@ Modules, one job each (docs/architecture.md has the layers and where to change w
 
 * ``rheology``      pointwise constitutive laws (numpy only)
 * ``quantities``    reported numbers from arrays (Q*, v_max, h, lambda, wall stick/slip)
-* ``parallel``      the collective reductions every module uses
+* ``parallel``      the collective reductions every module uses; independent chains over MPI
 * ``scene``, ``presets``   scene files (schema, validation, overrides) and option sets as data
 * ``grid``          the DMDA (fields v, g; stored unknowns ell, ln g) and the finite-volume geometry
 * ``assembly``      vectorised residual/Jacobian building blocks on a ghosted patch

@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -52,20 +51,14 @@ TOLERANCES = [1e-3, 1e-5, 1e-7, 1e-9]
 
 
 def run_level(scene: Path, spacing, rtol: float, out: Path, timeout: float) -> dict:
-    sp = json.dumps(spacing)
-    cmd = [sys.executable, "-m", "ngfpetsc", "run", str(scene), "--out", str(out), "--no-plot",
-           "-ngf_quiet", "--set", f"geometry.spacing={sp}",
-           "--set", f"solver.pointwise_rtol={rtol}"]
-    t0 = time.perf_counter()
-    try:
-        subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return {"spacing": spacing, "rtol": rtol, "converged": False, "reason": "timeout"}
-    wall = time.perf_counter() - t0
-    try:
-        s = json.loads((out / "summary.json").read_text())
-    except (OSError, ValueError):
-        return {"spacing": spacing, "rtol": rtol, "converged": False, "reason": "no summary"}
+    from ngfpetsc.studies import run_cli
+    r = run_cli(["run", scene, "--no-plot", "-ngf_quiet",
+                 "--set", f"geometry.spacing={json.dumps(spacing)}",
+                 "--set", f"solver.pointwise_rtol={rtol}"], out, timeout=timeout)
+    if r.summary is None:
+        return {"spacing": spacing, "rtol": rtol, "converged": False,
+                "reason": "timeout" if r.exit is None else "no summary"}
+    s, wall = r.summary, r.seconds
     row = {"spacing": spacing, "rtol": rtol, "converged": s["solver"]["converged"],
            "reason": s["solver"]["reason"], "dofs": s["solver"]["dofs"],
            "newton": s["solver"]["snes_its_total"], "ksp": s["solver"]["ksp_its_total"],

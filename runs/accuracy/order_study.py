@@ -53,7 +53,6 @@ import argparse
 import gc
 import json
 import math
-import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -61,7 +60,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
 
 from ngfpetsc.assembly import CSRPattern  # noqa: E402
 from ngfpetsc import solver  # noqa: E402

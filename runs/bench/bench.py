@@ -20,10 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -75,26 +72,15 @@ def run_one(grid: str, preset: str, ranks: int, out_root: Path, timeout: float) 
     out.mkdir(parents=True)
     log = out / "log_view.txt"
     base, extra = VARIANTS.get(preset, (preset, []))
-    cmd = [sys.executable, "-m", "ngfpetsc", "run", str(scene), "--out", str(out / "o"),
-           "--no-plot", "-ngf_quiet", "--set", f"solver.preset={base}",
-           "-log_view", f":{log}"] + [a for s in sets for a in ("--set", s)] + extra
-    if ranks > 1:
-        cmd = [shutil.which("mpiexec") or "mpiexec", "-n", str(ranks)] + cmd
-    env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1")
-    t0 = time.perf_counter()
-    p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True)
+    from ngfpetsc.studies import run_cli
+    r = run_cli(["run", scene, "--no-plot", "-ngf_quiet", "--set", f"solver.preset={base}",
+                 "-log_view", f":{log}"] + [a for s in sets for a in ("--set", s)] + extra,
+                out / "o", ranks=ranks, timeout=timeout)
+    err = f"timed out after {timeout:.0f} s" if r.exit is None else r.stderr
+    row = {"grid": grid, "preset": preset, "ranks": ranks, "wall_s": round(r.seconds, 2),
+           "exit": r.exit}
     try:
-        _, err = p.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        p.communicate()
-        err = f"timed out after {timeout:.0f} s"
-    wall = time.perf_counter() - t0
-    row = {"grid": grid, "preset": preset, "ranks": ranks, "wall_s": round(wall, 2),
-           "exit": p.returncode}
-    try:
-        s = json.loads((out / "o" / "summary.json").read_text())
+        s = r.summary
         sv = s["solver"]
         finest = sv["levels"][-1] if sv.get("levels") else {}
         row.update({
@@ -109,7 +95,7 @@ def run_one(grid: str, preset: str, ranks: int, out_root: Path, timeout: float) 
         # Krylov iterations of every Newton step, per level (min, max): the flatness target
         row["ksp_per_step"] = [[min(lv["ksp_per_step"]), max(lv["ksp_per_step"])]
                                for lv in sv.get("levels", []) if lv.get("ksp_per_step")]
-    except (OSError, ValueError, KeyError):
+    except (TypeError, KeyError):          # no summary.json (None), or an incomplete one
         row.update({"converged": False, "reason": (err or "").strip().splitlines()[-1:] or ["?"]})
     row.update({k: v for k, v in log_events(log).items()})
     return row

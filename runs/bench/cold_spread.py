@@ -14,11 +14,7 @@ this samples one scene densely, which is what a fallback that strikes one run in
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import statistics
-import subprocess
-import sys
 import tempfile
 from contextlib import ExitStack
 from pathlib import Path
@@ -31,18 +27,14 @@ SCENE = ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"
 
 
 def one_run(root: Path, ranks: int, sets: list[str], eps: float) -> dict:
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_rmaps_base_oversubscribe="1", PYTHONPATH=str(root))
-    with tempfile.TemporaryDirectory() as out:
-        cmd = ["mpiexec", "-n", str(ranks), sys.executable, "-m", "ngfpetsc", "run", str(SCENE),
-               "--out", out, "--no-plot", "-ngf_quiet", "-ngf_start_perturbation", repr(eps)]
-        for item in sets:
-            cmd += ["--set", item]
-        subprocess.run(cmd, cwd=root, env=env, capture_output=True)
-        try:
-            s = json.loads((Path(out) / "summary.json").read_text())
-        except OSError:
-            return {"eps": eps, "converged": False, "newton": None, "fallback": None}
+    from ngfpetsc.studies import run_cli
+    with tempfile.TemporaryDirectory() as tmp:
+        r = run_cli(["run", SCENE, "--no-plot", "-ngf_quiet", "-ngf_start_perturbation",
+                     repr(eps)] + [a for item in sets for a in ("--set", item)],
+                    Path(tmp) / "o", ranks=ranks, tree=root)
+    if r.summary is None:
+        return {"eps": eps, "converged": False, "newton": None, "fallback": None}
+    s = r.summary
     first = s["solver"]["levels"][0]
     return {"eps": eps, "converged": s["solver"]["converged"], "newton": first["snes_its"],
             "fallback": any(not ph["converged"] for ph in first["phases"]),
@@ -91,7 +83,6 @@ def main(argv=None):
                                            "median": statistics.median(counts) if counts else None}
             md.append(f"| {label} | {ranks} | {', '.join(str(c) for c in counts)} | {fails} of "
                       f"{len(rr)} | {summary[f'{label}_{ranks}']['median']} |")
-    sys.path.insert(0, str(ROOT))
     from ngfpetsc.output import write_json_and_markdown
     write_json_and_markdown(RESULTS, f"cold_spread_{case}", {"summary": summary, "runs": runs},
                             "\n".join(md) + "\n")

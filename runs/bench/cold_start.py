@@ -17,13 +17,8 @@ PTC from the first step on the same cases, one rank. Writes
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import shutil
-import subprocess
-import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -57,31 +52,23 @@ TIMEOUT = 300.0
 
 def solve_first_level(W: float, H: float, theta: float, ranks: int, extra: list) -> dict:
     """One cold 1 d solve in a fresh directory; the first stage's record from summary.json."""
+    from ngfpetsc.studies import run_cli
     out = Path(tempfile.mkdtemp(prefix="cold_start_"))
-    cmd = [sys.executable, "-m", "ngfpetsc", "run", str(SCENE), "--out", str(out / "o"),
-           "--no-plot", "-ngf_quiet", "-options_left", "0",
-           "--set", f"geometry.W={W}", "--set", f"geometry.H={H}",
-           "--set", f"control.theta_deg={theta}", "--set", "geometry.spacing=1"] + extra
-    if ranks > 1:
-        cmd = [shutil.which("mpiexec") or "mpiexec", "-n", str(ranks)] + cmd
-    env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1")
-    t0 = time.perf_counter()
+    r = run_cli(["run", SCENE, "--no-plot", "-ngf_quiet", "-options_left", "0",
+                 "--set", f"geometry.W={W}", "--set", f"geometry.H={H}",
+                 "--set", f"control.theta_deg={theta}", "--set", "geometry.spacing=1"] + extra,
+                out / "o", ranks=ranks, timeout=TIMEOUT)
+    code, err = r.exit, (f"timed out after {TIMEOUT:.0f} s" if r.exit is None else r.stderr)
+    row = {"exit": code, "process_s": round(r.seconds, 2)}
     try:
-        p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
-                           timeout=TIMEOUT)
-        code, err = p.returncode, p.stderr
-    except subprocess.TimeoutExpired:
-        code, err = None, f"timed out after {TIMEOUT:.0f} s"
-    row = {"exit": code, "process_s": round(time.perf_counter() - t0, 2)}
-    try:
-        sv = json.loads((out / "o" / "summary.json").read_text())["solver"]
+        sv = r.summary["solver"]
         first = sv["levels"][0]
         row.update(converged=first["converged"], newton=first["snes_its"],
                    seconds=round(first["wall_time_s"], 2),
                    phases=[{k: p[k] for k in ("phase", "its", "converged", "wall_time_s")
                             if k in p} | ({"walls": p["walls"]} if "walls" in p else {})
                            for p in first.get("phases", [])])
-    except (OSError, ValueError, KeyError, IndexError):
+    except (TypeError, KeyError, IndexError):      # no summary.json (None), or no level
         row.update(converged=False, reason=(err or "?").strip().splitlines()[-1:])
     shutil.rmtree(out, ignore_errors=True)
     return row

@@ -24,7 +24,6 @@ OUT = ROOT / "runs" / "bench" / "results"
 
 def child(preset: str, spacing: float):
     import tracemalloc
-    sys.path.insert(0, str(ROOT))
     tracemalloc.start()
     from ngfpetsc.scene import load_scene
     from ngfpetsc.solver import solve
@@ -47,7 +46,6 @@ def main():
     if a.child:
         child(a.child, a.spacing)
         return
-    sys.path.insert(0, str(ROOT))
     from ngfpetsc.output import write_json_and_markdown
     rows = []
     for preset in a.presets.split(","):

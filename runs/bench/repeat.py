@@ -4,7 +4,8 @@ alternating.
     python runs/bench/repeat.py [--repeats 4] [--scene runs/paper/fig3_w142_theta23.7.toml]
         # -> runs/bench/results/repeat.{json,md}   (about 2 min for W = 142, 0.5 d)
 
-Each run is its own ``mpiexec -n <ranks> python -m ngfpetsc run`` process (the default preset),
+Each run is its own ``python -m ngfpetsc run`` process (``ngfpetsc.studies.run_cli``, under
+``mpiexec`` on 2 ranks; the default preset),
 one after the other; the 1- and 2-rank runs alternate, so a slow spell of the machine (other
 tenants of the host: steal time) hits both. Reported per run: the Newton iterations and seconds
 of every stage and the solve time; then the median, the range and the median 1-to-2-rank
@@ -22,10 +23,8 @@ from __future__ import annotations
 import argparse
 import json
 from contextlib import contextmanager
-import os
 import statistics
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
@@ -36,15 +35,14 @@ RESULTS = ROOT / "runs" / "bench" / "results"
 def one_run(scene: Path, ranks: int, root: Path = ROOT, sets=()) -> dict:
     """One solve of ``scene`` (``sets``: --set assignments) with the package of the tree
     ``root``."""
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               PYTHONPATH=str(root))
-    with tempfile.TemporaryDirectory() as out:
-        cmd = ["mpiexec", "-n", str(ranks), sys.executable, "-m", "ngfpetsc", "run", str(scene),
-               "--out", out, "--no-plot", "-ngf_quiet"]
-        for item in sets:
-            cmd += ["--set", item]
-        subprocess.run(cmd, cwd=root, env=env, check=True, capture_output=True)
-        s = json.loads((Path(out) / "summary.json").read_text())
+    from ngfpetsc.studies import run_cli
+    with tempfile.TemporaryDirectory() as tmp:
+        r = run_cli(["run", scene, "--no-plot", "-ngf_quiet"]
+                    + [a for item in sets for a in ("--set", item)],
+                    Path(tmp) / "o", ranks=ranks, tree=root)
+    if not r.ok:
+        raise RuntimeError(f"{scene} on {ranks} rank(s) in {root}: exit {r.exit}: {r.last_error}")
+    s = r.summary
     levels = s["solver"]["levels"]
     return {"ranks": ranks, "newton": sum(lv["snes_its"] for lv in levels),
             "stages": [[lv["spacing"][0], lv["snes_its"], round(lv["wall_time_s"], 2)]

@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
 PAPER = ROOT / "runs" / "paper"
 OUT = ROOT / "runs" / "bench" / "results"
 

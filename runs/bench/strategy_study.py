@@ -20,9 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -55,26 +52,20 @@ MG = [     # (label, arguments) on 0.5 d
 ]
 
 
-def run_cli(args: list[str], out: Path, timeout: float) -> dict:
-    cmd = [sys.executable, "-m", "ngfpetsc", "run", str(SCENE), "--out", str(out), "--no-plot",
-           "-ngf_quiet"] + args
-    t0 = time.perf_counter()
+def run_one(args: list[str], out: Path, timeout: float) -> dict:
+    from ngfpetsc.studies import run_cli
+    r = run_cli(["run", SCENE, "--no-plot", "-ngf_quiet"] + args, out, timeout=timeout)
+    row = {"exit": r.exit, "wall_s": round(r.seconds, 2)}
     try:
-        p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout,
-                           env=dict(os.environ))
-        code = p.returncode
-    except subprocess.TimeoutExpired:
-        code = None
-    row = {"exit": code, "wall_s": round(time.perf_counter() - t0, 2)}
-    try:
-        s = json.loads((out / "summary.json").read_text())["solver"]
+        s = r.summary["solver"]
         row.update({"converged": s["converged"], "reason": s["reason"],
                     "newton": s["snes_its_total"], "krylov": s["ksp_its_total"],
                     "solve_s": round(s["wall_time_s"], 2),
                     "levels": [[lv["spacing"][0], lv["snes_its"], lv["ksp_its"],
                                 round(lv["wall_time_s"], 2)] for lv in s.get("levels", [])]})
-    except (OSError, ValueError, KeyError):
-        row.update({"converged": False, "reason": "timed out" if code is None else "no summary"})
+    except (TypeError, KeyError):
+        row.update({"converged": False,
+                    "reason": "timed out" if r.exit is None else "no summary"})
     return row
 
 
@@ -113,7 +104,6 @@ def main():
     ap.add_argument("--part", default="cold,mg")
     ap.add_argument("--timeout", type=float, default=600.0)
     a = ap.parse_args()
-    sys.path.insert(0, str(ROOT))
     from ngfpetsc.output import atomic_path
     parts = a.part.split(",")
     rows: list[dict] = []
@@ -129,7 +119,7 @@ def main():
     if "cold" in parts:
         for k, (label, args) in enumerate(COLD):
             extra = [] if any("spacing" in x for x in args) else ["--set", "geometry.spacing=1"]
-            row = {"part": "cold 1 d", "label": label, **run_cli(args + extra, work / f"cold{k}",
+            row = {"part": "cold 1 d", "label": label, **run_one(args + extra, work / f"cold{k}",
                                                                   a.timeout)}
             rows.append(row)
             print(f"cold: {label}: {row.get('reason')} {row.get('newton')} Newton, "
@@ -144,7 +134,7 @@ def main():
             save()
     if "mg" in parts:
         for k, (label, args) in enumerate(MG):
-            row = {"part": "mg 0.5 d", "label": label, **run_cli(args, work / f"mg{k}", a.timeout)}
+            row = {"part": "mg 0.5 d", "label": label, **run_one(args, work / f"mg{k}", a.timeout)}
             rows.append(row)
             print(f"mg: {label}: {row.get('reason')} {row.get('newton')} Newton, "
                   f"{row.get('solve_s')} s", flush=True)

@@ -60,8 +60,6 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parents[1]))        # the repository root: ngfpetsc
-sys.path.insert(0, str(HERE))                   # the fig* modules beside this script
 
 from figcache import load_cache, save_cache                            # noqa: E402
 from figcommon import CACHE, FIG                                       # noqa: E402

@@ -18,15 +18,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 DEFAULT_EPS = (1.6e-3, 8e-4, 4e-4, 2e-4, 1e-4, 5e-5)
 

@@ -10,13 +10,10 @@ max mu/mu_2, the wall complementarity residual, and Q*. Writes ``matrix.json`` a
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
-import sys
-import tempfile
 import time
 from pathlib import Path
+
+from ngfpetsc.output import write_json_and_markdown
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE = ROOT / "runs" / "paper" / "fig2_theta28.0.toml"
@@ -78,21 +75,14 @@ QUICK = {"paper W19 28.0 deg", "near onset W10 22.0 deg 1 d", "narrow W5", "coar
 
 
 def run_case(label, sets, out_root: Path, timeout: float, ranks: int = 1) -> dict:
+    from ngfpetsc.studies import run_cli
     out = out_root / "cases" / label.replace(" ", "_").replace("=", "").replace(",", "")
-    cmd = [sys.executable, "-m", "ngfpetsc", "run", str(BASE), "--out", str(out), "--no-plot",
-           "-ngf_quiet"] + [a for s in sets for a in ("--set", s)]
-    if ranks > 1:
-        import shutil
-        cmd = [shutil.which("mpiexec") or "mpiexec", "-n", str(ranks), "--oversubscribe"] + cmd
-    t0 = time.perf_counter()
+    r = run_cli(["run", BASE, "--no-plot", "-ngf_quiet"] + [a for s in sets for a in ("--set", s)],
+                out, ranks=ranks, timeout=timeout)
+    err = [f"timed out after {timeout:.0f} s"] if r.exit is None else r.stderr.strip().splitlines()
+    row = {"case": label, "exit": r.exit, "time_s": round(r.seconds, 2)}
     try:
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
-        code, err = r.returncode, r.stderr.strip().splitlines()
-    except subprocess.TimeoutExpired:
-        code, err = None, [f"timed out after {timeout:.0f} s"]
-    row = {"case": label, "exit": code, "time_s": round(time.perf_counter() - t0, 2)}
-    try:
-        s = json.loads((out / "summary.json").read_text())
+        s = r.summary
         sv = s["solver"]
         walls = s.get("walls") or {}
         comp = max((w["max_complementarity"] for w in walls.values()), default=None)
@@ -101,16 +91,9 @@ def run_case(label, sets, out_root: Path, timeout: float, ranks: int = 1) -> dic
                     "newton": sv.get("snes_its_total"), "Q_star": s.get("Q_star"),
                     "min_g": bounds.get("min_g"), "max_mu_over_mu2": bounds.get("max_mu_over_mu2"),
                     "complementarity": comp})
-    except (OSError, ValueError, KeyError):
+    except (TypeError, KeyError):          # no summary.json (None), or an incomplete one
         row.update({"converged": False, "reason": err[-1] if err else "no summary"})
     return row
-
-
-def write_atomic(path: Path, text: str):
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def markdown(rows) -> str:
@@ -134,7 +117,6 @@ def main():
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     cases = [c for c in CASES if not a.quick or c[0] in QUICK]
-    os.environ.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
     rows, t0 = [], time.perf_counter()
     for k, (label, sets, *rest) in enumerate(cases):
         row = run_case(label, sets, out, a.timeout, ranks=rest[0] if rest else 1)
@@ -142,8 +124,7 @@ def main():
         print(f"[{k + 1}/{len(cases)}] {label}: "
               f"{'converged' if row.get('converged') else row.get('reason')}"
               f" ({row['time_s']:.1f} s, {row.get('newton')} Newton)", flush=True)
-        write_atomic(out / "matrix.json", json.dumps(rows, indent=2) + "\n")
-        write_atomic(out / "matrix.md", markdown(rows))
+        write_json_and_markdown(out, "matrix", rows, markdown(rows), indent=2)
     print(f"{len(rows)} cases in {time.perf_counter() - t0:.0f} s -> {out / 'matrix.md'}")
 
 

@@ -26,8 +26,7 @@ import numpy as np
 
 from results_io import ROOT, run, write_results  # noqa: E402
 
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "tests"))     # reference.py: the independent solver of the tests
 ANGLES = ("26.1", "28.0")
 SPACINGS = (0.25, 0.125)
 

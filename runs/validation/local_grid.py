@@ -15,12 +15,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 
 from results_io import ROOT, run, write_results  # noqa: E402
 
-sys.path.insert(0, str(ROOT))
 ANGLES = ("26.1", "28.0")
 
 

@@ -21,14 +21,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 
 import numpy as np
 
 from results_io import ROOT, run, write_results  # noqa: E402
 
-sys.path.insert(0, str(ROOT))
 THETA_DEG = 21.6996
 DEPTHS = (0.5, 1.0, 2.0, 3.0)
 

@@ -1,0 +1,82 @@
+"""What scripted studies share (the benchmarks and studies under ``runs/``, and yours): one run
+of the command line in a directory of its own, read back through its ``summary.json``.
+
+>>> r = CliRun(exit=0, seconds=1.0, summary={"Q_star": 1.0}, stderr="", out=Path("o"))
+>>> r.ok, r.last_error
+(True, '')
+>>> CliRun(exit=None, seconds=9.0, summary=None, stderr="", out=Path("o")).last_error
+'timed out'
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+"""The repository (or installation) root: the directory the command runs in."""
+
+
+@dataclass(frozen=True)
+class CliRun:
+    """The result of :func:`run_cli`."""
+
+    exit: int | None
+    """The exit status; None when the run was stopped at its time limit."""
+    seconds: float
+    """Wall time of the whole process (start-up, solve and output)."""
+    summary: dict | None
+    """This run's ``summary.json``; None when it wrote none (a crash, a time-out, an input
+    error). Never an earlier run's: the directory is emptied first."""
+    stderr: str
+    out: Path
+
+    @property
+    def ok(self) -> bool:
+        return self.exit == 0 and self.summary is not None
+
+    @property
+    def last_error(self) -> str:
+        """The last line of standard error ('timed out' after a time-out), for a table cell."""
+        if self.exit is None:
+            return "timed out"
+        lines = self.stderr.strip().splitlines()
+        return lines[-1] if lines else ""
+
+
+def run_cli(args: list, out: Path, ranks: int = 1, timeout: float | None = None,
+            env: dict | None = None, tree: Path | None = None) -> CliRun:
+    """``python -m ngfpetsc <args> --out <out>`` (under ``mpiexec -n ranks`` for ranks > 1,
+    oversubscribed where ranks exceed the cores), in a fresh ``out``: the directory is removed
+    before the run, so a run that writes nothing is never read as an older one's summary.
+    ``tree``: another checkout's root whose package runs instead (an A/B comparison of two
+    commits, ``runs/bench/repeat.py``); relative paths in ``args`` are then from that tree."""
+    out = Path(out)
+    shutil.rmtree(out, ignore_errors=True)
+    cmd = [sys.executable, "-m", "ngfpetsc", *map(str, args), "--out", str(out)]
+    if ranks > 1:
+        cmd = [shutil.which("mpiexec") or "mpiexec", "-n", str(ranks)] + cmd
+    run_env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1", **(env or {}))
+    if hasattr(os, "geteuid") and os.geteuid() == 0:      # OpenMPI refuses root otherwise
+        run_env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        run_env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+    if tree is not None:
+        run_env["PYTHONPATH"] = str(tree)
+    t0 = time.perf_counter()
+    try:
+        p = subprocess.run(cmd, cwd=tree or ROOT, env=run_env, capture_output=True, text=True,
+                           timeout=timeout)
+        code, err = p.returncode, p.stderr
+    except subprocess.TimeoutExpired:
+        code, err = None, ""
+    seconds = time.perf_counter() - t0
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError):
+        summary = None
+    return CliRun(exit=code, seconds=seconds, summary=summary, stderr=err, out=out)
