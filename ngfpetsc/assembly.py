@@ -23,6 +23,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from .grid import G, V, Grid, fields_from_state, dv_dstate
+from .rheology import pressure, pressure_gradient
 
 
 @dataclass
@@ -272,7 +273,7 @@ class PatchGeometry:
     @cached_property
     def P_node(self) -> np.ndarray:
         """Hydrostatic pressure P = phi cos(theta) z at every local node."""
-        return self.phi * np.cos(self.theta) * self.grid.z[self.j]
+        return pressure(self.phi, self.theta, self.grid.z[self.j])
 
     @cached_property
     def P_cell_mean_root(self) -> np.ndarray:
@@ -286,7 +287,7 @@ class PatchGeometry:
         gr = self.grid
         z = gr.z[self.j]
         top, bottom = np.maximum(z - 0.5 * gr.dz, 0.0) ** 1.5, (z + 0.5 * gr.dz) ** 1.5
-        return self.phi * np.cos(self.theta) * ((2.0 / 3.0) * (bottom - top) / gr.dz) ** 2
+        return pressure_gradient(self.phi, self.theta) * ((2.0 / 3.0) * (bottom - top) / gr.dz) ** 2
 
     @cached_property
     def inv_sqrt_P_cv(self) -> np.ndarray:
@@ -300,7 +301,7 @@ class PatchGeometry:
         gr = self.grid
         z = gr.z[self.j]
         top, bottom = np.sqrt(np.maximum(z - 0.5 * gr.dz, 0.0)), np.sqrt(z + 0.5 * gr.dz)
-        return 2.0 * (bottom - top) / (gr.dz * np.sqrt(self.phi * np.cos(self.theta)))
+        return 2.0 * (bottom - top) / (gr.dz * np.sqrt(pressure_gradient(self.phi, self.theta)))
 
     def area(self, nodes) -> np.ndarray:
         """Control-volume area of the given nodes."""
@@ -313,7 +314,7 @@ class PatchGeometry:
         n = np.arange(self.n_nodes)
         ax = n[(n % nx) < nx - 1]
         az = n[n < self.n_nodes - nx]
-        pc = self.phi * np.cos(self.theta)
+        pc = pressure_gradient(self.phi, self.theta)
         ratio_x = np.full(ax.size, gr.dz / gr.dx)
         ratio_z = gr.cv_width(self.i[az]) / gr.dz
         P_x = pc * gr.z[self.j[ax]]

@@ -93,7 +93,7 @@ def column_profile(z: np.ndarray, dz: float, H: float, theta: float, m: rh.Mater
     n = z.size
     if t <= m.mu_s:
         return np.zeros(n), np.zeros(n)
-    P = m.phi * math.cos(theta) * z
+    P = rh.pressure(m.phi, theta, z)
     mu = np.maximum(t - wall_drag * z, 0.05)
     c = rh.relaxation_rate(mu, m)
     S = rh.local_source(mu, P, m)

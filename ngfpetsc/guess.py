@@ -14,6 +14,7 @@ from .column import centre_drag_factor, column_profile
 from .fluidity import smooth_excess
 from .grid import G, V, fields_from_state, state_from_fields
 from .problem import G_FLOOR, HeapFlowProblem
+from .rheology import pressure
 
 
 def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
@@ -45,7 +46,7 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
         v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m)
     if sc.effects.rheology == "local":      # static zones: the regularised law's creep at mu = 0
         s_eps = smooth_excess(np.array(-m.mu_s), float(sc.effects.local_eps))[0]
-        creep = (np.sqrt(m.phi * np.cos(sc.theta) * gr.z) * m.I_0 * s_eps
+        creep = (np.sqrt(pressure(m.phi, sc.theta, gr.z)) * m.I_0 * s_eps
                  / ((m.mu_s + s_eps) * m.mu_2))
         g1 = np.maximum(g1, creep)
     # Floored (default 1e-12 max g): the column's own tail is no better a start on the wide

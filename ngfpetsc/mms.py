@@ -80,7 +80,7 @@ class Manufactured:
         1 / sqrt(P) there)."""
         m, th = self.m, self.theta
         f = self._fields(x, z, self.g0)
-        pc = m.phi * math.cos(th)
+        pc = rh.pressure_gradient(m.phi, th)
         P = pc * z
         g = f["g"]
         k = P / g

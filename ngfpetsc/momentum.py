@@ -21,6 +21,7 @@ import numpy as np
 
 from .assembly import Patch, JacobianCOO
 from .grid import G, V
+from .rheology import pressure
 
 
 def gravity_load(p: Patch, coo: JacobianCOO | None = None):
@@ -55,7 +56,7 @@ def floor_no_slip(p: Patch, coo: JacobianCOO | None = None):
     nodes = p.own[p.j[p.own] == gr.nz - 1]
     if nodes.size == 0:
         return
-    P_H = p.phi * np.cos(p.theta) * gr.H
+    P_H = pressure(p.phi, p.theta, gr.H)
     c = P_H * gr.cv_width(p.i[nodes]) / (0.5 * gr.dz) / p.g[nodes]
     D = c * p.v[nodes]
     p.add_nodal(V, nodes, D)

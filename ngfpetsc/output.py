@@ -25,6 +25,7 @@ from petsc4py import PETSc
 from . import parallel, provenance, wall_friction
 from . import quantities as qty
 from .grid import G, V, gather_fields
+from .rheology import pressure
 
 RESULT_FILES = ("fields.h5", "fields.xdmf", "fields_mesh.h5", "flow.png")
 SWEEP_OUTPUTS = ("sweep.json", "sweep.csv", "points")
@@ -93,11 +94,11 @@ def collect(sol) -> dict | None:
                                    creeping_tail=sc.effects.rheology != "local")
     walls = None
     if sc.effects.walls == "friction" and not sol.static:
-        P = sc.material.phi * math.cos(sc.theta) * z
+        P = pressure(sc.material.phi, sc.theta, z)
         delta = sol.problem.wall_slip_delta if sol.problem is not None else 0.0
         law = wall_friction.law_of(sc.effects)
-        walls = {side: qty.wall_state(z, v[:, i], Rv[:, i], law.coefficient(v[:, i])[0], P,
-                                      gr.dz, delta)
+        walls = {side: qty.wall_state(z, v[:, i], wall_friction.unused_friction(
+                     law, v[:, i], Rv[:, i], P, gr.dz, delta), P, delta)
                  for side, i in (("left", 0), ("right", gr.nx))}
     bounds = {
         "min_v": float(v.min()),

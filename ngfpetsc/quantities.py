@@ -147,20 +147,15 @@ def summarize(x, z, dz, H, v, mu, mu_s, window=None,
     return out, profiles
 
 
-def wall_state(z, v_wall_node, R_wall, mu_w, P, dz, delta: float = 0.0) -> dict:
+def wall_state(z, v_wall_node, gap, P, delta: float = 0.0) -> dict:
     """Stick/slip split and complementarity residuals at the nodes of one side wall.
 
-    Traction from the discrete balance: tau_w = mu_w P - R_v / dz. Conditions:
-    v >= 0, mu_w P - tau_w >= 0, v (mu_w P - tau_w) = 0, reported relative to the pressure P
-    (the traction excess as (tau_w - mu_w P) / P, the product as |v gap| / (P max v)), which
-    stays meaningful for mu_w = 0. With the smoothed law of the local rheology (``delta`` > 0,
-    ``wall_friction.regularised_coulomb``) the traction is mu_w P v / sqrt(v^2 + delta^2), and
+    ``gap`` = mu_w P - tau_w, the unused friction (``wall_friction.unused_friction``: the wall
+    law's own traction). Conditions: v >= 0, gap >= 0, v gap = 0, reported relative to the
+    pressure P (the traction excess as -gap / P, the product as |v gap| / (P max v)), which
+    stays meaningful for mu_w = 0. With the smoothed law of the local rheology (``delta`` > 0)
     a node on the viscous branch (v < delta) counts as sticking.
     """
-    if delta > 0:
-        gap = mu_w * P * (1.0 - v_wall_node / np.sqrt(v_wall_node**2 + delta**2))
-    else:
-        gap = R_wall / dz                           # mu_w P - tau_w, the unused friction
     stick = v_wall_node <= delta
     scale_t = np.maximum(P, 1e-300)
     v_scale = max(float(np.max(np.abs(v_wall_node))), 1e-300)

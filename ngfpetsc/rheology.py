@@ -40,9 +40,26 @@ True
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, asdict
 
 import numpy as np
+
+
+def pressure_gradient(phi: float, theta: float) -> float:
+    """dP/dz = phi cos(theta): the hydrostatic pressure's growth with depth below the free
+    surface (units rho_s g; theta in radians)."""
+    return phi * math.cos(theta)
+
+
+def pressure(phi: float, theta: float, z):
+    """The hydrostatic pressure P = phi cos(theta) z at depth z below the free surface (units
+    rho_s g d; z a number or an array): the one place the model's P is written.
+
+    >>> round(pressure(0.62, 0.0, 10.0), 12)
+    6.2
+    """
+    return pressure_gradient(phi, theta) * z
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from petsc4py import PETSc
 
 from .assembly import Patch, JacobianCOO
 from .grid import V
+from .rheology import pressure
 
 
 def wall_nodes(p: Patch) -> np.ndarray:
@@ -130,11 +131,21 @@ def regularised_coulomb(p: Patch, law: FrictionLaw, delta: float,
             coo.add(rows, rows, dmu * p.P_node[nodes] * p.grid.dz * v / root)
 
 
+def unused_friction(law: FrictionLaw, v: np.ndarray, R_wall: np.ndarray, P: np.ndarray,
+                    dz: float, delta: float = 0.0) -> np.ndarray:
+    """mu_w P - tau_w at the nodes of one side wall, what its wall_state reports: from the
+    discrete balance, R_v / dz, for the exact law; mu_w P (1 - v / sqrt(v^2 + delta^2)) for
+    the smoothed one of :func:`regularised_coulomb` (``delta`` > 0)."""
+    if delta > 0:
+        return law.coefficient(v)[0] * P * (1.0 - v / np.sqrt(v**2 + delta**2))
+    return R_wall / dz
+
+
 def no_slip(p: Patch, coo: JacobianCOO | None = None):
     """Replace the wall velocity rows by ``(P dz/dx) ell = 0`` (scaled like their neighbours)."""
     nodes = wall_nodes(p)
     rows = 2 * nodes + V
-    scale = np.maximum(p.P_node[nodes], p.phi * np.cos(p.theta) * p.grid.dz) * p.grid.dz / p.grid.dx
+    scale = np.maximum(p.P_node[nodes], pressure(p.phi, p.theta, p.grid.dz)) * p.grid.dz / p.grid.dx
     p.R[rows] = scale * p.ell[nodes]
     p.R_abs[rows] = np.abs(p.R[rows])
     if coo is not None:
@@ -152,7 +163,7 @@ def semismooth_complementarity(p: Patch, coo: JacobianCOO | None = None):
     """
     nodes = wall_nodes(p)
     rows = 2 * nodes + V
-    c = np.maximum(p.P_node[nodes], p.phi * np.cos(p.theta) * p.grid.dz) * p.grid.dz / p.grid.dx
+    c = np.maximum(p.P_node[nodes], pressure(p.phi, p.theta, p.grid.dz)) * p.grid.dz / p.grid.dx
     cl = c * p.ell[nodes]
     stick = cl < p.R[rows]
     p.R[rows] = np.where(stick, cl, p.R[rows])
