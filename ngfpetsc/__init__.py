@@ -2,7 +2,8 @@
 
 Modules, one job each (docs/architecture.md has the layers and where to change what):
 
-* ``rheology``      pointwise constitutive laws (numpy only)
+* ``rheology``      pointwise constitutive laws and the pressure P (numpy only)
+* ``wall_laws``     the registry of side-wall kinds (what each is apart from its terms)
 * ``quantities``    reported numbers from arrays (Q*, v_max, h, lambda, wall stick/slip)
 * ``parallel``      the collective reductions every module uses; independent chains over MPI
 * ``scene``, ``presets``   scene files (schema, validation, overrides) and option sets as data
@@ -27,6 +28,7 @@ Modules, one job each (docs/architecture.md has the layers and where to change w
                     observables as functionals of v, adjoint and tangent derivatives, fit.json
                     and fit.png, the command
 * ``output``, ``plotting``, ``provenance``   files, figures, the code's identity
+* ``studies``       a command-line run in a fresh directory, read back: the runs/ scripts' runner
 * ``interrupt``, ``sizing``, ``cli``   Ctrl-C, the pre-flight memory estimate, the command line
 """
 import os as _os

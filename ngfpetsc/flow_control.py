@@ -35,6 +35,7 @@ from .scene import Scene
 from .sequencing import levels
 from .solution import Solution
 from .solver import solve
+from .wall_laws import DEPTH_PLAN_DRAG, kind_of
 
 FINE_SECANT_STEPS = 6
 
@@ -51,7 +52,7 @@ def angle_range(m) -> tuple[float, float]:
             math.degrees(math.atan(m.mu_s + STEEPEST_SHARE * (m.mu_2 - m.mu_s))))
 
 
-def estimate_angle(scene: Scene, target: float, drag_factor: float = 0.6) -> float:
+def estimate_angle(scene: Scene, target: float, drag_factor: float = DEPTH_PLAN_DRAG) -> float:
     """Angle (deg) at which the width-averaged column carries Q* = target (bisection; cheap).
 
     >>> from ngfpetsc.scene import scene_from_dict
@@ -63,8 +64,8 @@ def estimate_angle(scene: Scene, target: float, drag_factor: float = 0.6) -> flo
     import numpy as np
     from .column import column_profile
     g, m = scene.geometry, scene.material
-    drag = (scene.effects.mu_w * drag_factor if scene.effects.walls == "friction" else
-            (m.mu_s if scene.effects.walls == "no_slip" else 0.0)) / g.W
+    drag = kind_of(scene.effects.walls).column_drag(scene.effects.mu_w, m.mu_s, g.W,
+                                                    factor=drag_factor)
     dz = min(g.dz, 0.25)
     z = (np.arange(int(round(g.H / dz))) + 0.5) * dz
     lo, hi = angle_range(m)

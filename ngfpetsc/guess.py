@@ -15,6 +15,7 @@ from .fluidity import smooth_excess
 from .grid import G, V, fields_from_state, state_from_fields
 from .problem import G_FLOOR, HeapFlowProblem
 from .rheology import pressure
+from .wall_laws import kind_of
 
 
 def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
@@ -35,12 +36,11 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
     ``floor``: g is kept above this fraction of its maximum (``-ngf_guess_floor``).
     """
     sc, gr = problem.scene, problem.grid
-    m, walls = sc.material, sc.effects.walls
-    if walls == "friction" and drag_factor is None:
+    m, walls = sc.material, kind_of(sc.effects.walls)
+    if walls.stick_slip and drag_factor is None:
         drag_factor = centre_drag_factor(gr.z, gr.dz, gr.H, sc.theta, m, gr.W, sc.effects.mu_w)
-    drag = {"friction": sc.effects.mu_w * (1.0 if drag_factor is None else drag_factor),
-            "frictionless": 0.0,
-            "no_slip": m.mu_s}[walls] / gr.W
+    drag = walls.column_drag(sc.effects.mu_w, m.mu_s, gr.W,
+                             factor=1.0 if drag_factor is None else drag_factor)
     v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m, wall_drag=drag)
     if not g1.any():    # the drag stops the whole column (just above yield): no drag instead
         v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m)
@@ -57,7 +57,7 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
     (xs, ys), (xm, ym) = gr.da.getCorners()
     a = X.getArray().reshape(ym, xm, 2)
     shape = np.ones(xm)
-    if walls == "no_slip":
+    if walls.pins_velocity:
         x = gr.x[xs:xs + xm]
         shape = 4.0 * x * (gr.W - x) / gr.W**2
     kind = kind or sc.solver.get("initial_guess", "column")

@@ -15,7 +15,8 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import parallel
-from .problem import _EVENTS, VI_ACTIVE_TOL, HeapFlowProblem
+from .problem import _EVENTS, HeapFlowProblem
+from .wall_friction import held_active
 
 MAX_HALVINGS = 40   # domain halvings of one step before it is taken anyway (then NaN backs off)
 
@@ -187,7 +188,7 @@ class MeritLineSearch:
         i = p.i[p.own]
         wall = pb.grid.is_wall(i)
         ell = p.ell[p.own]
-        frozen = wall & (ell > 0) & (ell <= VI_ACTIVE_TOL) & (p.R[2 * p.own] > 0)
+        frozen = wall & held_active(ell, p.R[2 * p.own])
         if frozen.any():
             y = Y.getArray().reshape(-1, 2)
             y[frozen, 0] = ell[frozen]

@@ -26,6 +26,7 @@ from . import parallel, provenance, wall_friction
 from . import quantities as qty
 from .grid import G, V, gather_fields
 from .rheology import pressure
+from .wall_laws import kind_of
 
 RESULT_FILES = ("fields.h5", "fields.xdmf", "fields_mesh.h5", "flow.png")
 SWEEP_OUTPUTS = ("sweep.json", "sweep.csv", "points")
@@ -93,7 +94,7 @@ def collect(sol) -> dict | None:
         scal, prof = qty.summarize(x, z, gr.dz, gr.H, v, mu, sc.material.mu_s, window,
                                    creeping_tail=sc.effects.rheology != "local")
     walls = None
-    if sc.effects.walls == "friction" and not sol.static:
+    if kind_of(sc.effects.walls).stick_slip and not sol.static:
         P = pressure(sc.material.phi, sc.theta, z)
         delta = sol.problem.wall_slip_delta if sol.problem is not None else 0.0
         law = wall_friction.law_of(sc.effects)

@@ -36,8 +36,8 @@ from . import fluidity, momentum, parallel, wall_friction
 from .assembly import Patch, PatchGeometry, insert_jacobian
 from .grid import G, V, Grid, state_from_fields
 from .scene import Scene
+from .wall_laws import kind_of
 
-VI_ACTIVE_TOL = 1e-8   # PETSc's RSLS: |x - bound| <= 1e-8 with F pushing outwards is "active"
 
 _EVENTS = {name: PETSc.Log.Event(f"ngf{name}") for name in ("Residual", "Jacobian", "Precheck")}
 
@@ -50,13 +50,6 @@ W = 19, 0.25 d started Newton from g = 1e-308 and ended in DIVERGED_FNORM_NAN.) 
 converged tail of the robustness matrix, W = 19, H = 300, reaches g = 1e-94
 (runs/stress/results/matrix.md); extrapolating its decay, the floor lies near H = 800."""
 
-WALL_CREEP_FACTOR = 100.0
-"""The smoothed wall law of the local rheology is viscous below the slip velocity
-delta = WALL_CREEP_FACTOR eps^2 (in sqrt(G d)). The regularised bulk creeps at about 2.5 eps^2
-where it is rigid in the exact law (measured, W = 19, 0.25 d), so a wall next to rigid
-material sits well inside the viscous branch (no degenerate stick/slip), and the wall's error
-is O(eps^2) like the bulk's: delta = eps gave first-order convergence in eps and let the
-stuck wall region slide at up to 1e-4."""
 
 
 def cell_mean_source(scene: Scene) -> bool:
@@ -116,37 +109,29 @@ class HeapFlowProblem:
         else:
             terms.append(partial(fluidity.local_relaxation, m=m,
                                  cell_mean=cell_mean_source(scene)))
-        # the local law's rigid zones make the exact wall complementarity degenerate: there the
-        # wall law is smoothed on the bulk's creep scale (``wall_friction.regularised_coulomb``)
-        smooth_wall = eff.walls == "friction" and eff.rheology == "local" and eff.local_eps > 0
-        self.wall_slip_delta = WALL_CREEP_FACTOR * float(eff.local_eps) ** 2 if smooth_wall else 0.0
-        if smooth_wall:
-            terms.append(partial(wall_friction.regularised_coulomb,
-                                 law=wall_friction.law_of(eff), delta=self.wall_slip_delta))
-        elif eff.walls == "friction":
-            terms.append(partial(wall_friction.coulomb_traction, law=wall_friction.law_of(eff)))
-        if mms is not None:
-            from .mms import manufactured_source
-            terms.append(manufactured_source(mms))
-        if not (eff.rheology == "local" and eff.local_eps > 0):
-            terms.append(partial(fluidity.pole_free_weight, m=m))
-        if eff.walls == "no_slip":
-            terms.append(wall_friction.no_slip)
         comp = scene.solver.get("complementarity", "auto")
         if comp == "auto":
             comp = "semismooth"
         if self.dynamic:
             comp = "semismooth"      # TS's implicit steps run plain newtonls (no bounds)
         semismooth = comp == "semismooth"
-        exact_wall = eff.walls == "friction" and not smooth_wall
-        if exact_wall and semismooth:
-            terms.append(wall_friction.semismooth_complementarity)
-        self.terms = terms
+        # the wall's terms, by its kind (wall_laws, wall_friction.wall_terms): tractions with
+        # the bulk's terms, row replacements (v_wall = 0, min(c ell, R)) last
+        self.wall_slip_delta = wall_friction.smoothing_delta(eff)
+        traction, replacements = wall_friction.wall_terms(eff, self.wall_slip_delta, semismooth)
+        terms += traction
+        if mms is not None:
+            from .mms import manufactured_source
+            terms.append(manufactured_source(mms))
+        if not (eff.rheology == "local" and eff.local_eps > 0):
+            terms.append(partial(fluidity.pole_free_weight, m=m))
+        self.terms = terms + replacements
+        exact_wall = wall_friction.exact_complementarity(eff, self.wall_slip_delta)
         self.uses_vi = exact_wall and not semismooth
         self.complementarity = exact_wall
         mode = scene.solver.get("iterates", "auto")
         if mode == "auto":
-            mode = "extended" if eff.walls == "no_slip" else "physical"
+            mode = "extended" if kind_of(eff.walls).extended_iterates else "physical"
         self.keep_physical = mode == "physical"
         self.eliminate_g = (eff.rheology == "local" and eff.local_eps > 0 and not self.dynamic
                             and mms is None and eliminate_g)
@@ -349,7 +334,7 @@ class HeapFlowProblem:
         wall = self.grid.is_wall(i)
         ell = p.ell[p.own]
         R = p.R[2 * p.own]
-        snap = wall & (((ell > 0) & (ell <= VI_ACTIVE_TOL) & (R > 0)) | (ell < 0))
+        snap = wall & (wall_friction.held_active(ell, R) | (ell < 0))
         a = X.getArray().reshape(-1, 2)
         a[snap, 0] = 0.0
         return parallel.total(X.getComm(), int(snap.sum()))

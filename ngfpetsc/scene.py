@@ -26,6 +26,7 @@ from typing import Any, Callable
 
 from .presets import PRESETS
 from .rheology import Material
+from .wall_laws import KINDS as WALL_KINDS
 
 
 class SceneError(ValueError):
@@ -108,7 +109,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
         "t0": (NUMBER, 1.0, _positive, "time scale t_0 of the dynamic form (results do not "
                "depend on it)"),
         "t_end": (NUMBER, 1000.0, _positive, "dynamic form: integrate to t_end * t_0"),
-        "walls": (str, "friction", _one_of("friction", "frictionless", "no_slip"),
+        "walls": (str, "friction", _one_of(*WALL_KINDS),
                   "side-wall law: Coulomb 'friction' (SNESVI), 'frictionless', or 'no_slip'"),
         "mu_w": (NUMBER, None, _nonnegative,
                  "wall friction coefficient for walls = 'friction' (default 0.32, the paper's "
@@ -428,13 +429,14 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
             raise SceneError("material.A: must be 0 with effects.rheology = 'local' "
                              f"(got {m['A']:g})")
         m["A"] = 0.0
-    if e["walls"] == "friction":
+    frictional = WALL_KINDS[e["walls"]].takes_friction_coefficient
+    if frictional:
         e.setdefault("mu_w", 0.32)
     elif "mu_w" in e:
         raise SceneError(f"effects.mu_w: only allowed with effects.walls = 'friction' "
                          f"(walls = {e['walls']!r})")
     rate = e["wall_law"] == "rate_dependent"
-    if rate and e["walls"] != "friction":
+    if rate and not frictional:
         raise SceneError(f"effects.wall_law: 'rate_dependent' needs effects.walls = 'friction' "
                          f"(walls = {e['walls']!r})")
     for key in ("mu_w1", "v_w0"):

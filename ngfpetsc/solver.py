@@ -44,6 +44,7 @@ from .scene import Scene, SceneError
 from .sequencing import FIRST_DEPTH, depth_steps, extend_depth, levels, prolong
 from .solution import Solution, stage_record
 from .strategy import LOCAL_EPS_FIRST, Strategy
+from .wall_laws import DEPTH_PLAN_DRAG, kind_of
 
 __all__ = ["solve", "Solution", "OptionError", "depth_plan", "failure_message", "scene_grid"]
 
@@ -241,7 +242,7 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
                   pointwise_rtol=None if last else intermediate_rtol(strategy.config),
                   interpolated=prev is not None and prev.grid.H == H,
                   column_start=prev is None and X0 is None and mms is None
-                  and sc.effects.walls == "friction")
+                  and kind_of(sc.effects.walls).stick_slip)
         sol = strategy.solve_level(problem, X, verbose, allow_continuation=(k == 0 and mms is None),
                                    run=run)
         continued += [dict(c, stage=k + 1) for c in sol.continuation]
@@ -371,8 +372,8 @@ def depth_plan(scene: Scene, dz: float, mode: str = "auto") -> list[float]:
         return [g.H]
     if mode == "always":
         return depth_steps(g.H, dz)
-    drag = {"friction": 0.6 * scene.effects.mu_w, "frictionless": 0.0,
-            "no_slip": m.mu_s}[scene.effects.walls] / g.W
+    drag = kind_of(scene.effects.walls).column_drag(scene.effects.mu_w, m.mu_s, g.W,
+                                                    factor=DEPTH_PLAN_DRAG)
     z = (np.arange(int(round(g.H / dz))) + 0.5) * dz
     v, _ = column_profile(z, dz, g.H, scene.theta, m, wall_drag=drag)
     first = max(FIRST_DEPTH, 2.0 * flowing_depth(z, v, g.H))
@@ -411,7 +412,7 @@ def failure_message(sol: Solution) -> str:
         hints.append("the continuation of the regularised local law in eps stalled even at the "
                      "gentlest ratio (docs/numerics.md, 'The local law'): a larger "
                      "effects.local_eps, whose error is O(eps^2), or a coarser grid")
-    if sc.effects.walls == "no_slip":
+    if kind_of(sc.effects.walls).pins_velocity:
         hints.append("no-slip walls carry a shear band of width about A d and a corner "
                      "singularity at the free surface (docs/robustness.md): a known hard case")
     if not hints:

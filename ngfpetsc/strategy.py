@@ -32,6 +32,7 @@ from .options import ROLE_PREFIXES
 from .presets import is_fieldsplit
 from .problem import HeapFlowProblem
 from .scene import Scene
+from .wall_laws import kind_of
 from .solution import Solution, stage_record
 
 NEWTON_PHASE_MAX_IT = 40
@@ -159,7 +160,7 @@ class Strategy:
             sol = self.globalized(problem, X, verbose, run)
             if not sol.converged and vi_ok:
                 sol = self.vi_fallback(problem, backup, X, sol, verbose, run)
-        if not sol.converged and allow_continuation and scene.effects.walls == "friction":
+        if not sol.converged and allow_continuation and kind_of(scene.effects.walls).stick_slip:
             sol = self._retry_guesses(problem, X, sol, verbose, run)
         if not sol.converged and allow_continuation and self.config.continuation == "auto":
             if verbose:

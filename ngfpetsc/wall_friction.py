@@ -27,6 +27,27 @@ from petsc4py import PETSc
 from .assembly import Patch, JacobianCOO
 from .grid import V
 from .rheology import pressure
+from .wall_laws import kind_of
+
+WALL_CREEP_FACTOR = 100.0
+"""The smoothed wall law of the local rheology is viscous below the slip velocity
+delta = WALL_CREEP_FACTOR eps^2 (in sqrt(G d)). The regularised bulk creeps at about 2.5 eps^2
+where it is rigid in the exact law (measured, W = 19, 0.25 d), so a wall next to rigid
+material sits well inside the viscous branch (no degenerate stick/slip), and the wall's error
+is O(eps^2) like the bulk's: delta = eps gave first-order convergence in eps and let the
+stuck wall region slide at up to 1e-4."""
+
+
+VI_ACTIVE_TOL = 1e-8
+"""PETSc's reduced-space VI method (RSLS) calls a bounded unknown active when it lies within
+1e-8 of its bound with a residual pushing outwards, and never moves it again."""
+
+
+def held_active(ell: np.ndarray, R_v: np.ndarray) -> np.ndarray:
+    """Wall nodes (their ell and v-row residuals) that RSLS holds as active although they are
+    not on the bound, 0 < ell <= VI_ACTIVE_TOL with R_v > 0: the solver puts them exactly on
+    it (``HeapFlowProblem.snap_to_bound``, the pre-check's ``_land_on_bound``)."""
+    return (ell > 0) & (ell <= VI_ACTIVE_TOL) & (R_v > 0)
 
 
 def wall_nodes(p: Patch) -> np.ndarray:
@@ -116,7 +137,7 @@ def regularised_coulomb(p: Patch, law: FrictionLaw, delta: float,
     0.25 d). Here the wall slips viscously below the velocity ``delta`` and by Coulomb above
     it: the row is smooth, needs no bounds, and differs from Coulomb by O(delta^2 / v^2)
     wherever the wall slips at v >> delta. ``HeapFlowProblem`` sets delta = 100 local_eps^2
-    (``problem.WALL_CREEP_FACTOR``).
+    (:data:`WALL_CREEP_FACTOR`).
     """
     nodes = wall_nodes(p)
     v = p.v[nodes]
@@ -139,6 +160,45 @@ def unused_friction(law: FrictionLaw, v: np.ndarray, R_wall: np.ndarray, P: np.n
     if delta > 0:
         return law.coefficient(v)[0] * P * (1.0 - v / np.sqrt(v**2 + delta**2))
     return R_wall / dz
+
+
+def smoothing_delta(effects) -> float:
+    """The slip velocity below which the wall law is viscous (:func:`regularised_coulomb`):
+    WALL_CREEP_FACTOR local_eps^2 on friction walls with the regularised local law, whose
+    rigid zones make the exact complementarity degenerate; 0 (the exact law) otherwise."""
+    smooth = kind_of(effects.walls).stick_slip and effects.rheology == "local" \
+        and effects.local_eps > 0
+    return WALL_CREEP_FACTOR * float(effects.local_eps) ** 2 if smooth else 0.0
+
+
+def exact_complementarity(effects, delta: float) -> bool:
+    """Whether the wall carries the exact stick/slip complementarity (friction walls with the
+    unsmoothed law, ``delta`` = 0)."""
+    return kind_of(effects.walls).stick_slip and delta == 0.0
+
+
+def wall_terms(effects, delta: float, semismooth: bool) -> tuple[list, list]:
+    """The residual terms of the scene's walls (``effects.walls``, ``wall_laws``): (tractions,
+    added with the bulk's terms; row replacements, applied after every other term).
+
+    Friction: the Coulomb traction (:func:`coulomb_traction`, or :func:`regularised_coulomb`
+    with ``delta`` > 0) and, on the semismooth path, the rows min(c ell, R)
+    (:func:`semismooth_complementarity`); no slip: the rows v_wall = 0 (:func:`no_slip`);
+    frictionless: none (the natural condition)."""
+    from functools import partial
+    kind = kind_of(effects.walls)
+    traction, replacements = [], []
+    if kind.stick_slip:
+        law = law_of(effects)
+        if delta > 0:
+            traction.append(partial(regularised_coulomb, law=law, delta=delta))
+        else:
+            traction.append(partial(coulomb_traction, law=law))
+            if semismooth:
+                replacements.append(semismooth_complementarity)
+    if kind.pins_velocity:
+        replacements.append(no_slip)
+    return traction, replacements
 
 
 def no_slip(p: Patch, coo: JacobianCOO | None = None):
