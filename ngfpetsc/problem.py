@@ -89,10 +89,14 @@ def stepping_stone_changes(scene: Scene) -> dict:
 class HeapFlowProblem:
     """Residual, Jacobian, bounds and domain checks for one scene on one grid."""
 
-    def __init__(self, scene: Scene, grid: Grid, mms=None, eliminate_g: bool = True):
+    def __init__(self, scene: Scene, grid: Grid, mms=None, eliminate_g: bool = True,
+                 wall_treatment: str | None = None):
         """``eliminate_g``: the local law's g put on its row's root after every step
         (:meth:`eliminate_fluidity`); the solver passes it from its configuration
-        (``ngfpetsc.strategy.Strategy.problem``)."""
+        (``ngfpetsc.strategy.Strategy.problem``). ``wall_treatment``: how the friction walls'
+        complementarity is solved, "semismooth" (the rows min(c ell, R)) or "vi" (SNESVI with
+        the bound v_wall >= 0); default the scene's ``solver.complementarity`` ("auto":
+        semismooth). The strategy's SNESVI fallback passes "vi"."""
         self.scene, self.grid = scene, grid
         m, eff = scene.material, scene.effects
         self.material = m
@@ -109,7 +113,7 @@ class HeapFlowProblem:
         else:
             terms.append(partial(fluidity.local_relaxation, m=m,
                                  cell_mean=cell_mean_source(scene)))
-        comp = scene.solver.get("complementarity", "auto")
+        comp = wall_treatment or scene.solver.get("complementarity", "auto")
         if comp == "auto":
             comp = "semismooth"
         if self.dynamic:

@@ -86,10 +86,13 @@ class Strategy:
         self.config = config
         self.newton = newton
 
-    def problem(self, scene: Scene, grid, mms=None) -> HeapFlowProblem:
+    def problem(self, scene: Scene, grid, mms=None,
+                wall_treatment: str | None = None) -> HeapFlowProblem:
         """The discrete equations of ``scene`` on ``grid``, with this configuration's g
-        elimination (the local law)."""
-        return HeapFlowProblem(scene, grid, mms=mms, eliminate_g=self.config.eliminate_g)
+        elimination (the local law) and ``wall_treatment`` ("vi" for the SNESVI fallback;
+        default the scene's)."""
+        return HeapFlowProblem(scene, grid, mms=mms, eliminate_g=self.config.eliminate_g,
+                               wall_treatment=wall_treatment)
 
     def solve_phase(self, problem, X, verbose, run: Run) -> Solution:
         return self.newton(problem, X, self.config, verbose, run)
@@ -232,7 +235,7 @@ class Strategy:
         if verbose:
             PETSc.Sys.Print(f"  solve failed ({failed.reason}); again with SNESVI and the "
                             "row-scaled merit")
-        vi = self.problem(problem.scene.replace(**{"solver.complementarity": "vi"}), problem.grid)
+        vi = self.problem(problem.scene, problem.grid, wall_treatment="vi")
         Xv = start.copy()
         sol = _absorb(self.globalized(vi, Xv, verbose, replace(
             run, label=run.label + "[vi] ", accept_plain=False)), failed)
