@@ -17,5 +17,5 @@ accuracy:       ## error against cost (runs/accuracy/results/)
 	./dev study accuracy
 stress:         ## the robustness matrix (runs/stress/results/)
 	./dev study matrix
-local-eps:      ## the local rheology's eps study (runs/paper/results/, docs/figures/local_eps.png)
+local-eps:      ## the local rheology's eps study (runs/validation/results/local_eps.*, docs/figures/local_eps.png)
 	./dev study local_eps

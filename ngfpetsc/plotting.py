@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 STYLE = {"font.family": "STIXGeneral", "mathtext.fontset": "stix", "font.size": 9,
-         "axes.labelsize": 9, "axes.titlesize": 9, "legend.fontsize": 7.5,
+         "axes.labelsize": 9, "axes.titlesize": 9, "legend.fontsize": 8,
          "xtick.labelsize": 8, "ytick.labelsize": 8, "lines.linewidth": 1.2,
          "lines.markersize": 4, "axes.linewidth": 0.6, "xtick.direction": "in",
          "ytick.direction": "in", "xtick.top": True, "ytick.right": True,

@@ -248,7 +248,7 @@ def error_panel(ax, rows: list[dict], series, values, ylabel: str):
     ax.grid(True, which="major", alpha=0.25)
     if top:
         ax.set_ylim(top=top * 12)
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
               frameon=False, columnspacing=1.0)
 
 
@@ -274,7 +274,7 @@ def h_panel(ax, rows: list[dict], series, values, ylabel: str):
     ax.set_xlabel(r"$h/d$ (the larger spacing)")
     ax.set_ylabel(ylabel)
     ax.grid(True, which="major", alpha=0.25)
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
               frameon=False, columnspacing=1.0)
 
 
@@ -297,17 +297,14 @@ def plot(rows: list[dict], path: Path, title: str):
     def ab(key, k):
         return absolute[key][k] if key in absolute else rows[k].get(key)
 
-    style = {"font.family": "STIXGeneral", "mathtext.fontset": "stix", "font.size": 9,
-             "xtick.direction": "in", "ytick.direction": "in", "xtick.top": True,
-             "ytick.right": True}
-    with plt.rc_context(style):
+    from ngfpetsc.plotting import STYLE, panel_letter
+    with plt.rc_context(STYLE):
         fig, ax = plt.subplots(1, 3, figsize=(12.0, 3.6), gridspec_kw={"wspace": 0.28})
         h_panel(ax[0], rows, RELATIVE, rel, "relative error")
         error_panel(ax[1], rows, RELATIVE, rel, "relative error")
         error_panel(ax[2], rows, ABSOLUTE, ab, "absolute error")
         for a, letter in zip(ax, "abc"):
-            a.text(-0.02, 1.015, f"({letter})", transform=a.transAxes, ha="right", va="bottom",
-                   fontsize=10)
+            panel_letter(a, letter)
         fig.suptitle(title, fontsize=9)
         from ngfpetsc.output import atomic_path
         with atomic_path(path) as tmp:

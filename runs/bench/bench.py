@@ -140,37 +140,46 @@ def write_atomic(path: Path, text: str):
 
 
 def plot(rows: list[dict], path: Path):
-    """Log-log: solve time and peak memory per rank against unknowns, per preset and ranks;
-    lines join the W = 142 grids, the W = 19 grid is an open marker of the same colour."""
+    """Log-log: (a) solve time and (b) peak memory per rank against unknowns, per preset and
+    ranks; lines join the W = 142 grids, the W = 19 grid is an open marker of the same colour."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    configs = sorted({(r["preset"], r["ranks"]) for r in rows})
-    for c, (preset, ranks) in enumerate(configs):
-        colour = colours[c % len(colours)]
-        for ax, key in zip(axes, ("solve_s", "peak_rss_mb")):
-            ok = [r for r in rows if r["preset"] == preset and r["ranks"] == ranks
-                  and r.get("converged") and r.get(key)]
-            wide = sorted((r["dofs"], r[key]) for r in ok if r["grid"].startswith("w142"))
-            narrow = [(r["dofs"], r[key]) for r in ok if not r["grid"].startswith("w142")]
-            if wide:
-                ax.loglog(*zip(*wide), "o-" if ranks == 1 else "s--", color=colour,
-                          label=f"{preset}, {ranks} rank(s)")
-            if narrow:
-                ax.loglog(*zip(*narrow), "o" if ranks == 1 else "s", mfc="none", color=colour)
-    for ax, label in zip(axes, ("solve time [s]", "peak memory per rank [MB]")):
-        ax.set_xlabel("unknowns solved (half width where mirrored)")
-        ax.set_ylabel(label)
-        ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_title("W = 142, H = 140 at 1, 0.5, 0.25, 0.125 d (lines); W = 19 at 0.125 d (open)",
-                      fontsize=8)
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
+    from matplotlib.lines import Line2D
     from ngfpetsc.output import savefig
-    savefig(fig, path, dpi=120)
-    plt.close(fig)
+    from ngfpetsc.plotting import STYLE, panel_letter
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, 2, figsize=(7.4, 3.3))
+        colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        configs = sorted({(r["preset"], r["ranks"]) for r in rows})
+        for c, (preset, ranks) in enumerate(configs):
+            colour = colours[c % len(colours)]
+            for ax, key in zip(axes, ("solve_s", "peak_rss_mb")):
+                ok = [r for r in rows if r["preset"] == preset and r["ranks"] == ranks
+                      and r.get("converged") and r.get(key)]
+                wide = sorted((r["dofs"], r[key]) for r in ok if r["grid"].startswith("w142"))
+                narrow = [(r["dofs"], r[key]) for r in ok if not r["grid"].startswith("w142")]
+                if wide:
+                    ax.loglog(*zip(*wide), "o-" if ranks == 1 else "s--", color=colour,
+                              label=f"{preset.replace('_', ' ')}, {ranks} rank"
+                                    + ("s" if ranks > 1 else ""))
+                if narrow:
+                    ax.loglog(*zip(*narrow), "o" if ranks == 1 else "s", mfc="none",
+                              color=colour)
+        for ax, label, letter in zip(axes, ("solve time [s]", "peak memory per rank [MB]"),
+                                     "ab"):
+            ax.set_xlabel("unknowns solved (half width where mirrored)")
+            ax.set_ylabel(label)
+            panel_letter(ax, letter)
+        handles, labels = axes[0].get_legend_handles_labels()
+        handles += [Line2D([], [], color="0.3", marker="o", ls="-"),
+                    Line2D([], [], color="0.3", marker="o", ls="none", mfc="none")]
+        labels += [r"$W = 142d$, $H = 140d$ at $1, 0.5, 0.25, 0.125\,d$",
+                   r"$W = 19d$ at $0.125\,d$"]
+        fig.tight_layout(rect=(0, 0.2, 1, 1))
+        fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncol=3)
+        savefig(fig, path, dpi=160)
+        plt.close(fig)
 
 
 def main():

@@ -252,7 +252,8 @@ def fig5_W_panel(ax, c: dict, rec: dict):
     if deep.get("lambda"):
         lam = [np.nan if v is None else v for v in deep["lambda"]]
         lo, hi = deep["decades"]
-        label = rf"decay at large depth ($10^{{-{lo}}}$ to $10^{{-{hi}}}$ of $v_c(0)$)"
+        label = ("decay at large depth\n"
+                 + rf"($10^{{-{lo}}}$ to $10^{{-{hi}}}$ of $v_c(0)$)")
         if "exponent" in deep:
             label += rf", $\propto W^{{{deep['exponent']:.2f}}}$"
         ax.plot(W, lam, "D", color="#D55E00", mfc="none", ms=4.5, label=label)
@@ -270,7 +271,8 @@ def fig5_W_panel(ax, c: dict, rec: dict):
     ax.yaxis.set_major_formatter(mt.FormatStrFormatter("%g"))
     ax.yaxis.set_minor_formatter(mt.NullFormatter())
     ax.set(xlabel=r"$W/d$", ylabel=r"$\lambda/d$")
-    ax.legend(loc="upper left", fontsize=7)
+    ax.set_ylim(top=12.0)               # room for the legend above the points
+    ax.legend(loc="upper left")
     ax.set_title(rf"NGF, $\theta = {c['lambda_vs_W']['theta_deg']:g}^\circ$, $1\,d$, "
                  r"$H = \max(60d, W)$", fontsize=8)
 
@@ -322,13 +324,13 @@ def fig5_tail_panels(ax_ln, ax_loc, c: dict):
                transform=ax_ln.get_xaxis_transform())
     ax_ln.set_ylim(-16, 4)
     ax_ln.set_ylabel(r"$\ln\,[v_{\rm center}(z)/v_{\rm center}(z_{\rm top})]$")
-    ax_ln.legend(loc="lower left", fontsize=7)
+    ax_ln.legend(loc="lower left")
     ax_loc.set_ylim(0, 8)
     ax_loc.set_title(r"local decay length (styles as in (c)); black: fitted $\lambda$",
                      fontsize=8, loc="left")
     ax_loc.set_ylabel(r"$-(\mathrm{d}\ln v_{\rm center}/\mathrm{d}z)^{-1}/d$")
     ax_ln.plot([], [], color="k", lw=0.7, label="least-squares line")
-    ax_ln.legend(loc="lower left", fontsize=7)
+    ax_ln.legend(loc="lower left")
 
 
 def fig5_figure(c: dict, rec: dict, path: Path):

@@ -187,47 +187,63 @@ def markdown(res: dict) -> str:
 
 
 def figure(res: dict, path: Path):
+    """(a) lambda against W per fit window, with each window's least-squares W^(1/4) line;
+    (b) the centre-line tails at 24 deg with the default window shaded."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4.4))
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+    from matplotlib.ticker import FixedLocator, NullLocator, ScalarFormatter
+    from ngfpetsc.output import savefig
+    from ngfpetsc.plotting import STYLE, panel_letter
     styles = ["o-", "s--", "^-.", "v:", "D-"]
     shown = [n for n in ("center 1e-2..1e-4", "center 1e-4..1e-6", "center 1e-6..1e-8",
                          "center z_top+5", "wall 1e-4..1e-6") if n in res["table"]]
     W = np.array(res["widths"])
-    for k, name in enumerate(shown):
-        row = res["table"][name]
-        lam = np.array([np.nan if x is None else x for x in row["lambda_by_W"]])
-        p = row["fit"]
-        lab = name + (f": $W^{{{p['exponent']:.2f}}}$" if p else "")
-        ax[0].loglog(W, lam, styles[k % len(styles)], color=f"C{k}", label=lab, ms=5)
-        if p:
-            ww = np.geomspace(W.min(), W.max(), 30)
-            ax[0].loglog(ww, np.exp(p["quarter_log_prefactor"]) * ww**0.25, color=f"C{k}",
-                         lw=0.8, alpha=0.6)
-    from matplotlib.ticker import FixedLocator, NullLocator, ScalarFormatter
-    for axis, ticks in ((ax[0].xaxis, W), (ax[0].yaxis, [1.5, 2, 3, 4, 5])):
-        axis.set_major_locator(FixedLocator(ticks))
-        axis.set_major_formatter(ScalarFormatter())
-        axis.set_minor_locator(NullLocator())
-    ax[0].set(xlabel="$W/d$", ylabel=r"$\lambda/d$",
-              title=r"(a) $\lambda$ against $W$ (thin: fitted $W^{1/4}$)")
-    ax[0].legend(fontsize=7, loc="upper left")
-    ax[0].grid(alpha=0.3, which="both")
-    for k, r in enumerate(res["runs_W"]):
-        z, v = np.array(r["z"]), np.array(r["center"])
-        ax[1].semilogy(z, np.where(v > 0, v / v[0], np.nan), styles[k % 5][1:] or "-",
-                       color=f"C{k}", label=f"W = {r['W']:g}")
-        if r["z_top"] is not None:
-            ax[1].axvspan(r["z_top"], r["z_top"] + 5.0, color=f"C{k}", alpha=0.12)
-    ax[1].set(xlabel="$z/d$", ylabel=r"$v(W/2, z)/v(W/2, 0)$", ylim=(1e-14, 2),
-              title=r"(b) centre line, 24$^\circ$; shaded: $z_{top}$ to $z_{top} + 5d$")
-    ax[1].legend(fontsize=7, loc="upper right")
-    ax[1].grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    from ngfpetsc.output import savefig
-    savefig(fig, path, 110)
-    plt.close(fig)
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(1, 2, figsize=(7.4, 3.4))
+        for k, name in enumerate(shown):
+            row = res["table"][name]
+            lam = np.array([np.nan if x is None else x for x in row["lambda_by_W"]])
+            p = row["fit"]
+            profile, window = name.split(" ", 1)
+            label = (f"{'centre' if profile == 'center' else 'wall'}, "
+                     + (r"$z_{top}$ to $z_{top} + 5d$" if window == "z_top+5" else
+                        rf"$v$ from $10^{{-{window[3]}}}$ to $10^{{-{window[-1]}}}$")
+                     + (rf": $W^{{{p['exponent']:.2f}}}$" if p else ""))
+            ax[0].loglog(W, lam, styles[k % len(styles)], color=f"C{k}", label=label,
+                         mfc="none")
+            if p:
+                ww = np.geomspace(W.min(), W.max(), 30)
+                ax[0].loglog(ww, np.exp(p["quarter_log_prefactor"]) * ww**0.25, color=f"C{k}",
+                             lw=0.6, alpha=0.7)
+        for axis, ticks in ((ax[0].xaxis, W), (ax[0].yaxis, [1.5, 2, 3, 4, 5])):
+            axis.set_major_locator(FixedLocator(ticks))
+            axis.set_major_formatter(ScalarFormatter())
+            axis.set_minor_locator(NullLocator())
+        ax[0].set(xlabel="$W/d$", ylabel=r"$\lambda/d$")
+        handles, labels = ax[0].get_legend_handles_labels()
+        handles.append(Line2D([], [], color="0.4", lw=0.6))
+        labels.append(r"least-squares $W^{1/4}$ of each")
+        ax[0].legend(handles, labels, loc="upper left")
+        panel_letter(ax[0], "a")
+        for k, r in enumerate(res["runs_W"]):
+            z, v = np.array(r["z"]), np.array(r["center"])
+            ax[1].semilogy(z, np.where(v > 0, v / v[0], np.nan), styles[k % 5][1:] or "-",
+                           color=f"C{k}", label=f"$W = {r['W']:g}d$")
+            if r["z_top"] is not None:
+                ax[1].axvspan(r["z_top"], r["z_top"] + 5.0, color=f"C{k}", alpha=0.12)
+        ax[1].set(xlabel="$z/d$", ylabel=r"$v(W/2, z)/v(W/2, 0)$", ylim=(1e-14, 2))
+        handles, labels = ax[1].get_legend_handles_labels()
+        handles.append(Patch(color="0.5", alpha=0.25))
+        labels.append(r"fit window $z_{top}$ to $z_{top} + 5d$")
+        ax[1].legend(handles, labels, loc="upper right")
+        ax[1].set_title(r"centre line, $24^\circ$, $1\,d$", loc="left", fontsize=8)
+        panel_letter(ax[1], "b")
+        fig.tight_layout()
+        savefig(fig, path, 160)
+        plt.close(fig)
 
 
 def main():
