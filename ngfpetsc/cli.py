@@ -152,6 +152,36 @@ def versions() -> str:
             f"numpy {numpy.__version__}")
 
 
+def fail(code: int, msg: str) -> int:
+    """Say ``msg`` as an error (on rank 0) and return the exit status ``code``."""
+    from mpi4py import MPI
+    if MPI.COMM_WORLD.Get_rank() == 0:
+        print(f"ngfpetsc: error: {msg}", file=sys.stderr)
+    return code
+
+
+def _checked_scene(cmd: str, scene_path, sets: list[str]):
+    """(scene, None), or (None, why) when the scene file, a ``--set`` or the command refuses
+    it (a [fit] table for ``run``, none for ``fit``, keys a fit does not take)."""
+    from .scene import SceneError, load_scene
+    try:
+        scene = load_scene(scene_path, sets)
+    except SceneError as exc:
+        return None, str(exc)
+    if cmd == "run" and scene.data.get("fit"):
+        return None, (f"{scene_path}: has a [fit] table: calibrate with `ngfpetsc fit "
+                      f"{scene_path}` (or leave [fit] out to solve it)")
+    if cmd == "fit":
+        if not scene.data.get("fit"):
+            return None, f"fit: {scene_path} has no [fit] table (docs/calibration.md)"
+        for key in FIT_REFUSES:
+            section, name = key.split(".")
+            if scene.data[section].get(name):
+                return None, (f"{key}: not for a fit (its solves start from each other; the "
+                              "misfit is on the scene's own grid)")
+    return scene, None
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
@@ -165,34 +195,11 @@ def main(argv: list[str] | None = None) -> int:
         print(USAGE, file=sys.stderr if str(exc) else sys.stdout, end="")
         return 2 if str(exc) else 0
 
-    from .scene import SceneError, load_scene
-
-    def rank0() -> bool:
-        from mpi4py import MPI
-        return MPI.COMM_WORLD.Get_rank() == 0
-
-    def fail(code: int, msg: str) -> int:
-        if rank0():
-            print(f"ngfpetsc: error: {msg}", file=sys.stderr)
-        return code
-
     scene = None
-    if scene_path is not None:
-        try:                        # validate before PETSc starts: bad input fails fast
-            scene = load_scene(scene_path, sets)
-        except SceneError as exc:
-            return fail(2, str(exc))
-        if cmd == "run" and scene.data.get("fit"):
-            return fail(2, f"{scene_path}: has a [fit] table: calibrate with `ngfpetsc fit "
-                           f"{scene_path}` (or leave [fit] out to solve it)")
-        if cmd == "fit":
-            if not scene.data.get("fit"):
-                return fail(2, f"fit: {scene_path} has no [fit] table (docs/calibration.md)")
-            for key in FIT_REFUSES:
-                section, name = key.split(".")
-                if scene.data[section].get(name):
-                    return fail(2, f"{key}: not for a fit (its solves start from each "
-                                   "other; the misfit is on the scene's own grid)")
+    if scene_path is not None:      # validate before PETSc starts: bad input fails fast
+        scene, refused = _checked_scene(cmd, scene_path, sets)
+        if refused:
+            return fail(2, refused)
 
     import petsc4py
     # With PETSc options on the command line, PETSc lists at exit those no solve read
@@ -262,19 +269,9 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
     """Solve the scene (or its sweep) and write the results; returns the exit status."""
     from petsc4py import PETSc
 
-    from .column import NoFlowError
     from .scene import SceneError
-    from .solver import failure_message, solve
-    control = (f"theta = {scene.theta_deg:g} deg" if scene.Q_star is None
-               else f"target Q* = {scene.Q_star:g} (theta found by the solver)")
+    PETSc.Sys.Print(_header(scene, scene_path))
     sweep = scene.data.get("sweep")
-    if sweep:           # the swept key's values, not the base scene's
-        values = ", ".join(f"{v:g}" if isinstance(v, (int, float)) else repr(v)
-                           for v in sweep["values"])
-        control = f"sweep {sweep['key']} = {values}"
-    PETSc.Sys.Print(f"ngfpetsc: {scene_path}: W = {scene.geometry.W:g}, H = {scene.geometry.H:g}, "
-                    f"spacing = {scene.geometry.dx:g} x {scene.geometry.dz:g}, {control}, "
-                    f"walls = {scene.effects.walls}, {PETSc.COMM_WORLD.getSize()} rank(s)")
     initial = None
     if scene.solver.get("initial"):
         from . import restart
@@ -285,23 +282,59 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
             initial = restart.read(scene.solver["initial"])
         except SceneError as exc:
             return fail(2, str(exc))
-    if scene.data.get("sweep"):
-        from .sweep import point_scenes, run_sweep
-        try:
-            point_scenes(scene)
-        except SceneError as exc:
-            return fail(2, str(exc))
-        per_point, size = sweep.get("ranks_per_point"), PETSc.COMM_WORLD.getSize()
-        if per_point and size % per_point:
-            return fail(2, f"sweep.ranks_per_point = {per_point} does not divide the {size} "
-                           "MPI ranks into whole groups")
-        rows = run_sweep(scene, out_dir, plot=not no_plot)
-        failed = [r for r in rows if not r.get("converged")]
-        if failed:
-            return fail(3, f"{len(failed)} of {len(rows)} sweep points did not converge "
-                           f"(first: {failed[0]['value']!r}, {failed[0].get('reason')}); "
-                           f"{out_dir / 'sweep.csv'} lists them with converged = false")
-        return 0
+    if sweep:
+        return _run_sweep(scene, out_dir, no_plot, fail)
+    return _run_single(scene, initial, out_dir, no_plot, rank, fail)
+
+
+def _header(scene, scene_path) -> str:
+    """The first line of a run: the scene, its grid, its control (a sweep: the swept key's
+    values, not the base scene's), the walls and the ranks."""
+    from petsc4py import PETSc
+    control = (f"theta = {scene.theta_deg:g} deg" if scene.Q_star is None
+               else f"target Q* = {scene.Q_star:g} (theta found by the solver)")
+    sweep = scene.data.get("sweep")
+    if sweep:
+        values = ", ".join(f"{v:g}" if isinstance(v, (int, float)) else repr(v)
+                           for v in sweep["values"])
+        control = f"sweep {sweep['key']} = {values}"
+    return (f"ngfpetsc: {scene_path}: W = {scene.geometry.W:g}, H = {scene.geometry.H:g}, "
+            f"spacing = {scene.geometry.dx:g} x {scene.geometry.dz:g}, {control}, "
+            f"walls = {scene.effects.walls}, {PETSc.COMM_WORLD.getSize()} rank(s)")
+
+
+def _run_sweep(scene, out_dir: Path, no_plot: bool, fail) -> int:
+    """A sweep (``sweep.run_sweep``): exit 3 when a point did not converge."""
+    from petsc4py import PETSc
+
+    from .scene import SceneError
+    from .sweep import point_scenes, run_sweep
+    sweep = scene.data["sweep"]
+    try:
+        point_scenes(scene)
+    except SceneError as exc:
+        return fail(2, str(exc))
+    per_point, size = sweep.get("ranks_per_point"), PETSc.COMM_WORLD.getSize()
+    if per_point and size % per_point:
+        return fail(2, f"sweep.ranks_per_point = {per_point} does not divide the {size} "
+                       "MPI ranks into whole groups")
+    rows = run_sweep(scene, out_dir, plot=not no_plot)
+    failed = [r for r in rows if not r.get("converged")]
+    if failed:
+        return fail(3, f"{len(failed)} of {len(rows)} sweep points did not converge "
+                       f"(first: {failed[0]['value']!r}, {failed[0].get('reason')}); "
+                       f"{out_dir / 'sweep.csv'} lists them with converged = false")
+    return 0
+
+
+def _run_single(scene, initial, out_dir: Path, no_plot: bool, rank: int, fail) -> int:
+    """One solve (angle or flow-rate control, optionally from ``initial``), its files and
+    its final lines; exit 2 for input PETSc refuses, 3 unconverged, 4 no steady flow."""
+    from petsc4py import PETSc
+
+    from .column import NoFlowError
+    from .output import write_results
+    from .solver import failure_message, solve
     try:
         if scene.Q_star is not None:
             from .flow_control import solve_flow_rate
@@ -319,9 +352,6 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
                         lines[-1])
             return fail(2, f"PETSc: {said} (a misspelt -*_type value?)")
         raise
-
-    from .solution import stage_summary
-    from .output import write_results
     if sol.converged and not sol.static and scene.solver.get("error_estimate"):
         from .error_estimate import for_solution
         PETSc.Sys.Print("ngfpetsc: error estimate: solving the grids of spacing 2h and 4h")
@@ -331,38 +361,47 @@ def _run(scene, scene_path, out_dir: Path, no_plot: bool, rank: int, fail) -> in
         return fail(3, f"{failure_message(sol)} ({out_dir / 'summary.json'} records it with "
                        "converged = false)")
     if rank == 0 and summary is not None:
-        s = summary
-        lam = f"{s['lambda']:.4g}" if s.get("lambda") else "n/a"
-        h = f"{s['h_flow']:.4g}" if s.get("h_flow") else "n/a"
-        levels = sol.levels or []
-        its = sol.snes_its_total if levels else sol.snes_its
-        over = f" over {len(levels)} stages" if len(levels) > 1 else ""
-        print(f"ngfpetsc: converged (pointwise error {sol.pointwise_error:.1e}) in {its} Newton "
-              f"iterations{over}, {sol.wall_time_s:.2f} s: Q* = {s['Q_star']:.6g}, "
-              f"v_max = {s['v_max']:.6g}, h = {h}, lambda = {lam}")
-        if sol.error_estimate:
-            print("ngfpetsc: " + _estimate_line(sol.error_estimate))
-        if levels:
-            print("ngfpetsc: stages: " + stage_summary(levels))
-        if sol.control:
-            c = sol.control
-            print(f"ngfpetsc: flow-rate control: theta = {c['theta_deg']:.6f} deg gives Q* = "
-                  f"{s['Q_star']:.6g} (target {c['Q_star_target']:g}) after {c['iterations']} "
-                  f"solves ({c['solves_on_scene_grid']} on the scene's grid), "
-                  f"{c['snes_its_total']} Newton iterations, {c['wall_time_s']:.2f} s in all")
-        if sol.dynamic:
-            d = sol.dynamic
-            total = "" if d["t_total_over_t0"] == d["t_end_over_t0"] else \
-                f" (t = {d['t_total_over_t0']:g} t_0 since the steady start)"
-            rel = d["steady_form"]["Q_star_relative_difference"]
-            versus = "" if rel is None else (
-                f"; Q* differs from the steady form's {d['steady_form']['Q_star']:.6g} by "
-                f"{100 * rel:+.2f} %")
-            print(f"ngfpetsc: dynamic form: {d['steps']} TS steps over {d['t_end_over_t0']:g} "
-                  f"t_0{total} ({d['wall_time_s']:.2f} s), final |t_0 dln g/dt| = "
-                  f"{d['rate_max']:.1e}{versus}")
+        for line in _final_lines(sol, summary):
+            print("ngfpetsc: " + line)
         print(f"ngfpetsc: wrote {out_dir}/")
     return 0
+
+
+def _final_lines(sol, s: dict) -> list[str]:
+    """What a converged run says at the end: the numbers, the error estimate, the stages, the
+    flow-rate control's search, the dynamic form's integration."""
+    from .solution import stage_summary
+    lam = f"{s['lambda']:.4g}" if s.get("lambda") else "n/a"
+    h = f"{s['h_flow']:.4g}" if s.get("h_flow") else "n/a"
+    levels = sol.levels or []
+    its = sol.snes_its_total if levels else sol.snes_its
+    over = f" over {len(levels)} stages" if len(levels) > 1 else ""
+    lines = [f"converged (pointwise error {sol.pointwise_error:.1e}) in {its} Newton "
+             f"iterations{over}, {sol.wall_time_s:.2f} s: Q* = {s['Q_star']:.6g}, "
+             f"v_max = {s['v_max']:.6g}, h = {h}, lambda = {lam}"]
+    if sol.error_estimate:
+        lines.append(_estimate_line(sol.error_estimate))
+    if levels:
+        lines.append("stages: " + stage_summary(levels))
+    if sol.control:
+        c = sol.control
+        lines.append(f"flow-rate control: theta = {c['theta_deg']:.6f} deg gives Q* = "
+                     f"{s['Q_star']:.6g} (target {c['Q_star_target']:g}) after "
+                     f"{c['iterations']} solves ({c['solves_on_scene_grid']} on the scene's "
+                     f"grid), {c['snes_its_total']} Newton iterations, "
+                     f"{c['wall_time_s']:.2f} s in all")
+    if sol.dynamic:
+        d = sol.dynamic
+        total = "" if d["t_total_over_t0"] == d["t_end_over_t0"] else \
+            f" (t = {d['t_total_over_t0']:g} t_0 since the steady start)"
+        rel = d["steady_form"]["Q_star_relative_difference"]
+        versus = "" if rel is None else (
+            f"; Q* differs from the steady form's {d['steady_form']['Q_star']:.6g} by "
+            f"{100 * rel:+.2f} %")
+        lines.append(f"dynamic form: {d['steps']} TS steps over {d['t_end_over_t0']:g} "
+                     f"t_0{total} ({d['wall_time_s']:.2f} s), final |t_0 dln g/dt| = "
+                     f"{d['rate_max']:.1e}{versus}")
+    return lines
 
 
 def _estimate_line(est: dict) -> str:

@@ -380,14 +380,32 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
 
     Raises :class:`SceneError` whose message starts with the dotted key at fault.
     """
+    data = _validated_keys(raw)
+    if not raw.get("fit"):
+        data["fit"] = {}
+    if data["fit"]:
+        _check_fit(data["fit"], data)
+    elif ("theta_deg" in data["control"]) == ("Q_star" in data["control"]):
+        raise SceneError("control.theta_deg: give exactly one of control.theta_deg (angle "
+                         "control) and control.Q_star (flow-rate control)"
+                         + (", not both" if "theta_deg" in data["control"] else ""))
+    _check_material_and_effects(data, raw)
+    dx, dz = _checked_spacing(data["geometry"])
+    _check_solver_sweep_output(data)
+    return _scene_record(data, name, dx, dz)
+
+
+def _validated_keys(raw) -> dict[str, dict]:
+    """Every section and key of ``raw`` checked against ``SCHEMA`` (type and value rule, one
+    key at a time), with the defaults filled in."""
     if not isinstance(raw, dict):
         raise SceneError("scene: must be a table")
-    data: dict[str, dict] = {}
     for section in raw:
         if section not in SCHEMA:
             raise SceneError(f"{section}: unknown section (known: {', '.join(SCHEMA)})")
         if not isinstance(raw[section], dict):
             raise SceneError(f"{section}: must be a table")
+    data: dict[str, dict] = {}
     for section, keys in SCHEMA.items():
         given = raw.get(section, {})
         for key in given:
@@ -410,17 +428,14 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
             elif default is not None:
                 out[key] = copy.deepcopy(default)
         data[section] = out
+    return data
 
-    g, m, e, ctl = data["geometry"], data["material"], data["effects"], data["control"]
-    if not raw.get("fit"):
-        data["fit"] = {}
-    fit = data["fit"]
-    if fit:
-        _check_fit(fit, data)
-    elif ("theta_deg" in ctl) == ("Q_star" in ctl):
-        raise SceneError("control.theta_deg: give exactly one of control.theta_deg (angle "
-                         "control) and control.Q_star (flow-rate control)"
-                         + (", not both" if "theta_deg" in ctl else ""))
+
+def _check_material_and_effects(data: dict, raw: dict) -> None:
+    """The rules between material and effects keys: mu_2 > mu_s, A = 0 for the local law,
+    mu_w and the rate-dependent wall law only where the wall kind takes a friction
+    coefficient (``wall_laws``). Fills A = 0 and the default mu_w in place."""
+    m, e = data["material"], data["effects"]
     if not m["mu_2"] > m["mu_s"]:
         raise SceneError(f"material.mu_2: must be > material.mu_s (got mu_2 = {m['mu_2']:g}, "
                          f"mu_s = {m['mu_s']:g})")
@@ -444,6 +459,11 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
             raise SceneError(f"effects.{key}: required with effects.wall_law = 'rate_dependent'")
         if not rate and key in e:
             raise SceneError(f"effects.{key}: only with effects.wall_law = 'rate_dependent'")
+
+
+def _checked_spacing(g: dict) -> tuple[float, float]:
+    """(dx, dz) of ``geometry.spacing``, which must divide W and H into at least 4 whole
+    intervals each."""
     sp = g["spacing"] if isinstance(g["spacing"], list) else [g["spacing"]]
     dx, dz = float(sp[0]), float(sp[-1])
     for key, length, h, what in (("W", g["W"], dx, "dx"), ("H", g["H"], dz, "dz")):
@@ -457,6 +477,12 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
     if round(g["H"] / dz) < 4:
         raise SceneError(f"geometry.spacing: need at least 4 cells over H (got H/dz = "
                          f"{g['H'] / dz:g})")
+    return dx, dz
+
+
+def _check_solver_sweep_output(data: dict) -> None:
+    """solver.options values are scalars; a sweep names a scene key and values; the lambda
+    window lies above the floor."""
     for key, value in data["solver"]["options"].items():
         if not isinstance(value, (str, int, float, bool)):
             raise SceneError(f"solver.options.{key}: must be a string, number or boolean")
@@ -471,10 +497,15 @@ def scene_from_dict(raw: dict, name: str = "scene") -> Scene:
         if not sw["values"]:
             raise SceneError("sweep.values: must not be empty")
     win = data["output"].get("lambda_window")
-    if win is not None and win[1] > g["H"]:
+    H = data["geometry"]["H"]
+    if win is not None and win[1] > H:
         raise SceneError(f"output.lambda_window: z_bottom = {win[1]:g} lies below the floor "
-                         f"H = {g['H']:g}")
+                         f"H = {H:g}")
 
+
+def _scene_record(data: dict, name: str, dx: float, dz: float) -> Scene:
+    """The frozen :class:`Scene` of validated ``data``."""
+    g, m, e, ctl = data["geometry"], data["material"], data["effects"], data["control"]
     return Scene(
         name=name,
         geometry=Geometry(W=float(g["W"]), H=float(g["H"]), dx=dx, dz=dz,
