@@ -287,11 +287,16 @@ class GalerkinMG:
                 obj.destroy()
 
 
-def factorise_instead(da: PETSc.DMDA, scene_options: dict | None = None) -> bool:
-    """Whether a grid is small enough (``-pc_gmg_direct_points``: the command line, else the
-    scene's ``solver.options``, else DIRECT_POINTS) that the solver should use a plain LU solve
-    instead of this preconditioner inside GMRES: the same factorisation, without the Krylov
-    iteration and the Python calls around it."""
+def factorise_instead(da: PETSc.DMDA, scene_options: dict | None = None,
+                      prefix: str = "") -> bool:
+    """Whether a grid is small enough (``-pc_gmg_direct_points``) that the solver should use a
+    plain LU solve instead of this preconditioner inside GMRES: the same factorisation, without
+    the Krylov iteration and the Python calls around it. The limit is read like every option of
+    a solve's role (``options.ROLE_PREFIXES``): the prefixed command-line option
+    (``-coarse_pc_gmg_direct_points``), else the unprefixed one, else the scene's
+    ``solver.options``, else DIRECT_POINTS."""
     limit = int((scene_options or {}).get("pc_gmg_direct_points", DIRECT_POINTS))
     limit = PETSc.Options().getInt("pc_gmg_direct_points", limit)
+    if prefix:
+        limit = PETSc.Options(prefix).getInt("pc_gmg_direct_points", limit)
     return int(np.prod(da.getSizes())) <= limit

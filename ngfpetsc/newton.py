@@ -152,7 +152,7 @@ def factor_code(pc: PETSc.PC) -> int:
         return 0
 
 
-def linear_solver_options(problem: HeapFlowProblem) -> dict:
+def linear_solver_options(problem: HeapFlowProblem, prefix: str = "") -> dict:
     """The preset's PETSc options for this problem. The multigrid preset gives way to LU where
     it cannot serve: under SNESVI (its reduced-space matrices are not on the multigrid's grid),
     on grids it would factorise anyway (at most ``-pc_gmg_direct_points`` points: LU without
@@ -161,7 +161,8 @@ def linear_solver_options(problem: HeapFlowProblem) -> dict:
     sc, gr = problem.scene, problem.grid
     name = sc.solver["preset"]
     if not reduced_space_ok(name) and (problem.uses_vi or problem.eliminate_g
-                                       or factorise_instead(gr.da, sc.solver["options"])):
+                                       or factorise_instead(gr.da, sc.solver["options"],
+                                                            prefix)):
         name = "lu"
     chosen = dict(preset(name))
     if "fieldsplit_g_pc_telescope_reduction_factor" in chosen:   # gather onto one rank
@@ -186,7 +187,7 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
                            accept_plain=run.accept_plain and config.linesearch != "scaled",
                            monitor=config.precheck_monitor)
     label = run.label
-    with OptionsScope(defaults, linear_solver_options(problem), extra or {},
+    with OptionsScope(defaults, linear_solver_options(problem, run.prefix), extra or {},
                       sc.solver["options"], prefix=run.prefix) as scope:
         snes, F, J = _make_snes(problem, step, ptc, run.prefix)
         tol = config.pointwise_rtol if run.pointwise_rtol is None else run.pointwise_rtol

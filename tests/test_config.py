@@ -72,6 +72,33 @@ def test_each_role_reads_its_own_options_prefix_and_the_unprefixed_ones():
     assert sol.levels[0]["snes_its"] > 1
 
 
+def test_the_direct_solve_limit_is_read_under_the_roles_prefix():
+    """Issue: ``multigrid.factorise_instead`` read -pc_gmg_direct_points unprefixed only, so
+    -coarse_pc_gmg_direct_points was ignored (and reported unused). W = 19, H = 20, 0.125 d on
+    the half width: the 0.25 d level (3159 points, at most 5000) is factorised (one Krylov step
+    per Newton step); with the coarse limit at 0 it runs the multigrid inside GMRES (several),
+    while the scene's grid (12397 points) has the multigrid either way."""
+    from conftest import scene
+    from ngfpetsc import solver
+
+    def krylov_per_step(options):
+        opts = PETSc.Options()
+        for k, v in options.items():
+            opts.setValue(k, v)
+        try:
+            sol = solver.solve(scene(W=19.0, H=20.0, spacing=0.125, theta=28.0), verbose=False)
+        finally:
+            for k in options:
+                opts.delValue(k)
+        assert sol.converged
+        return {lv["spacing"][0]: lv["ksp_per_step"] for lv in sol.levels if lv["snes_its"]}
+
+    plain = krylov_per_step({})
+    assert max(plain[0.25]) == 1 and max(plain[0.125]) > 1
+    lowered = krylov_per_step({"coarse_pc_gmg_direct_points": "0"})
+    assert max(lowered[0.25]) > 1 and max(lowered[0.125]) > 1
+
+
 def test_stages_that_only_start_the_next_stop_at_the_intermediate_tolerance():
     # the 0.5 d level and the nodal 0.25 d stage stop at -ngf_intermediate_rtol (3e-3), the
     # last stage at the scene's 1e-9; the same final equations to 1e-9 give the same Q* as
