@@ -244,7 +244,12 @@ def fig5_W_panel(ax, c: dict, rec: dict):
         qf = rec["quarter_power_fit"]
         ax.plot(ww, qf["prefactor"] * ww**0.25, color="k", ls=(0, (5, 2.5)), lw=0.9,
                 label=rf"${qf['prefactor']:.2f}\,(W/d)^{{1/4}}$ (fitted prefactor)")
-    ax.plot(W, rec["lambda"], "o", color="#0072B2", ms=5, label=r"$5d$ window (default)")
+    err = rec.get("grid_error")
+    if err:     # the 1 d values' distance from their Richardson limit (lambda_grid.json)
+        ax.errorbar(W, rec["lambda"], yerr=err["abs"], fmt="o", color="#0072B2", ms=3.5,
+                    capsize=2.5, elinewidth=0.9, label=r"$5d$ window; bar: $1\,d$ grid error")
+    else:
+        ax.plot(W, rec["lambda"], "o", color="#0072B2", ms=5, label=r"$5d$ window (default)")
     for L, mk in (("10", "s"), ("20", "^")):
         lam = [r["lambda_by_window"].get(L, np.nan) for r in rows]
         ax.plot(W, lam, mk, color="0.35", mfc="none", ms=4.5, label=rf"${L}d$ window")
@@ -271,7 +276,7 @@ def fig5_W_panel(ax, c: dict, rec: dict):
     ax.yaxis.set_major_formatter(mt.FormatStrFormatter("%g"))
     ax.yaxis.set_minor_formatter(mt.NullFormatter())
     ax.set(xlabel=r"$W/d$", ylabel=r"$\lambda/d$")
-    ax.set_ylim(top=12.0)               # room for the legend above the points
+    ax.set_ylim(top=16.0)               # room for the legend above the points
     ax.legend(loc="upper left")
     ax.set_title(rf"NGF, $\theta = {c['lambda_vs_W']['theta_deg']:g}^\circ$, $1\,d$, "
                  r"$H = \max(60d, W)$", fontsize=8)

@@ -168,7 +168,28 @@ def record_lambda_vs_W(lw: dict) -> dict:
         rec["lambda_19_by_window"] = by
         vals = [v for v in by.values() if v]
         rec["lambda_19_range"] = [min(vals), max(vals)]
+    rec["grid_error"] = lambda_grid_error(widths, lam, lw["theta_deg"], lw["spacing"])
     return rec
+
+
+def lambda_grid_error(widths, lam, theta_deg: float, spacing: float) -> dict | None:
+    """The grid error of the 1 d lambda of each width, |lambda - its Richardson limit| from
+    the grid study of the same scenes (``runs/validation/lambda_grid.py``: 1, 0.5, 0.25 d,
+    committed in ``runs/validation/results/lambda_grid.json``), with the limits; None when the
+    study is of other scenes or its 1 d values are not these (another version's numbers)."""
+    path = RECORD_PATH.parents[2] / "runs" / "validation" / "results" / "lambda_grid.json"
+    if not path.exists() or spacing != 1.0 or theta_deg != 24.0:
+        return None
+    rows = {r["W"]: r for r in json.loads(path.read_text())["rows"]}
+    if any(w not in rows for w in widths):
+        return None
+    ours = np.array(lam, float)
+    theirs = np.array([rows[w]["1"]["lambda"] for w in widths])
+    if not np.allclose(ours, theirs, rtol=1e-6):
+        return None
+    limits = np.array([rows[w]["richardson"]["limit"] for w in widths])
+    return {"source": "runs/validation/results/lambda_grid.json", "limit": limits.tolist(),
+            "abs": np.abs(ours - limits).tolist()}
 
 
 def record_fig45(c: dict) -> dict:
