@@ -74,32 +74,46 @@ def run_chains(chains: list, solve_chain, ranks_per_chain: int = 1) -> list:
 
     ``chains`` is a list of work items (e.g. one theta sweep each); ``solve_chain(item, comm)``
     solves one on the PETSc communicator ``comm`` (its own warm starts inside) and returns a
-    picklable result. The world's ranks form groups of ``ranks_per_chain`` (:func:`groups_of`);
-    group g solves the chains of block g (:func:`blocks`), in order. Returns every chain's
-    result, in the order of ``chains``, on every rank. Serially (one rank) it is a loop.
-    A failure on any rank is raised on every rank, with the failing chain's message."""
+    picklable result, the one of the group's first rank (the rank that holds gathered fields).
+    The world's ranks form groups of ``ranks_per_chain`` (:func:`groups_of`); group g solves
+    the chains of block g (:func:`blocks`), in order. Returns every chain's result, in the order
+    of ``chains``, on every rank. After each chain the ranks of a group agree whether any of
+    them failed or was interrupted, and stop together: a chain that raises fails every rank
+    (a RuntimeError naming it; on a single rank the exception itself), Ctrl-C on any rank is a
+    KeyboardInterrupt on every rank, never a hang."""
+    from mpi4py import MPI
     from petsc4py import PETSc
     world = PETSc.COMM_WORLD.tompi4py()
     sub, color, count = groups_of(world, ranks_per_chain)
+    group = sub if sub is not None else world
     comm = PETSc.Comm(sub) if sub is not None else PETSc.COMM_WORLD
-    mine, error = {}, None
+    mine, error, raised, interrupted = {}, None, None, False
     try:
         for k in blocks(len(chains), count)[color]:
+            result = None
             try:
-                mine[k] = solve_chain(chains[k], comm)
+                result = solve_chain(chains[k], comm)
             except KeyboardInterrupt:
-                raise
-            except Exception as exc:         # raised on every rank below, not a hang
+                interrupted = True
+            except Exception as exc:
+                raised = exc
                 error = f"chain {k} (group {color + 1}/{count}): {type(exc).__name__}: {exc}"
+            if group.allreduce(interrupted or error is not None, op=MPI.LOR):
+                if not interrupted and error is None:
+                    error = f"chain {k} (group {color + 1}/{count}): failed on another rank"
                 break
-        if sub is not None:
-            mine = mine if sub.Get_rank() == 0 else {}
-        gathered = world.allgather((mine, error))
+            mine[k] = result
+        lead = group.Get_rank() == 0
+        gathered = world.allgather((mine if lead else {}, error, interrupted))
     finally:
         if sub is not None:
             sub.Free()
-    errors = [e for _, e in gathered if e]
+    if any(stop for _, _, stop in gathered):
+        raise KeyboardInterrupt
+    if raised is not None and world.Get_size() == 1:
+        raise raised
+    errors = list(dict.fromkeys(e for _, e, _ in gathered if e))
     if errors:
         raise RuntimeError("; ".join(errors))
-    results = {k: r for m, _ in gathered for k, r in m.items()}
+    results = {k: r for m, _, _ in gathered for k, r in m.items()}
     return [results[k] for k in range(len(chains))]

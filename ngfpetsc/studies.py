@@ -56,12 +56,14 @@ def run_cli(args: list, out: Path, ranks: int = 1, timeout: float | None = None,
     before the run, so a run that writes nothing is never read as an older one's summary.
     ``tree``: another checkout's root whose package runs instead (an A/B comparison of two
     commits, ``runs/bench/repeat.py``); relative paths in ``args`` are then from that tree."""
-    out = Path(out)
+    out = Path(out).resolve()          # the child runs elsewhere (ROOT or ``tree``)
     shutil.rmtree(out, ignore_errors=True)
     cmd = [sys.executable, "-m", "ngfpetsc", *map(str, args), "--out", str(out)]
-    if ranks > 1:
-        cmd = [shutil.which("mpiexec") or "mpiexec", "-n", str(ranks)] + cmd
-    run_env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1", **(env or {}))
+    if ranks > 1:          # more ranks than cores: --oversubscribe (OpenMPI 4 and 5)
+        cmd = [shutil.which("mpiexec") or "mpiexec", "-n", str(ranks), "--oversubscribe"] + cmd
+    run_env = dict(os.environ)
+    run_env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
+    run_env.update(env or {})
     if hasattr(os, "geteuid") and os.geteuid() == 0:      # OpenMPI refuses root otherwise
         run_env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
         run_env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")

@@ -20,6 +20,12 @@ from ngfpetsc.solver import solve
 def chain(angles, comm):
     if angles == "fail":
         raise ValueError("this chain fails")
+    if angles == "fail on the second rank":       # e.g. a gathered field only on rank 0
+        if comm.getRank() == 1:
+            raise ValueError("this rank fails")
+        return {"rank": comm.getRank()}
+    if angles == "rank":
+        return {"rank": comm.getRank()}
     out, X = [], None
     for th in angles:       # a warm-started theta sweep on this group's communicator
         sc = scene_from_dict({"geometry": {"W": 4.0, "H": 5.0, "spacing": 0.5},
@@ -92,3 +98,21 @@ def test_a_failing_chain_fails_every_rank_with_its_message(tmp_path):
     errors = [p.read_text() for p in sorted(out.glob("error*.txt"))]
     assert len(errors) == 2
     assert all("this chain fails" in e and "chain 1" in e for e in errors)
+
+
+def test_the_result_of_a_chain_is_its_groups_first_rank(tmp_path):
+    """Issue (review): with one group of two ranks every rank's result was sent and the last
+    rank's kept; results follow the gather convention of rank 0 holding the fields."""
+    got = _results(_run(tmp_path, ["rank", "rank"], 2, 2))
+    assert all(r == [{"rank": 0}, {"rank": 0}] for r in got.values())
+
+
+def test_a_chain_failing_on_one_rank_of_its_group_fails_the_whole_group(tmp_path):
+    """Issue (review): the rank that raised left the group while the other went on to the
+    next chain's collectives (a hang); now the group agrees after every chain."""
+    r, out = _run(tmp_path, ["fail on the second rank", "rank"], 2, 2)
+    assert r.returncode == 3, r.stdout + r.stderr
+    errors = [p.read_text() for p in sorted(out.glob("error*.txt"))]
+    assert len(errors) == 2
+    assert any("this rank fails" in e for e in errors)
+    assert all("chain 0" in e for e in errors)

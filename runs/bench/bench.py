@@ -80,6 +80,8 @@ def run_one(grid: str, preset: str, ranks: int, out_root: Path, timeout: float) 
     row = {"grid": grid, "preset": preset, "ranks": ranks, "wall_s": round(r.seconds, 2),
            "exit": r.exit}
     try:
+        if r.summary is None:
+            raise KeyError("no summary.json")
         s = r.summary
         sv = s["solver"]
         finest = sv["levels"][-1] if sv.get("levels") else {}
@@ -95,7 +97,7 @@ def run_one(grid: str, preset: str, ranks: int, out_root: Path, timeout: float) 
         # Krylov iterations of every Newton step, per level (min, max): the flatness target
         row["ksp_per_step"] = [[min(lv["ksp_per_step"]), max(lv["ksp_per_step"])]
                                for lv in sv.get("levels", []) if lv.get("ksp_per_step")]
-    except (TypeError, KeyError):          # no summary.json (None), or an incomplete one
+    except KeyError:          # no summary.json, or an incomplete one
         row.update({"converged": False, "reason": (err or "").strip().splitlines()[-1:] or ["?"]})
     row.update({k: v for k, v in log_events(log).items()})
     return row

@@ -61,6 +61,8 @@ def solve_first_level(W: float, H: float, theta: float, ranks: int, extra: list)
     code, err = r.exit, (f"timed out after {TIMEOUT:.0f} s" if r.exit is None else r.stderr)
     row = {"exit": code, "process_s": round(r.seconds, 2)}
     try:
+        if r.summary is None:
+            raise KeyError("no summary.json")
         sv = r.summary["solver"]
         first = sv["levels"][0]
         row.update(converged=first["converged"], newton=first["snes_its"],
@@ -68,7 +70,7 @@ def solve_first_level(W: float, H: float, theta: float, ranks: int, extra: list)
                    phases=[{k: p[k] for k in ("phase", "its", "converged", "wall_time_s")
                             if k in p} | ({"walls": p["walls"]} if "walls" in p else {})
                            for p in first.get("phases", [])])
-    except (TypeError, KeyError, IndexError):      # no summary.json (None), or no level
+    except (KeyError, IndexError):      # no summary.json, an incomplete one, no level
         row.update(converged=False, reason=(err or "?").strip().splitlines()[-1:])
     shutil.rmtree(out, ignore_errors=True)
     return row

@@ -57,13 +57,15 @@ def run_one(args: list[str], out: Path, timeout: float) -> dict:
     r = run_cli(["run", SCENE, "--no-plot", "-ngf_quiet"] + args, out, timeout=timeout)
     row = {"exit": r.exit, "wall_s": round(r.seconds, 2)}
     try:
+        if r.summary is None:
+            raise KeyError("no summary.json")
         s = r.summary["solver"]
         row.update({"converged": s["converged"], "reason": s["reason"],
                     "newton": s["snes_its_total"], "krylov": s["ksp_its_total"],
                     "solve_s": round(s["wall_time_s"], 2),
                     "levels": [[lv["spacing"][0], lv["snes_its"], lv["ksp_its"],
                                 round(lv["wall_time_s"], 2)] for lv in s.get("levels", [])]})
-    except (TypeError, KeyError):
+    except KeyError:          # no summary.json, or an incomplete one
         row.update({"converged": False,
                     "reason": "timed out" if r.exit is None else "no summary"})
     return row

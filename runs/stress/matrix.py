@@ -82,6 +82,8 @@ def run_case(label, sets, out_root: Path, timeout: float, ranks: int = 1) -> dic
     err = [f"timed out after {timeout:.0f} s"] if r.exit is None else r.stderr.strip().splitlines()
     row = {"case": label, "exit": r.exit, "time_s": round(r.seconds, 2)}
     try:
+        if r.summary is None:
+            raise KeyError("no summary.json")
         s = r.summary
         sv = s["solver"]
         walls = s.get("walls") or {}
@@ -91,7 +93,7 @@ def run_case(label, sets, out_root: Path, timeout: float, ranks: int = 1) -> dic
                     "newton": sv.get("snes_its_total"), "Q_star": s.get("Q_star"),
                     "min_g": bounds.get("min_g"), "max_mu_over_mu2": bounds.get("max_mu_over_mu2"),
                     "complementarity": comp})
-    except (TypeError, KeyError):          # no summary.json (None), or an incomplete one
+    except KeyError:          # no summary.json, or an incomplete one
         row.update({"converged": False, "reason": err[-1] if err else "no summary"})
     return row
 

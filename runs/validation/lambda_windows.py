@@ -123,13 +123,15 @@ def study() -> dict | None:
     t0 = time.perf_counter()
     widths = [("width", W, max(60.0, W)) for W in WIDTHS]
     old = [("width", W, max(20.0, W)) for W in WIDTHS]      # the earlier version's depths
-    # the long angle chain first: two groups then get about the same work
-    solved = run_chains([("angles",)] + widths + old, chain)
+    # the long angle chain last: with two groups (blocks of 6 and 5 chains) group 1 gets it
+    # with the shallower old layers, group 0 the deeper widths
+    n = len(WIDTHS)
+    solved = run_chains(widths + old + [("angles",)], chain)
     if not on_first_rank():
         return None
-    angle_runs = solved[0]
-    width_runs = [r[0] for r in solved[1:1 + len(WIDTHS)]]
-    old_runs = [r[0] for r in solved[1 + len(WIDTHS):]]
+    width_runs = [r[0] for r in solved[:n]]
+    old_runs = [r[0] for r in solved[n:2 * n]]
+    angle_runs = solved[2 * n]
     lam_w = [lambdas(r) for r in width_runs]
     lam_a = [lambdas(r) for r in angle_runs]
     names = sorted({n for lw in lam_w + lam_a for p in PROFILES for n in lw[p]},
