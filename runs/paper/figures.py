@@ -77,7 +77,7 @@ the group's cache afterwards, :func:`merge_tree`): fig2 by angle, fig3's four in
 flow-rate controls in pairs, and fig4/fig5's sweeps in two blocks of angles each
 (``ngfpetsc.parallel.blocks``, the rule of ``sweep.ranks_per_point``: every block a chain of
 warm starts in order, its first angle cold). Whole, fig2 was the longest unit (152 s of a
-219 s run on two ranks, docs/validation.md)."""
+219 s run on two ranks); split, the parts take 45 to 73 s (docs/validation.md)."""
 
 
 def make_group(group: str, replot: bool, quick: bool) -> tuple[dict | None, float]:
