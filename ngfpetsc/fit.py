@@ -386,81 +386,92 @@ class FitResult:
         return self.failure is None and self.reason.startswith("CONVERGED")
 
 
-def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
-    """Minimise the misfit with TAO from the setup's start; returns the result, with the
-    best point evaluated so far when a forward solve fails or Ctrl-C stops it."""
-    from petsc4py import PETSc
+class _TaoProblem:
+    """The TAO callbacks of a fit (residual, its Jacobian, objective and gradient, monitor)
+    on the scaled parameters x = p / scale, and what the monitor records: the iteration
+    history and why the fit was stopped from outside TAO (``stop``)."""
 
-    from . import interrupt
-    fwd = ForwardMap(setup, comm, verbose)
-    s = setup.scale
-    n_p, n_obs = len(setup.keys), len(setup.data.observations)
-    self_comm = PETSc.COMM_SELF
-    x = PETSc.Vec().createSeq(n_p, comm=self_comm)
-    x.setArray(setup.start / s)
-    stop: dict = {}
-    history: list = []
-    t0 = time.perf_counter()
+    def __init__(self, setup: FitSetup, fwd: ForwardMap, comm, verbose: bool):
+        self.setup, self.fwd, self.comm, self.verbose = setup, fwd, comm, verbose
+        self.history: list = []
+        self.stop: dict = {}
 
-    def guarded(fn):
+    def params(self, vec) -> np.ndarray:
+        return vec.getArray(readonly=True) * self.setup.scale
+
+    def guarded(self, fn):
+        """``fn`` with Ctrl-C recorded as the stop reason (a failed forward solve is an
+        evaluation, not an exception)."""
         def call(*args):
             try:
                 return fn(*args)
-            except KeyboardInterrupt:      # (a failed forward solve is an Evaluation, not this)
-                stop["why"] = "interrupted"
+            except KeyboardInterrupt:
+                self.stop["why"] = "interrupted"
                 raise
         return call
 
-    def params(vec) -> np.ndarray:
-        return vec.getArray(readonly=True) * s
+    def residual(self, tao, X, R):
+        R.setArray(self.fwd.evaluate(self.params(X)).r)
 
-    def residual(tao, X, R):
-        R.setArray(fwd.evaluate(params(X)).r)
-
-    def jacobian(tao, X, J, P):
-        Jm = fwd.jacobian(params(X)) * s[None, :]
+    def jacobian(self, tao, X, J, P):
+        Jm = self.fwd.jacobian(self.params(X)) * self.setup.scale[None, :]
+        n_obs, n_p = Jm.shape
         J.setValues(range(n_obs), range(n_p), Jm.ravel())
         J.assemble()
 
-    def objective_gradient(tao, X, G):
-        ev = fwd.evaluate(params(X))
-        G.setArray(fwd.gradient(params(X)) * s)
+    def objective_gradient(self, tao, X, G):
+        ev = self.fwd.evaluate(self.params(X))
+        G.setArray(self.fwd.gradient(self.params(X)) * self.setup.scale)
         return ev.misfit
 
-    def monitor(tao):
+    def monitor(self, tao):
+        from petsc4py import PETSc
+
+        from . import interrupt
         its, f, gnorm, _, _, _ = tao.getSolutionStatus()
-        p = params(tao.getSolution())
+        p = self.params(tao.getSolution())
+        fwd = self.fwd
         m = next((e["misfit"] for e in reversed(fwd.evaluations)
                   if np.array_equal(e["parameters"], p)), None)
-        history.append({"it": its, "parameters": p.tolist(), "misfit": m,
-                        "gradient_norm": gnorm, "forward_solves": fwd.solves})
-        if verbose:
+        self.history.append({"it": its, "parameters": p.tolist(), "misfit": m,
+                             "gradient_norm": gnorm, "forward_solves": fwd.solves})
+        if self.verbose:
             PETSc.Sys.Print(f"  fit {its:3d}  {fwd.describe(p)}  misfit "
                             + (f"{m:.4e}" if m is not None else "?")
                             + f"  |grad| {gnorm:.2e}  forward solves {fwd.solves}")
-        if interrupt.requested(comm):
-            stop["why"] = "interrupted"
+        if interrupt.requested(self.comm):
+            self.stop["why"] = "interrupted"
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_USER)
-        elif stalled(history):
-            stop["converged"] = f"misfit decrease below {setup.misfit_rtol:g} of it"
+        elif self.stalled():
+            self.stop["converged"] = f"misfit decrease below {self.setup.misfit_rtol:g} of it"
             tao.setConvergedReason(PETSc.TAO.Reason.CONVERGED_USER)
 
-    def stalled(h: list) -> bool:
+    def stalled(self) -> bool:
         """The last iteration lowered the misfit by less than ``misfit_rtol`` of it, with the
         gradient already a thousandth of its start (not a stall far from the optimum)."""
+        h = self.history
         if len(h) < 2 or h[-1]["misfit"] is None or h[-2]["misfit"] is None:
             return False
         near = h[-1]["gradient_norm"] <= 1e-3 * h[0]["gradient_norm"]
-        return near and h[-2]["misfit"] - h[-1]["misfit"] <= setup.misfit_rtol * h[-1]["misfit"]
+        drop = h[-2]["misfit"] - h[-1]["misfit"]
+        return near and drop <= self.setup.misfit_rtol * h[-1]["misfit"]
 
+
+def _make_tao(cb: _TaoProblem, x):
+    """TAO (brgn by default, ``-tao_*`` options apply) on ``cb``'s callbacks within the
+    setup's bounds, started from ``x``; returns (tao, the TAO that iterates and decides:
+    brgn's subsolver, the PETSc objects to destroy)."""
+    from petsc4py import PETSc
+    setup, self_comm = cb.setup, PETSc.COMM_SELF
+    s, n_p, n_obs = setup.scale, len(setup.keys), len(setup.data.observations)
     tao = PETSc.TAO().create(comm=self_comm)
     tao.setType(PETSc.TAO.Type.BRGN)
     R = PETSc.Vec().createSeq(n_obs, comm=self_comm)
     Jm = PETSc.Mat().createDense((n_obs, n_p), comm=self_comm)
     Jm.setUp()
-    tao.setResidual(guarded(residual), R)
-    tao.setJacobianResidual(guarded(jacobian), Jm, Jm)
-    tao.setObjectiveGradient(guarded(objective_gradient), None)
+    tao.setResidual(cb.guarded(cb.residual), R)
+    tao.setJacobianResidual(cb.guarded(cb.jacobian), Jm, Jm)
+    tao.setObjectiveGradient(cb.guarded(cb.objective_gradient), None)
     lo = PETSc.Vec().createSeq(n_p, comm=self_comm)
     hi = PETSc.Vec().createSeq(n_p, comm=self_comm)
     lo.setArray(np.where(np.isfinite(setup.lower), setup.lower / s, PETSc.NINFINITY))
@@ -471,21 +482,44 @@ def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
     tao.setUp()
     # brgn solves the Gauss-Newton problem with its subsolver, which iterates and decides
     inner = tao.getBRGNSubsolver() if tao.getType() == PETSc.TAO.Type.BRGN else tao
-    inner.setMonitor(monitor)
-    failure = None
+    inner.setMonitor(cb.monitor)
+    return tao, inner, (R, Jm, lo, hi)
+
+
+def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
+    """Minimise the misfit with TAO from the setup's start; returns the result, with the
+    best point evaluated so far when a forward solve fails or Ctrl-C stops it."""
+    from petsc4py import PETSc
+    fwd = ForwardMap(setup, comm, verbose)
+    x = PETSc.Vec().createSeq(len(setup.keys), comm=PETSc.COMM_SELF)
+    x.setArray(setup.start / setup.scale)
+    t0 = time.perf_counter()
+    cb = _TaoProblem(setup, fwd, comm, verbose)
+    tao, inner, objects = _make_tao(cb, x)
     try:
         tao.solve(x)
     except (PETSc.Error, KeyboardInterrupt):
-        if "why" not in stop:
+        if "why" not in cb.stop:
             raise
-    if stop.get("why"):
-        failure = stop["why"]
-    failure = failure or fwd.failed_at(params(x))     # TAO stopped where no solve converged
+    failure = cb.stop.get("why") or None
+    failure = failure or fwd.failed_at(cb.params(x))     # TAO stopped where no solve converged
     reason = _reason_name(inner.getConvergedReason())
-    if reason == "CONVERGED_USER" and stop.get("converged"):
-        reason = f"CONVERGED_MISFIT_RTOL ({stop['converged']})"
-    tao_type = tao.getType()
-    iterations = inner.getIterationNumber()
+    if reason == "CONVERGED_USER" and cb.stop.get("converged"):
+        reason = f"CONVERGED_MISFIT_RTOL ({cb.stop['converged']})"
+    result = _fit_result(setup, fwd, cb.history, reason, inner.getIterationNumber(),
+                         tao.getType(), failure)
+    result.wall_time_s = time.perf_counter() - t0
+    for obj in (tao, x) + objects:
+        obj.destroy()
+    fwd.destroy()
+    if failure == "interrupted":
+        raise FitInterrupted(result)
+    return result
+
+
+def _fit_result(setup: FitSetup, fwd: ForwardMap, history: list, reason: str,
+                iterations: int, tao_type: str, failure) -> FitResult:
+    """The result at the best point evaluated, with its uncertainty unless interrupted."""
     best = min(fwd.evaluations, key=lambda e: e["misfit"]) if fwd.evaluations else None
     result = FitResult(setup=setup, p=np.array(best["parameters"]) if best else setup.start,
                        misfit=best["misfit"] if best else math.nan, reason=reason,
@@ -499,12 +533,6 @@ def run_fit(setup: FitSetup, comm=None, verbose: bool = True) -> FitResult:
         result.start_pred = np.array(fwd.evaluations[0]["pred"])     # (the first is the start)
         if result.pred is None:
             result.pred = np.array(best["pred"])
-    result.wall_time_s = time.perf_counter() - t0
-    for obj in (tao, x, R, Jm, lo, hi):
-        obj.destroy()
-    fwd.destroy()
-    if failure == "interrupted":
-        raise FitInterrupted(result)
     return result
 
 

@@ -238,8 +238,6 @@ def _run_points(scene: Scene, points: list, records: list, mine: list, done: dic
                 out_dir: Path, plot: bool, comm, label: str) -> int:
     """Solve the points ``mine`` (indices, in order) on ``comm``, each warm-started from the
     one before it; writes each point's directory and row. Returns the number computed."""
-    from .flow_control import solve_flow_rate
-    from .solver import solve
     key, values = scene.data["sweep"]["key"], scene.data["sweep"]["values"]
     rank = comm.getRank()
     world0 = PETSc.COMM_WORLD.getRank() == 0
@@ -269,39 +267,56 @@ def _run_points(scene: Scene, points: list, records: list, mine: list, done: dic
         say(f"sweep point {k + 1}/{n}: {key} = {value} ({elapsed:.0f} s elapsed{left}){again}")
         X0 = prev.start_state if (warm_ok and prev is not None and prev.converged
                                   and not prev.static) else None
-        point_dir = out_dir / "points" / f"{k:03d}"
-        try:
-            if sc.Q_star is not None:
-                sol = solve_flow_rate(sc, verbose=False, comm=comm)
-            else:
-                sol = solve(sc, X0=X0, verbose=False, comm=comm)
-        except NoFlowError as exc:      # a failed point is a row, not the end of the sweep
-            say(f"sweep point {k + 1}/{n}: no steady flow: {exc}")
-            if rank == 0:
-                _write_row(out_dir, {"value": value, "converged": False,
-                                     "reason": f"no steady flow: {exc}", "point": k,
-                                     "fingerprint": record})
-            computed += 1
-            prev = None
-            continue
+        sol = _solve_point(sc, X0, comm, out_dir, value, f"{k + 1}/{n}", k, record, say)
         computed += 1
-        if sol.converged and not sol.static and sc.solver.get("error_estimate"):
-            from .error_estimate import for_solution
-            sol.error_estimate = for_solution(sol)
-        summary = write_results(sol, point_dir, plot=plot, sweep_point=True)
-        if rank == 0:
-            row = {c: summary.get(c) for c in COLUMNS if c in summary}
-            q_err = ((sol.error_estimate or {}).get("Q_star") or {}).get("abs")
-            if q_err is not None:
-                row["Q_star_error"] = q_err
-            search = sol.control or {}       # flow-rate control: the whole search's cost
-            row.update({"value": value, "converged": bool(sol.converged), "reason": sol.reason,
-                        "snes_its": int(search.get("snes_its_total", sol.snes_its_total)),
-                        "wall_time_s": search.get("wall_time_s", sol.wall_time_s),
-                        "point": k, "fingerprint": record})
-            _write_row(out_dir, row)
-            say(f"sweep point {k + 1}/{n}: " + point_line(row))
+        if sol is not None:
+            row = _point_row(sol, sc, out_dir / "points" / f"{k:03d}", plot, value, k, record)
+            if rank == 0:
+                _write_row(out_dir, row)
+                say(f"sweep point {k + 1}/{n}: " + point_line(row))
         if world0:
             _write_table(out_dir, key, records)
         prev = sol
     return computed
+
+
+def _solve_point(sc: Scene, X0, comm, out_dir: Path, value, which: str, k: int, record: dict,
+                 say):
+    """One point's solve (angle or flow-rate control, warm-started from ``X0``); None, with
+    its row written, when the scene has no steady flow (a failed point is a row, not the end
+    of the sweep)."""
+    from .flow_control import solve_flow_rate
+    from .solver import solve
+    try:
+        if sc.Q_star is not None:
+            return solve_flow_rate(sc, verbose=False, comm=comm)
+        return solve(sc, X0=X0, verbose=False, comm=comm)
+    except NoFlowError as exc:
+        say(f"sweep point {which}: no steady flow: {exc}")
+        if comm.getRank() == 0:
+            _write_row(out_dir, {"value": value, "converged": False,
+                                 "reason": f"no steady flow: {exc}", "point": k,
+                                 "fingerprint": record})
+        return None
+
+
+def _point_row(sol, sc: Scene, point_dir: Path, plot: bool, value, k: int,
+               record: dict) -> dict | None:
+    """Write one solved point's directory (with its error estimate if the scene asks) and
+    return its table row (on the group's first rank; None elsewhere)."""
+    if sol.converged and not sol.static and sc.solver.get("error_estimate"):
+        from .error_estimate import for_solution
+        sol.error_estimate = for_solution(sol)
+    summary = write_results(sol, point_dir, plot=plot, sweep_point=True)
+    if summary is None:
+        return None
+    row = {c: summary.get(c) for c in COLUMNS if c in summary}
+    q_err = ((sol.error_estimate or {}).get("Q_star") or {}).get("abs")
+    if q_err is not None:
+        row["Q_star_error"] = q_err
+    search = sol.control or {}       # flow-rate control: the whole search's cost
+    row.update({"value": value, "converged": bool(sol.converged), "reason": sol.reason,
+                "snes_its": int(search.get("snes_its_total", sol.snes_its_total)),
+                "wall_time_s": search.get("wall_time_s", sol.wall_time_s),
+                "point": k, "fingerprint": record})
+    return row
