@@ -110,8 +110,8 @@ class Grid:
 
     @property
     def ncols(self) -> int:
-        """Node columns stored in the DMDA: nx + 1, or nx / 2 + 1 on a mirrored grid."""
-        return self.nx // 2 + 1 if self.mirror else self.nx + 1
+        """Node columns stored in the DMDA (:func:`node_columns`)."""
+        return node_columns(self.nx, self.mirror)
 
     @property
     def x(self) -> np.ndarray:
@@ -178,6 +178,22 @@ def can_mirror(W: float, dx: float) -> bool:
     return int(round(W / dx)) % 2 == 0
 
 
+def half_width(symmetry: str, W: float, dx: float) -> bool:
+    """Whether a grid of spacing dx solves the half width: ``geometry.symmetry = "auto"``
+    (equal walls) and a node on the centre line (:func:`can_mirror`).
+
+    >>> half_width("auto", 19.0, 0.5), half_width("auto", 19.0, 1.0), half_width("none", 4.0, 1.0)
+    (True, False, False)
+    """
+    return symmetry == "auto" and can_mirror(W, dx)
+
+
+def node_columns(nx: int, mirror: bool) -> int:
+    """Node columns stored: nx + 1 across the width, nx / 2 + 1 on the half width (its last
+    column the centre line)."""
+    return nx // 2 + 1 if mirror else nx + 1
+
+
 def create_grid(W: float, H: float, dx: float, dz: float, comm=None,
                 mirror: bool = False) -> Grid:
     """Build the DMDA for a W x H channel with spacings (dx, dz); ``mirror``: the half width.
@@ -191,7 +207,7 @@ def create_grid(W: float, H: float, dx: float, dz: float, comm=None,
     nz = int(round(H / dz))
     if mirror and nx % 2:
         raise ValueError(f"a mirrored grid needs an even W/dx (got {W:g}/{dx:g} = {nx})")
-    ncols = nx // 2 + 1 if mirror else nx + 1
+    ncols = node_columns(nx, mirror)
     da = PETSc.DMDA().create(
         dim=2, dof=2, sizes=(ncols, nz), stencil_type=PETSc.DMDA.StencilType.STAR,
         stencil_width=2, boundary_type=(PETSc.DM.BoundaryType.NONE,) * 2, comm=comm,

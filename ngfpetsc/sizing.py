@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 
-from .grid import can_mirror
+from .grid import half_width, node_columns
 
 BASELINE_BYTES = 0.2e9          # python, numpy, PETSc, MPI: about 150 to 200 MB per rank
 BYTES_PER_UNKNOWN = {"lu": 9.0e3, "lu_petsc": 9.0e3, "mg": 4.5e3}
@@ -24,9 +24,7 @@ def unknowns(scene) -> int:
     """Unknowns solved on the scene's finest grid (2 per node, the half width when mirrored)."""
     g = scene.geometry
     nx, nz = int(round(g.W / g.dx)), int(round(g.H / g.dz))
-    mirror = g.symmetry == "auto" and can_mirror(g.W, g.dx)
-    cols = nx // 2 + 1 if mirror else nx + 1
-    return 2 * cols * nz
+    return 2 * node_columns(nx, half_width(g.symmetry, g.W, g.dx)) * nz
 
 
 def estimate_bytes(scene, ranks: int) -> float:

@@ -34,7 +34,7 @@ from petsc4py import PETSc
 from . import config, restart
 from .column import column_profile, flowing_depth, require_steady_flow
 from .config import OptionError  # noqa: F401  (re-exported: raised by a refused -snes_type)
-from .grid import Grid, can_mirror, create_grid
+from .grid import Grid, create_grid, half_width
 from .guess import initial_guess, make_feasible, perturb
 from .newton import MUMPS_WORKSPACE_RETRIES, Run
 from .options import ROLE_PREFIXES
@@ -317,7 +317,7 @@ def scene_grid(scene: Scene, H: float, dx: float, dz: float, comm=None, mms=None
     (``geometry.symmetry = "auto"``, W/dx even; not for manufactured solutions, which need not
     be symmetric), else the full width."""
     W = scene.geometry.W
-    mirror = mms is None and scene.geometry.symmetry == "auto" and can_mirror(W, dx)
+    mirror = mms is None and half_width(scene.geometry.symmetry, W, dx)
     return create_grid(W, H, dx, dz, comm=comm, mirror=mirror)
 
 
