@@ -63,6 +63,9 @@ OPTIONS: tuple[Option, ...] = (
            scene_key="depth_continuation", choices=("auto", "always", "none")),
     Option("grid_sequence", str, "solve coarser grids first and interpolate",
            scene_key="grid_sequence", choices=("auto", "none")),
+    Option("initial_guess", str, "a cold start's guess: the column, or the deliberately poor "
+           "starts of the robustness study", scene_key="initial_guess",
+           choices=("column", "uniform", "zero_velocity")),
     Option("guess_drag", float, "a cold start's column guess carries this fraction of the "
            "Coulomb wall drag mu_w / W (friction walls)", None, bounds=(0.0, None),
            shown_default="the centre's share, column.centre_drag_factor"),
@@ -100,6 +103,7 @@ class SolverConfig:
     continuation: str
     depth_continuation: str
     grid_sequence: str
+    initial_guess: str
     guess_drag: float | None
     guess_floor: float
     start_perturbation: float

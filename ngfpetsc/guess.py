@@ -31,8 +31,9 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
     * then g is raised wherever the guess would have mu >= 0.95 mu_2 (and kept > 0), so the
       first residual is evaluated inside the domain.
 
-    ``kind`` (default ``solver.initial_guess``): 'column', or the deliberately poor 'uniform'
-    and 'zero_velocity' starts of the robustness study (the retries always use 'column').
+    ``kind`` (default 'column'; the solver passes ``solver.initial_guess`` / -ngf_initial_guess
+    from its configuration): 'column', or the deliberately poor 'uniform' and 'zero_velocity'
+    starts of the robustness study (the retries always use 'column').
     ``floor``: g is kept above this fraction of its maximum (``-ngf_guess_floor``).
     """
     sc, gr = problem.scene, problem.grid
@@ -60,7 +61,7 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
     if walls.pins_velocity:
         x = gr.x[xs:xs + xm]
         shape = 4.0 * x * (gr.W - x) / gr.W**2
-    kind = kind or sc.solver.get("initial_guess", "column")
+    kind = kind or "column"
     if kind == "uniform":                  # robustness tests: no structure at all
         v1, g1 = np.full_like(v1, v1.mean()), np.full_like(g1, g1.mean())
     elif kind == "zero_velocity":

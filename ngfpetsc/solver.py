@@ -308,7 +308,8 @@ def _stage_start(problem, prev: Solution | None, X0, mms, cfg) -> PETSc.Vec:
     if mms is not None:
         from .mms import initial_guess as mms_guess
         return mms_guess(mms, grid)
-    X = initial_guess(problem, drag_factor=cfg.guess_drag, floor=cfg.guess_floor)
+    X = initial_guess(problem, drag_factor=cfg.guess_drag, floor=cfg.guess_floor,
+                      kind=cfg.initial_guess)
     return perturb(problem.grid, X, cfg.start_perturbation)
 
 

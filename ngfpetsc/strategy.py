@@ -271,7 +271,8 @@ class Strategy:
         while len(steps) < THETA_MAX_STEPS:
             pb = self.problem(scene.replace(**{"control.theta_deg": theta}), problem.grid)
             Xt = X.copy() if X is not None else initial_guess(
-                pb, drag_factor=self.config.guess_drag, floor=self.config.guess_floor)
+                pb, drag_factor=self.config.guess_drag, floor=self.config.guess_floor,
+                kind=self.config.initial_guess)
             sol = self.globalized(pb, Xt, verbose, Run(label=f"[theta={theta:.4g}] ",
                                                        prefix=ROLE_PREFIXES["continuation"]))
             its += sol.snes_its

@@ -72,6 +72,19 @@ def test_each_role_reads_its_own_options_prefix_and_the_unprefixed_ones():
     assert sol.levels[0]["snes_its"] > 1
 
 
+def test_the_initial_guess_is_read_once_scene_then_command_line():
+    """Issue 26: guess.initial_guess read solver.initial_guess from the scene itself; it is
+    a configuration entry now (scene key < -ngf_initial_guess), passed to the guess."""
+    assert config.read({}).initial_guess == "column"
+    assert config.read({"initial_guess": "uniform"}).initial_guess == "uniform"
+    opts = PETSc.Options()
+    opts.setValue("ngf_initial_guess", "zero_velocity")
+    try:
+        assert config.read({"initial_guess": "uniform"}).initial_guess == "zero_velocity"
+    finally:
+        opts.delValue("ngf_initial_guess")
+
+
 def test_the_direct_solve_limit_is_read_under_the_roles_prefix():
     """Issue: ``multigrid.factorise_instead`` read -pc_gmg_direct_points unprefixed only, so
     -coarse_pc_gmg_direct_points was ignored (and reported unused). W = 19, H = 20, 0.125 d on
