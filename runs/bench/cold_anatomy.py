@@ -16,10 +16,7 @@ Writes ``runs/bench/results/cold_anatomy.{json,md}``.
 """
 from __future__ import annotations
 
-import json
 import shutil
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
@@ -42,23 +39,23 @@ VARIANTS = [   # (label, options)
 
 def warm_from(theta_from: float, extra: list) -> dict:
     """The 1 d level at THETA warm-started (``--initial``) from the solution at theta_from."""
+    from ngfpetsc.studies import run_cli
     tmp = Path(tempfile.mkdtemp(prefix="cold_anatomy_"))
-    base = [sys.executable, "-m", "ngfpetsc", "run", str(SCENE), "--no-plot", "-ngf_quiet",
-            "--set", f"geometry.W={W}", "--set", f"geometry.H={H}", "--set", "geometry.spacing=1"]
+    base = ["run", SCENE, "--no-plot", "-ngf_quiet", "--set", f"geometry.W={W}",
+            "--set", f"geometry.H={H}", "--set", "geometry.spacing=1"]
     try:
-        subprocess.run(base + ["--out", str(tmp / "from"), "--set",
-                               f"control.theta_deg={theta_from}"], cwd=ROOT, check=True,
-                       capture_output=True)
-        subprocess.run(base + ["--out", str(tmp / "o"), "--set", f"control.theta_deg={THETA}",
-                               "--initial", str(tmp / "from")] + extra, cwd=ROOT, check=True,
-                       capture_output=True)
-        first = json.loads((tmp / "o" / "summary.json").read_text())["solver"]["levels"][0]
+        start = run_cli(base + ["--set", f"control.theta_deg={theta_from}"], tmp / "from")
+        if not start.ok:
+            return {"converged": False, "reason": f"the start: {start.last_error}"}
+        r = run_cli(base + ["--set", f"control.theta_deg={THETA}", "--initial", tmp / "from"]
+                    + extra, tmp / "o")
+        if r.summary is None:
+            return {"converged": False, "reason": r.last_error}
+        first = r.summary["solver"]["levels"][0]
         return {"converged": first["converged"], "newton": first["snes_its"],
                 "seconds": round(first["wall_time_s"], 2),
                 "phases": [{k: p[k] for k in ("phase", "its", "converged") if k in p}
                            for p in first.get("phases", [])]}
-    except (subprocess.CalledProcessError, OSError, ValueError, KeyError, IndexError) as exc:
-        return {"converged": False, "reason": str(exc)}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

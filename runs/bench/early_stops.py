@@ -25,7 +25,6 @@ the control, their seconds, and the final Q* and angle, which must agree.
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 import tempfile
 import time
@@ -67,12 +66,14 @@ def run(case: str, cfg: str) -> dict:
 
 def control(q: str, tight: bool) -> dict:
     """One flow-rate control of Fig. 3 as its own process; every solve's Newton count."""
+    from ngfpetsc.studies import run_cli
     with tempfile.TemporaryDirectory() as out:
-        cmd = [sys.executable, "-m", "ngfpetsc", "run",
-               str(ROOT / "runs" / "paper" / f"fig3_w142_Q{q}.toml"), "--out", out,
-               "--no-plot", "-ngf_quiet"] + (["-ngf_intermediate_rtol", "1e-9"] if tight else [])
-        subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
-        s = json.loads((Path(out) / "summary.json").read_text())
+        r = run_cli(["run", ROOT / "runs" / "paper" / f"fig3_w142_Q{q}.toml", "--no-plot",
+                     "-ngf_quiet"] + (["-ngf_intermediate_rtol", "1e-9"] if tight else []),
+                    Path(out) / "o")
+    if not r.ok:
+        raise RuntimeError(f"control Q* = {q}: exit {r.exit}: {r.last_error}")
+    s = r.summary
     h = s["control"]["history"]
     return {"case": f"W142 control Q* = {q}", "config": CONFIGS[0] if tight else "default",
             "converged": s["solver"]["converged"], "newton": sum(x["snes_its"] for x in h),
@@ -85,7 +86,6 @@ def control(q: str, tight: bool) -> dict:
 def main(argv=None):
     """Run every case and configuration (one at a time), write the json and the table;
     ``--from-json``: rewrite the table from the committed json without solving."""
-    import sys
     argv = sys.argv[1:] if argv is None else argv
     if "--from-json" in argv:
         write_table(json.loads((RESULTS / "early_stops.json").read_text()))
