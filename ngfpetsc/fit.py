@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import parallel
 from .fit_data import FitData, read as read_data
 from .scene import Scene, SceneError, scene_from_dict, value_range
 
@@ -153,14 +154,11 @@ class ForwardMap:
         self.strategy = Strategy(read_config(setup.scene.solver))
         world = comm or PETSc.COMM_WORLD
         self.world = world.tompi4py()
-        size, rank = self.world.Get_size(), self.world.Get_rank()
-        per = setup.ranks_per_angle or size
-        groups = size // per
-        self.sub = self.world.Split(rank // per, rank) if groups > 1 else None
+        self.sub, color, groups = parallel.groups_of(
+            self.world, setup.ranks_per_angle or self.world.Get_size())
         self.comm = PETSc.Comm(self.sub) if self.sub is not None else world
         angles = setup.data.angles
-        n, color = len(angles), rank // per
-        self.mine = [a for k, a in enumerate(angles) if k * groups // n == color]
+        self.mine = [angles[k] for k in parallel.blocks(len(angles), groups)[color]]
         """This group's angles: a contiguous block (a warm chain), ascending."""
         self.lead = self.comm.getRank() == 0    # speaks for its group in the world's sums
         self.warm: dict = {}

@@ -64,9 +64,9 @@ class WallKind:
         >>> KINDS["no_slip"].column_drag(None, 0.4, 2.0)
         0.2
         """
-        coefficient = {"mu_w": lambda: mu_w * factor, "none": lambda: 0.0,
-                       "mu_s": lambda: mu_s}[self.drag_of_guess]()
-        return coefficient / W
+        if self.drag_of_guess == "mu_w":
+            return mu_w * factor / W
+        return (mu_s if self.drag_of_guess == "mu_s" else 0.0) / W
 
 
 KINDS = {
