@@ -53,6 +53,12 @@ OPTIONS: tuple[Option, ...] = (
     Option("linesearch", str, "pre-check backtracking: Armijo on the row-scaled or the plain "
            "norm (merit), the row-scaled alone (scaled), none (PETSc's own)", "merit",
            choices=("merit", "scaled", "none")),
+    Option("complementarity", str, "friction walls' stick/slip complementarity: SNESVI (vi), "
+           "the rows min(c ell, R) (semismooth), or semismooth with a SNESVI fallback (auto)",
+           scene_key="complementarity", choices=("auto", "vi", "semismooth")),
+    Option("iterates", str, "what a trial point must satisfy: g > 0 and mu < mu_2 (physical), "
+           "g > 0 alone (extended), or by the wall kind (auto: extended for no-slip walls)",
+           scene_key="iterates", choices=("auto", "physical", "extended")),
     Option("eliminate_g", bool, "local law: put g on the root of its row after every step",
            True),
     Option("precheck_monitor", bool,
@@ -98,6 +104,8 @@ class SolverConfig:
     ptc_power: float
     warm_ptc_dtau0: float
     linesearch: str
+    complementarity: str
+    iterates: str
     eliminate_g: bool
     precheck_monitor: bool
     continuation: str

@@ -86,17 +86,41 @@ def stepping_stone_changes(scene: Scene) -> dict:
     return changes
 
 
+def term_name(term) -> str:
+    """A term's name in the module docstring's table (the function's, through a partial)."""
+    return getattr(term, "func", term).__name__
+
+
+def _replaced(terms: list, replacements: dict) -> list:
+    """``terms`` with each one named in ``replacements`` swapped for its replacement."""
+    unknown = set(replacements) - {term_name(t) for t in terms}
+    if unknown:
+        raise ValueError(f"replace_terms: this scene has no term {', '.join(sorted(unknown))} "
+                         f"(its terms: {', '.join(term_name(t) for t in terms)})")
+    return [replacements.get(term_name(t), t) for t in terms]
+
+
 class HeapFlowProblem:
     """Residual, Jacobian, bounds and domain checks for one scene on one grid."""
 
     def __init__(self, scene: Scene, grid: Grid, mms=None, eliminate_g: bool = True,
-                 wall_treatment: str | None = None):
-        """``eliminate_g``: the local law's g put on its row's root after every step
-        (:meth:`eliminate_fluidity`); the solver passes it from its configuration
-        (``ngfpetsc.strategy.Strategy.problem``). ``wall_treatment``: how the friction walls'
-        complementarity is solved, "semismooth" (the rows min(c ell, R)) or "vi" (SNESVI with
-        the bound v_wall >= 0); default the scene's ``solver.complementarity`` ("auto":
-        semismooth). The strategy's SNESVI fallback passes "vi"."""
+                 wall_treatment: str = "semismooth", iterates: str | None = None,
+                 replace_terms: dict | None = None):
+        """The equations are the scene's; how they are solved is given, not read from it
+        (``ngfpetsc.strategy.Strategy.problem`` passes the configuration's):
+
+        * ``eliminate_g``: the local law's g put on its row's root after every step
+          (:meth:`eliminate_fluidity`);
+        * ``wall_treatment``: how the friction walls' complementarity is solved, "semismooth"
+          (the rows min(c ell, R)) or "vi" (SNESVI with the bound v_wall >= 0; the strategy's
+          SNESVI fallback);
+        * ``iterates``: what the pre-check demands of a trial point (:meth:`step_ok`),
+          "physical" (g > 0, mu < mu_2) or "extended" (g > 0); None: the wall kind's
+          (``wall_laws.WallKind.iterates``);
+        * ``replace_terms``: {term name: term} put in place of the scene's term of that name
+          (the names of the module docstring's table; a study's experiment with one term
+          changed, ``runs/accuracy/order_study``); a name the scene does not use is an error.
+        """
         self.scene, self.grid = scene, grid
         m, eff = scene.material, scene.effects
         self.material = m
@@ -113,12 +137,10 @@ class HeapFlowProblem:
         else:
             terms.append(partial(fluidity.local_relaxation, m=m,
                                  cell_mean=cell_mean_source(scene)))
-        comp = wall_treatment or scene.solver.get("complementarity", "auto")
-        if comp == "auto":
-            comp = "semismooth"
-        if self.dynamic:
-            comp = "semismooth"      # TS's implicit steps run plain newtonls (no bounds)
-        semismooth = comp == "semismooth"
+        if wall_treatment not in ("semismooth", "vi"):
+            raise ValueError(f"wall_treatment: {wall_treatment!r} is not 'semismooth' or 'vi'")
+        # TS's implicit steps run plain newtonls (no bounds)
+        semismooth = wall_treatment == "semismooth" or self.dynamic
         # the wall's terms, by its kind (wall_laws, wall_friction.wall_terms): tractions with
         # the bulk's terms, row replacements (v_wall = 0, min(c ell, R)) last
         self.wall_slip_delta = wall_friction.smoothing_delta(eff)
@@ -129,14 +151,14 @@ class HeapFlowProblem:
             terms.append(manufactured_source(mms))
         if not (eff.rheology == "local" and eff.local_eps > 0):
             terms.append(partial(fluidity.pole_free_weight, m=m))
-        self.terms = terms + replacements
+        self.terms = _replaced(terms + replacements, replace_terms or {})
         exact_wall = wall_friction.exact_complementarity(eff, self.wall_slip_delta)
         self.uses_vi = exact_wall and not semismooth
         self.complementarity = exact_wall
-        mode = scene.solver.get("iterates", "auto")
-        if mode == "auto":
-            mode = "extended" if kind_of(eff.walls).extended_iterates else "physical"
-        self.keep_physical = mode == "physical"
+        iterates = iterates or kind_of(eff.walls).iterates
+        if iterates not in ("physical", "extended"):
+            raise ValueError(f"iterates: {iterates!r} is not 'physical' or 'extended'")
+        self.keep_physical = iterates == "physical"
         self.eliminate_g = (eff.rheology == "local" and eff.local_eps > 0 and not self.dynamic
                             and mms is None and eliminate_g)
         self._pattern = None        # CSR structure of the Jacobian's triplets (assembly)

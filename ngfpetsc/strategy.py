@@ -82,17 +82,25 @@ def _absorb(sol: Solution, earlier: Solution) -> Solution:
 class Strategy:
     """The solution strategy of one solve (see the module docstring)."""
 
-    def __init__(self, config: SolverConfig, newton=newton_module.newton):
+    def __init__(self, config: SolverConfig, newton=newton_module.newton,
+                 replace_terms: dict | None = None):
+        """``newton``: the nonlinear solve of one phase (tests inject their own);
+        ``replace_terms``: terms put in place of the scene's by name in every problem of
+        the solve (``HeapFlowProblem``'s argument: a study's experiment)."""
         self.config = config
         self.newton = newton
+        self.replace_terms = replace_terms
 
-    def problem(self, scene: Scene, grid, mms=None,
-                wall_treatment: str | None = None) -> HeapFlowProblem:
-        """The discrete equations of ``scene`` on ``grid``, with this configuration's g
-        elimination (the local law) and ``wall_treatment`` ("vi" for the SNESVI fallback;
-        default the scene's)."""
-        return HeapFlowProblem(scene, grid, mms=mms, eliminate_g=self.config.eliminate_g,
-                               wall_treatment=wall_treatment)
+    def problem(self, scene: Scene, grid, mms=None, snesvi: bool = False) -> HeapFlowProblem:
+        """The discrete equations of ``scene`` on ``grid``, solved as this configuration says:
+        its g elimination (the local law), its wall treatment (``solver.complementarity``;
+        ``snesvi``: SNESVI whatever it says, the fallback) and its iterate rule."""
+        cfg = self.config
+        treatment = "vi" if snesvi or cfg.complementarity == "vi" else "semismooth"
+        return HeapFlowProblem(scene, grid, mms=mms, eliminate_g=cfg.eliminate_g,
+                               wall_treatment=treatment,
+                               iterates=None if cfg.iterates == "auto" else cfg.iterates,
+                               replace_terms=self.replace_terms)
 
     def solve_phase(self, problem, X, verbose, run: Run) -> Solution:
         return self.newton(problem, X, self.config, verbose, run)
@@ -155,7 +163,7 @@ class Strategy:
         t0 = time.perf_counter()
         backup = X.copy()
         vi_ok = problem.complementarity and not problem.uses_vi \
-            and scene.solver.get("complementarity", "auto") == "auto" \
+            and self.config.complementarity == "auto" \
             and not is_fieldsplit(scene.solver["preset"])
         if run.interpolated and vi_ok and self.config.globalization == "auto":
             sol = self._interpolated_start(problem, backup, X, verbose, run)
@@ -235,7 +243,7 @@ class Strategy:
         if verbose:
             PETSc.Sys.Print(f"  solve failed ({failed.reason}); again with SNESVI and the "
                             "row-scaled merit")
-        vi = self.problem(problem.scene, problem.grid, wall_treatment="vi")
+        vi = self.problem(problem.scene, problem.grid, snesvi=True)
         Xv = start.copy()
         sol = _absorb(self.globalized(vi, Xv, verbose, replace(
             run, label=run.label + "[vi] ", accept_plain=False)), failed)

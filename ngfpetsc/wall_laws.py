@@ -53,6 +53,11 @@ class WallKind:
     "mu_w" (times a drag factor), "none" or "mu_s" (the no-slip wall holds the material at
     its yield stress ratio)."""
 
+    @property
+    def iterates(self) -> str:
+        """The pre-check's rule for trial points with ``solver.iterates = "auto"``."""
+        return "extended" if self.extended_iterates else "physical"
+
     def column_drag(self, mu_w: float | None, mu_s: float, W: float,
                     factor: float = 1.0) -> float:
         """The wall drag per unit depth of the width-averaged column (``column_profile``'s

@@ -85,6 +85,49 @@ def test_the_initial_guess_is_read_once_scene_then_command_line():
         opts.delValue("ngf_initial_guess")
 
 
+def test_the_wall_treatment_and_iterate_rule_come_from_the_configuration():
+    """Issue 26 item 3: the problem read solver.complementarity and solver.iterates from the
+    scene, so -ngf_complementarity / -ngf_iterates did not exist; now the strategy passes
+    them from the configuration (scene key < command line), and the problem takes them as
+    arguments. W = 6, H = 8, friction walls at 0.25 d: SNESVI phases only with "vi"."""
+    from conftest import scene
+    from ngfpetsc import solver
+    from ngfpetsc.problem import HeapFlowProblem
+    from ngfpetsc.solver import scene_grid
+    from ngfpetsc.strategy import Strategy
+
+    def walls_of(options, solver_keys):
+        opts = PETSc.Options()
+        for k, v in options.items():
+            opts.setValue(k, v)
+        try:
+            sc = scene(W=6.0, H=8.0, spacing=0.25, solver={"preset": "lu", **solver_keys})
+            sol = solver.solve(sc, verbose=False)
+        finally:
+            for k in options:
+                opts.delValue(k)
+        assert sol.converged
+        return {p.get("walls", "rows") for lv in sol.levels for p in lv["phases"]}, \
+            sol.flow_rate()
+
+    rows, q_rows = walls_of({}, {})
+    vi, q_vi = walls_of({"ngf_complementarity": "vi"}, {})
+    assert rows == {"rows"} and vi == {"snesvi"}
+    assert abs(q_vi - q_rows) <= 1e-8 * q_rows           # the same discrete solution
+    assert walls_of({"ngf_complementarity": "semismooth"},
+                    {"complementarity": "vi"})[0] == {"rows"}   # the command line wins
+    sc = scene(W=6.0, H=8.0, spacing=0.5, solver={"iterates": "extended"})
+    grid = scene_grid(sc, 8.0, 0.5, 0.5)
+    assert HeapFlowProblem(sc, grid).keep_physical       # the scene key is not the problem's
+    assert not Strategy(config.read(sc.solver)).problem(sc, grid).keep_physical
+    opts = PETSc.Options()
+    opts.setValue("ngf_iterates", "physical")
+    try:
+        assert Strategy(config.read(sc.solver)).problem(sc, grid).keep_physical
+    finally:
+        opts.delValue("ngf_iterates")
+
+
 def test_the_direct_solve_limit_is_read_under_the_roles_prefix():
     """Issue: ``multigrid.factorise_instead`` read -pc_gmg_direct_points unprefixed only, so
     -coarse_pc_gmg_direct_points was ignored (and reported unused). W = 19, H = 20, 0.125 d on

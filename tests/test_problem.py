@@ -1,0 +1,56 @@
+"""The problem builds exactly the terms a scene switches on (the table of ngfpetsc.problem),
+and a study can put its own term in place of one (``replace_terms``) without patching."""
+import numpy as np
+import pytest
+
+from conftest import scene
+from ngfpetsc import momentum
+from ngfpetsc.grid import V
+from ngfpetsc.guess import initial_guess
+from ngfpetsc.problem import HeapFlowProblem, term_name
+from ngfpetsc.solver import scene_grid
+
+BULK = ["gravity_load", "shear_flux", "floor_no_slip", "nonlocal_diffusion", "local_relaxation"]
+
+
+def terms_of(sc, **kw):
+    g = sc.geometry
+    return [term_name(t) for t in HeapFlowProblem(sc, scene_grid(sc, g.H, g.dx, g.dz), **kw).terms]
+
+
+def test_each_scene_gets_exactly_the_terms_it_switches_on():
+    assert terms_of(scene(walls="frictionless")) == BULK + ["pole_free_weight"]
+    assert terms_of(scene()) == BULK + ["coulomb_traction", "pole_free_weight",
+                                        "semismooth_complementarity"]
+    assert terms_of(scene(), wall_treatment="vi") == BULK + ["coulomb_traction",
+                                                             "pole_free_weight"]
+    assert terms_of(scene(walls="no_slip")) == BULK + ["pole_free_weight", "no_slip"]
+    local = scene(effects={"rheology": "local", "local_eps": 1e-2})
+    assert terms_of(local) == BULK[:3] + ["local_fluidity", "regularised_coulomb"]
+
+
+def _rows(problem, X):
+    p, _ = problem.evaluate(X)
+    return p.owned_rows(p.R).copy()
+
+
+def test_a_replaced_term_is_used_in_its_place_and_an_unknown_name_is_refused():
+    sc = scene(W=4.0, H=5.0, spacing=0.5)
+    grid = scene_grid(sc, 5.0, 0.5, 0.5)
+    plain = HeapFlowProblem(sc, grid)
+    X = initial_guess(plain)
+
+    def doubled_load(p, coo=None):
+        momentum.gravity_load(p, coo)
+        momentum.gravity_load(p, coo)
+
+    doubled = HeapFlowProblem(sc, grid, replace_terms={"gravity_load": doubled_load})
+    p, _ = plain.evaluate(X)
+    load = -p.phi * np.sin(p.theta) * p.area(p.own).reshape(p.ym, p.xm)
+    diff = _rows(doubled, X) - _rows(plain, X)
+    # the v rows differ by one more load exactly (up to the rounding of the sums); g rows not
+    assert np.allclose(diff[..., V], load, rtol=1e-12, atol=1e-14 * np.abs(load).max())
+    assert np.all(diff[..., 1] == 0.0)
+    with pytest.raises(ValueError, match="no term coulomb_traction"):
+        HeapFlowProblem(scene(walls="frictionless"), grid,
+                        replace_terms={"coulomb_traction": doubled_load})
