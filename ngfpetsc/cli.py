@@ -11,6 +11,7 @@ Exit status: 0 solved; 2 bad input (one line naming the key); 3 the solve did no
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 USAGE = """usage: ngfpetsc run SCENE.toml [--out DIR] [--set section.key=value ...] [PETSc options]
@@ -41,6 +42,26 @@ class VersionRequest(Exception):
     pass
 
 
+def _scene_argument(rest: list[str]) -> tuple[str | None, list[str]]:
+    """(the scene file, the other arguments): right after the command, or anywhere if it is
+    named *.toml."""
+    if rest and not rest[0].startswith("-"):
+        return rest[0], rest[1:]
+    named = [a for a in rest if a.endswith(".toml") and not a.startswith("-")]
+    if not named:
+        return None, rest
+    return named[0], [a for a in rest if a is not named[0]]
+
+
+def _known_ngf_option(a: str) -> str:
+    """``a`` if it names an entry of ``config.OPTIONS``; else a UsageError with the nearest."""
+    from .config import BY_NAME
+    if a[len("-ngf_"):] not in BY_NAME:
+        raise UsageError(f"unknown option {a!r}" + _did_you_mean(
+            a, ["-ngf_" + n for n in BY_NAME]) + " (-help lists them)")
+    return a
+
+
 def split_args(argv: list[str]):
     """Split argv into (command, scene, out, sets, no_plot, petsc_args)."""
     if not argv or argv[0] in ("-h", "--help"):
@@ -50,14 +71,8 @@ def split_args(argv: list[str]):
     cmd, rest = argv[0], argv[1:]
     if cmd not in COMMANDS:
         raise UsageError(f"unknown command {cmd!r}" + _did_you_mean(cmd, COMMANDS))
-    scene = out = None
-    if rest and not rest[0].startswith("-"):      # SCENE.toml comes right after "run"
-        scene, rest = rest[0], rest[1:]
-    else:                                         # or anywhere, if it is named *.toml
-        named = [a for a in rest if a.endswith(".toml") and not a.startswith("-")]
-        if named:
-            scene = named[0]
-            rest = [a for a in rest if a is not scene]
+    scene, rest = _scene_argument(rest)
+    out = None
     sets: list[str] = []
     petsc: list[str] = []
     no_plot = False
@@ -91,12 +106,7 @@ def split_args(argv: list[str]):
             raise UsageError(f"unknown flag {a.split('=', 1)[0]!r}"
                              + _did_you_mean(a.split("=", 1)[0], FLAGS))
         elif a.startswith("-ngf_"):
-            from .config import BY_NAME
-            name = a[len("-ngf_"):]
-            if name not in BY_NAME:
-                raise UsageError(f"unknown option {a!r}" + _did_you_mean(
-                    a, ["-ngf_" + n for n in BY_NAME]) + " (-help lists them)")
-            petsc.append(a)
+            petsc.append(_known_ngf_option(a))
         elif a.endswith(".toml") and scene is not None and not _petsc_value(petsc):
             raise UsageError(f"a second scene file {a!r}: one run takes one scene "
                              f"({scene!r}); a study over values is a [sweep] table")
@@ -355,7 +365,7 @@ def _run_single(scene, initial, out_dir: Path, no_plot: bool, rank: int, fail) -
     if sol.converged and not sol.static and scene.solver.get("error_estimate"):
         from .error_estimate import for_solution
         PETSc.Sys.Print("ngfpetsc: error estimate: solving the grids of spacing 2h and 4h")
-        sol.error_estimate = for_solution(sol)
+        sol = replace(sol, error_estimate=for_solution(sol))
     summary = write_results(sol, out_dir, plot=not no_plot)
     if not sol.converged:
         return fail(3, f"{failure_message(sol)} ({out_dir / 'summary.json'} records it with "

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 from petsc4py import PETSc
@@ -165,27 +166,27 @@ def solve_dynamic(scene, solve_steady, verbose: bool = True, comm=None, start=No
         PETSc.Sys.Print(f"  dynamic form: TSBDF from {what} for {scene.effects.t_end:g} t_0")
     report = relax(problem, X, verbose=verbose)
     if start is not None:
-        steady.wall_time_s = report["wall_time_s"]
-    steady.problem, steady.X, steady.scene = problem, X, scene
-    steady.pointwise_error = problem.pointwise_error(X)
-    q_dyn = steady.flow_rate()
+        steady.log.wall_time_s = report["wall_time_s"]
+    q_dyn = replace(steady, X=X, grid=grid).flow_rate()
     report["t_total_over_t0"] = t_before + report["t_end_over_t0"]
     report["steady_form"] = {"Q_star": q_steady, "Q_star_relative_difference":
                              None if q_steady is None else q_dyn / q_steady - 1.0}
     reached = math.isfinite(report["rate_max"]) and report["t_end_over_t0"] >= \
         scene.effects.t_end * (1 - 1e-9)
     report["reached_t_end"] = bool(reached)
-    steady.dynamic = report
-    steady.converged = reached and report["rate_max"] <= STEADY_RATE
+    converged = reached and report["rate_max"] <= STEADY_RATE
     if not reached:
-        steady.reason = f"TS stopped at t = {report['t_end_over_t0']:.4g} t_0"
-    elif not steady.converged:
-        steady.reason = (f"not steady at t_end = {scene.effects.t_end:g} t_0: max |t_0 d ln g/dt| "
-                         f"= {report['rate_max']:.2g} > {STEADY_RATE:g} (a longer "
-                         "effects.t_end, or --initial on this run's output, relaxes further)")
+        reason = f"TS stopped at t = {report['t_end_over_t0']:.4g} t_0"
+    elif not converged:
+        reason = (f"not steady at t_end = {scene.effects.t_end:g} t_0: max |t_0 d ln g/dt| "
+                  f"= {report['rate_max']:.2g} > {STEADY_RATE:g} (a longer "
+                  "effects.t_end, or --initial on this run's output, relaxes further)")
     else:
-        steady.reason = "steady: max |t_0 d ln g/dt| <= " + f"{STEADY_RATE:g}"
-    return steady
+        reason = "steady: max |t_0 d ln g/dt| <= " + f"{STEADY_RATE:g}"
+    # the time integration's record: the steady form's log (its stages), the TS's state
+    return replace(steady, problem=problem, X=X, scene=scene,
+                   pointwise_error=problem.pointwise_error(X), dynamic=report,
+                   converged=converged, reason=reason)
 
 
 def _linear_solver(ksp: PETSc.KSP, problem: HeapFlowProblem):

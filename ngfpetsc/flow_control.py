@@ -26,6 +26,7 @@ iterations, history} attached.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from petsc4py import PETSc
 
@@ -184,17 +185,17 @@ def _secant(scene: Scene, theta: float, slope: float, rtol: float, history: list
 def _finish(scene: Scene, b, rtol: float, history: list) -> Solution:
     target = scene.Q_star
     final = b[2]
+    verdict = {}
     if abs(b[1] / target - 1.0) >= rtol:
-        final.converged = False
-        final.reason = f"FLOW_RATE_NOT_REACHED (|Q*/target - 1| = {abs(b[1] / target - 1):.2e})"
+        verdict = {"converged": False, "reason": "FLOW_RATE_NOT_REACHED (|Q*/target - 1| = "
+                   f"{abs(b[1] / target - 1):.2e})"}
     g = scene.geometry
     fine = [h for h in history if h["spacing"] == [g.dx, g.dz]]
-    final.control = {"Q_star_target": target, "theta_deg": b[0], "iterations": len(history),
-                     "solves_on_scene_grid": len(fine), "rtol": rtol,
-                     "snes_its_total": sum(h["snes_its"] for h in history),
-                     "wall_time_s": sum(h["wall_time_s"] for h in history), "history": history}
-    final.scene = scene.at_angle(b[0])
-    return final
+    control = {"Q_star_target": target, "theta_deg": b[0], "iterations": len(history),
+               "solves_on_scene_grid": len(fine), "rtol": rtol,
+               "snes_its_total": sum(h["snes_its"] for h in history),
+               "wall_time_s": sum(h["wall_time_s"] for h in history), "history": history}
+    return replace(final, scene=scene.at_angle(b[0]), control=control, **verdict)
 
 
 def _bracket_search(scene: Scene, rtol: float, max_solves: int, history: list, verbose: bool,

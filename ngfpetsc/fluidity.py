@@ -278,6 +278,37 @@ def _add_through_nodal_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_dmu: 
         coo.add(rows[None, :], 2 * nb + V, d[None, :] * w)
 
 
+def fluidity_terms(effects, m: rh.Material, cell_mean: bool = True) -> tuple[list, list]:
+    """The g-row terms of the scene's law (``effects.rheology``, ``effects.form``):
+    (terms, added with the momentum's; row weights, applied after every term but the wall
+    row replacements).
+
+    * non-local steady (default): :func:`nonlocal_diffusion` (A > 0) and
+      :func:`local_relaxation` (``cell_mean``: its sqrt(P) as the control-volume mean);
+    * dynamic form: the diffusion, :func:`dynamic_relaxation` and :func:`fluidity_rate`;
+    * local law (``local_eps`` > 0): :func:`local_fluidity` alone (the exact local law,
+      eps = 0 with A = 0, is the relaxation term without diffusion);
+    * every law but the regularised local one: the row weight :func:`pole_free_weight`.
+
+    A new law: its pointwise functions in ``rheology``, its name in ``rheology.LAWS``, its
+    terms here.
+    """
+    from functools import partial
+    terms = []
+    if m.A > 0:
+        terms.append(partial(nonlocal_diffusion, A=m.A))
+    regularised_local = effects.rheology == "local" and effects.local_eps > 0
+    if effects.form == "dynamic":
+        terms.append(partial(dynamic_relaxation, m=m))
+        terms.append(partial(fluidity_rate, t0=float(effects.t0)))
+    elif regularised_local:
+        terms.append(partial(local_fluidity, m=m, eps=float(effects.local_eps)))
+    else:
+        terms.append(partial(local_relaxation, m=m, cell_mean=cell_mean))
+    weights = [] if regularised_local else [partial(pole_free_weight, m=m)]
+    return terms, weights
+
+
 def pole_free_weight(p: Patch, m: rh.Material, coo: JacobianCOO | None = None):
     """Multiply every g row by ``w = (mu_2 - mu)^2`` (after all g-row terms are in).
 

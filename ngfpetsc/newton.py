@@ -41,7 +41,7 @@ from .options import BASE, OptionsScope, dmda_coarsening_ok, preset
 from .presets import reduced_space_ok
 from .problem import HeapFlowProblem
 from .pseudo_transient import SER, shifted_jacobian
-from .solution import Solution, reason_name
+from .solution import Solution, SolveLog, reason_name
 
 STALL_STEP = 1e-3
 """A merit line search that keeps choosing steps this short or shorter has stalled. "Or
@@ -129,8 +129,8 @@ def newton(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, verbose
         sol = _solve_once(problem, X, config, verbose, run,
                           extra={"mat_mumps_icntl_14": pct,
                                  "gmg_mg_coarse_mat_mumps_icntl_14": pct})
-        sol.snes_its += its
-        sol.ksp_its += kits
+        sol.log.snes_its += its
+        sol.log.ksp_its += kits
     start.destroy()
     return sol
 
@@ -202,14 +202,17 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
         wall = time.perf_counter() - t0
         code = _snap_to_bound(problem, X, snes.getConvergedReason(), test.history, tol)
         history = test.history
-        sol = Solution(scene=sc, grid=gr, X=X, problem=problem, converged=code > 0,
-                       reason=reason_name(code), snes_its=snes.getIterationNumber(),
+        log = SolveLog(snes_its=snes.getIterationNumber(),
                        ksp_its=snes.getLinearSolveIterations(), wall_time_s=wall,
-                       pointwise_error=history[-1]["pointwise"] if history else math.inf,
-                       history=history, options=scope.in_force(),
+                       history=history,
                        phases=[_phase_record(problem, run, snes.getIterationNumber(), code,
                                              wall)])
-        sol.factor_code = factor_code(snes.getKSP().getPC()) if code < 0 else 0
+        sol = Solution(scene=sc, grid=gr, X=X, problem=problem, converged=code > 0,
+                       reason=reason_name(code),
+                       pointwise_error=history[-1]["pointwise"] if history else math.inf,
+                       options=scope.in_force(),
+                       factor_code=factor_code(snes.getKSP().getPC()) if code < 0 else 0,
+                       log=log)
         for obj in (snes, F, J):
             obj.destroy()
     return sol

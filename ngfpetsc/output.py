@@ -85,14 +85,9 @@ def collect(sol) -> dict | None:
     x, z = gr.x, gr.z
     v, g = u[..., V], u[..., G]
     window = sc.output.get("lambda_window")
-    if sol.static:
-        scal = {"Q_star": 0.0, "Q_prime": 0.0, "v_max": 0.0, "v_max_prime": 0.0, "h_flow": None,
-                "lambda": None, "lambda_window": None}
-        prof = {"z": z, "v_wall": np.zeros(gr.nz), "v_center": np.zeros(gr.nz), "x": x,
-                "v_surf": np.zeros(gr.nx + 1)}
-    else:
-        scal, prof = qty.summarize(x, z, gr.dz, gr.H, v, mu, sc.material.mu_s, window,
-                                   creeping_tail=sc.effects.rheology != "local")
+    # a static layer (v = 0) has the same keys, zeros and no tail to fit
+    scal, prof = qty.summarize(x, z, gr.dz, gr.H, v, mu, sc.material.mu_s, window,
+                               creeping_tail=sc.effects.rheology != "local" and not sol.static)
     walls = None
     if kind_of(sc.effects.walls).stick_slip and not sol.static:
         P = pressure(sc.material.phi, sc.theta, z)

@@ -27,7 +27,6 @@ no_slip                v_wall = 0 (row replacement, last)           effects.wall
 from __future__ import annotations
 
 import math
-from functools import partial
 
 import numpy as np
 from petsc4py import PETSc
@@ -126,17 +125,11 @@ class HeapFlowProblem:
         self.material = m
         self.theta = scene.theta
         terms = [momentum.gravity_load, momentum.shear_flux, momentum.floor_no_slip]
-        if m.A > 0:
-            terms.append(partial(fluidity.nonlocal_diffusion, A=m.A))
         self.dynamic = eff.form == "dynamic"
-        if self.dynamic:
-            terms.append(partial(fluidity.dynamic_relaxation, m=m))
-            terms.append(partial(fluidity.fluidity_rate, t0=float(scene.effects.t0)))
-        elif eff.rheology == "local" and eff.local_eps > 0:
-            terms.append(partial(fluidity.local_fluidity, m=m, eps=float(eff.local_eps)))
-        else:
-            terms.append(partial(fluidity.local_relaxation, m=m,
-                                 cell_mean=cell_mean_source(scene)))
+        # the g rows of the scene's law (fluidity.fluidity_terms): its terms with the bulk's,
+        # its row weight after every other term but the row replacements
+        law, weights = fluidity.fluidity_terms(eff, m, cell_mean=cell_mean_source(scene))
+        terms += law
         if wall_treatment not in ("semismooth", "vi"):
             raise ValueError(f"wall_treatment: {wall_treatment!r} is not 'semismooth' or 'vi'")
         # TS's implicit steps run plain newtonls (no bounds)
@@ -149,9 +142,7 @@ class HeapFlowProblem:
         if mms is not None:
             from .mms import manufactured_source
             terms.append(manufactured_source(mms))
-        if not (eff.rheology == "local" and eff.local_eps > 0):
-            terms.append(partial(fluidity.pole_free_weight, m=m))
-        self.terms = _replaced(terms + replacements, replace_terms or {})
+        self.terms = _replaced(terms + weights + replacements, replace_terms or {})
         exact_wall = wall_friction.exact_complementarity(eff, self.wall_slip_delta)
         self.uses_vi = exact_wall and not semismooth
         self.complementarity = exact_wall

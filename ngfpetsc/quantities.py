@@ -124,7 +124,9 @@ def summarize(x, z, dz, H, v, mu, mu_s, window=None,
     """Scalars for summary.json and the profiles for fields.h5.
 
     ``creeping_tail = False`` (the local rheology, which has none: below its cut-off only the
-    regularisation's creep is left) reports lambda and its fit as None instead of fitting it.
+    regularisation's creep is left; a static layer) reports lambda and its fit as None
+    instead of fitting it. The one home of the reported scalars' key set: a new quantity is
+    an entry here (and a column of ``sweep.COLUMNS`` if sweeps should tabulate it).
     """
     W = float(x[-1] - x[0])
     v_surf = surface_profile(v)

@@ -45,6 +45,10 @@ from dataclasses import dataclass, asdict
 
 import numpy as np
 
+LAWS = ("nonlocal", "local")
+"""The constitutive laws a scene can choose (``effects.rheology``): the NGF model and the
+local mu(I) law (A = 0). Each law's g rows are ``fluidity.fluidity_terms``."""
+
 
 def pressure_gradient(phi: float, theta: float) -> float:
     """dP/dz = phi cos(theta): the hydrostatic pressure's growth with depth below the free

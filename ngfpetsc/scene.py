@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .presets import PRESETS
-from .rheology import Material
+from .rheology import LAWS, Material
 from .wall_laws import KINDS as WALL_KINDS
 
 
@@ -96,7 +96,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
         "phi": (NUMBER, 0.62, _fraction, "solid volume fraction"),
     },
     "effects": {
-        "rheology": (str, "nonlocal", _one_of("nonlocal", "local"),
+        "rheology": (str, "nonlocal", _one_of(*LAWS),
                      "'nonlocal' (NGF, steady form) or 'local' (mu(I): A = 0)"),
         "form": (str, "steady", _one_of("steady", "dynamic"),
                  "fluidity law: 'steady' (g = g_loc + xi^2 lap g) or 'dynamic' (t_0 dg/dt = "

@@ -55,40 +55,78 @@ MUMPS_MEANING = {-8: "integer workspace too small", -9: "real workspace too smal
 
 
 @dataclass
+class SolveLog:
+    """How a solve reached its state: iterations, time, and the record of its phases and
+    stages. Written by whoever runs the solve (one SNES run in ``newton``; the strategy's
+    retries and continuations prepend their earlier attempts, :meth:`absorb`; the solver
+    adds the stages); :class:`Solution` only reads it. ``snes_its`` / ``ksp_its`` count this
+    solve, the ``*_total`` fields every stage of ``levels``; ``history`` holds one entry per
+    Newton step (residual norms, pointwise error, cumulative Krylov iterations)."""
+    snes_its: int = 0
+    ksp_its: int = 0
+    wall_time_s: float = 0.0
+    history: list = field(default_factory=list)
+    phases: list = field(default_factory=list)
+    continuation: list = field(default_factory=list)
+    levels: list = field(default_factory=list)
+    snes_its_total: int = 0
+    ksp_its_total: int = 0
+
+    def absorb(self, earlier: "SolveLog") -> None:
+        """Prepend the iterations, phases and history of an ``earlier`` attempt."""
+        self.snes_its += earlier.snes_its
+        self.ksp_its += earlier.ksp_its
+        self.phases = earlier.phases + self.phases
+        self.history = earlier.history + self.history
+
+
+@dataclass(frozen=True)
 class Solution:
-    """A solve's outcome. ``X`` is the state (ell, ln g) on ``grid`` (None when ``static``:
-    tan(theta) <= mu_s, nothing flows); ``snes_its``/``ksp_its`` count this solve, the
-    ``*_total`` fields every stage of ``levels``; ``history`` holds one entry per Newton step
-    (residual norms, pointwise error, cumulative Krylov iterations)."""
+    """A solve's outcome, frozen: the state ``X`` (ell, ln g) on ``grid`` (None when
+    ``static``: tan(theta) <= mu_s, nothing flows; or when the attempt's state was discarded),
+    the equations it solves (``scene``, ``problem``) and the verdict (``converged``,
+    ``reason``). A changed verdict or state is a new record (``dataclasses.replace``); the
+    bookkeeping lives in ``log`` (:class:`SolveLog`), whose fields read through as
+    ``snes_its``, ``phases``, ``levels``, ...
+
+    Ownership: a Solution owns ``X`` and ``nodal_X``; the solver destroys the state of an
+    attempt it abandons only after making a record without it. The results of flow-rate
+    control (``control``), of the dynamic form's time integration (``dynamic``) and of the
+    grid-error estimate (``error_estimate``) are set once, by those, when they make the
+    record they return."""
     scene: Scene
     grid: Grid
     X: PETSc.Vec | None
     problem: HeapFlowProblem | None
     converged: bool
     reason: str
-    snes_its: int = 0
-    ksp_its: int = 0
-    wall_time_s: float = 0.0
     pointwise_error: float = 0.0
-    history: list = field(default_factory=list)
-    continuation: list = field(default_factory=list)
     static: bool = False
     options: dict = field(default_factory=dict)
-    levels: list = field(default_factory=list)
-    control: dict | None = None
-    snes_its_total: int = 0
-    ksp_its_total: int = 0
-    phases: list = field(default_factory=list)
-    dynamic: dict | None = None
     factor_code: int = 0     # MUMPS INFOG(1) of a failed factorisation (0: none failed)
-    error_estimate: dict | None = None
-    """Grid-error estimates of the reported quantities (``ngfpetsc.error_estimate``)."""
     nodal_X: PETSc.Vec | None = None
     """The nodal scheme's solution on the same grid that the second-order stage started from
     (``solver._finish_second_order``): the start of finer grids and of warm starts
     (:attr:`start_state`), which the second-order state is not (W = 142, H = 140, 0.5 d from
     the interpolated cell-mean 1 d solution: 96 Newton iterations on the nodal stage, from
     the nodal one 11, runs/accuracy/results/cell_mean_stage_w142.md)."""
+    control: dict | None = None
+    """Flow-rate control's search (``flow_control``)."""
+    dynamic: dict | None = None
+    """The dynamic form's time integration (``dynamic``)."""
+    error_estimate: dict | None = None
+    """Grid-error estimates of the reported quantities (``ngfpetsc.error_estimate``)."""
+    log: SolveLog = field(default_factory=SolveLog)
+
+    snes_its = property(lambda self: self.log.snes_its)
+    ksp_its = property(lambda self: self.log.ksp_its)
+    wall_time_s = property(lambda self: self.log.wall_time_s)
+    history = property(lambda self: self.log.history)
+    phases = property(lambda self: self.log.phases)
+    continuation = property(lambda self: self.log.continuation)
+    levels = property(lambda self: self.log.levels)
+    snes_its_total = property(lambda self: self.log.snes_its_total)
+    ksp_its_total = property(lambda self: self.log.ksp_its_total)
 
     @property
     def start_state(self) -> PETSc.Vec:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 from petsc4py import PETSc
@@ -101,8 +102,8 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
         warm_its, warm_ksp = sol.snes_its, sol.ksp_its
         X0 = None
     sol = _run_plan(scene, X0, mms, comm, coarse, strategy, verbose)
-    sol.snes_its_total += warm_its
-    sol.ksp_its_total += warm_ksp
+    sol.log.snes_its_total += warm_its
+    sol.log.ksp_its_total += warm_ksp
     return sol
 
 
@@ -156,7 +157,7 @@ def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
     if verbose:
         PETSc.Sys.Print(f"  warm start failed ({sol.reason}); cold solve with grid sequencing")
     X.destroy()
-    return sol
+    return replace(sol, X=None)      # the record of a discarded attempt keeps no state
 
 
 def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: bool) -> Solution:
@@ -195,19 +196,21 @@ def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: 
         sol, record = _finish_second_order(scene, sol, strategy, verbose, mms)
         records.append(record)
     sol = _with_stages(sol, records, t0)
-    sol.continuation = continued
+    sol.log.continuation = continued
     if not sol.converged and len(stages) > 1:
-        sol.reason += f" (at stage {len(records) - n_before} of {len(stages)})"
+        sol = replace(sol, reason=sol.reason + f" (at stage {len(records) - n_before} of "
+                      f"{len(stages)})")
     return sol
 
 
 def _with_stages(sol: Solution, records: list, t0: float) -> Solution:
     """``sol`` as the result of a whole solve: its stages' records, their summed iteration
     counts, and the wall time since ``t0``."""
-    sol.levels = records
-    sol.snes_its_total = sum(r["snes_its"] for r in records)
-    sol.ksp_its_total = sum(r["ksp_its"] for r in records)
-    sol.wall_time_s = time.perf_counter() - t0
+    log = sol.log
+    log.levels = records
+    log.snes_its_total = sum(r["snes_its"] for r in records)
+    log.ksp_its_total = sum(r["ksp_its"] for r in records)
+    log.wall_time_s = time.perf_counter() - t0
     return sol
 
 
@@ -286,10 +289,9 @@ def _finish_second_order(scene: Scene, prev: Solution, strategy: Strategy, verbo
         problem.share_jacobian_structure(prev.problem)
     sol = strategy.solve_level(problem, X, verbose, allow_continuation=False,
                                run=Run(accept_plain=False))
-    sol.nodal_X = prev.X
-    sol.continuation = prev.continuation
-    if not sol.converged:
-        sol.reason += " (in the last stage: the second-order scheme from the nodal solution)"
+    sol.log.continuation = prev.continuation
+    sol = replace(sol, nodal_X=prev.X, reason=sol.reason if sol.converged else sol.reason
+                  + " (in the last stage: the second-order scheme from the nodal solution)")
     return sol, stage_record(sol, prev.grid.H, [g.dx, g.dz], **own_scheme(scene))
 
 

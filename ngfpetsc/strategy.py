@@ -71,11 +71,9 @@ THETA_MAX_STEPS = 40
 
 
 def _absorb(sol: Solution, earlier: Solution) -> Solution:
-    """``sol`` with the iterations, phases and history of the ``earlier`` attempt prepended."""
-    sol.snes_its += earlier.snes_its
-    sol.ksp_its += earlier.ksp_its
-    sol.phases = earlier.phases + sol.phases
-    sol.history = earlier.history + sol.history
+    """``sol`` with the iterations, phases and history of the ``earlier`` attempt prepended
+    (to its log, ``SolveLog.absorb``)."""
+    sol.log.absorb(earlier.log)
     return sol
 
 
@@ -129,7 +127,7 @@ class Strategy:
         start.copy(X)
         start.destroy()
         sol = self._ptc_phase(problem, X, verbose, run)
-        sol.wall_time_s += first.wall_time_s
+        sol.log.wall_time_s += first.wall_time_s
         return _absorb(sol, first)
 
     def _newton_phase(self, problem, X, verbose, run: Run) -> Solution:
@@ -178,7 +176,7 @@ class Strategy:
                 PETSc.Sys.Print(f"  direct solve failed ({sol.reason}); continuation in theta")
             sol = self.continue_theta(scene, problem, verbose, first=sol)
         backup.destroy()
-        sol.wall_time_s = time.perf_counter() - t0
+        sol.log.wall_time_s = time.perf_counter() - t0
         return sol
 
     def _interpolated_start(self, problem, backup, X, verbose, run: Run) -> Solution:
@@ -228,7 +226,7 @@ class Strategy:
             if sol.converged:
                 Xr.copy(X)
             Xr.destroy()
-            sol.X = X
+            sol = replace(sol, X=X)       # (the retry's own state Xr is gone)
             if sol.converged:
                 break
         return sol
@@ -247,16 +245,15 @@ class Strategy:
         Xv = start.copy()
         sol = _absorb(self.globalized(vi, Xv, verbose, replace(
             run, label=run.label + "[vi] ", accept_plain=False)), failed)
-        sol.scene = problem.scene
         if sol.converged:
             Xv.copy(X)
         Xv.destroy()
-        sol.X = X
         if sol.converged:
-            return sol
+            return replace(sol, scene=problem.scene, X=X)
         # a failed retry reports the first attempt's state, with the iterations of both
-        failed.snes_its, failed.ksp_its = sol.snes_its, sol.ksp_its
-        failed.phases, failed.history = sol.phases, sol.history
+        log = failed.log
+        log.snes_its, log.ksp_its = sol.snes_its, sol.ksp_its
+        log.phases, log.history = sol.phases, sol.history
         return failed
 
     def continue_theta(self, scene: Scene, problem: HeapFlowProblem, verbose: bool,
@@ -304,15 +301,12 @@ class Strategy:
                 if abs(step) < 1e-3:
                     break
                 theta = last.scene.theta_deg + step
-        if last is None or last.scene.theta_deg != target:
-            first.continuation, first.snes_its, first.ksp_its = steps, its, kits
-            first.phases = phases
-            return first
-        last.problem = self.problem(scene, problem.grid)
-        last.scene = scene
-        last.snes_its, last.ksp_its, last.continuation = its, kits, steps
-        last.phases = phases
-        return last
+        done = last is not None and last.scene.theta_deg == target
+        sol = replace(last, problem=self.problem(scene, problem.grid), scene=scene) \
+            if done else first
+        sol.log.continuation, sol.log.snes_its, sol.log.ksp_its = steps, its, kits
+        sol.log.phases = phases
+        return sol
 
     def continue_local_eps(self, scene: Scene, sol: Solution, verbose: bool,
                            n_stage: int) -> tuple[Solution, list]:
@@ -343,8 +337,8 @@ class Strategy:
                 sol, eps_done = trial, eps
                 continue
             if k + 1 == len(LOCAL_EPS_RATIOS):
-                trial.reason += f" (local_eps continuation stopped at {eps_done:.3g})"
-                return trial, records
+                return replace(trial, reason=trial.reason + " (local_eps continuation stopped "
+                               f"at {eps_done:.3g})"), records
             X.destroy()
             k += 1
             if verbose:

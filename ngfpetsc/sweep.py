@@ -26,6 +26,7 @@ import csv
 import io
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from petsc4py import PETSc
@@ -306,7 +307,7 @@ def _point_row(sol, sc: Scene, point_dir: Path, plot: bool, value, k: int,
     return its table row (on the group's first rank; None elsewhere)."""
     if sol.converged and not sol.static and sc.solver.get("error_estimate"):
         from .error_estimate import for_solution
-        sol.error_estimate = for_solution(sol)
+        sol = replace(sol, error_estimate=for_solution(sol))
     summary = write_results(sol, point_dir, plot=plot, sweep_point=True)
     if summary is None:
         return None

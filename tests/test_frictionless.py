@@ -105,6 +105,14 @@ def test_below_yield_there_is_no_flow(walls):
     sc = scene(W=4.0, H=5.0, spacing=0.5, theta=math.degrees(math.atan(0.37)), walls=walls)
     sol = solve(sc, verbose=False)
     assert sol.static and sol.converged
+    # the static summary has the flowing one's keys (issue 26: it had its own key set, which
+    # lacked lambda_points and lambda_local_spread), with nothing flowing and no tail fitted
+    from ngfpetsc.output import collect
+    static = collect(sol)["scalars"]
+    flowing = collect(solve(sc.replace(**{"control.theta_deg": 28.0}), verbose=False))["scalars"]
+    assert static.keys() == flowing.keys()
+    assert static["Q_star"] == static["v_max"] == 0.0
+    assert static["lambda"] is None and static["lambda_points"] is None
 
 
 def test_flow_vanishes_continuously_at_onset():

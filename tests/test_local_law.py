@@ -102,6 +102,7 @@ def test_eps_continuation_to_the_exact_law_terminates():
     # the first eps is made to fail, every later phase to converge at once.
     from dataclasses import replace
     from ngfpetsc import config
+    from ngfpetsc.solution import SolveLog
     from ngfpetsc.strategy import LOCAL_EPS_FIRST, Strategy
     sc = scene(W=2.0, H=4.0, spacing=0.5, theta=26.0, walls="frictionless",
                effects={"rheology": "local", "local_eps": LOCAL_EPS_FIRST})
@@ -111,7 +112,7 @@ def test_eps_continuation_to_the_exact_law_terminates():
     def converged_at_once(problem, X, cfg, verbose, run):
         seen.append(problem.scene.effects.local_eps)
         assert len(seen) < 200, "the continuation does not end"
-        return replace(first, scene=problem.scene, problem=problem, X=X, history=[],
+        return replace(first, scene=problem.scene, problem=problem, X=X, log=SolveLog(),
                        converged=len(seen) > 1)
 
     target = sc.replace(**{"effects.local_eps": 0.0})

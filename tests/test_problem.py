@@ -54,3 +54,33 @@ def test_a_replaced_term_is_used_in_its_place_and_an_unknown_name_is_refused():
     with pytest.raises(ValueError, match="no term coulomb_traction"):
         HeapFlowProblem(scene(walls="frictionless"), grid,
                         replace_terms={"coulomb_traction": doubled_load})
+
+
+def test_a_solve_record_is_frozen_and_a_discarded_attempt_keeps_no_state():
+    """Issue 26 item 4: Solution was written after creation by the strategy, the solver,
+    flow-rate control and the dynamic form, and the record of a failed warm start kept the
+    vector the solver had destroyed. The verdict and state are frozen now (a changed verdict
+    is a new record), the bookkeeping is the strategy's log, and the failed warm start's
+    record has no state."""
+    import dataclasses
+    from ngfpetsc import config, solver
+    from ngfpetsc.newton import newton
+    from ngfpetsc.strategy import Strategy
+    sc = scene(W=4.0, H=5.0, spacing=0.5)
+    sol = solver.solve(sc, verbose=False)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sol.converged = False
+    assert sol.snes_its_total == sum(r["snes_its"] for r in sol.levels) > 0
+
+    def warm_fails(problem, X, cfg, verbose, run):
+        return newton(problem, X, cfg, verbose, dataclasses.replace(run, max_it=1)
+                      if run.label == "[warm start] " else run)
+
+    start = sol.X.copy()
+    start.scale(1.05)                 # 5 % off in ell and ln g: not one Newton step away
+    before = start.copy()
+    strategy = Strategy(config.read(sc.solver), newton=warm_fails)
+    failed = solver._warm_start(sc, sol.grid, start, strategy, verbose=False)
+    assert not failed.converged and failed.X is None and failed.snes_its == 1
+    before.axpy(-1.0, start)
+    assert before.norm() == 0.0       # the start given is the caller's, untouched

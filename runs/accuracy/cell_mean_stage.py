@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -55,8 +56,8 @@ def from_interpolated(label, scene, coarse) -> dict:
     grid = solver.scene_grid(scene, scene.geometry.H, 0.5, 0.5)
     pb = st.problem(scene, grid)
     X = make_feasible(pb, prolong(coarse.grid, coarse.X, grid))
-    sol = st.solve_level(pb, X, False, allow_continuation=False, run=Run(accept_plain=False))
-    sol.X = X
+    sol = replace(st.solve_level(pb, X, False, allow_continuation=False,
+                                 run=Run(accept_plain=False)), X=X)
     row = {"case": label, "converged": sol.converged,
            "stages": [(0.5, scene.solver["source_sqrt_P"], sol.snes_its)],
            "newton": sol.snes_its, "solve_s": round(time.perf_counter() - t, 2),
