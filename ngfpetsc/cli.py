@@ -231,6 +231,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{out_dir} is overwritten with this run (give --out DIR to keep both)",
               file=sys.stderr)
 
+    from .wall_laws import kind_of
+    caveat = kind_of(scene.effects.walls).caveat
+    if caveat and rank == 0:
+        print(f"ngfpetsc: warning: {caveat}", file=sys.stderr)
+
     from .sizing import too_big
     refusal = too_big(scene, PETSc.COMM_WORLD.getSize())
     try:

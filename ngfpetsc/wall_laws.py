@@ -52,6 +52,8 @@ class WallKind:
     """The wall drag coefficient of the width-averaged column (``wall_drag`` = it / W):
     "mu_w" (times a drag factor), "none" or "mu_s" (the no-slip wall holds the material at
     its yield stress ratio)."""
+    caveat: str | None = None
+    """What a run with this kind is warned of (the command line prints it)."""
 
     @property
     def iterates(self) -> str:
@@ -83,7 +85,11 @@ KINDS = {
                              drag_of_guess="none"),
     "no_slip": WallKind("no_slip", stick_slip=False, pins_velocity=True,
                         takes_friction_coefficient=False, extended_iterates=True,
-                        drag_of_guess="mu_s"),
+                        drag_of_guess="mu_s", caveat=(
+                            "no-slip walls meet the free surface in a singular corner (the "
+                            "pressure, and with it the wall stress, vanishes there): the "
+                            "solution does not converge with the grid, Q* grows as the "
+                            "spacing falls (docs/model.md; runs/validation/no_slip_grid.py)")),
 }
 """The wall kinds by their ``effects.walls`` name."""
 

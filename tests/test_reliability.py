@@ -156,5 +156,7 @@ def test_a_diverging_pseudo_transient_phase_ends_finite_not_in_nan(tmp_path):
                  "--no-plot"])
     assert r.returncode == 3, r.stderr
     assert "FNORM_NAN" not in r.stderr and "DIVERGED_DTOL" in r.stderr
+    # and the run is warned that no-slip walls have no grid-converged answer (wall_laws)
+    assert "warning: no-slip walls meet the free surface in a singular corner" in r.stderr
     solver = json.loads((out / "summary.json").read_text())["solver"]
     assert not solver["converged"] and "FNORM_NAN" not in solver["reason"]
