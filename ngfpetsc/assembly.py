@@ -476,6 +476,33 @@ class Patch:
         return JacobianCOO(self.owned_node)
 
 
+def pattern_matrix(pattern: CSRPattern, geometry: PatchGeometry) -> PETSc.Mat:
+    """An AIJ matrix with exactly the nonzeros of ``pattern`` (the equations' entries, about
+    10 a row) instead of the DMDA's 9-point box of both fields (18 a row), on the DMDA's
+    layout and local-to-global map (so :func:`insert_jacobian` fills it like the box).
+
+    For direct solves: a factorisation treats the box's explicit zeros as entries, and they
+    only add fill. (The multigrid keeps the box: its ILU(0) smoothing and Galerkin products
+    take their fill from those zeros, docs/numerics.md.)"""
+    da = geometry.grid.da
+    lgmap = da.getLGMap()
+    rows = 2 * geometry.own[:, None] + np.arange(2)[None, :]
+    rows = rows.ravel()                          # owned rows, in the DMDA's global order
+    starts, ends = pattern.indptr[rows], pattern.indptr[rows + 1]
+    counts = ends - starts
+    take = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts) + \
+        np.arange(int(counts.sum()))
+    cols = lgmap.apply(pattern.indices[take].astype(PETSc.IntType))
+    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
+    n = rows.size
+    M = PETSc.Mat().createAIJ(size=((n, PETSc.DECIDE), (n, PETSc.DECIDE)), bsize=2,
+                              comm=da.getComm())
+    M.setPreallocationCSR((indptr, cols.astype(PETSc.IntType)))
+    M.setLGMap(lgmap, lgmap)
+    M.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+    return M
+
+
 def insert_jacobian(J: PETSc.Mat, coo: JacobianCOO, p: Patch,
                     pattern: CSRPattern | None = None) -> CSRPattern:
     """Insert the collected triplets of patch ``p`` (duplicates summed, chain rule applied)

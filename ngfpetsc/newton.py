@@ -189,7 +189,7 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
     label = run.label
     with OptionsScope(defaults, linear_solver_options(problem, run.prefix), extra or {},
                       sc.solver["options"], prefix=run.prefix) as scope:
-        snes, F, J = _make_snes(problem, step, ptc, run.prefix)
+        snes, F, J = _make_snes(problem, step, ptc, X, run.prefix)
         tol = config.pointwise_rtol if run.pointwise_rtol is None else run.pointwise_rtol
         test = ConvergenceTest(problem, step, tol, snes.getTolerances()[3],
                                ptc, label + ("[ptc] " if ptc else ""), verbose)
@@ -231,7 +231,7 @@ def _phase_record(problem: HeapFlowProblem, run: Run, its: int, code: int, wall:
 
 
 def _make_snes(problem: HeapFlowProblem, step: MeritLineSearch, ptc: SER | None,
-               prefix: str = ""):
+               X: PETSc.Vec, prefix: str = ""):
     """The SNES of one run, configured from the options database in force (under
     ``prefix``): the problem's residual, its Jacobian (with PTC's pseudo-time shift in a PTC
     phase), ``step`` as the line search's pre-check."""
@@ -245,10 +245,12 @@ def _make_snes(problem: HeapFlowProblem, step: MeritLineSearch, ptc: SER | None,
         # vectors (docs/numerics.md)
         snes.setDM(gr.da)
     F = gr.da.createGlobalVec()
-    J = gr.da.createMatrix()
     snes.setFunction(problem.residual, F)
-    snes.setJacobian(shifted_jacobian(problem.jacobian, ptc) if ptc else problem.jacobian, J)
     snes.setFromOptions()
+    # a direct solve factorises the equations' own pattern; everything else gets the box
+    direct = snes.getKSP().getPC().getType() in (PETSc.PC.Type.LU, PETSc.PC.Type.CHOLESKY)
+    J = problem.pattern_matrix(X) if direct else gr.da.createMatrix()
+    snes.setJacobian(shifted_jacobian(problem.jacobian, ptc) if ptc else problem.jacobian, J)
     _refuse_grid_options(snes, gr)
     _name_fields(snes, gr)
     if snes.getType().startswith("vi"):

@@ -32,7 +32,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import fluidity, momentum, parallel, wall_friction
-from .assembly import Patch, PatchGeometry, insert_jacobian
+from .assembly import CSRPattern, Patch, PatchGeometry, insert_jacobian, pattern_matrix
 from .grid import G, V, Grid, state_from_fields
 from .scene import Scene
 from .wall_laws import kind_of
@@ -158,6 +158,14 @@ class HeapFlowProblem:
             grid, m.phi, self.theta,
             face_stress_ratio=face_stress_ratio(scene))
         self._last_patch = None     # the last evaluated patch (``evaluate``)
+
+    def pattern_matrix(self, X: PETSc.Vec) -> PETSc.Mat:
+        """A matrix with exactly the nonzeros of this problem's Jacobian (assembled once at
+        X for its structure, ``assembly.pattern_matrix``): the matrix of direct solves."""
+        if self._pattern is None:
+            p, coo = self.evaluate(X, jacobian=True)
+            self._pattern = CSRPattern(coo, p.geometry)
+        return pattern_matrix(self._pattern, self._geometry)
 
     def share_jacobian_structure(self, other: "HeapFlowProblem") -> None:
         """Start from ``other``'s CSR structure of the Jacobian (the same grid and stencils:

@@ -84,3 +84,33 @@ def test_a_solve_record_is_frozen_and_a_discarded_attempt_keeps_no_state():
     assert not failed.converged and failed.X is None and failed.snes_its == 1
     before.axpy(-1.0, start)
     assert before.norm() == 0.0       # the start given is the caller's, untouched
+
+
+def test_a_direct_solve_factorises_the_equations_own_pattern():
+    """The DMDA's matrix holds the 9-point box of both fields (18 entries a row), the
+    equations about 10: a factorisation treats the box's zeros as entries (the local law's
+    eps continuation on W = 19, 0.125 d spent 14 of its 21 s factorising). The direct solves
+    get a matrix with exactly the Jacobian's pattern: the same entries, fewer nonzeros."""
+    from petsc4py import PETSc
+    from ngfpetsc.linesearch import MeritLineSearch
+    from ngfpetsc.newton import _make_snes
+    from ngfpetsc.options import OptionsScope, preset
+    sc = scene(W=6.0, H=8.0, spacing=0.5, solver={"preset": "lu"})
+    grid = scene_grid(sc, 8.0, 0.5, 0.5)
+    problem = HeapFlowProblem(sc, grid)
+    X = initial_guess(problem)
+    box = grid.da.createMatrix()
+    problem.jacobian(None, X, box, box)
+    sparse = problem.pattern_matrix(X)
+    problem.jacobian(None, X, sparse, sparse)
+    n_box, n_sparse = box.getInfo()["nz_used"], sparse.getInfo()["nz_used"]
+    assert n_sparse < 0.75 * n_box
+    diff = box.copy()
+    diff.axpy(-1.0, sparse, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
+    assert diff.norm(PETSc.NormType.FROBENIUS) == 0.0
+    with OptionsScope(preset("lu")):          # the SNES of an LU run gets the pattern's matrix
+        _, _, J = _make_snes(problem, MeritLineSearch(problem), None, X)
+        assert J.getInfo()["nz_allocated"] == sparse.getInfo()["nz_allocated"]
+    with OptionsScope(preset("mg")):          # the multigrid keeps the box
+        _, _, J = _make_snes(problem, MeritLineSearch(problem), None, X)
+        assert J.getInfo()["nz_allocated"] == box.getInfo()["nz_allocated"]
