@@ -1,5 +1,7 @@
 """What scripted studies share (the benchmarks and studies under ``runs/``, and yours): one run
-of the command line in a directory of its own, read back through its ``summary.json``.
+of the command line in a directory of its own, read back through its ``summary.json``
+(:func:`run_cli`), and one solve in this process with the quantities the outputs report
+(:func:`solve_and_collect`).
 
 >>> r = CliRun(exit=0, seconds=1.0, summary={"Q_star": 1.0}, stderr="", out=Path("o"))
 >>> r.ok, r.last_error
@@ -82,3 +84,38 @@ def run_cli(args: list, out: Path, ranks: int = 1, timeout: float | None = None,
     except (OSError, ValueError):
         summary = None
     return CliRun(exit=code, seconds=seconds, summary=summary, stderr=err, out=out)
+
+
+@dataclass(frozen=True)
+class Solved:
+    """The result of :func:`solve_and_collect`."""
+
+    solution: object
+    """The ``ngfpetsc.solution.Solution`` (its state stays usable: a warm start's ``X0``)."""
+    data: dict | None
+    """``output.collect`` of it (the scalars of summary.json, profiles, fields, walls) on the
+    first rank; None elsewhere and when the solve did not converge."""
+    seconds: float
+    """Wall time of the solve and the collection."""
+
+    @property
+    def scalars(self) -> dict:
+        return self.data["scalars"]
+
+
+def solve_and_collect(scene, X0=None, comm=None, require: bool = True) -> Solved:
+    """``solver.solve(scene)`` (quiet), then ``output.collect``. ``require``: a solve that
+    does not converge raises RuntimeError naming the scene and the reason; else it is
+    returned with ``data`` None (a study that records failures)."""
+    from .output import collect
+    from .solver import solve
+    t0 = time.perf_counter()
+    sol = solve(scene, X0=X0, verbose=False, comm=comm)
+    if not sol.converged:
+        if require:
+            g = scene.geometry
+            raise RuntimeError(f"{scene.name} (W = {g.W:g}, H = {g.H:g}, spacing {g.dx:g} x "
+                               f"{g.dz:g} d, theta = {scene.theta_deg:g} deg): {sol.reason}")
+        return Solved(sol, None, time.perf_counter() - t0)
+    data = collect(sol)
+    return Solved(sol, data, time.perf_counter() - t0)

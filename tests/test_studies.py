@@ -24,3 +24,22 @@ def test_a_run_returns_its_own_summary(tmp_path):
     assert r.ok, r.stderr
     assert r.summary["solver"]["converged"]
     assert r.summary["scene"]["geometry"]["H"] == 10
+
+
+def test_solve_and_collect_reports_what_the_outputs_report_and_names_a_failure():
+    """The studies' one copy of "solve, check, collect" (issue 26 item 6; ten scripts had
+    their own): the scalars are summary.json's, a failure names the scene, its grid and the
+    reason, and a study that records failures gets the solution without outputs."""
+    import pytest
+    from conftest import scene
+    from ngfpetsc.output import collect
+    from ngfpetsc.studies import solve_and_collect
+    sc = scene(W=4.0, H=5.0, spacing=0.5)
+    r = solve_and_collect(sc)
+    assert r.solution.converged and r.seconds > 0
+    assert r.scalars == collect(r.solution)["scalars"]
+    bad = scene(W=4.0, H=5.0, spacing=0.5, solver={"max_it": 1, "continuation": "none"})
+    with pytest.raises(RuntimeError, match=r"spacing 0.5 x 0.5 d, theta = 28 deg\): DIVERGED"):
+        solve_and_collect(bad)
+    failed = solve_and_collect(bad, require=False)
+    assert not failed.solution.converged and failed.data is None

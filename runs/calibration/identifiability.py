@@ -51,19 +51,16 @@ DATASETS = [   # (label, parameters, kinds)
 
 def synthetic(geometry, angles, profile_angles, depths, xs):
     """Exact model values at the true parameters: Q* at each angle, v_wall and v_surf."""
-    from ngfpetsc.output import collect
     from ngfpetsc.scene import scene_from_dict
-    from ngfpetsc.solver import solve
+    from ngfpetsc.studies import solve_and_collect
     rows = {"Q_star": [], "v_wall": [], "v_surf": []}
     X = None
     for theta in sorted(set(angles) | set(profile_angles)):
         sc = scene_from_dict({"geometry": geometry, "effects": {"mu_w": TRUE["effects.mu_w"]},
                               "material": {"A": TRUE["material.A"]},
                               "control": {"theta_deg": theta}})
-        sol = solve(sc, X0=X, verbose=False)
-        assert sol.converged, sol.reason
-        X = sol.start_state
-        data = collect(sol)
+        r = solve_and_collect(sc, X0=X)
+        X, data = r.solution.start_state, r.data
         if theta in angles:
             rows["Q_star"].append((theta, data["scalars"]["Q_star"]))
         if theta in profile_angles:

@@ -17,12 +17,10 @@ from ngfpetsc.quantities import decay_length, floor_margin_depth
 
 
 def solve_scene(scene, X0=None, comm=None):
-    from ngfpetsc.output import collect
-    from ngfpetsc.solver import solve
-    sol = solve(scene, X0=X0, verbose=False, comm=comm)
-    if not sol.converged:
-        raise RuntimeError(f"{scene.name}: {sol.reason}")
-    return sol, collect(sol)
+    """(solution, collected outputs); RuntimeError naming the scene if it did not converge."""
+    from ngfpetsc.studies import solve_and_collect
+    r = solve_and_collect(scene, X0=X0, comm=comm)
+    return r.solution, r.data
 
 
 def run_entry(sol, d: dict, kind: str) -> dict:

@@ -36,19 +36,17 @@ FIGURE = ROOT / "docs" / "figures" / "local_eps.png"
 def solve_all(spacing: float, theta: float, eps_list: list[float]) -> list[dict]:
     """One solve per eps (largest first): a row each, with the v_wall profile."""
     from figrecords import cutoff_depth
-    from ngfpetsc.output import collect
     from ngfpetsc.scene import load_scene
-    from ngfpetsc.solver import solve
+    from ngfpetsc.studies import solve_and_collect
     rows = []
     for k, eps in enumerate(eps_list):
         sc = load_scene(ROOT / "runs" / "paper" / "fig2_theta28.0.toml",
                         ["effects.rheology=local", f"geometry.spacing={spacing}",
                          f"control.theta_deg={theta}", f"effects.local_eps={eps}"])
-        t0 = time.perf_counter()
-        sol = solve(sc, verbose=False)
-        d = collect(sol)
+        r = solve_and_collect(sc, require=False)
+        sol, d = r.solution, r.data
         row = {"eps": eps, "converged": sol.converged, "newton_its": sol.snes_its_total,
-               "time_s": time.perf_counter() - t0}
+               "time_s": r.seconds}
         if sol.converged:
             z, vw = d["profiles"]["z"], d["profiles"]["v_wall"]
             row.update(Q_star=d["scalars"]["Q_star"], v_max=d["scalars"]["v_max"],

@@ -29,15 +29,13 @@ THETA = 24.0
 
 def lam(case, comm=None):
     """lambda and what goes with it for one (W, spacing), a cold solve on ``comm``."""
-    from ngfpetsc.output import collect
     from ngfpetsc.scene import scene_from_dict
-    from ngfpetsc.solver import solve
+    from ngfpetsc.studies import solve_and_collect
     W, spacing = case
     sc = scene_from_dict({"geometry": {"W": W, "H": max(60.0, W), "spacing": spacing},
                           "effects": {"mu_w": 0.32}, "control": {"theta_deg": THETA}})
-    sol = solve(sc, verbose=False, comm=comm)
-    assert sol.converged, sol.reason
-    s = collect(sol)["scalars"]
+    r = solve_and_collect(sc, comm=comm)
+    s, sol = r.scalars, r.solution
     return {"lambda": s["lambda"], "window": s["lambda_window"], "Q_star": s["Q_star"],
             "newton": sol.snes_its_total, "wall_time_s": round(sol.wall_time_s, 2)}
 

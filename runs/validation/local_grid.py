@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import time
 
 from results_io import ROOT, run, write_results  # noqa: E402
 
@@ -79,9 +78,8 @@ def main():
     if a.replot:
         return replot()
     spacings = [float(s) for s in a.spacings.split(",")]
-    from ngfpetsc.output import collect
     from ngfpetsc.scene import load_scene
-    from ngfpetsc.solver import solve
+    from ngfpetsc.studies import solve_and_collect
     res = {"spacings": spacings, "local_eps": 1e-4, "angles": {}}
     for angle in ANGLES:
         rows = []
@@ -89,14 +87,11 @@ def main():
             sc = load_scene(ROOT / "runs" / "paper" / f"fig2_theta{angle}.toml",
                             [f"geometry.spacing={sp}", "effects.rheology=local", "material.A=",
                              "effects.local_eps=1e-4"])
-            t0 = time.perf_counter()
-            sol = solve(sc, verbose=False)
-            if not sol.converged:
-                raise RuntimeError(f"{angle} deg, {sp} d: {sol.reason}")
-            s = collect(sol)["scalars"]
+            r = solve_and_collect(sc)
+            s = r.scalars
             rows.append({"spacing": sp, "Q_star": s["Q_star"], "v_max": s["v_max"],
-                         "newton": int(sol.snes_its_total),
-                         "solve_s": round(time.perf_counter() - t0, 1)})
+                         "newton": int(r.solution.snes_its_total),
+                         "solve_s": round(r.seconds, 1)})
             print(f"{angle} deg, {sp:g} d: {json.dumps(rows[-1])}", flush=True)
         res["angles"][angle] = {"levels": rows,
                                 "Q_star": ladder([r["Q_star"] for r in rows], spacings),

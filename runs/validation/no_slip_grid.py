@@ -23,12 +23,11 @@ THETAS = (24.0, 26.0)
 NO_SLIP = ["effects.walls=no_slip", "effects.mu_w="]
 
 
-def measure(sol) -> dict:
-    """The row of one solve (None values where it did not converge)."""
-    from ngfpetsc.output import collect
+def measure(solved) -> dict:
+    """The row of one solve (``studies.Solved``; only the reason where it did not converge)."""
+    sol, d = solved.solution, solved.data
     if not sol.converged:
         return {"converged": False, "reason": sol.reason, "newton": sol.snes_its_total}
-    d = collect(sol)
     mu_2 = sol.scene.material.mu_2
     mu = sol.problem.fields(sol.X).getArray().reshape(sol.grid.nz, -1, 2)[..., 0]
     return {"converged": True, "newton": sol.snes_its_total, "Q_star": d["scalars"]["Q_star"],
@@ -38,21 +37,21 @@ def measure(sol) -> dict:
 
 def solve_at(theta: float, spacing: float, X0=None):
     from ngfpetsc.scene import load_scene
-    from ngfpetsc.solver import solve
+    from ngfpetsc.studies import solve_and_collect
     from results_io import ROOT
     sc = load_scene(ROOT / SCENE, NO_SLIP + [f"control.theta_deg={theta}",
                                              f"geometry.spacing={spacing}"])
-    return solve(sc, verbose=False, X0=X0)
+    return solve_and_collect(sc, X0=X0, require=False)
 
 
 def warm_chain(spacing: float, start: float, target: float, step: float = 0.5):
     """``target`` reached from a cold solve at ``start`` by warm starts on the same grid."""
-    sol, theta, newton = None, start, 0
+    r, theta, newton = None, start, 0
     while True:
-        sol = solve_at(theta, spacing, X0=None if sol is None else sol.start_state)
-        newton += sol.snes_its_total
-        if not sol.converged or theta >= target:
-            return sol, newton
+        r = solve_at(theta, spacing, X0=None if r is None else r.solution.start_state)
+        newton += r.solution.snes_its_total
+        if not r.solution.converged or theta >= target:
+            return r, newton
         theta = min(target, theta + step)
 
 

@@ -37,14 +37,11 @@ COLUMN_CELLS = (10, 20, 40, 80, 160)
 
 
 def solve_scalars(path, sets):
-    from ngfpetsc.output import collect
     from ngfpetsc.scene import load_scene
-    from ngfpetsc.solver import solve
-    sol = solve(load_scene(path, ["solver.pointwise_rtol=1e-10"] + sets), verbose=False)
-    if not sol.converged:
-        raise RuntimeError(f"{path.name} {sets}: {sol.reason}")
-    s = collect(sol)["scalars"]
-    return {"Q_star": s["Q_star"], "v_max": s["v_max"], "newton": int(sol.snes_its_total)}
+    from ngfpetsc.studies import solve_and_collect
+    r = solve_and_collect(load_scene(path, ["solver.pointwise_rtol=1e-10"] + sets))
+    s = r.scalars
+    return {"Q_star": s["Q_star"], "v_max": s["v_max"], "newton": int(r.solution.snes_its_total)}
 
 
 def ladder_summary(values, spacings):

@@ -38,18 +38,15 @@ def quadratic_at(z: np.ndarray, f: np.ndarray, z0: float) -> float:
 
 
 def solve_level(spacing: float) -> dict:
-    from ngfpetsc.output import collect
     from ngfpetsc.quantities import interp_x
     from ngfpetsc.scene import load_scene
-    from ngfpetsc.solver import solve
+    from ngfpetsc.studies import solve_and_collect
     sc = load_scene(ROOT / "runs" / "paper" / "fig3_w142_theta21.75.toml",
                     [f"geometry.spacing={spacing}", f"control.theta_deg={THETA_DEG}",
                      "solver.pointwise_rtol=1e-9"])
     t0 = time.perf_counter()
-    sol = solve(sc, verbose=False)
-    if not sol.converged:
-        raise RuntimeError(f"{spacing} d: {sol.reason}")
-    d = collect(sol)
+    r = solve_and_collect(sc)
+    sol, d = r.solution, r.data
     x, z, v = d["x"], d["z"], d["v"]
     vc = interp_x(x, v, 0.5 * float(x[-1] - x[0]))
     row = {"spacing": spacing, "Q_star": d["scalars"]["Q_star"], "v_max": d["scalars"]["v_max"],

@@ -27,15 +27,13 @@ CASES = [   # (label, geometry, angles, depths for v_wall)
 
 
 def solve_case(geometry, theta, effects) -> dict:
-    from ngfpetsc.output import collect
     from ngfpetsc.scene import scene_from_dict
-    from ngfpetsc.solver import solve
+    from ngfpetsc.studies import solve_and_collect
     from ngfpetsc.wall_friction import law_of
     sc = scene_from_dict({"geometry": geometry, "effects": {"mu_w": 0.32, **effects},
                           "control": {"theta_deg": theta}})
-    sol = solve(sc, verbose=False)
-    assert sol.converged, sol.reason
-    d = collect(sol)
+    r = solve_and_collect(sc)
+    sol, d = r.solution, r.data
     vw_node = d["v"][:, 0]
     slipping = vw_node > 0
     mu, _ = law_of(sc.effects).coefficient(vw_node[slipping])
