@@ -111,6 +111,7 @@ def manufactured_source(mf: Manufactured):
         wn = wall_nodes(p)                      # friction or frictionless walls (mu_w = 0)
         _, _, r_w = mf.sources(p.grid.x[p.i[wn]], p.grid.z[p.j[wn]])
         p.add_nodal(V, wn, -p.grid.dz * r_w)
+    term.__name__ = "manufactured_source"      # its name in the problem's table of terms
     return term
 
 

@@ -245,12 +245,14 @@ def _make_snes(problem: HeapFlowProblem, step: MeritLineSearch, ptc: SER | None,
         # vectors (docs/numerics.md)
         snes.setDM(gr.da)
     F = gr.da.createGlobalVec()
-    snes.setFunction(problem.residual, F)
-    snes.setFromOptions()
-    # a direct solve factorises the equations' own pattern; everything else gets the box
-    direct = snes.getKSP().getPC().getType() in (PETSc.PC.Type.LU, PETSc.PC.Type.CHOLESKY)
+    # a direct solve factorises the equations' own pattern; everything else gets the box.
+    # (Read from the options in force, before setFromOptions: -snes_fd and -snes_fd_color
+    # install their Jacobian there, which a later setJacobian would replace.)
+    direct = PETSc.Options(prefix).getString("pc_type", "") in ("lu", "cholesky")
     J = problem.pattern_matrix(X) if direct else gr.da.createMatrix()
+    snes.setFunction(problem.residual, F)
     snes.setJacobian(shifted_jacobian(problem.jacobian, ptc) if ptc else problem.jacobian, J)
+    snes.setFromOptions()
     _refuse_grid_options(snes, gr)
     _name_fields(snes, gr)
     if snes.getType().startswith("vi"):

@@ -24,8 +24,8 @@ _FIELDSPLIT = {
     "ksp_type": "fgmres", "ksp_gmres_restart": 200, "ksp_rtol": 1e-10, "ksp_atol": 1e-50,
     "ksp_max_it": 1000,
     # Schur complement, full factorisation, S ~ A_gg - A_gv diag(A_vv)^-1 A_vg ("selfp"): the
-    # only split whose AMG version converged on W = 142, H = 140 (70 FGMRES iterations where
-    # additive and multiplicative hit 300 without converging; W = 19: 24 against 20 for
+    # only split whose AMG version converged on W = 142, H = 140 (73 FGMRES iterations where
+    # additive and multiplicative hit 300 without converging; W = 19: 22 against 19 for
     # multiplicative). Measured by runs/bench/split_study.py; see docs/solvers.md.
     "pc_type": "fieldsplit", "pc_fieldsplit_type": "schur",
     "pc_fieldsplit_schur_fact_type": "full", "pc_fieldsplit_schur_precondition": "selfp",

@@ -90,12 +90,21 @@ def term_name(term) -> str:
     return getattr(term, "func", term).__name__
 
 
+TERM_NAMES = ("gravity_load", "shear_flux", "floor_no_slip", "nonlocal_diffusion",
+              "local_relaxation", "local_fluidity", "dynamic_relaxation", "fluidity_rate",
+              "coulomb_traction", "regularised_coulomb", "semismooth_complementarity",
+              "manufactured_source", "pole_free_weight", "no_slip")
+"""The names of the table above (what ``replace_terms`` may name)."""
+
+
 def _replaced(terms: list, replacements: dict) -> list:
-    """``terms`` with each one named in ``replacements`` swapped for its replacement."""
-    unknown = set(replacements) - {term_name(t) for t in terms}
+    """``terms`` with each one named in ``replacements`` swapped for its replacement. A name
+    of the table that this problem does not use is skipped (the SNESVI fallback's problem has
+    no semismooth rows); a name outside the table is an error."""
+    unknown = set(replacements) - set(TERM_NAMES)
     if unknown:
-        raise ValueError(f"replace_terms: this scene has no term {', '.join(sorted(unknown))} "
-                         f"(its terms: {', '.join(term_name(t) for t in terms)})")
+        raise ValueError(f"replace_terms: no term is called {', '.join(sorted(unknown))} "
+                         f"(the terms: {', '.join(TERM_NAMES)})")
     return [replacements.get(term_name(t), t) for t in terms]
 
 
@@ -117,8 +126,10 @@ class HeapFlowProblem:
           "physical" (g > 0, mu < mu_2) or "extended" (g > 0); None: the wall kind's
           (``wall_laws.WallKind.iterates``);
         * ``replace_terms``: {term name: term} put in place of the scene's term of that name
-          (the names of the module docstring's table; a study's experiment with one term
-          changed, ``runs/accuracy/order_study``); a name the scene does not use is an error.
+          (:data:`TERM_NAMES`, the module docstring's table; a study's experiment with one
+          term changed, ``runs/accuracy/order_study``); a name outside the table is an error,
+          one this problem does not use is skipped. Steady solves only: the dynamic form's
+          time integration builds its own problem.
         """
         self.scene, self.grid = scene, grid
         m, eff = scene.material, scene.effects
@@ -162,8 +173,8 @@ class HeapFlowProblem:
     def pattern_matrix(self, X: PETSc.Vec) -> PETSc.Mat:
         """A matrix with exactly the nonzeros of this problem's Jacobian (assembled once at
         X for its structure, ``assembly.pattern_matrix``): the matrix of direct solves."""
-        if self._pattern is None:
-            p, coo = self.evaluate(X, jacobian=True)
+        p, coo = self.evaluate(X, jacobian=True)
+        if self._pattern is None or not self._pattern.matches(coo):   # (a shared one may not)
             self._pattern = CSRPattern(coo, p.geometry)
         return pattern_matrix(self._pattern, self._geometry)
 

@@ -90,7 +90,9 @@ class Solution:
     ``snes_its``, ``phases``, ``levels``, ...
 
     Ownership: a Solution owns ``X`` and ``nodal_X``; the solver destroys the state of an
-    attempt it abandons only after making a record without it. The results of flow-rate
+    attempt it abandons only after making a record without it. A record made from another by
+    ``replace`` shares its ``log`` (the same solve's bookkeeping): the earlier record is
+    discarded, never absorbed into the new one. The results of flow-rate
     control (``control``), of the dynamic form's time integration (``dynamic``) and of the
     grid-error estimate (``error_estimate``) are set once, by those, when they make the
     record they return."""

@@ -153,7 +153,12 @@ def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
         if second_order_next:
             sol, record = _finish_second_order(scene, sol, strategy, verbose)
             records.append(record)
-        return _with_stages(sol, records, t_warm)
+        if sol.converged or not second_order_next:
+            return _with_stages(sol, records, t_warm)
+        # the second-order stage failed: the attempt is abandoned, its states with it
+        sol.X.destroy()
+        sol.nodal_X.destroy()
+        return replace(_with_stages(sol, records, t_warm), X=None, nodal_X=None)
     if verbose:
         PETSc.Sys.Print(f"  warm start failed ({sol.reason}); cold solve with grid sequencing")
     X.destroy()

@@ -100,6 +100,11 @@ class Solved:
 
     @property
     def scalars(self) -> dict:
+        """summary.json's scalars (RuntimeError where there are none: a failed solve, or a
+        rank other than the first)."""
+        if self.data is None:
+            raise RuntimeError("no outputs: the solve did not converge, or this is not the "
+                               "first rank")
         return self.data["scalars"]
 
 

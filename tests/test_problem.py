@@ -19,6 +19,9 @@ def terms_of(sc, **kw):
 
 
 def test_each_scene_gets_exactly_the_terms_it_switches_on():
+    from ngfpetsc.mms import manufactured_source
+    from ngfpetsc.problem import TERM_NAMES
+    assert term_name(manufactured_source(None)) in TERM_NAMES
     assert terms_of(scene(walls="frictionless")) == BULK + ["pole_free_weight"]
     assert terms_of(scene()) == BULK + ["coulomb_traction", "pole_free_weight",
                                         "semismooth_complementarity"]
@@ -51,9 +54,13 @@ def test_a_replaced_term_is_used_in_its_place_and_an_unknown_name_is_refused():
     # the v rows differ by one more load exactly (up to the rounding of the sums); g rows not
     assert np.allclose(diff[..., V], load, rtol=1e-12, atol=1e-14 * np.abs(load).max())
     assert np.all(diff[..., 1] == 0.0)
-    with pytest.raises(ValueError, match="no term coulomb_traction"):
-        HeapFlowProblem(scene(walls="frictionless"), grid,
-                        replace_terms={"coulomb_traction": doubled_load})
+    with pytest.raises(ValueError, match="no term is called gravity"):
+        HeapFlowProblem(sc, grid, replace_terms={"gravity": doubled_load})
+    # a term of the table that this problem does not have (frictionless walls: no traction;
+    # the SNESVI fallback: no semismooth rows) is skipped, not an error
+    skipped = HeapFlowProblem(scene(walls="frictionless"), grid,
+                              replace_terms={"coulomb_traction": doubled_load})
+    assert doubled_load not in skipped.terms
 
 
 def test_a_solve_record_is_frozen_and_a_discarded_attempt_keeps_no_state():
@@ -114,3 +121,30 @@ def test_a_direct_solve_factorises_the_equations_own_pattern():
     with OptionsScope(preset("mg")):          # the multigrid keeps the box
         _, _, J = _make_snes(problem, MeritLineSearch(problem), None, X)
         assert J.getInfo()["nz_allocated"] == box.getInfo()["nz_allocated"]
+
+
+def test_finite_difference_jacobian_options_still_reach_the_snes(monkeypatch):
+    """-snes_fd installs PETSc's finite-difference Jacobian in SNESSetFromOptions; the SNES
+    must not set the analytic one after it (a review found the sparse-matrix change did, so
+    -snes_fd was silently ignored). Solved with -snes_fd, the analytic Jacobian is never
+    called and the solve converges."""
+    from petsc4py import PETSc
+    from ngfpetsc import solver
+    calls = []
+    original = HeapFlowProblem.jacobian
+
+    def counted(self, *args, **kw):
+        calls.append(1)
+        return original(self, *args, **kw)
+
+    monkeypatch.setattr(HeapFlowProblem, "jacobian", counted)
+    opts = PETSc.Options()
+    opts.setValue("snes_fd", "1")
+    try:
+        sol = solver.solve(scene(W=4.0, H=5.0, spacing=0.5, solver={"preset": "lu"}),
+                           verbose=False)
+    finally:
+        opts.delValue("snes_fd")
+    assert sol.converged and not calls
+    solver.solve(scene(W=4.0, H=5.0, spacing=0.5, solver={"preset": "lu"}), verbose=False)
+    assert calls                                # (without the option it is the analytic one)
