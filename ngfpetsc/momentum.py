@@ -29,25 +29,34 @@ def gravity_load(p: Patch, coo: JacobianCOO | None = None):
     p.add_nodal(V, p.own, -p.phi * np.sin(p.theta) * p.area(p.own))
 
 
-def shear_flux(p: Patch, coo: JacobianCOO | None = None):
-    """Two-point flux ``D = (P/gbar) (v_a - v_b) |f|/h`` on every interior face."""
+def mean_face_fluidity(p: Patch, f) -> tuple[np.ndarray, tuple]:
+    """The scheme's face fluidity, the arithmetic mean ``gbar = (g_a + g_b) / 2``, and the
+    nodes it is a combination of with their weights, ((a, 1/2), (b, 1/2))."""
+    return 0.5 * (p.g[f.a] + p.g[f.b]), ((f.a, 0.5), (f.b, 0.5))
+
+
+def shear_flux(p: Patch, coo: JacobianCOO | None = None, face_fluidity=mean_face_fluidity):
+    """Two-point flux ``D = (P/gbar) (v_a - v_b) |f|/h`` on every interior face.
+
+    ``face_fluidity(p, faces)``: gbar on each face and the nodes it combines, ((nodes,
+    weights), ...), gbar = sum of weight g(node) (:func:`mean_face_fluidity`, the scheme; a
+    study may give another, ``runs/accuracy/order_experiments``): dD/dg_node = -D/gbar weight.
+    """
     f = p.faces
-    ga, gb = p.g[f.a], p.g[f.b]
-    gbar = 0.5 * (ga + gb)
+    gbar, combination = face_fluidity(p, f)
     c = f.P * f.ratio / gbar
     dv = p.v[f.a] - p.v[f.b]
     D = c * dv
     p.add_flux(V, f, D)
     if coo is None:
         return
-    dDdg = -0.5 * D / gbar  # d D / d g_a = d D / d g_b
+    dDdg = -D / gbar
     ra, rb = 2 * f.a + V, 2 * f.b + V
-    va, vb, gA, gB = 2 * f.a + V, 2 * f.b + V, 2 * f.a + G, 2 * f.b + G
     for row, sign in ((ra, 1.0), (rb, -1.0)):
-        coo.add(row, va, sign * c)
-        coo.add(row, vb, -sign * c)
-        coo.add(row, gA, sign * dDdg)
-        coo.add(row, gB, sign * dDdg)
+        coo.add(row, ra, sign * c)
+        coo.add(row, rb, -sign * c)
+        for node, weight in combination:
+            coo.add(row, 2 * node + G, sign * dDdg * weight)
 
 
 def floor_no_slip(p: Patch, coo: JacobianCOO | None = None):

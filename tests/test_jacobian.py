@@ -140,3 +140,21 @@ def test_the_step_study_solves_the_row_scaled_newton_system():
     problem = HeapFlowProblem(sc, scene_grid(sc, g.H, g.dx, g.dz, PETSc.COMM_WORLD))
     r = study.step_study(problem, initial_guess(problem))
     assert r["scaled_relative_residual"] < 1e-10
+
+
+def test_jacobian_of_a_face_fluidity_given_to_the_shear_flux():
+    """``momentum.shear_flux(face_fluidity=...)`` (how a study gives the flux another face
+    fluidity, through ``HeapFlowProblem(replace_terms=...)``): its Jacobian from the returned
+    combination, here gbar = (g_a + 2 g_b) / 3, checked like every term's."""
+    from functools import partial
+    from ngfpetsc import momentum
+
+    def lopsided(p, f):
+        return (p.g[f.a] + 2.0 * p.g[f.b]) / 3.0, ((f.a, 1.0 / 3.0), (f.b, 2.0 / 3.0))
+
+    sc = scene(W=3.0, H=3.0, spacing=[0.5, 0.375], theta=30.0, walls="friction")
+    sol, _ = solved(sc)
+    flux = partial(momentum.shear_flux, face_fluidity=lopsided)
+    problem = HeapFlowProblem(sc, sol.grid, replace_terms={"shear_flux": flux})
+    assert flux in problem.terms
+    check(problem, perturbed(sol))

@@ -6,54 +6,49 @@ scheme measured against the scheme itself (``python runs/accuracy/order_study.py
 * E1: sqrt(P) in the fluidity source S(mu, P) at the node (``solver.source_sqrt_P = "node"``,
   the midpoint rule) instead of the scheme's exact control-volume mean; D = Q*(scheme) -
   Q*(E1) isolates the midpoint rule's error at the free surface;
-* E2: a quadratic face fluidity on the wall x faces (``shear_flux_wall_face_g``, given to the
-  solve in place of ``momentum.shear_flux`` through ``HeapFlowProblem``'s ``replace_terms``).
+* E2: a quadratic face fluidity on the wall x faces (``quadratic_wall_face_g``, the
+  ``face_fluidity`` of ``momentum.shear_flux``; the term given to the solve in place of the
+  scheme's through ``HeapFlowProblem``'s ``replace_terms``).
 """
 from __future__ import annotations
 
 import json
 import math
+from functools import partial
 
 import numpy as np
 
-from ngfpetsc.grid import G, V
+from ngfpetsc.grid import V
+from ngfpetsc.momentum import shear_flux
 
 from order_analysis import dwr, order, restrict
 from order_report import md_e0, md_experiment_header, md_experiment_row
 from order_solves import H_1D, H_ISO, VARIANTS, solve_level, spacing_of
 
-def shear_flux_wall_face_g(p, coo=None):
-    """EXPERIMENT: ``momentum.shear_flux`` with the face fluidity of the x face next to each wall
-    taken from the quadratic through the wall node and the next two, (3 g_0 + 6 g_1 - g_2) / 8,
-    instead of the mean (g_0 + g_1) / 2 (the near-wall fluidity layer has |g_xx| up to 0.7)."""
-    f = p.faces
+
+def quadratic_wall_face_g(p, f):
+    """EXPERIMENT: the face fluidity of ``momentum.shear_flux`` (its ``face_fluidity``) with
+    the x face next to each wall taken from the quadratic through the wall node and the next
+    two, (3 g_0 + 6 g_1 - g_2) / 8, instead of the mean (g_0 + g_1) / 2 (the near-wall
+    fluidity layer has |g_xx| up to 0.7); the mean where the quadratic falls below a quarter
+    of the smaller node value."""
     ga, gb = p.g[f.a], p.g[f.b]
     gbar = 0.5 * (ga + gb)
     ia, ib = p.i[f.a], p.i[f.b]
     xface = (f.b - f.a) == 1
     left, right = xface & (ia == 0), xface & (ib == p.grid.nx)
     wall_face = left | right
-    third = np.where(left, f.b + 1, np.where(right, f.a - 1, 0))
+    third = np.where(left, f.b + 1, np.where(right, f.a - 1, f.a))   # (f.a: weight 0)
     w_a, w_b = np.where(left, 3 / 8, 6 / 8), np.where(left, 6 / 8, 3 / 8)
     gq = np.where(wall_face, w_a * ga + w_b * gb - p.g[third] / 8, gbar)
     use = wall_face & (gq > 0.25 * np.minimum(ga, gb))
-    wa, wb = np.where(use, w_a, 0.5), np.where(use, w_b, 0.5)
-    w3 = np.where(use, -1 / 8, 0.0)
-    gf = np.where(use, gq, gbar)
-    c = f.P * f.ratio / gf
-    D = c * (p.v[f.a] - p.v[f.b])
-    p.add_flux(V, f, D)
-    if coo is None:
-        return
-    dDdg = -D / gf
-    ra, rb = 2 * f.a + V, 2 * f.b + V
-    g3 = 2 * third + G
-    for row, sign in ((ra, 1.0), (rb, -1.0)):
-        coo.add(row, ra, sign * c)
-        coo.add(row, rb, -sign * c)
-        coo.add(row, 2 * f.a + G, sign * dDdg * wa)
-        coo.add(row, 2 * f.b + G, sign * dDdg * wb)
-        coo.add(row[wall_face], g3[wall_face], (sign * dDdg * w3)[wall_face])
+    weights = ((f.a, np.where(use, w_a, 0.5)), (f.b, np.where(use, w_b, 0.5)),
+               (third, np.where(use, -1 / 8, 0.0)))
+    return np.where(use, gq, gbar), weights
+
+
+shear_flux_wall_face_g = partial(shear_flux, face_fluidity=quadratic_wall_face_g)
+"""Experiment E2's flux term, given to the solve in place of ``shear_flux``."""
 
 
 def wall_row_split(c: dict, f: dict, ff: dict, z_stick) -> dict:
