@@ -163,6 +163,12 @@ def atomic_path(path: Path, suffix: str = ""):
             os.unlink(tmp)
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """``text`` into ``path`` whole or not at all (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
 def write_json_and_markdown(directory: Path, stem: str, data, md: str, indent: int = 1):
     """``<stem>.json`` from ``data`` and ``<stem>.md`` from ``md`` in ``directory``, each
     atomically: the result files of a study (runs/)."""

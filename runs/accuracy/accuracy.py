@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ngfpetsc.output import write_text_atomic
+
 ROOT = Path(__file__).resolve().parents[2]
 CASES = {
     "w19": (ROOT / "runs/paper/fig2_theta28.0.toml",
@@ -175,10 +177,6 @@ def answer(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_atomic(path: Path, text: str):
-    from ngfpetsc.output import atomic_path
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
 
 
 def spacing_label(sp) -> str:
@@ -348,8 +346,8 @@ def replot(case: str, out: Path):
         for k in [k for k in r if k.startswith("order_") or k == "richardson_order"]:
             del r[k]
     derive(rows)
-    write_atomic(out / f"{case}.json", json.dumps(data, indent=2) + "\n")
-    write_atomic(out / f"{case}.md", tables(case, rows, data["tolerances"]))
+    write_text_atomic(out / f"{case}.json", json.dumps(data, indent=2) + "\n")
+    write_text_atomic(out / f"{case}.md", tables(case, rows, data["tolerances"]))
     plot(rows, out / f"{case}.png", plot_title(case, rows))
     publish(case, out)
     print(f"replotted {out / (case + '.png')} and docs/figures/accuracy_{case}.png")
@@ -391,11 +389,11 @@ def main():
     derive(grid_rows)
     strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]  # noqa: E731
     title = plot_title(a.case, grid_rows)
-    write_atomic(out / f"{a.case}.json",
+    write_text_atomic(out / f"{a.case}.json",
                  json.dumps({"grids": strip(grid_rows), "tolerances": strip(tol_rows)},
                             indent=2) + "\n")
     md = tables(a.case, grid_rows, tol_rows)
-    write_atomic(out / f"{a.case}.md", md)
+    write_text_atomic(out / f"{a.case}.md", md)
     plot(grid_rows, out / f"{a.case}.png", title)
     publish(a.case, out)
     print(md)

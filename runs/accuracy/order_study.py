@@ -57,7 +57,7 @@ import json
 import time
 from pathlib import Path
 
-from ngfpetsc.output import atomic_path
+from ngfpetsc.output import write_text_atomic
 
 from order_analysis import add_orders, additivity, compare
 from order_experiments import run_experiments
@@ -74,9 +74,6 @@ def strip(obj):
     return obj
 
 
-def write_atomic(path: Path, text: str):
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
 
 
 def solve_ladders(name: str, ov: dict, ladders: dict) -> dict:
@@ -191,10 +188,10 @@ def main():
     total = time.perf_counter() - t_start
     md.append(f"\nTotal run time {total:.0f} s.\n")
     text = "\n".join(md)
-    write_atomic(out_dir / "order_study.json",
+    write_text_atomic(out_dir / "order_study.json",
                  json.dumps({"rtol": RTOL, "total_s": round(total, 1), "variants": results},
                             indent=1, default=float) + "\n")
-    write_atomic(out_dir / "order_study.md", text)
+    write_text_atomic(out_dir / "order_study.md", text)
     print(text)
     print(f"done in {total:.0f} s -> {out_dir.name}/order_study.md")
 

@@ -24,6 +24,8 @@ import shutil
 import time
 from pathlib import Path
 
+from ngfpetsc.output import write_text_atomic
+
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "runs" / "paper"
 
@@ -135,10 +137,6 @@ def markdown(rows: list[dict]) -> str:
     return head + body
 
 
-def write_atomic(path: Path, text: str):
-    from ngfpetsc.output import atomic_path
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
 
 
 def plot(rows: list[dict], path: Path):
@@ -200,8 +198,8 @@ def main():
     if a.replot:
         rows = json.loads((Path(a.out) / "bench.json").read_text())
         add_ratios(rows)
-        write_atomic(Path(a.out) / "bench.json", json.dumps(rows, indent=2) + "\n")
-        write_atomic(Path(a.out) / "bench.md", markdown(rows))
+        write_text_atomic(Path(a.out) / "bench.json", json.dumps(rows, indent=2) + "\n")
+        write_text_atomic(Path(a.out) / "bench.md", markdown(rows))
         plot(rows, Path(a.out) / "bench.png")
         return
     grids = a.grids.split(",") if a.grids else (QUICK_GRIDS if a.quick else tuple(GRIDS))
@@ -227,8 +225,8 @@ def main():
               f"{row.get('solve_s', float('nan')):.2f} s, Newton {row.get('newton_total')}, "
               f"KSP/Newton {row.get('ksp_per_newton')} (about {left / 60:.0f} min left)",
               flush=True)
-        write_atomic(out / "bench.json", json.dumps(rows, indent=2) + "\n")
-        write_atomic(out / "bench.md", markdown(rows))
+        write_text_atomic(out / "bench.json", json.dumps(rows, indent=2) + "\n")
+        write_text_atomic(out / "bench.md", markdown(rows))
         plot(rows, out / "bench.png")
     print(f"{len(rows)} configurations in {time.perf_counter() - t0:.0f} s -> {out / 'bench.md'}")
 
