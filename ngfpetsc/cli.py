@@ -192,6 +192,19 @@ def _checked_scene(cmd: str, scene_path, sets: list[str]):
     return scene, None
 
 
+def _warn(scene, out_dir: Path, fixed_dir_overwritten: bool) -> None:
+    """What a run is warned of before it starts: a fixed output.dir that --set makes it
+    overwrite, and the caveat of the scene's wall kind (``wall_laws.WallKind.caveat``)."""
+    from .wall_laws import kind_of
+    if fixed_dir_overwritten:
+        print(f"ngfpetsc: warning: --set changed the scene, but its output.dir is fixed: "
+              f"{out_dir} is overwritten with this run (give --out DIR to keep both)",
+              file=sys.stderr)
+    caveat = kind_of(scene.effects.walls).caveat
+    if caveat:
+        print(f"ngfpetsc: warning: {caveat}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
@@ -226,15 +239,9 @@ def main(argv: list[str] | None = None) -> int:
         if scene is None:
             return 0
     out_dir = Path(out or scene.output.get("dir") or Path("results") / scene.name).resolve()
-    if sets and out is None and scene.output.get("dir") and rank == 0:
-        print(f"ngfpetsc: warning: --set changed the scene, but its output.dir is fixed: "
-              f"{out_dir} is overwritten with this run (give --out DIR to keep both)",
-              file=sys.stderr)
-
-    from .wall_laws import kind_of
-    caveat = kind_of(scene.effects.walls).caveat
-    if caveat and rank == 0:
-        print(f"ngfpetsc: warning: {caveat}", file=sys.stderr)
+    if rank == 0:
+        _warn(scene, out_dir, fixed_dir_overwritten=bool(sets) and out is None
+              and bool(scene.output.get("dir")))
 
     from .sizing import too_big
     refusal = too_big(scene, PETSc.COMM_WORLD.getSize())
