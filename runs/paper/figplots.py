@@ -216,7 +216,9 @@ def fig4_figure(c: dict, fig3: dict | None, path: Path):
     save(fig, path)
 
 
-def fig5_Q_panel(ax, c: dict):
+def fig5_Q_panel(ax, c: dict, err: dict | None = None):
+    """(a): h and lambda against Q'; ``err``: lambda's grid error at the angle the grid study
+    solved (``figrecords.lambda_point_error``), drawn as a bar on the H = 60 curve."""
     rows, deep = c["sweep_w19"], c["sweep_w19_H60"]
     q = lambda rr: [r["Q_prime"] for r in rr]                    # noqa: E731
     ax.plot(q(rows), [r["h_flow"] for r in rows], color="#0072B2", ls="-",
@@ -225,6 +227,10 @@ def fig5_Q_panel(ax, c: dict):
             label=r"$\lambda/d$ ($H = 20d$)")
     ax.plot(q(deep), [r["lambda"] or np.nan for r in deep], color="#009E73", ls=(0, (1, 1.3)),
             lw=1.5, label=r"$\lambda/d$ ($H = 60d$, $0.5\,d$)")
+    if err:     # the 0.5 d value's distance from its Richardson limit (lambda_grid.json)
+        ax.errorbar([err["Q_prime"]], [err["lambda"]], yerr=[err["abs"]], fmt="none",
+                    ecolor="#009E73", capsize=2.5, elinewidth=0.9,
+                    label=rf"grid error at ${err['theta_deg']:g}^\circ$ ($0.5\,d$ vs. limit)")
     ax.set_xscale("log")
     ax.set(xlabel=r"$Q'$", ylabel=r"$h/d$, $\lambda/d$", ylim=(0, None))
     ax.legend(loc="upper left")
@@ -338,10 +344,12 @@ def fig5_tail_panels(ax_ln, ax_loc, c: dict):
     ax_ln.legend(loc="lower left")
 
 
-def fig5_figure(c: dict, rec: dict, path: Path):
+def fig5_figure(c: dict, rec: dict, path: Path, rec_Q: dict | None = None):
+    """``rec``: the record of lambda against W (panel b); ``rec_Q`` of lambda against Q'."""
+    rec_Q = rec_Q or {}
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(2, 2, figsize=(6.9, 6.2), gridspec_kw={"hspace": 0.42, "wspace": 0.3})
-    fig5_Q_panel(ax[0, 0], c)
+    fig5_Q_panel(ax[0, 0], c, rec_Q.get("grid_error"))
     fig5_W_panel(ax[0, 1], c, rec)
     fig5_tail_panels(ax[1, 0], ax[1, 1], c)
     ax[1, 0].set_title(r"centre line, $\theta = 24^\circ$; $z_{\rm top}$: top of the creeping zone",
@@ -358,7 +366,7 @@ def plot_fig45(c: dict, rec: dict):
                     old_record().get("fig3", {}))
     fig3_scalars = {q: s for q, s in fig3_scalars.items() if "control" in s} or None
     fig4_figure(c, fig3_scalars, FIG / "fig4.png")
-    fig5_figure(c, rec["lambda_vs_W"], FIG / "fig5.png")
+    fig5_figure(c, rec["lambda_vs_W"], FIG / "fig5.png", rec.get("lambda_vs_Q_W19_H60"))
 
 
 def plot_group(group: str, c: dict, rec: dict):

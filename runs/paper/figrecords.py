@@ -192,6 +192,27 @@ def lambda_grid_error(widths, lam, theta_deg: float, spacing: float) -> dict | N
             "abs": np.abs(ours - limits).tolist()}
 
 
+def lambda_point_error(rows, W: float, H: float, spacing: float) -> dict | None:
+    """The grid error of lambda at the one angle of a sweep that the grid study solved
+    (``runs/validation/results/lambda_grid.json``: W, H = max(60, W), 24 deg, 1, 0.5 and
+    0.25 d): |lambda - its Richardson limit| there, with the study's order; None when the
+    study has no such scene or its value is not this sweep's (another version's numbers)."""
+    path = RECORD_PATH.parents[2] / "runs" / "validation" / "results" / "lambda_grid.json"
+    if not path.exists() or H != max(60.0, W):
+        return None
+    study = {r["W"]: r for r in json.loads(path.read_text())["rows"]}.get(W)
+    point = next((r for r in rows if r["theta_deg"] == 24.0 and r["lambda"]), None)
+    level = (study or {}).get(f"{spacing:g}")
+    if point is None or level is None or not np.isclose(point["lambda"], level["lambda"],
+                                                        rtol=1e-6):
+        return None
+    ri = study["richardson"]
+    return {"source": "runs/validation/results/lambda_grid.json", "theta_deg": 24.0,
+            "Q_prime": point["Q_prime"], "lambda": point["lambda"], "limit": ri["limit"],
+            "abs": abs(point["lambda"] - ri["limit"]), "order": ri["order"],
+            "order_source": ri["order_source"]}
+
+
 def record_fig45(c: dict) -> dict:
     rows, deep, wide = c["sweep_w19"], c["sweep_w19_H60"], c["sweep_w142"]
     loc19, loc142 = c["local"]["19"], c["local"]["142"]
@@ -201,7 +222,8 @@ def record_fig45(c: dict) -> dict:
             "fig4_collapse": collapse(rows, wide),
             "fig4_collapse_local": collapse(loc19["rows"], loc142["rows"]),
             "lambda_vs_Q_W19_H60": {"mean": float(lam.mean()),
-                                    "relative_spread": float((lam.max() - lam.min()) / lam.mean())},
+                                    "relative_spread": float((lam.max() - lam.min()) / lam.mean()),
+                                    "grid_error": lambda_point_error(deep, 19.0, 60.0, 0.5)},
             "lambda_vs_W": record_lambda_vs_W(c["lambda_vs_W"]),
             "lambda_vs_W_rows": c["lambda_vs_W"]["rows"]}     # json_ready drops the profiles
 
