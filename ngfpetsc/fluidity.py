@@ -18,6 +18,7 @@ exact for the z^(1/2) profile at the free surface (the nodal value with
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
 
@@ -293,7 +294,6 @@ def fluidity_terms(effects, m: rh.Material, cell_mean: bool = True) -> tuple[lis
     A new law: its pointwise functions in ``rheology``, its name in ``rheology.LAWS``, its
     terms here.
     """
-    from functools import partial
     terms = []
     if m.A > 0:
         terms.append(partial(nonlocal_diffusion, A=m.A))

@@ -174,10 +174,8 @@ def write_json_and_markdown(directory: Path, stem: str, data, md: str, indent: i
     atomically: the result files of a study (runs/)."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    with atomic_path(directory / f"{stem}.json") as tmp:
-        tmp.write_text(json.dumps(data, indent=indent) + "\n")
-    with atomic_path(directory / f"{stem}.md") as tmp:
-        tmp.write_text(md)
+    write_text_atomic(directory / f"{stem}.json", json.dumps(data, indent=indent) + "\n")
+    write_text_atomic(directory / f"{stem}.md", md)
 
 
 def savefig(fig, path: Path, dpi: int = 110):

@@ -164,6 +164,7 @@ class HeapFlowProblem:
         self.eliminate_g = (eff.rheology == "local" and eff.local_eps > 0 and not self.dynamic
                             and mms is None and eliminate_g)
         self._pattern = None        # CSR structure of the Jacobian's triplets (assembly)
+        self._pattern_own = False   # ... built from (or checked against) this problem's
         self._local = grid.da.createLocalVec()
         self._geometry = PatchGeometry(
             grid, m.phi, self.theta,
@@ -173,9 +174,11 @@ class HeapFlowProblem:
     def pattern_matrix(self, X: PETSc.Vec) -> PETSc.Mat:
         """A matrix with exactly the nonzeros of this problem's Jacobian (assembled once at
         X for its structure, ``assembly.pattern_matrix``): the matrix of direct solves."""
-        p, coo = self.evaluate(X, jacobian=True)
-        if self._pattern is None or not self._pattern.matches(coo):   # (a shared one may not)
-            self._pattern = CSRPattern(coo, p.geometry)
+        if not self._pattern_own:               # none yet, or another problem's (shared)
+            p, coo = self.evaluate(X, jacobian=True)
+            if self._pattern is None or not self._pattern.matches(coo):
+                self._pattern = CSRPattern(coo, p.geometry)
+            self._pattern_own = True
         return pattern_matrix(self._pattern, self._geometry)
 
     def share_jacobian_structure(self, other: "HeapFlowProblem") -> None:
@@ -183,7 +186,7 @@ class HeapFlowProblem:
         the cell-mean stage after the nodal one); ``insert_jacobian`` checks that the
         triplets match before it reuses it, and builds its own otherwise."""
         if other.grid.da.getSizes() == self.grid.da.getSizes():
-            self._pattern = other._pattern
+            self._pattern, self._pattern_own = other._pattern, False
 
     # --- evaluation ------------------------------------------------------------------------
     def patch(self, X: PETSc.Vec, Xdot: PETSc.Vec | None = None, shift: float = 0.0) -> Patch:
@@ -249,6 +252,7 @@ class HeapFlowProblem:
         with _EVENTS["Jacobian"]:
             p, coo = self.evaluate(X, jacobian=True, Xdot=Xdot, shift=shift)
             self._pattern = insert_jacobian(P, coo, p, self._pattern)
+            self._pattern_own = True        # (insert_jacobian checks it against coo)
             if J.handle != P.handle:
                 J.assemble()
 

@@ -20,6 +20,7 @@ wall exactly on v = 0 even where g is 1e-40. See :func:`add_ell_row`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from petsc4py import PETSc
@@ -185,7 +186,6 @@ def wall_terms(effects, delta: float, semismooth: bool) -> tuple[list, list]:
     with ``delta`` > 0) and, on the semismooth path, the rows min(c ell, R)
     (:func:`semismooth_complementarity`); no slip: the rows v_wall = 0 (:func:`no_slip`);
     frictionless: none (the natural condition)."""
-    from functools import partial
     kind = kind_of(effects.walls)
     traction, replacements = [], []
     if kind.stick_slip:

@@ -39,8 +39,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ngfpetsc.output import write_text_atomic
-
 ROOT = Path(__file__).resolve().parents[2]
 CASES = {
     "w19": (ROOT / "runs/paper/fig2_theta28.0.toml",
@@ -340,6 +338,7 @@ def tables(case: str, grid_rows: list[dict], tol_rows: list[dict]) -> str:
 def replot(case: str, out: Path):
     """Derive the orders again from <case>.json, rewrite it, the tables and the png (no
     solve), and publish the png."""
+    from ngfpetsc.output import write_text_atomic   # (it imports PETSc: not at module level)
     data = json.loads((out / f"{case}.json").read_text())
     rows = data["grids"]
     for r in rows:
@@ -354,6 +353,7 @@ def replot(case: str, out: Path):
 
 
 def main():
+    from ngfpetsc.output import write_text_atomic   # (it imports PETSc: not at module level)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", choices=sorted(CASES), default="w19")
     ap.add_argument("--timeout", type=float, default=1800.0)

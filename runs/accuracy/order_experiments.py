@@ -23,7 +23,7 @@ from ngfpetsc.momentum import shear_flux
 
 from order_analysis import dwr, order, restrict
 from order_report import md_e0, md_experiment_header, md_experiment_row
-from order_solves import H_1D, H_ISO, VARIANTS, solve_level, spacing_of
+from order_solves import H_1D, H_ISO, VARIANTS, solve_ladder, strip
 
 
 def quadratic_wall_face_g(p, f):
@@ -103,22 +103,9 @@ def e0_wall_rows(paper_levels: dict, z_stick) -> tuple[list, str]:
     return split, md_e0(split)
 
 
-def public(rows: list[dict]) -> list[dict]:
-    """The levels without their fields (the keys that start with ``_``)."""
-    return [{k: v for k, v in lv.items() if not k.startswith("_")} for lv in rows]
-
-
 def ladder_rows(ov: dict, ladder: str, hs: list, tag: str, replace_terms=None) -> list[dict]:
-    """The levels of one ladder (without their fields), up to the first that fails."""
-    rows = []
-    for h in hs:
-        r = solve_level(ov, spacing_of(ladder, h), replace_terms)
-        rows.append({k: v for k, v in r.items() if not k.startswith("_")})
-        print(f"[{tag} {ladder}] {r['spacing']}: {'ok' if r['converged'] else r['reason']} "
-              f"Q* = {r.get('Q_star')}", flush=True)
-        if not r["converged"]:
-            break
-    return rows
+    """The levels of one ladder without their fields, up to the first that fails."""
+    return strip(solve_ladder(ov, ladder, hs, tag, replace_terms))
 
 
 NODE_SQRT_P = {"solver.source_sqrt_P": "node"}
@@ -161,7 +148,7 @@ def run_experiments(paper_levels: dict, z_stick) -> tuple[dict, str]:
     ``paper_levels``. Returns (results, markdown)."""
     split, md0 = e0_wall_rows(paper_levels, z_stick)
     out, md = {"wall_row_split": split}, [md0]
-    base = {("paper", ladder): public(paper_levels[ladder]) for ladder in ("z", "iso", "x")}
+    base = {("paper", ladder): strip(paper_levels[ladder]) for ladder in ("z", "iso", "x")}
     for tag, title, change, extra, terms, ladders in experiment_cases():
         md.append(md_experiment_header(tag, title, change))
         res = []

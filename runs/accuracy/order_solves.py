@@ -97,3 +97,25 @@ def fixed_points(x, z, v, W, H) -> dict:
             val += la * vv[a]
         out[f"v({xp:g},{zp:g})"] = float(val)
     return out
+
+
+def solve_ladder(ov: dict, ladder: str, hs: list, tag: str, replace_terms=None) -> list[dict]:
+    """The levels of one ladder (with their fields), up to the first that fails."""
+    rows = []
+    for h in hs:
+        r = solve_level(ov, spacing_of(ladder, h), replace_terms)
+        rows.append(r)
+        print(f"[{tag} {ladder}] {r['spacing']}: {'ok' if r['converged'] else r['reason']} "
+              f"{r['solve_s']:.1f} s Q* = {r.get('Q_star')}", flush=True)
+        if not r["converged"]:
+            break
+    return rows
+
+
+def strip(obj):
+    """``obj`` without the keys that start with ``_`` (a level's fields and scene)."""
+    if isinstance(obj, dict):
+        return {k: strip(v) for k, v in obj.items() if not k.startswith("_")}
+    if isinstance(obj, list):
+        return [strip(v) for v in obj]
+    return obj

@@ -62,34 +62,14 @@ from ngfpetsc.output import write_text_atomic
 from order_analysis import add_orders, additivity, compare
 from order_experiments import run_experiments
 from order_report import md_additivity, md_dwr, md_ladder, md_regions
-from order_solves import DWR_MIN_H, RTOL, ROOT, VARIANTS, solve_level, spacing_of
-
-
-def strip(obj):
-    """``obj`` without the keys that start with ``_`` (the fields and the scene)."""
-    if isinstance(obj, dict):
-        return {k: strip(v) for k, v in obj.items() if not k.startswith("_")}
-    if isinstance(obj, list):
-        return [strip(v) for v in obj]
-    return obj
+from order_solves import DWR_MIN_H, RTOL, ROOT, VARIANTS, solve_ladder, strip
 
 
 
 
 def solve_ladders(name: str, ov: dict, ladders: dict) -> dict:
     """Every ladder of one variant, each up to its first failed level."""
-    levels = {}
-    for ladder, hs in ladders.items():
-        levels[ladder] = []
-        for h in hs:
-            sp = spacing_of(ladder, h)
-            r = solve_level(ov, sp)
-            levels[ladder].append(r)
-            print(f"[{name} {ladder}] {sp}: {'ok' if r['converged'] else r['reason']} "
-                  f"{r['solve_s']:.1f} s Q* = {r.get('Q_star')}", flush=True)
-            if not r["converged"]:
-                break
-    return levels
+    return {ladder: solve_ladder(ov, ladder, hs, name) for ladder, hs in ladders.items()}
 
 
 def stick_depth(levels: dict):

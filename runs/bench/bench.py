@@ -24,8 +24,6 @@ import shutil
 import time
 from pathlib import Path
 
-from ngfpetsc.output import write_text_atomic
-
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "runs" / "paper"
 
@@ -183,6 +181,7 @@ def plot(rows: list[dict], path: Path):
 
 
 def main():
+    from ngfpetsc.output import write_text_atomic   # (it imports PETSc: not at module level)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help=f"grids {', '.join(QUICK_GRIDS)} only")
     ap.add_argument("--grids", default=None, help="comma-separated grid names: " + ", ".join(GRIDS))

@@ -172,16 +172,20 @@ def record_lambda_vs_W(lw: dict) -> dict:
     return rec
 
 
+def lambda_grid_rows() -> dict:
+    """The rows of the grid study of lambda by width (``runs/validation/lambda_grid.py``,
+    committed in ``runs/validation/results/lambda_grid.json``); {} when it is not there."""
+    path = RECORD_PATH.parents[2] / "runs" / "validation" / "results" / "lambda_grid.json"
+    return {r["W"]: r for r in json.loads(path.read_text())["rows"]} if path.exists() else {}
+
+
 def lambda_grid_error(widths, lam, theta_deg: float, spacing: float) -> dict | None:
     """The grid error of the 1 d lambda of each width, |lambda - its Richardson limit| from
     the grid study of the same scenes (``runs/validation/lambda_grid.py``: 1, 0.5, 0.25 d,
     committed in ``runs/validation/results/lambda_grid.json``), with the limits; None when the
     study is of other scenes or its 1 d values are not these (another version's numbers)."""
-    path = RECORD_PATH.parents[2] / "runs" / "validation" / "results" / "lambda_grid.json"
-    if not path.exists() or spacing != 1.0 or theta_deg != 24.0:
-        return None
-    rows = {r["W"]: r for r in json.loads(path.read_text())["rows"]}
-    if any(w not in rows for w in widths):
+    rows = lambda_grid_rows()
+    if spacing != 1.0 or theta_deg != 24.0 or any(w not in rows for w in widths):
         return None
     ours = np.array(lam, float)
     theirs = np.array([rows[w]["1"]["lambda"] for w in widths])
@@ -197,10 +201,9 @@ def lambda_point_error(rows, W: float, H: float, spacing: float) -> dict | None:
     (``runs/validation/results/lambda_grid.json``: W, H = max(60, W), 24 deg, 1, 0.5 and
     0.25 d): |lambda - its Richardson limit| there, with the study's order; None when the
     study has no such scene or its value is not this sweep's (another version's numbers)."""
-    path = RECORD_PATH.parents[2] / "runs" / "validation" / "results" / "lambda_grid.json"
-    if not path.exists() or H != max(60.0, W):
+    if H != max(60.0, W):
         return None
-    study = {r["W"]: r for r in json.loads(path.read_text())["rows"]}.get(W)
+    study = lambda_grid_rows().get(W)
     point = next((r for r in rows if r["theta_deg"] == 24.0 and r["lambda"]), None)
     level = (study or {}).get(f"{spacing:g}")
     if point is None or level is None or not np.isclose(point["lambda"], level["lambda"],

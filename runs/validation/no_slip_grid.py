@@ -28,13 +28,10 @@ def measure(solved) -> dict:
     sol, d = solved.solution, solved.data
     if not sol.converged:
         return {"converged": False, "reason": sol.reason, "newton": sol.snes_its_total}
-    mu_2 = sol.scene.material.mu_2
-    fields = sol.problem.fields(sol.X)           # (one rank: the array is the whole grid)
-    mu = fields.getArray().reshape(sol.grid.nz, -1, 2)[..., 0].copy()
-    fields.destroy()
     return {"converged": True, "newton": sol.snes_its_total, "Q_star": d["scalars"]["Q_star"],
             "v_max": d["scalars"]["v_max"], "corner_g": float(d["g"][0, 0]),
-            "v_beside_wall_top": float(d["v"][0, 1]), "max_mu_over_mu2": float(mu.max() / mu_2)}
+            "v_beside_wall_top": float(d["v"][0, 1]),
+            "max_mu_over_mu2": d["bounds"]["max_mu_over_mu2"]}
 
 
 def solve_at(theta: float, spacing: float, X0=None):
