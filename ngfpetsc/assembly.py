@@ -16,6 +16,7 @@ points.
 """
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -102,19 +103,50 @@ class JacobianCOO:
     Terms add entries in the physical columns (d/dv, d/dg); :meth:`CSRPattern.values` sums them
     into CSR order and applies the chain rule to the stored unknowns. Rows of ghost nodes are
     collected too and dropped there (so a term need not filter them).
+
+    Without ``structure`` (a problem's first assembly) every list's rows, columns and values are
+    kept, for :class:`CSRPattern` to find their structure. With the ``structure`` of an earlier
+    assembly the values go into one flat array at their place in it and only a fingerprint of
+    each list's rows and columns is kept (:func:`fingerprint`): refilling the Jacobian then
+    holds 8 bytes per triplet instead of 16, and the structure 4 instead of 12.
+    :attr:`fits` says whether every list was the structure's.
     """
 
-    def __init__(self, owned_node: np.ndarray):
+    def __init__(self, owned_node: np.ndarray, structure: "CSRPattern | None" = None):
         self.owned_node = owned_node
-        self.rows, self.cols, self.vals = [], [], []
-        self._row_ops = []     # (number of lists collected before, factor per row)
+        self.structure = structure
+        self.fingerprints = []
+        self.row_ops = []      # (number of entries collected before, factor per row)
+        self.count = 0         # entries collected
+        self._matched = structure is not None
+        if structure is None:
+            self.rows, self.cols, self.vals = [], [], []
+        else:
+            self.flat = np.empty(structure.triplets)
 
     def add(self, rows, cols, vals):
         rows, cols, vals = np.broadcast_arrays(rows, cols, vals)
         # local indices fit 32 bits; the triplets are the assembly's largest arrays
-        self.rows.append(rows.ravel().astype(np.int32))
-        self.cols.append(cols.ravel().astype(np.int32))
-        self.vals.append(vals.ravel())
+        rows = rows.ravel().astype(np.int32)
+        cols = cols.ravel().astype(np.int32)
+        k, start = len(self.fingerprints), self.count
+        self.fingerprints.append(fingerprint(rows, cols))
+        self.count += rows.size
+        if self.structure is None:
+            self.rows.append(rows)
+            self.cols.append(cols)
+            self.vals.append(vals.ravel())
+        elif self._matched:
+            known = self.structure.fingerprints
+            self._matched = k < len(known) and known[k] == self.fingerprints[k]
+            if self._matched:
+                self.flat[start:self.count] = vals.ravel()
+
+    @property
+    def fits(self) -> bool:
+        """Whether the lists collected so far are exactly those of ``structure``."""
+        return (self._matched and len(self.fingerprints) == len(self.structure.fingerprints)
+                and self.count == self.structure.triplets)
 
     def drop_rows(self, rows, drop=None):
         """Zero every entry collected so far in ``rows`` (where ``drop``, default all of them),
@@ -126,20 +158,24 @@ class JacobianCOO:
         """Multiply every entry collected so far in ``rows`` by ``factor`` (same order)."""
         f = np.ones(2 * self.owned_node.size)
         f[rows] = factor
-        self._row_ops.append((len(self.vals), f))
+        self.row_ops.append((self.count, f))
 
-    def row_scaled_values(self) -> list[np.ndarray]:
-        """The values of each added list with the row operations that followed it applied
-        (each list multiplied once, by the product of those operations)."""
-        out = list(self.vals)
-        ops = self._row_ops
-        suffix = None
-        for m in range(len(ops) - 1, -1, -1):
-            end, f = ops[m]
-            suffix = f if suffix is None else suffix * f
-            for k in range(ops[m - 1][0] if m > 0 else 0, end):
-                out[k] = out[k] * suffix[self.rows[k]]
-        return out
+    def adopt(self, structure: "CSRPattern") -> None:
+        """Turn the collected lists into a refill of ``structure``, which was built from them:
+        the indices are dropped and the values joined into one flat array."""
+        if structure.fingerprints != self.fingerprints:
+            raise ValueError("the structure was not built from these triplets")
+        self.rows = self.cols = None
+        self.flat = np.concatenate(self.vals) if self.vals else np.zeros(0)
+        self.vals = None
+        self.structure, self._matched = structure, True
+
+
+def fingerprint(rows: np.ndarray, cols: np.ndarray) -> tuple[int, int]:
+    """(size, CRC-32 of the rows' and columns' bytes) of one list (contiguous int32 arrays):
+    what a refilled assembly checks instead of keeping the indices. A term whose structure
+    changed with the state would change it."""
+    return rows.size, zlib.crc32(cols, zlib.crc32(rows))
 
 
 class CSRPattern:
@@ -148,8 +184,10 @@ class CSRPattern:
     Every assembly on a given problem collects the same triplets in the same order (terms
     zero what they replace instead of removing it), so sorting them into CSR order, the
     costly part, is done once: later assemblies only sum the values into place
-    (``np.bincount``). The structure also holds the (row, ln g column) entry next to every v
-    column entry, where the chain rule of :meth:`values` puts its second part.
+    (``np.bincount`` over :attr:`position`, the CSR entry of each triplet). The structure also
+    holds the (row, ln g column) entry next to every v column entry, where the chain rule of
+    :meth:`values` puts its second part. It keeps the fingerprints of the lists it was built
+    from (:func:`fingerprint`), not their indices.
     """
 
     REACH = 2
@@ -158,85 +196,122 @@ class CSRPattern:
 
     def __init__(self, coo: JacobianCOO, geometry: "PatchGeometry"):
         assert (V, G) == (0, 1)             # the ln g column of a node is its v column + 1
-        self.sizes = [r.size for r in coo.rows]
-        rows = np.concatenate(coo.rows) if coo.rows else np.zeros(0, dtype=np.int32)
-        cols = np.concatenate(coo.cols) if coo.cols else np.zeros(0, dtype=np.int32)
-        self.rows, self.cols = rows, cols
+        assert coo.structure is None, "a structure is built from a collecting JacobianCOO"
+        self.fingerprints = list(coo.fingerprints)
+        self.triplets = coo.count
         n_local = 2 * geometry.n_nodes
-        keep = coo.owned_node[rows >> 1]
-        rk, ck = rows[keep], cols[keep]
+        owned = coo.owned_node
         # Each entry as (row, slot of its column in the row's stencil box): in a row, the
         # slots sort like the columns, and the distinct entries are the set slots of a
         # boolean table, found without sorting the triplets (np.unique of row * n + col took
-        # 1.9 s of each new problem's first assembly on W = 142, H = 140, 0.25 d). A patch
-        # too narrow for the box, or an entry outside it, takes the sort.
+        # 1.9 s of each new problem's first assembly on W = 142, H = 140, 0.25 d). Keys are
+        # made list by list (no array of every triplet's key). A patch too narrow for the
+        # box, or an entry outside it, takes the sort.
         R, gnx = self.REACH, geometry.gnx
         width = 2 * R + 1
-        di = geometry.i[ck >> 1] - geometry.i[rk >> 1]
-        dj = geometry.j[ck >> 1] - geometry.j[rk >> 1]
-        field_c = ck & 1
-        boxed = gnx > 2 * R and not (np.any(np.abs(di) > R) or np.any(np.abs(dj) > R))
-        slots = 2 * width * width if boxed else n_local
-        key = rk.astype(np.int64) * slots + \
-            ((2 * ((dj + R) * width + di + R) + field_c) if boxed else ck)
-        del di, dj, rk, ck
-        chained = key[field_c == V] + 1               # the chain rule's ln g entries
+        slots = 2 * width * width
+        wide = np.int64 if n_local * slots >= 2**31 else np.int32
+        i, j = geometry.i.astype(np.int32), geometry.j.astype(np.int32)
+
+        def box_keys(rows, cols):
+            """(keys of the owned rows' entries, which entries are owned), or None if an
+            entry lies outside the box. A key's parity is its column's field (slots even)."""
+            keep = owned[rows >> 1]
+            rk, ck = rows[keep], cols[keep]
+            di = i[ck >> 1] - i[rk >> 1]
+            dj = j[ck >> 1] - j[rk >> 1]
+            if di.size and (np.abs(di).max() > R or np.abs(dj).max() > R):
+                return None
+            return rk.astype(wide) * slots + (2 * ((dj + R) * width + di + R) + (ck & 1)), keep
+
+        keyed = None
+        if gnx > 2 * R:
+            keyed = []
+            for rows, cols in zip(coo.rows, coo.cols):
+                k = box_keys(rows, cols)
+                if k is None:
+                    keyed = None
+                    break
+                keyed.append(k)
+        boxed = keyed is not None
         if boxed:
-            table = np.zeros(n_local * slots, dtype=bool)
-            table[key] = True
-            table[chained] = True
-            uniq = np.flatnonzero(table)
-            del table
-            rank = np.empty(n_local * slots, dtype=np.int32)   # entry number of a set slot
-            rank[uniq] = np.arange(uniq.size, dtype=np.int32)
-            number = rank.__getitem__
+            table = np.zeros((n_local, slots), dtype=bool)
+            flat_table = table.reshape(-1)
+            for key, _ in keyed:
+                flat_table[key] = True
+                flat_table[key[(key & 1) == V] + 1] = True     # the chain rule's ln g entries
+            uniq = np.flatnonzero(flat_table).astype(wide)
+            counts = table.sum(axis=1)
+            first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+            # an entry's number: its row's first plus the set slots before it in the row
+            # (slots < 128: int8, a quarter of an int32 table)
+            before = np.cumsum(table, axis=1, dtype=np.int8).reshape(-1)
+            del table, flat_table
+
+            def number(k):
+                return (first[k // slots] + before[k] - 1).astype(np.int32)
         else:
-            uniq = np.unique(np.concatenate([key, chained]))
-            number = lambda k: np.searchsorted(uniq, k)   # noqa: E731
+            slots = n_local
+            keyed = []
+            for rows, cols in zip(coo.rows, coo.cols):
+                keep = owned[rows >> 1]
+                keyed.append((rows[keep].astype(np.int64) * slots + cols[keep], keep))
+            uniq = np.unique(np.concatenate([np.concatenate([k, k[(k & 1) == V] + 1])
+                                             for k, _ in keyed] or [np.zeros(0, np.int64)]))
+            number = lambda k: np.searchsorted(uniq, k).astype(np.int32)   # noqa: E731
         self.nnz = uniq.size
-        self.position = np.full(rows.size, self.nnz, dtype=np.int32)   # ghost rows: a sink
-        self.position[keep] = number(key)
-        del key, chained
+        self.position = np.full(self.triplets, self.nnz, dtype=np.int32)  # ghost rows: a sink
+        start = 0
+        for key, keep in keyed:
+            end = start + keep.size
+            self.position[start:end][keep] = number(key)
+            start = end
+        del keyed
         row, slot = np.divmod(uniq, slots)
-        counts = np.bincount(row, minlength=n_local)
-        self.indptr = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
+        self.indptr = np.concatenate(
+            [[0], np.cumsum(np.bincount(row, minlength=n_local))]).astype(PETSc.IntType)
+        self.entry_row = row.astype(np.int32)
         if boxed:
             box, field = np.divmod(slot, 2)
+            del slot
             box_j, box_i = np.divmod(box, width)
+            del box
             cols_u = 2 * ((row >> 1) + box_i - R + (box_j - R) * gnx) + field
+            del box_i, box_j
         else:
             cols_u, field = slot, slot & 1
+        del row
         self.indices = cols_u.astype(PETSc.IntType)
-        self._v_entry = np.flatnonzero(field == V)
+        del cols_u
+        self._v_entry = np.flatnonzero(field == V).astype(np.int32)
+        del field
         self._lng_entry = number(uniq[self._v_entry] + 1)
         self._v_node = self.indices[self._v_entry] // 2
-
-    def matches(self, coo: JacobianCOO) -> bool:
-        """Whether ``coo`` holds the triplets this structure was built from."""
-        if [r.size for r in coo.rows] != self.sizes:
-            return False
-        start = 0
-        for r, c in zip(coo.rows, coo.cols):
-            end = start + r.size
-            if not (np.array_equal(r, self.rows[start:end])
-                    and np.array_equal(c, self.cols[start:end])):
-                return False
-            start = end
-        return True
 
     def values(self, coo: JacobianCOO, ell: np.ndarray, g: np.ndarray) -> np.ndarray:
         """CSR values in the columns of the stored unknowns (ell, ln g) at every local node.
 
-        Terms give d/dv and d/dg; with v = ell h(g) and g = exp(ln g)
+        The triplets are summed into their entries in the segments between the row
+        operations (``JacobianCOO.scale_rows``), each operation scaling the entries summed
+        before it. Terms give d/dv and d/dg; with v = ell h(g) and g = exp(ln g)
         (``grid.fields_from_state``)::
 
             dR/d ell = h(g) dR/dv,     dR/d ln g = ell g h'(g) dR/dv + g dR/dg
 
         so each v column entry also feeds the ln g column of the same node.
         """
-        vals = coo.row_scaled_values()
-        physical = np.bincount(self.position, np.concatenate(vals) if vals else np.zeros(0),
-                               minlength=self.nnz + 1)[:self.nnz]
+        if coo.structure is not self:
+            raise ValueError("the triplets do not refill this structure (JacobianCOO.adopt)")
+        flat = coo.flat
+        physical = np.zeros(self.nnz)
+        start = 0
+        for end, factor in coo.row_ops + [(flat.size, None)]:
+            if end > start:
+                physical += np.bincount(self.position[start:end], flat[start:end],
+                                        minlength=self.nnz + 1)[:self.nnz]
+            if factor is not None:
+                physical *= factor[self.entry_row]
+            start = end
         dv_dell, dv_du = dv_dstate(ell, g)
         column_factor = np.empty(2 * ell.size)
         column_factor[V::2], column_factor[G::2] = dv_dell, g
@@ -472,8 +547,8 @@ class Patch:
         """Owned part of a per-row array, shaped (ym, xm, 2) like the global vector."""
         return arr.reshape(self.n_nodes, 2)[self.own].reshape(self.ym, self.xm, 2)
 
-    def new_jacobian(self) -> JacobianCOO:
-        return JacobianCOO(self.owned_node)
+    def new_jacobian(self, structure: CSRPattern | None = None) -> JacobianCOO:
+        return JacobianCOO(self.owned_node, structure)
 
 
 def pattern_matrix(pattern: CSRPattern, geometry: PatchGeometry) -> PETSc.Mat:
@@ -503,17 +578,11 @@ def pattern_matrix(pattern: CSRPattern, geometry: PatchGeometry) -> PETSc.Mat:
     return M
 
 
-def insert_jacobian(J: PETSc.Mat, coo: JacobianCOO, p: Patch,
-                    pattern: CSRPattern | None = None) -> CSRPattern:
+def insert_jacobian(J: PETSc.Mat, coo: JacobianCOO, p: Patch, pattern: CSRPattern) -> None:
     """Insert the collected triplets of patch ``p`` (duplicates summed, chain rule applied)
-    into J and assemble it.
-
-    ``pattern``: the :class:`CSRPattern` of an earlier assembly, reused when the triplets are
-    the same list. Returns the pattern used."""
-    if pattern is None or not pattern.matches(coo):
-        pattern = CSRPattern(coo, p.geometry)
+    into J and assemble it; ``pattern`` is their CSR structure (built from them, or one they
+    refilled, ``JacobianCOO.fits``, ``JacobianCOO.adopt``)."""
     J.zeroEntries()
     J.setValuesLocalCSR(pattern.indptr, pattern.indices, pattern.values(coo, p.ell, p.g),
                         addv=PETSc.InsertMode.ADD_VALUES)
     J.assemble()
-    return pattern

@@ -32,7 +32,8 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import fluidity, momentum, parallel, wall_friction
-from .assembly import CSRPattern, Patch, PatchGeometry, insert_jacobian, pattern_matrix
+from .assembly import (CSRPattern, JacobianCOO, Patch, PatchGeometry, insert_jacobian,
+                       pattern_matrix)
 from .grid import G, V, Grid, state_from_fields
 from .scene import Scene
 from .wall_laws import kind_of
@@ -163,8 +164,7 @@ class HeapFlowProblem:
         self.keep_physical = iterates == "physical"
         self.eliminate_g = (eff.rheology == "local" and eff.local_eps > 0 and not self.dynamic
                             and mms is None and eliminate_g)
-        self._pattern = None        # CSR structure of the Jacobian's triplets (assembly)
-        self._pattern_own = False   # ... built from (or checked against) this problem's
+        self._patterns = {}         # CSR structure of the Jacobian's triplets, by kind
         self._local = grid.da.createLocalVec()
         self._geometry = PatchGeometry(
             grid, m.phi, self.theta,
@@ -174,19 +174,35 @@ class HeapFlowProblem:
     def pattern_matrix(self, X: PETSc.Vec) -> PETSc.Mat:
         """A matrix with exactly the nonzeros of this problem's Jacobian (assembled once at
         X for its structure, ``assembly.pattern_matrix``): the matrix of direct solves."""
-        if not self._pattern_own:               # none yet, or another problem's (shared)
-            p, coo = self.evaluate(X, jacobian=True)
-            if self._pattern is None or not self._pattern.matches(coo):
-                self._pattern = CSRPattern(coo, p.geometry)
-            self._pattern_own = True
-        return pattern_matrix(self._pattern, self._geometry)
+        pattern = self._patterns.get(False)
+        if pattern is None:
+            _, _, pattern = self.jacobian_triplets(X)
+        return pattern_matrix(pattern, self._geometry)
 
-    def share_jacobian_structure(self, other: "HeapFlowProblem") -> None:
-        """Start from ``other``'s CSR structure of the Jacobian (the same grid and stencils:
-        the cell-mean stage after the nodal one); ``insert_jacobian`` checks that the
-        triplets match before it reuses it, and builds its own otherwise."""
-        if other.grid.da.getSizes() == self.grid.da.getSizes():
-            self._pattern, self._pattern_own = other._pattern, False
+    def jacobian_triplets(self, X: PETSc.Vec, Xdot: PETSc.Vec | None = None,
+                          shift: float = 0.0) -> tuple[Patch, JacobianCOO, CSRPattern]:
+        """(patch, triplets, their CSR structure) of the Jacobian at X (and U' = ``Xdot``).
+
+        The first assembly of each kind (steady, or a TS step's with U') collects the
+        triplets and builds their structure; later ones refill it (``JacobianCOO``). A list
+        that does not fit it (a term whose structure changed) makes the evaluation run again
+        collecting, with a new structure."""
+        kind = Xdot is not None
+        pattern = self._patterns.get(kind)
+        p, coo = self.evaluate(X, jacobian=True, Xdot=Xdot, shift=shift, structure=pattern)
+        if not coo.fits:
+            if pattern is not None:
+                p, coo = self.evaluate(X, jacobian=True, Xdot=Xdot, shift=shift)
+            pattern = self._patterns[kind] = CSRPattern(coo, p.geometry)
+            coo.adopt(pattern)
+        return p, coo, pattern
+
+    def release_assembly(self) -> None:
+        """Drop what only speeds up later assemblies (the Jacobian's CSR structures, the last
+        patch): for a solved stage whose problem is kept for its record while the next stage
+        assembles on a finer grid. A later assembly rebuilds them."""
+        self._patterns = {}
+        self._last_patch = None
 
     # --- evaluation ------------------------------------------------------------------------
     def patch(self, X: PETSc.Vec, Xdot: PETSc.Vec | None = None, shift: float = 0.0) -> Patch:
@@ -201,9 +217,10 @@ class HeapFlowProblem:
         return p
 
     def evaluate(self, X: PETSc.Vec, jacobian: bool = False, Xdot: PETSc.Vec | None = None,
-                 shift: float = 0.0):
+                 shift: float = 0.0, structure: CSRPattern | None = None):
         """Run every term on the patch of X (and U' = ``Xdot``, see :meth:`patch`); returns
-        (patch, coo or None).
+        (patch, coo or None). ``structure``: the CSR structure the Jacobian's triplets refill
+        (:meth:`jacobian_triplets`).
 
         A residual-only evaluation at the state of the previous evaluation returns that
         patch again (the SNES residual, the convergence test and the line search's merit
@@ -214,7 +231,7 @@ class HeapFlowProblem:
         if (not jacobian and Xdot is None and last is not None
                 and np.array_equal(last.state, p.state)):
             return last, None
-        coo = p.new_jacobian() if jacobian else None
+        coo = p.new_jacobian(structure) if jacobian else None
         for term in self.terms:
             term(p, coo=coo)
         self._last_patch = p if Xdot is None else None
@@ -250,9 +267,8 @@ class HeapFlowProblem:
 
     def jacobian(self, snes, X, J, P, Xdot=None, shift: float = 0.0):
         with _EVENTS["Jacobian"]:
-            p, coo = self.evaluate(X, jacobian=True, Xdot=Xdot, shift=shift)
-            self._pattern = insert_jacobian(P, coo, p, self._pattern)
-            self._pattern_own = True        # (insert_jacobian checks it against coo)
+            p, coo, pattern = self.jacobian_triplets(X, Xdot, shift)
+            insert_jacobian(P, coo, p, pattern)
             if J.handle != P.handle:
                 J.assemble()
 

@@ -257,6 +257,8 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         records.append(stage_record(sol, H, [dx, dz]))
         if not sol.converged:
             break
+        if prev is not None and prev.problem is not None:
+            prev.problem.release_assembly()
         prev = sol
     return sol
 
@@ -289,9 +291,9 @@ def _finish_second_order(scene: Scene, prev: Solution, strategy: Strategy, verbo
         PETSc.Sys.Print("  last stage: the second-order scheme (cell-mean sqrt(P), face stress "
                         "ratio), from the nodal solution")
     X = prev.X.copy()
-    problem = strategy.problem(scene, prev.grid, mms=mms)
     if prev.problem is not None:
-        problem.share_jacobian_structure(prev.problem)
+        prev.problem.release_assembly()
+    problem = strategy.problem(scene, prev.grid, mms=mms)
     sol = strategy.solve_level(problem, X, verbose, allow_continuation=False,
                                run=Run(accept_plain=False))
     sol.log.continuation = prev.continuation

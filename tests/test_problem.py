@@ -148,3 +148,51 @@ def test_finite_difference_jacobian_options_still_reach_the_snes(monkeypatch):
     assert sol.converged and not calls
     solver.solve(scene(W=4.0, H=5.0, spacing=0.5, solver={"preset": "lu"}), verbose=False)
     assert calls                                # (without the option it is the analytic one)
+
+
+def _matrix_values(problem, X):
+    J = problem.grid.da.createMatrix()
+    problem.jacobian(None, X, J, J)
+    return J
+
+
+def test_a_refilled_jacobian_is_the_collected_one_and_a_changed_structure_is_rebuilt():
+    """Later assemblies refill the first one's CSR structure and keep only a fingerprint of
+    each list's indices. At another state (other wall nodes stick) the refilled matrix equals
+    a fresh problem's collected one exactly; a term whose lists change with the state, here
+    the same entries in reverse order (same sizes, same sums), is caught by the fingerprint and
+    the structure rebuilt: with a size check alone its values would land in the wrong
+    columns."""
+    from petsc4py import PETSc
+    from ngfpetsc.grid import G
+    sc = scene(W=6.0, H=8.0, spacing=0.5)
+    grid = scene_grid(sc, 8.0, 0.5, 0.5)
+    reverse = {"on": False}
+
+    def ordered_term(p, coo=None):
+        momentum.floor_no_slip(p, coo)
+        if coo is not None:
+            rows, cols = 2 * p.own + V, 2 * p.own + G
+            vals = 1.0 + np.arange(rows.size, dtype=float)
+            if reverse["on"]:
+                rows, cols, vals = rows[::-1], cols[::-1], vals[::-1]
+            coo.add(rows, cols, vals)
+
+    def difference(A, B):
+        D = A.copy()
+        D.axpy(-1.0, B)
+        return D.norm(PETSc.NormType.FROBENIUS)
+
+    refilled = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term})
+    X = initial_guess(refilled)
+    _matrix_values(refilled, X)                       # the first assembly: its structure
+    first = refilled._patterns[False]
+    Y = X.copy()
+    Y.scale(1.02)                                     # another state
+    fresh = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term})
+    assert difference(_matrix_values(refilled, Y), _matrix_values(fresh, Y)) == 0.0
+    assert refilled._patterns[False] is first         # refilled, not rebuilt
+    reverse["on"] = True
+    fresh = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term})
+    assert difference(_matrix_values(refilled, Y), _matrix_values(fresh, Y)) == 0.0
+    assert refilled._patterns[False] is not first     # the changed lists: a new structure
