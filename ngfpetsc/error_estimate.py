@@ -10,8 +10,10 @@ index of the fine value is (Roache, J. Fluids Eng. 116, 1994; ASME V&V 20)::
 
 * p observed, p = log2((f_3 - f_2) / (f_2 - f_1)), and F_s = 1.25 where the three values
   converge monotonically (the two differences of one sign) with 0.5 <= p <= 4;
-* otherwise the scheme's design order (2; 1.5 with the nodal sqrt(P) of the source) and
-  F_s = 3: two grids only, or differences of opposite sign (oscillatory convergence: W = 19,
+* otherwise the scheme's design order (2; 1.5 with the nodal sqrt(P) of the source; 1 for the
+  local law, whose velocity has kinks where the flow stops and at the edge of the sticking
+  wall, resolved to O(h): observed 1.08 and 1.20 on the Fig. 2 scenes,
+  runs/validation/results/local_grid.md) and F_s = 3: two grids only, or differences of opposite sign (oscillatory convergence: W = 19,
   H = 20, 28 deg has Q* errors in x and z of opposite sign, runs/accuracy/results/
   order_study.md).
 
@@ -30,7 +32,10 @@ ORDER_RANGE = (0.5, 4.0)
 
 
 def design_order(scene: Scene) -> float:
-    """The scheme's order: 2, or 1.5 where the source takes the nodal sqrt(P)."""
+    """The scheme's order for the scene's equations: 1 for the local law (its kinks), 1.5
+    where the non-local source takes the nodal sqrt(P), else 2."""
+    if scene.effects.rheology == "local":
+        return 1.0
     return 1.5 if scene.solver.get("source_sqrt_P") == "node" else 2.0
 
 

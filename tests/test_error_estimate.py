@@ -27,6 +27,17 @@ def test_oscillating_or_two_grid_values_take_the_design_order_and_fs_3():
     assert richardson([1.0, None], design=2.0) is None
 
 
+def test_the_local_law_falls_back_to_order_one():
+    """The local law converges at order 1.1 to 1.2 (runs/validation/results/local_grid.md):
+    its velocity has kinks. With two grids, or oscillating values, its estimate took the
+    non-local scheme's order 2, an error bar 3 times too small for the same difference."""
+    from conftest import scene
+    from ngfpetsc.error_estimate import design_order
+    assert design_order(scene(effects={"rheology": "local", "local_eps": 1e-2})) == 1.0
+    assert design_order(scene()) == 2.0
+    assert design_order(scene(solver={"source_sqrt_P": "node"})) == 1.5
+
+
 def test_plus_minus_keeps_the_digits_the_error_leaves():
     assert plus_minus(11.535185, {"abs": 6.6e-4}) == "11.5352 +- 0.0007"
     assert plus_minus(2.4626518, {"abs": 1.4e-3}) == "2.463 +- 0.001"
