@@ -13,9 +13,9 @@ index of the fine value is (Roache, J. Fluids Eng. 116, 1994; ASME V&V 20)::
 * otherwise the scheme's design order (2; 1.5 with the nodal sqrt(P) of the source; 1 for the
   local law, whose velocity has kinks where the flow stops and at the edge of the sticking
   wall, resolved to O(h): observed 1.08 and 1.20 on the Fig. 2 scenes,
-  runs/validation/results/local_grid.md) and F_s = 3: two grids only, or differences of opposite sign (oscillatory convergence: W = 19,
-  H = 20, 28 deg has Q* errors in x and z of opposite sign, runs/accuracy/results/
-  order_study.md).
+  runs/validation/results/local_grid.md) and F_s = 3: two grids only, or differences of
+  opposite sign (oscillatory convergence: W = 19, H = 20, 28 deg has Q* errors in x and z of
+  opposite sign, runs/accuracy/results/order_study.md).
 
 The estimate costs the solves of the coarser grids: about a third of the scene's own solve.
 """
@@ -51,10 +51,11 @@ def coarser_spacings(scene: Scene) -> list[tuple[float, float]]:
     return out
 
 
-def richardson(values: list, design: float) -> dict | None:
-    """The grid-convergence index of ``values[0]`` from the values on grids of spacing h, 2h
-    (and 4h): {abs, rel, order, order_source, safety_factor} (module docstring); None when
-    a value is missing."""
+def richardson(values: list, design: float, ratio: float = 2.0) -> dict | None:
+    """The grid-convergence index of ``values[0]`` from the values on grids of spacing h,
+    r h (and r^2 h), r = ``ratio``: {abs, rel, order, order_source, safety_factor, values,
+    limit}, ``limit`` the Richardson extrapolation f_1 + (f_1 - f_2) / (r^p - 1) with the
+    order used (module docstring); None when a value is missing."""
     if len(values) < 2 or any(v is None or not math.isfinite(v) for v in values):
         return None
     f1, f2 = values[0], values[1]
@@ -62,12 +63,14 @@ def richardson(values: list, design: float) -> dict | None:
     if len(values) >= 3:
         d21, d32 = f1 - f2, f2 - values[2]
         if d21 != 0.0 and d32 != 0.0 and (d21 > 0) == (d32 > 0):
-            p = math.log2(d32 / d21)
+            p = math.log(d32 / d21) / math.log(ratio)
             if ORDER_RANGE[0] <= p <= ORDER_RANGE[1]:
                 order, source, safety = p, "observed", SAFETY_OBSERVED
-    err = safety * abs(f1 - f2) / (2.0**order - 1.0)
+    step = (f1 - f2) / (ratio**order - 1.0)
+    err = safety * abs(step)
     return {"abs": err, "rel": err / abs(f1) if f1 else None, "order": order,
-            "order_source": source, "safety_factor": safety, "values": list(values)}
+            "order_source": source, "safety_factor": safety, "values": list(values),
+            "limit": f1 + step}
 
 
 def reported(data: dict) -> dict:

@@ -16,6 +16,11 @@ def test_an_exact_second_order_sequence_gives_order_2_and_the_true_error_times_f
     r = richardson(values, design=2.0)
     assert r["order_source"] == "observed" and r["order"] == pytest.approx(2.0)
     assert r["abs"] == pytest.approx(SAFETY_OBSERVED * c * 0.125**2)
+    assert r["limit"] == pytest.approx(limit, abs=1e-14)
+    # the same with a refinement ratio of 1.5: the order and the limit are the exact ones
+    values = [limit + c * h**2 for h in (0.2, 0.3, 0.45)]
+    r = richardson(values, design=2.0, ratio=1.5)
+    assert r["order"] == pytest.approx(2.0) and r["limit"] == pytest.approx(limit, abs=1e-14)
 
 
 def test_oscillating_or_two_grid_values_take_the_design_order_and_fs_3():
@@ -63,3 +68,39 @@ def test_no_coarser_grid_means_no_estimate(tmp_path, small_scene):
                  "-ngf_quiet"])
     assert r.returncode == 0, r.stderr
     assert "unavailable" in read_summary(tmp_path / "o")["error_estimate"]
+
+
+def test_the_figures_grid_correction_recovers_an_exact_first_order_limit(monkeypatch):
+    """Figs. 2 and 4 draw the local law grid-corrected (issue 25 item 8): on values exactly
+    first order in h (the local law's design order) the corrected curve is the limit, for
+    the sweeps' refinement ratio of 2 and for W = 142's 1.97 (H = 140 is no multiple of the
+    coarse dz), and the two-grid bar is 3 times the correction."""
+    import sys
+    from pathlib import Path
+    import numpy as np
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "runs" / "paper"))
+    sys.modules.pop("figrecords", None)
+    from figrecords import corrected_local_sweep, grid_corrected_local
+    for (dx, dz), (dx2, dz2) in (((0.5, 0.5), (1.0, 1.0)), ((3.7368, 3.7838), (7.4737, 7.3684))):
+        h1, h2 = np.sqrt(dx * dz), np.sqrt(dx2 * dz2)
+        fine = [{"theta_deg": t, "Q_prime": q * (1 + 0.2 * h1), "v_max_prime": q * (1 - h1)}
+                for t, q in ((28.0, 2.0), (26.0, 0.5))]
+        coarse = [{"theta_deg": t, "Q_prime": q * (1 + 0.2 * h2), "v_max_prime": q * (1 - h2)}
+                  for t, q in ((28.0, 2.0), (26.0, 0.5))]
+        got = corrected_local_sweep({"spacing": [dx, dz], "rows": fine,
+                                     "coarse": {"spacing": [dx2, dz2], "rows": coarse}})
+        for row, q in zip(got["rows"], (2.0, 0.5)):
+            assert row["Q_prime"] == pytest.approx(q, rel=1e-12)
+            assert row["v_max_prime"] == pytest.approx(q, rel=1e-12)
+            assert row["Q_prime_gci"] == pytest.approx(3 * 0.2 * q * h1, rel=1e-12)
+    # fig2's profile: v = (1 + h) z on the 2h nodes, Q* = 5 (1 + h): corrected to v = z
+    z = {h: (np.arange(int(4 / h)) + 0.5) * h for h in (0.125, 0.25, 0.5)}
+    run = {"spacing": [0.125, 0.125], "scalars": {"Q_star": 5 * 1.125},
+           "profiles": {"z": z[0.125], "v_wall": 1.125 * z[0.125]},
+           "coarser": [{"spacing": [h, h], "scalars": {"Q_star": 5 * (1 + h)},
+                        "profiles": {"z": z[h], "v_wall": (1 + h) * z[h]}} for h in (0.25, 0.5)]}
+    got = grid_corrected_local(run)
+    assert got["grid_correction"]["order"] == pytest.approx(1.0)
+    assert got["grid_correction"]["order_source"] == "observed"
+    assert np.allclose(got["profiles"]["v_wall"], z[0.25], rtol=1e-12)
+    assert got["grid_correction"]["Q_star_corrected"] == pytest.approx(5.0, rel=1e-12)

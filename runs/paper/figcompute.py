@@ -60,8 +60,27 @@ def fig2_case(base, kind: str, sets: dict, label: str, angle: str, sp: float, co
     return label, entry
 
 
+def coarser_local_runs(base, sets: dict, sp: float, angle: str, comm=None) -> list[dict]:
+    """The local law on the grids 2 sp and 4 sp (profiles and scalars only), for the
+    grid-corrected curve of fig2 (``figrecords.grid_corrected_local``); stops at the first
+    that does not converge."""
+    out = []
+    for k in (2, 4):
+        try:
+            sol, d = solve_scene(base.replace(**dict(sets, **{"geometry.spacing": k * sp})),
+                                 comm=comm)
+        except RuntimeError as exc:
+            print(f"  fig2 theta = {angle}: local rheology, {k * sp:g} d: not converged "
+                  f"({exc}); no grid correction from it", flush=True)
+            break
+        entry = run_entry(sol, d, "local")
+        out.append({key: entry[key] for key in ("spacing", "profiles", "scalars")})
+    return out
+
+
 def compute_fig2(quick: bool, comm=None, targets=FIG2_ANGLES) -> dict:
-    """The fig2 runs (steady, dynamic, local) at the angles ``targets`` (default both)."""
+    """The fig2 runs (steady, dynamic, local) at the angles ``targets`` (default both); the
+    local law also on the two coarser grids of its grid correction."""
     from ngfpetsc.scene import load_scene
     sp = 0.25 if quick else 0.125
     angles = {}
@@ -77,6 +96,8 @@ def compute_fig2(quick: bool, comm=None, targets=FIG2_ANGLES) -> dict:
             got = fig2_case(base, kind, sets, label, angle, sp, comm=comm)
             if got:
                 runs[got[0]] = got[1]
+                if kind == "local" and got[1]["spacing"][0] == sp:
+                    got[1]["coarser"] = coarser_local_runs(base, sets, sp, angle, comm=comm)
         angles[angle] = {"runs": runs, "local_eps": base.effects.local_eps}
     return {"spacing": sp, "angles": angles}
 
@@ -181,9 +202,9 @@ LOCAL_THETAS = [30.0, 28.0, 26.0, 24.0, 23.0, 22.0]
 LAMBDA_WIDTHS = [12.0, 19.0, 38.0, 71.0, 142.0]
 
 
-def local_spacing(W: float, H: float) -> list[float]:
-    """[dx, dz] with LOCAL_CELLS cells across W and square-ish cells that divide H."""
-    dx = W / LOCAL_CELLS
+def local_spacing(W: float, H: float, cells: int = LOCAL_CELLS) -> list[float]:
+    """[dx, dz] with ``cells`` cells across W and square-ish cells that divide H."""
+    dx = W / cells
     return [dx, H / round(H / dx)]
 
 
@@ -204,7 +225,11 @@ def compute_fig45(quick: bool, comm=None, targets=(0, 1)) -> dict:
     thetas = mine(LOCAL_THETAS[::2] if quick else LOCAL_THETAS)
     local = {f"{W:g}": {"spacing": local_spacing(W, H),
                         "rows": theta_sweep(W, local_spacing(W, H), thetas, H=H, local=True,
-                                            comm=comm)}
+                                            comm=comm),
+                        # the grid with half the cells: the curves' grid correction
+                        "coarse": {"spacing": local_spacing(W, H, LOCAL_CELLS // 2),
+                                   "rows": theta_sweep(W, local_spacing(W, H, LOCAL_CELLS // 2),
+                                                       thetas, H=H, local=True, comm=comm)}}
              for W, H in ((19.0, 20.0), (142.0, 140.0))}
     widths = [theta_sweep(W, 1.0, [24.0], H=max(60.0, W), profiles=True, comm=comm)[0]
               for W in mine(LAMBDA_WIDTHS)]   # H = max(60, W): every fit window far above the floor

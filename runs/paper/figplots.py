@@ -14,7 +14,8 @@ from ngfpetsc.quantities import floor_margin_depth
 from figpanels import (ANGLE, ISOLINE_NOTE, MODEL, Q_STYLE, STYLE, angle_handles, draw_v_wall,
                        floor_line, model_handles, panel_field, panel_letter, proxy, save,
                        stick_depth, stick_handle, style_depth_axis)
-from figrecords import cutoff_depth, old_record, window_fit
+from figrecords import (corrected_local_sweep, cutoff_depth, grid_corrected_local,
+                        old_record, window_fit)
 
 
 def fig2_local_note(c: dict) -> str:
@@ -31,6 +32,8 @@ def fig2_profile_panels(ax_lin, ax_log, c: dict, angles) -> list:
     for angle in angles:
         for run in c["angles"][angle]["runs"].values():
             m = MODEL[run["kind"]]
+            if run["kind"] == "local":      # grid-corrected where its coarser runs are cached
+                run = grid_corrected_local(run) or run
             for ax, log in ((ax_lin, False), (ax_log, True)):
                 draw_v_wall(ax, run, log, ANGLE[angle]["color"], m["ls"], m.get("lw", 1.2))
             if run["kind"] == "local":
@@ -47,7 +50,13 @@ def fig2_profile_panels(ax_lin, ax_log, c: dict, angles) -> list:
     kinds = [k for k in MODEL if any(r["kind"] == k for a in angles
                                      for r in c["angles"][a]["runs"].values())]
     handles = model_handles(kinds)
-    if "local" in kinds and fig2_local_note(c):
+    corrected = [grid_corrected_local(r) for a in angles for r in c["angles"][a]["runs"].values()
+                 if r["kind"] == "local"]
+    if corrected and all(corrected):
+        spacings = corrected[0]["grid_correction"]["spacings"]
+        handles[-1].set_label(handles[-1].get_label() + ", grid-corrected ("
+                              + ", ".join(f"{s:g}" for s in spacings) + r"$\,d$)")
+    elif "local" in kinds and fig2_local_note(c):
         handles[-1].set_label(handles[-1].get_label() + fig2_local_note(c))
     return handles + angle_handles(angles) + [stick_handle()]
 
@@ -170,37 +179,50 @@ def tan_deg(th):
 
 
 def fig4_curves(c: dict, fig3: dict | None) -> list:
-    """(label, Q', tan theta, v'_max, style) for every curve of fig4."""
+    """(label, Q', tan theta, v'_max, style, Q' error bar or None) for every curve of fig4;
+    the local-rheology curves grid-corrected where the cache has their coarse sweep
+    (``figrecords.corrected_local_sweep``), with Q''s GCI as the bar."""
     def cols(rows):
         return ([r["Q_prime"] for r in rows], tan_deg([r["theta_deg"] for r in rows]),
                 [r["v_max_prime"] for r in rows])
     loc = c["local"]
     out = [(r"NGF, $W = 19d$ ($0.25\,d$)", *cols(c["sweep_w19"]),
-            dict(color="#0072B2", ls="-")),
+            dict(color="#0072B2", ls="-"), None),
            (r"NGF, $W = 142d$ ($1\,d$)", *cols(c["sweep_w142"]),
-            dict(color="#D55E00", ls=(0, (5, 2))))]
+            dict(color="#D55E00", ls=(0, (5, 2))), None)]
     if fig3:
         runs = list(fig3.values())
         out.append((r"NGF, $W = 142d$ ($0.5\,d$, fig. 3 runs)",
                     [r["Q_prime"] for r in runs],
                     tan_deg([r["control"]["theta_deg"] for r in runs]),
                     [r["v_max_prime"] for r in runs],
-                    dict(color="k", ls="none", marker="^", ms=5)))
+                    dict(color="k", ls="none", marker="^", ms=5), None))
     for W, st in (("19", dict(color="#009E73", ls=(0, (1, 1.3)), lw=1.5)),
                   ("142", dict(color="#CC79A7", ls=(0, (5, 1.5, 1, 1.5)), lw=1.2))):
-        rows = loc[W]["rows"]
-        if rows:
+        if not loc[W]["rows"]:
+            continue
+        corrected = corrected_local_sweep(loc[W])
+        if corrected and corrected["rows"]:
+            rows = corrected["rows"]
+            out.append((rf"local, $W = {W}d$, grid-corrected ({LOCAL_CELLS} and "
+                        rf"{LOCAL_CELLS // 2} cells across; bar: GCI)", *cols(rows), st,
+                        [r["Q_prime_gci"] for r in rows]))
+        else:
             out.append((rf"local, $W = {W}d$ (${loc[W]['spacing'][0]:.2g}\,d$, "
-                        rf"{LOCAL_CELLS} cells across)", *cols(rows), st))
+                        rf"{LOCAL_CELLS} cells across)", *cols(loc[W]["rows"]), st, None))
     return out
 
 
 def fig4_figure(c: dict, fig3: dict | None, path: Path):
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(1, 2, figsize=(6.9, 3.2), gridspec_kw={"wspace": 0.3})
-    for label, qp, tt, vm, st in fig4_curves(c, fig3):
+    for label, qp, tt, vm, st, qerr in fig4_curves(c, fig3):
         ax[0].plot(qp, tt, label=label, **st)
         ax[1].plot(qp, vm, label=label, **st)
+        if qerr is not None:
+            for a, y in ((ax[0], tt), (ax[1], vm)):
+                a.errorbar(qp, y, xerr=qerr, fmt="none", ecolor=st["color"], elinewidth=0.8,
+                           capsize=2.0)
     ax[0].set_xscale("log")
     ax[1].set_xscale("log")
     ax[1].set_yscale("log")

@@ -6,6 +6,7 @@ merges a record into it, ``json_ready`` leaves out the arrays)."""
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 
@@ -87,14 +88,101 @@ def fig2_comparisons(runs: dict) -> dict:
     return out
 
 
+LOCAL_DESIGN_ORDER = 1.0
+"""The local law's order where three grids give none: its velocity has kinks (where the flow
+stops, at the edge of the sticking wall), resolved to O(h); observed 1.08 and 1.20 on the
+fig2 scenes (runs/validation/results/local_grid.md; ``ngfpetsc.error_estimate.design_order``)."""
+
+
+def grid_corrected_local(run: dict) -> dict | None:
+    """The local law's v_wall(z) corrected for its grid error (issue 25 item 8): Richardson's
+    extrapolation, pointwise, of the run (spacing h) and its coarser runs (2h, 4h:
+    ``run["coarser"]``) at the nodes of the 2h grid (h's profile interpolated linearly to
+    them), with the order of Q* observed on the three grids (where its differences are of one
+    sign and it lies in 0.5 to 4), else :data:`LOCAL_DESIGN_ORDER` (Roache's GCI,
+    ``ngfpetsc.error_estimate.richardson``). Returns a run to draw (its profiles the corrected
+    ones) with ``grid_correction``: the order, its source and Q*'s GCI; None without a
+    coarser run."""
+    from ngfpetsc.error_estimate import richardson
+    coarser = run.get("coarser") or []
+    if not coarser:
+        return None
+    q = richardson([run["scalars"]["Q_star"]] + [c["scalars"]["Q_star"] for c in coarser],
+                   LOCAL_DESIGN_ORDER)
+    zf, vf = run["profiles"]["z"], run["profiles"]["v_wall"]
+    zc, vc = coarser[0]["profiles"]["z"], coarser[0]["profiles"]["v_wall"]
+    fine_at_c = np.interp(zc, zf, vf)
+    corrected = fine_at_c + (fine_at_c - vc) / (2.0 ** q["order"] - 1.0)
+    spacings = [run["spacing"][0]] + [c["spacing"][0] for c in coarser]
+    return dict(run, profiles=dict(run["profiles"], z=zc, v_wall=corrected),
+                grid_correction={"spacings": spacings, "order": q["order"],
+                                 "order_source": q["order_source"],
+                                 "Q_star": q["values"][0], "Q_star_corrected": q["limit"],
+                                 "Q_star_gci": q["abs"]})
+
+
 def record_fig2(c: dict) -> dict:
     rec = {}
     for angle, a in c["angles"].items():
         r = {k: dict(run["scalars"], wall=wall_record(run["walls"]))
              for k, run in a["runs"].items()}
+        for k, run in a["runs"].items():
+            corrected = grid_corrected_local(run) if run["kind"] == "local" else None
+            if corrected:
+                r[k]["grid_correction"] = corrected["grid_correction"]
         r["comparisons"] = fig2_comparisons(a["runs"])
         rec[f"fig2_theta{angle}"] = r
     return rec
+
+
+def corrected_local_sweep(loc: dict) -> dict | None:
+    """A local-law sweep of fig4 corrected for its grid error (issue 25 item 8): at each angle
+    solved on both grids (LOCAL_CELLS and half as many cells across), Richardson's
+    extrapolation of Q' and v'_max with :data:`LOCAL_DESIGN_ORDER` (two grids give no
+    observed order) and the refinement ratio of the two grids' cell areas, sqrt(A_2 / A_1)
+    (2 at W = 19; 1.97 at W = 142, where H = 140 is no multiple of the coarse dz), and Q''s
+    GCI (safety factor 3). None without the coarse sweep."""
+    from ngfpetsc.error_estimate import richardson
+    coarse = loc.get("coarse")
+    if not coarse:
+        return None
+    (dx1, dz1), (dx2, dz2) = loc["spacing"], coarse["spacing"]
+    ratio = math.sqrt(dx2 * dz2 / (dx1 * dz1))
+    by_theta = {r["theta_deg"]: r for r in coarse["rows"]}
+    rows = []
+    for r in loc["rows"]:
+        c = by_theta.get(r["theta_deg"])
+        if c is None:
+            continue
+        q = richardson([r["Q_prime"], c["Q_prime"]], LOCAL_DESIGN_ORDER, ratio)
+        v = richardson([r["v_max_prime"], c["v_max_prime"]], LOCAL_DESIGN_ORDER, ratio)
+        rows.append({"theta_deg": r["theta_deg"], "Q_prime": q["limit"],
+                     "v_max_prime": v["limit"], "Q_prime_gci": q["abs"],
+                     "v_max_prime_gci": v["abs"], "Q_prime_fine": r["Q_prime"],
+                     "Q_prime_coarse": c["Q_prime"]})
+    return {"spacings": [loc["spacing"], coarse["spacing"]], "ratio": ratio,
+            "order": LOCAL_DESIGN_ORDER, "rows": rows}
+
+
+def local_correction_check(corrected: dict | None, W: float) -> dict | None:
+    """The fig4 correction at W = 19 against the three-grid Richardson limit of the grid study
+    of the same scene (``runs/validation/results/local_grid.json``: 28 deg, 0.5, 0.25 and
+    0.125 d, its own eps): Q* = Q' W^(5/2) corrected from 0.5 and 1 d, the limit, the
+    relative difference, and the 0.5 d value's relative error."""
+    path = RECORD_PATH.parents[2] / "runs" / "validation" / "results" / "local_grid.json"
+    if corrected is None or W != 19.0 or not path.exists():
+        return None
+    study = json.loads(path.read_text())["angles"].get("28.0")
+    row = next((r for r in corrected["rows"] if r["theta_deg"] == 28.0), None)
+    if study is None or row is None:
+        return None
+    limit = study["Q_star"]["richardson_limit"]
+    scale = W ** 2.5
+    return {"source": "runs/validation/results/local_grid.json", "theta_deg": 28.0,
+            "Q_star_corrected": row["Q_prime"] * scale, "Q_star_limit": limit,
+            "corrected_rel_diff": row["Q_prime"] * scale / limit - 1.0,
+            "fine_rel_error": row["Q_prime_fine"] * scale / limit - 1.0,
+            "gci_rel": row["Q_prime_gci"] / row["Q_prime"]}
 
 
 def record_fig3(c: dict) -> dict:
@@ -220,8 +308,11 @@ def record_fig45(c: dict) -> dict:
     rows, deep, wide = c["sweep_w19"], c["sweep_w19_H60"], c["sweep_w142"]
     loc19, loc142 = c["local"]["19"], c["local"]["142"]
     lam = np.array([r["lambda"] for r in deep if r["lambda"]])
+    corr19, corr142 = corrected_local_sweep(loc19), corrected_local_sweep(loc142)
     return {"sweep_w19": rows, "sweep_w19_H60": deep, "sweep_w142": wide,
             "sweep_local_w19": dict(loc19), "sweep_local_w142": dict(loc142),
+            "sweep_local_w19_corrected": corr19, "sweep_local_w142_corrected": corr142,
+            "local_correction_check": local_correction_check(corr19, 19.0),
             "fig4_collapse": collapse(rows, wide),
             "fig4_collapse_local": collapse(loc19["rows"], loc142["rows"]),
             "lambda_vs_Q_W19_H60": {"mean": float(lam.mean()),
