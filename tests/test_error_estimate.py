@@ -93,14 +93,22 @@ def test_the_figures_grid_correction_recovers_an_exact_first_order_limit(monkeyp
             assert row["Q_prime"] == pytest.approx(q, rel=1e-12)
             assert row["v_max_prime"] == pytest.approx(q, rel=1e-12)
             assert row["Q_prime_gci"] == pytest.approx(3 * 0.2 * q * h1, rel=1e-12)
-    # fig2's profile: v = (1 + h) z on the 2h nodes, Q* = 5 (1 + h): corrected to v = z
+    # fig2's profile: v = (1 + 0.2 h) z on the 2h nodes, Q* = 5 (1 + 0.2 h): corrected to
+    # v = z, from the surface down to where the grids part by more than ASYMPTOTIC_DIFF
+    from figrecords import ASYMPTOTIC_DIFF
     z = {h: (np.arange(int(4 / h)) + 0.5) * h for h in (0.125, 0.25, 0.5)}
-    run = {"spacing": [0.125, 0.125], "scalars": {"Q_star": 5 * 1.125},
-           "profiles": {"z": z[0.125], "v_wall": 1.125 * z[0.125]},
-           "coarser": [{"spacing": [h, h], "scalars": {"Q_star": 5 * (1 + h)},
-                        "profiles": {"z": z[h], "v_wall": (1 + h) * z[h]}} for h in (0.25, 0.5)]}
+    run = {"spacing": [0.125, 0.125], "scalars": {"Q_star": 5 * 1.025},
+           "profiles": {"z": z[0.125], "v_wall": 1.025 * z[0.125]},
+           "coarser": [{"spacing": [h, h], "scalars": {"Q_star": 5 * (1 + 0.2 * h)},
+                        "profiles": {"z": z[h], "v_wall": (1 + 0.2 * h) * z[h]}}
+                       for h in (0.25, 0.5)]}
     got = grid_corrected_local(run)
     assert got["grid_correction"]["order"] == pytest.approx(1.0)
     assert got["grid_correction"]["order_source"] == "observed"
     assert np.allclose(got["profiles"]["v_wall"], z[0.25], rtol=1e-12)
     assert got["grid_correction"]["Q_star_corrected"] == pytest.approx(5.0, rel=1e-12)
+    parted = z[0.25] > 3.0          # below 3 d the coarse grid is 2 ASYMPTOTIC_DIFF off
+    run["coarser"][0]["profiles"]["v_wall"] = np.where(
+        parted, (1 + 2 * ASYMPTOTIC_DIFF) * 1.025 * z[0.25], 1.05 * z[0.25])
+    got = grid_corrected_local(run)
+    assert got["grid_correction"]["corrected_to_depth"] == z[0.25][~parted][-1]

@@ -101,17 +101,18 @@ def v_wall_curve(run: dict):
     return z, vw, stick
 
 
-def draw_v_wall(ax, run: dict, log: bool, color, ls, lw=1.2):
+def draw_v_wall(ax, run: dict, log: bool, color, ls, lw=1.2, alpha=1.0, stick=True):
     """v_wall(z) as a line (model curves carry no markers: in the paper's figures symbols are
-    measurements) and the stick/slip boundary; the local law's curve ends with a bar where it
-    was cut at the creep floor."""
-    z, vw, stick = v_wall_curve(run)
+    measurements) and (``stick``) the stick/slip boundary; the local law's curve ends with a
+    bar where it was cut at the creep floor."""
+    z, vw, boundary = v_wall_curve(run)
     vv = np.where(vw > 0, vw, np.nan) if log else vw
-    ax.plot(vv, z, color=color, ls=ls, lw=lw)
-    if stick is not None and (stick[0] > 0 or not log):
-        ax.plot([stick[0]], [stick[1]], **STICK)
-    if floor_cut_index(run) is not None:            # the cut end of the local curve
-        ax.plot([vv[-1]], [z[-1]], marker="|", color=color, ms=7, mew=1.2, ls="none")
+    ax.plot(vv, z, color=color, ls=ls, lw=lw, alpha=alpha)
+    if stick and boundary is not None and (boundary[0] > 0 or not log):
+        ax.plot([boundary[0]], [boundary[1]], **STICK)
+    if floor_cut_index(run) is not None and vv.size:    # the cut end of the local curve
+        ax.plot([vv[-1]], [z[-1]], marker="|", color=color, ms=7, mew=1.2, ls="none",
+                alpha=alpha)
 
 
 def depth_ticks(ax, H: float):

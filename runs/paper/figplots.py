@@ -32,10 +32,14 @@ def fig2_profile_panels(ax_lin, ax_log, c: dict, angles) -> list:
     for angle in angles:
         for run in c["angles"][angle]["runs"].values():
             m = MODEL[run["kind"]]
-            if run["kind"] == "local":      # grid-corrected where its coarser runs are cached
-                run = grid_corrected_local(run) or run
+            color, lw = ANGLE[angle]["color"], m.get("lw", 1.2)
+            corrected = grid_corrected_local(run) if run["kind"] == "local" else None
             for ax, log in ((ax_lin, False), (ax_log, True)):
-                draw_v_wall(ax, run, log, ANGLE[angle]["color"], m["ls"], m.get("lw", 1.2))
+                if corrected:       # the run's own grid thin, the corrected part over it
+                    draw_v_wall(ax, run, log, color, m["ls"], 0.7, alpha=0.6)
+                    draw_v_wall(ax, corrected, log, color, m["ls"], lw, stick=False)
+                else:
+                    draw_v_wall(ax, run, log, color, m["ls"], lw)
             if run["kind"] == "local":
                 floor = run["wall_slip_delta"]
     H = next(iter(c["angles"][angles[0]]["runs"].values()))["H"]
@@ -53,9 +57,8 @@ def fig2_profile_panels(ax_lin, ax_log, c: dict, angles) -> list:
     corrected = [grid_corrected_local(r) for a in angles for r in c["angles"][a]["runs"].values()
                  if r["kind"] == "local"]
     if corrected and all(corrected):
-        spacings = corrected[0]["grid_correction"]["spacings"]
-        handles[-1].set_label(handles[-1].get_label() + ", grid-corrected ("
-                              + ", ".join(f"{s:g}" for s in spacings) + r"$\,d$)")
+        fine = corrected[0]["grid_correction"]["spacings"][0]
+        handles[-1].set_label(handles[-1].get_label() + rf", grid-corrected (thin: ${fine:g}\,d$)")
     elif "local" in kinds and fig2_local_note(c):
         handles[-1].set_label(handles[-1].get_label() + fig2_local_note(c))
     return handles + angle_handles(angles) + [stick_handle()]
@@ -180,7 +183,8 @@ def tan_deg(th):
 
 def fig4_curves(c: dict, fig3: dict | None) -> list:
     """(label, Q', tan theta, v'_max, style, Q' error bar or None) for every curve of fig4;
-    the local-rheology curves grid-corrected where the cache has their coarse sweep
+    each local-rheology curve on its grid (thin) and, where the cache has its coarse sweep,
+    grid-corrected over the angles whose two grids are in the asymptotic range
     (``figrecords.corrected_local_sweep``), with Q''s GCI as the bar."""
     def cols(rows):
         return ([r["Q_prime"] for r in rows], tan_deg([r["theta_deg"] for r in rows]),
@@ -202,10 +206,13 @@ def fig4_curves(c: dict, fig3: dict | None) -> list:
         if not loc[W]["rows"]:
             continue
         corrected = corrected_local_sweep(loc[W])
-        if corrected and corrected["rows"]:
-            rows = corrected["rows"]
-            out.append((rf"local, $W = {W}d$, grid-corrected ({LOCAL_CELLS} and "
-                        rf"{LOCAL_CELLS // 2} cells across; bar: GCI)", *cols(rows), st,
+        rows = [r for r in (corrected or {}).get("rows", []) if r["corrected"]]
+        if rows:
+            thin = dict(st, lw=0.7, alpha=0.6)
+            out.append((rf"local, $W = {W}d$, {LOCAL_CELLS} cells across", *cols(loc[W]["rows"]),
+                        thin, None))
+            out.append((rf"local, $W = {W}d$, grid-corrected ({LOCAL_CELLS}, "
+                        rf"{LOCAL_CELLS // 2} cells; bar: GCI)", *cols(rows), st,
                         [r["Q_prime_gci"] for r in rows]))
         else:
             out.append((rf"local, $W = {W}d$ (${loc[W]['spacing'][0]:.2g}\,d$, "

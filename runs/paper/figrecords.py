@@ -94,15 +94,26 @@ stops, at the edge of the sticking wall), resolved to O(h); observed 1.08 and 1.
 fig2 scenes (runs/validation/results/local_grid.md; ``ngfpetsc.error_estimate.design_order``)."""
 
 
+ASYMPTOTIC_DIFF = 0.10
+"""The asymptotic-range check of a local-law correction: a value is grid-corrected only where
+its two grids differ by at most this fraction. Fig. 4: at 26 to 30 deg, where the three-grid
+study shows Q*'s error falling like h (runs/validation/results/local_grid.md), the 38- and
+19-cell Q' differ by 3 to 7 %; towards the onset (22 to 24 deg) by 10 to 57 %, where the
+coarse grid is outside that range and an extrapolation would not be a correction. Fig. 2:
+v_wall(z) from the surface down to where the two grids part near the stick depth."""
+
+
 def grid_corrected_local(run: dict) -> dict | None:
     """The local law's v_wall(z) corrected for its grid error (issue 25 item 8): Richardson's
     extrapolation, pointwise, of the run (spacing h) and its coarser runs (2h, 4h:
     ``run["coarser"]``) at the nodes of the 2h grid (h's profile interpolated linearly to
     them), with the order of Q* observed on the three grids (where its differences are of one
     sign and it lies in 0.5 to 4), else :data:`LOCAL_DESIGN_ORDER` (Roache's GCI,
-    ``ngfpetsc.error_estimate.richardson``). Returns a run to draw (its profiles the corrected
-    ones) with ``grid_correction``: the order, its source and Q*'s GCI; None without a
-    coarser run."""
+    ``ngfpetsc.error_estimate.richardson``). The profile is corrected from the surface down
+    to the first node where the two grids differ by more than :data:`ASYMPTOTIC_DIFF`
+    (towards the stick depth, where the local law's kink moves with the grid). Returns a run
+    to draw (its profiles the corrected ones) with ``grid_correction``: the order, its source,
+    Q*'s GCI and the depth corrected to; None without a coarser run."""
     from ngfpetsc.error_estimate import richardson
     coarser = run.get("coarser") or []
     if not coarser:
@@ -113,12 +124,15 @@ def grid_corrected_local(run: dict) -> dict | None:
     zc, vc = coarser[0]["profiles"]["z"], coarser[0]["profiles"]["v_wall"]
     fine_at_c = np.interp(zc, zf, vf)
     corrected = fine_at_c + (fine_at_c - vc) / (2.0 ** q["order"] - 1.0)
+    outside = np.flatnonzero(np.abs(fine_at_c - vc) > ASYMPTOTIC_DIFF * np.abs(fine_at_c))
+    n = int(outside[0]) if outside.size else zc.size
     spacings = [run["spacing"][0]] + [c["spacing"][0] for c in coarser]
-    return dict(run, profiles=dict(run["profiles"], z=zc, v_wall=corrected),
+    return dict(run, profiles=dict(run["profiles"], z=zc[:n], v_wall=corrected[:n]),
                 grid_correction={"spacings": spacings, "order": q["order"],
                                  "order_source": q["order_source"],
                                  "Q_star": q["values"][0], "Q_star_corrected": q["limit"],
-                                 "Q_star_gci": q["abs"]})
+                                 "Q_star_gci": q["abs"],
+                                 "corrected_to_depth": float(zc[n - 1]) if n else None})
 
 
 def record_fig2(c: dict) -> dict:
@@ -141,7 +155,8 @@ def corrected_local_sweep(loc: dict) -> dict | None:
     extrapolation of Q' and v'_max with :data:`LOCAL_DESIGN_ORDER` (two grids give no
     observed order) and the refinement ratio of the two grids' cell areas, sqrt(A_2 / A_1)
     (2 at W = 19; 1.97 at W = 142, where H = 140 is no multiple of the coarse dz), and Q''s
-    GCI (safety factor 3). None without the coarse sweep."""
+    GCI (safety factor 3); ``corrected`` says whether the angle passes
+    :data:`ASYMPTOTIC_DIFF`. None without the coarse sweep."""
     from ngfpetsc.error_estimate import richardson
     coarse = loc.get("coarse")
     if not coarse:
@@ -159,9 +174,10 @@ def corrected_local_sweep(loc: dict) -> dict | None:
         rows.append({"theta_deg": r["theta_deg"], "Q_prime": q["limit"],
                      "v_max_prime": v["limit"], "Q_prime_gci": q["abs"],
                      "v_max_prime_gci": v["abs"], "Q_prime_fine": r["Q_prime"],
-                     "Q_prime_coarse": c["Q_prime"]})
+                     "Q_prime_coarse": c["Q_prime"],
+                     "corrected": abs(c["Q_prime"] / r["Q_prime"] - 1.0) <= ASYMPTOTIC_DIFF})
     return {"spacings": [loc["spacing"], coarse["spacing"]], "ratio": ratio,
-            "order": LOCAL_DESIGN_ORDER, "rows": rows}
+            "order": LOCAL_DESIGN_ORDER, "asymptotic_diff": ASYMPTOTIC_DIFF, "rows": rows}
 
 
 def local_correction_check(corrected: dict | None, W: float) -> dict | None:

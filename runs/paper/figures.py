@@ -18,7 +18,9 @@ v_wall panel; the stick/slip boundary is where the grains stop slipping on the s
   dashed isolines v = 10^-k for the creeping bulk and the wall's sticking part as a thick bar;
   (c) v_wall(z) = v(x = 1 d, z) linear and (d) semi-log for the steady form (solid), the dynamic
   form (dotted; TS to 1000 t_0) and the local rheology (dashed; A = 0, ``local_eps`` = 1e-4, the
-  grid twice as coarse if the paper grid fails, said in the label), each angle one colour;
+  grid twice as coarse if the paper grid fails, said in the label), each angle one colour; the
+  local curve grid-corrected (Richardson from 0.125, 0.25 and 0.5 d, down to where the grids
+  part, ``figrecords.grid_corrected_local``) over its 0.125 d curve drawn thin;
   model curves carry no markers (the paper's symbols are measurements); open diamonds mark the
   stick/slip boundary. The local curve stops before it falls
   below FLOOR_CUT = 5 times the creep floor of the regularised wall law (slip velocity
@@ -33,7 +35,9 @@ v_wall panel; the stick/slip boundary is where the grains stop slipping on the s
 * ``fig4.png``: (a) tan(theta) and (b) v'_max against Q' for the NGF model, W = 19 (0.25 d, H = 20,
   22 to 30 deg) and W = 142 (1 d, H = 140, 21.75 to 26 deg; warm-started sweeps), the four 0.5 d
   flow-rate-controlled runs of fig3 as markers, and the local rheology for W = 19 (0.5 d) and
-  W = 142 (the same 38 cells across the width, 3.7 d), whose collapse is exact up to the grid.
+  W = 142 (the same 38 cells across the width, 3.7 d), whose collapse is exact up to the grid:
+  thin on 38 cells, and grid-corrected from 38 and 19 cells with Q''s GCI as a bar where the
+  two grids are within 10 % (``figrecords.corrected_local_sweep``).
   The largest differences between the curves of the two widths go to figures.json
   (``fig4_collapse``, ``fig4_collapse_local``).
 * ``fig5.png``: (a) h/d and lambda/d against Q' for W = 19 (the fig4 sweep, and lambda again with
