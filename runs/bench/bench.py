@@ -36,6 +36,7 @@ GRIDS = {   # name: (scene file, --set assignments)
     "w142_0.5": (PAPER / "fig3_w142_theta23.7.toml", []),
     "w142_0.25": (PAPER / "fig3_w142_theta23.7.toml", ["geometry.spacing=0.25"]),
     "w142_0.125": (PAPER / "fig3_w142_theta23.7.toml", ["geometry.spacing=0.125"]),
+    "w142_0.0625": (PAPER / "fig3_w142_theta23.7.toml", ["geometry.spacing=0.0625"]),
 }
 PRESETS = ("mg", "lu", "fieldsplit_hypre", "fieldsplit_gamg", "fieldsplit_hypre_telescope")
 VARIANTS = {   # name: (preset, extra arguments): earlier strategies, measured beside the default
