@@ -109,7 +109,8 @@ class JacobianCOO:
     assembly the values go into one flat array at their place in it and only a fingerprint of
     each list's rows and columns is kept (:func:`fingerprint`): refilling the Jacobian then
     holds 8 bytes per triplet instead of 16, and the structure 4 instead of 12.
-    :attr:`fits` says whether every list was the structure's.
+    :attr:`fits` says whether every list was the structure's. A term must not change an array
+    after adding it (collecting keeps the values it was given, refilling copies them).
     """
 
     def __init__(self, owned_node: np.ndarray, structure: "CSRPattern | None" = None):
@@ -174,7 +175,8 @@ class JacobianCOO:
 def fingerprint(rows: np.ndarray, cols: np.ndarray) -> tuple[int, int]:
     """(size, CRC-32 of the rows' and columns' bytes) of one list (contiguous int32 arrays):
     what a refilled assembly checks instead of keeping the indices. A term whose structure
-    changed with the state would change it."""
+    changed with the state would change it (a changed list of the same size has a 2^-32
+    chance of the same CRC)."""
     return rows.size, zlib.crc32(cols, zlib.crc32(rows))
 
 
@@ -244,7 +246,8 @@ class CSRPattern:
             counts = table.sum(axis=1)
             first = np.concatenate([[0], np.cumsum(counts)[:-1]])
             # an entry's number: its row's first plus the set slots before it in the row
-            # (slots < 128: int8, a quarter of an int32 table)
+            # (int8, a quarter of an int32 table: a row has at most 2 (2 REACH + 1)^2 slots)
+            assert slots <= np.iinfo(np.int8).max
             before = np.cumsum(table, axis=1, dtype=np.int8).reshape(-1)
             del table, flat_table
 

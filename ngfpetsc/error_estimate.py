@@ -56,6 +56,8 @@ def richardson(values: list, design: float, ratio: float = 2.0) -> dict | None:
     r h (and r^2 h), r = ``ratio``: {abs, rel, order, order_source, safety_factor, values,
     limit}, ``limit`` the Richardson extrapolation f_1 + (f_1 - f_2) / (r^p - 1) with the
     order used (module docstring); None when a value is missing."""
+    if not ratio > 1.0:
+        raise ValueError(f"richardson: the refinement ratio {ratio!r} is not > 1")
     if len(values) < 2 or any(v is None or not math.isfinite(v) for v in values):
         return None
     f1, f2 = values[0], values[1]

@@ -186,12 +186,15 @@ class HeapFlowProblem:
         The first assembly of each kind (steady, or a TS step's with U') collects the
         triplets and builds their structure; later ones refill it (``JacobianCOO``). A list
         that does not fit it (a term whose structure changed) makes the evaluation run again
-        collecting, with a new structure."""
+        collecting, with a new structure, on every rank if on one (collective)."""
         kind = Xdot is not None
         pattern = self._patterns.get(kind)
         p, coo = self.evaluate(X, jacobian=True, Xdot=Xdot, shift=shift, structure=pattern)
-        if not coo.fits:
+        # every rank rebuilds if one must: the evaluation again is collective (its scatter)
+        if pattern is None or not parallel.on_all(self.grid.da.getComm(), coo.fits):
             if pattern is not None:
+                del coo
+                self._patterns.pop(kind)
                 p, coo = self.evaluate(X, jacobian=True, Xdot=Xdot, shift=shift)
             pattern = self._patterns[kind] = CSRPattern(coo, p.geometry)
             coo.adopt(pattern)

@@ -237,6 +237,8 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         grid = scene_grid(scene, H, dx, dz, comm, mms=mms)
         problem = strategy.problem(sc, grid, mms=mms)
         X = _stage_start(problem, prev, X0, mms, strategy.config)
+        if prev is not None and prev.problem is not None:
+            prev.problem.release_assembly()     # the coarser stage is done with assembling
         if verbose and len(stages) > 1:
             PETSc.Sys.Print(f"  stage {k + 1}/{len(stages)}: H = {H:g}, spacing {dx:g} x {dz:g}, "
                             f"{grid.dofs} unknowns")
@@ -257,8 +259,6 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         records.append(stage_record(sol, H, [dx, dz]))
         if not sol.converged:
             break
-        if prev is not None and prev.problem is not None:
-            prev.problem.release_assembly()
         prev = sol
     return sol
 

@@ -21,6 +21,8 @@ def test_an_exact_second_order_sequence_gives_order_2_and_the_true_error_times_f
     values = [limit + c * h**2 for h in (0.2, 0.3, 0.45)]
     r = richardson(values, design=2.0, ratio=1.5)
     assert r["order"] == pytest.approx(2.0) and r["limit"] == pytest.approx(limit, abs=1e-14)
+    with pytest.raises(ValueError, match="ratio"):
+        richardson(values, design=2.0, ratio=1.0)
 
 
 def test_oscillating_or_two_grid_values_take_the_design_order_and_fs_3():
@@ -112,3 +114,5 @@ def test_the_figures_grid_correction_recovers_an_exact_first_order_limit(monkeyp
         parted, (1 + 2 * ASYMPTOTIC_DIFF) * 1.025 * z[0.25], 1.05 * z[0.25])
     got = grid_corrected_local(run)
     assert got["grid_correction"]["corrected_to_depth"] == z[0.25][~parted][-1]
+    run["coarser"][0]["profiles"]["v_wall"] = 2.0 * z[0.25]      # parted at the first node
+    assert grid_corrected_local(run) is None

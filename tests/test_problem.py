@@ -196,3 +196,66 @@ def test_a_refilled_jacobian_is_the_collected_one_and_a_changed_structure_is_reb
     fresh = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term})
     assert difference(_matrix_values(refilled, Y), _matrix_values(fresh, Y)) == 0.0
     assert refilled._patterns[False] is not first     # the changed lists: a new structure
+
+
+REBUILD_ON_ONE_RANK = """
+import sys
+import numpy as np
+from petsc4py import PETSc
+sys.path.insert(0, sys.argv[1])
+from conftest import scene
+from ngfpetsc import momentum
+from ngfpetsc.grid import G, V
+from ngfpetsc.guess import initial_guess
+from ngfpetsc.problem import HeapFlowProblem
+from ngfpetsc.solver import scene_grid
+
+rank = PETSc.COMM_WORLD.getRank()
+reverse = {"on": False}
+
+def ordered_term(p, coo=None):
+    momentum.floor_no_slip(p, coo)
+    if coo is not None:
+        rows, cols = 2 * p.own + V, 2 * p.own + G
+        vals = 1.0 + np.arange(rows.size, dtype=float)
+        if reverse["on"] and rank == 0:
+            rows, cols, vals = rows[::-1], cols[::-1], vals[::-1]
+        coo.add(rows, cols, vals)
+
+sc = scene(W=6.0, H=8.0, spacing=0.5)
+grid = scene_grid(sc, 8.0, 0.5, 0.5)
+def matrix(problem, X):
+    J = grid.da.createMatrix()
+    problem.jacobian(None, X, J, J)
+    return J
+refilled = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term})
+X = initial_guess(refilled)
+matrix(refilled, X)
+reverse["on"] = True
+A = matrix(refilled, X)
+B = matrix(HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term}), X)
+A.axpy(-1.0, B)
+diff = A.norm(PETSc.NormType.FROBENIUS)
+if rank == 0:
+    print("difference", diff)
+"""
+
+
+def test_a_structure_rebuilt_on_one_rank_is_rebuilt_on_all(tmp_path):
+    """The rebuild runs the terms again, and the patch's scatter is collective: a list that
+    stops fitting on one rank only must make every rank rebuild (a review found that only
+    that rank did, the others going on to the matrix assembly: a hang). Two ranks, the
+    list reversed on rank 0 alone: the matrix equals a fresh problem's, within the time."""
+    import shutil
+    import subprocess
+    import sys
+    from conftest import ROOT, cli_env
+    if shutil.which("mpiexec") is None:
+        pytest.skip("mpiexec not available")
+    script = tmp_path / "rebuild.py"
+    script.write_text(REBUILD_ON_ONE_RANK)
+    r = subprocess.run(["mpiexec", "-n", "2", sys.executable, str(script),
+                        str(ROOT / "tests")], capture_output=True, text=True, env=cli_env(),
+                       cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "difference 0.0" in r.stdout

@@ -9,7 +9,6 @@ import math
 import numpy as np
 
 from ngfpetsc import solver
-from ngfpetsc.assembly import CSRPattern
 from ngfpetsc.grid import G, V, dv_dstate, state_from_fields
 from ngfpetsc.problem import HeapFlowProblem
 
@@ -108,9 +107,8 @@ def dwr(coarse: dict, vr: np.ndarray, gr: np.ndarray):
         return X
 
     Xc, Xr = vec(coarse["_v"], coarse["_g"]), vec(vr, gr)
-    p, coo = prob.evaluate(Xc, jacobian=True)
+    p, coo, pattern = prob.jacobian_triplets(Xc)
     n = 2 * nc * nz
-    pattern = CSRPattern(coo, p.geometry)
     J = sps.csr_matrix((pattern.values(coo, p.ell, p.g), pattern.indices, pattern.indptr),
                        shape=(n, n))
     pr, _ = prob.evaluate(Xr)

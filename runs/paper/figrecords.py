@@ -109,30 +109,37 @@ def grid_corrected_local(run: dict) -> dict | None:
     ``run["coarser"]``) at the nodes of the 2h grid (h's profile interpolated linearly to
     them), with the order of Q* observed on the three grids (where its differences are of one
     sign and it lies in 0.5 to 4), else :data:`LOCAL_DESIGN_ORDER` (Roache's GCI,
-    ``ngfpetsc.error_estimate.richardson``). The profile is corrected from the surface down
+    ``ngfpetsc.error_estimate.richardson``; the profile itself from h and 2h, 4h entering
+    through the order only). The profile is corrected from the surface down
     to the first node where the two grids differ by more than :data:`ASYMPTOTIC_DIFF`
     (towards the stick depth, where the local law's kink moves with the grid). Returns a run
     to draw (its profiles the corrected ones) with ``grid_correction``: the order, its source,
-    Q*'s GCI and the depth corrected to; None without a coarser run."""
+    Q*'s GCI and the depth corrected to; None without a coarser run, without Q* on every grid,
+    or where the grids part at once."""
     from ngfpetsc.error_estimate import richardson
     coarser = run.get("coarser") or []
     if not coarser:
         return None
+    spacings = [run["spacing"][0]] + [c["spacing"][0] for c in coarser]
+    ratio = spacings[1] / spacings[0]
     q = richardson([run["scalars"]["Q_star"]] + [c["scalars"]["Q_star"] for c in coarser],
-                   LOCAL_DESIGN_ORDER)
+                   LOCAL_DESIGN_ORDER, ratio)
+    if q is None:
+        return None
     zf, vf = run["profiles"]["z"], run["profiles"]["v_wall"]
     zc, vc = coarser[0]["profiles"]["z"], coarser[0]["profiles"]["v_wall"]
     fine_at_c = np.interp(zc, zf, vf)
-    corrected = fine_at_c + (fine_at_c - vc) / (2.0 ** q["order"] - 1.0)
+    corrected = fine_at_c + (fine_at_c - vc) / (ratio ** q["order"] - 1.0)
     outside = np.flatnonzero(np.abs(fine_at_c - vc) > ASYMPTOTIC_DIFF * np.abs(fine_at_c))
     n = int(outside[0]) if outside.size else zc.size
-    spacings = [run["spacing"][0]] + [c["spacing"][0] for c in coarser]
+    if n < 2:                           # the grids part at once: nothing to draw corrected
+        return None
     return dict(run, profiles=dict(run["profiles"], z=zc[:n], v_wall=corrected[:n]),
                 grid_correction={"spacings": spacings, "order": q["order"],
                                  "order_source": q["order_source"],
                                  "Q_star": q["values"][0], "Q_star_corrected": q["limit"],
                                  "Q_star_gci": q["abs"],
-                                 "corrected_to_depth": float(zc[n - 1]) if n else None})
+                                 "corrected_to_depth": float(zc[n - 1])})
 
 
 def record_fig2(c: dict) -> dict:
@@ -171,6 +178,8 @@ def corrected_local_sweep(loc: dict) -> dict | None:
             continue
         q = richardson([r["Q_prime"], c["Q_prime"]], LOCAL_DESIGN_ORDER, ratio)
         v = richardson([r["v_max_prime"], c["v_max_prime"]], LOCAL_DESIGN_ORDER, ratio)
+        if q is None or v is None:
+            continue
         rows.append({"theta_deg": r["theta_deg"], "Q_prime": q["limit"],
                      "v_max_prime": v["limit"], "Q_prime_gci": q["abs"],
                      "v_max_prime_gci": v["abs"], "Q_prime_fine": r["Q_prime"],
