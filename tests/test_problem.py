@@ -156,6 +156,25 @@ def _matrix_values(problem, X):
     return J
 
 
+def ordered_term(reverse: dict):
+    """The floor term and one more list of entries (v row, g column of each owned node),
+    added in reverse order while ``reverse["on"]`` (on the ranks ``reverse["ranks"]``, default
+    every rank): a term whose lists change with the state, same sizes and same sums."""
+    from petsc4py import PETSc
+    from ngfpetsc.grid import G
+    rank = PETSc.COMM_WORLD.getRank()
+
+    def term(p, coo=None):
+        momentum.floor_no_slip(p, coo)
+        if coo is not None:
+            rows, cols = 2 * p.own + V, 2 * p.own + G
+            vals = 1.0 + np.arange(rows.size, dtype=float)
+            if reverse["on"] and rank in reverse.get("ranks", [rank]):
+                rows, cols, vals = rows[::-1], cols[::-1], vals[::-1]
+            coo.add(rows, cols, vals)
+    return term
+
+
 def test_a_refilled_jacobian_is_the_collected_one_and_a_changed_structure_is_rebuilt():
     """Later assemblies refill the first one's CSR structure and keep only a fingerprint of
     each list's indices. At another state (other wall nodes stick) the refilled matrix equals
@@ -164,79 +183,53 @@ def test_a_refilled_jacobian_is_the_collected_one_and_a_changed_structure_is_reb
     the structure rebuilt: with a size check alone its values would land in the wrong
     columns."""
     from petsc4py import PETSc
-    from ngfpetsc.grid import G
     sc = scene(W=6.0, H=8.0, spacing=0.5)
     grid = scene_grid(sc, 8.0, 0.5, 0.5)
     reverse = {"on": False}
-
-    def ordered_term(p, coo=None):
-        momentum.floor_no_slip(p, coo)
-        if coo is not None:
-            rows, cols = 2 * p.own + V, 2 * p.own + G
-            vals = 1.0 + np.arange(rows.size, dtype=float)
-            if reverse["on"]:
-                rows, cols, vals = rows[::-1], cols[::-1], vals[::-1]
-            coo.add(rows, cols, vals)
+    term = ordered_term(reverse)
 
     def difference(A, B):
         D = A.copy()
         D.axpy(-1.0, B)
         return D.norm(PETSc.NormType.FROBENIUS)
 
-    refilled = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term})
+    refilled = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": term})
     X = initial_guess(refilled)
     _matrix_values(refilled, X)                       # the first assembly: its structure
     first = refilled._patterns[False]
     Y = X.copy()
     Y.scale(1.02)                                     # another state
-    fresh = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term})
+    fresh = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": term})
     assert difference(_matrix_values(refilled, Y), _matrix_values(fresh, Y)) == 0.0
     assert refilled._patterns[False] is first         # refilled, not rebuilt
     reverse["on"] = True
-    fresh = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term})
+    fresh = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": term})
     assert difference(_matrix_values(refilled, Y), _matrix_values(fresh, Y)) == 0.0
     assert refilled._patterns[False] is not first     # the changed lists: a new structure
 
 
 REBUILD_ON_ONE_RANK = """
 import sys
-import numpy as np
 from petsc4py import PETSc
 sys.path.insert(0, sys.argv[1])
 from conftest import scene
-from ngfpetsc import momentum
-from ngfpetsc.grid import G, V
 from ngfpetsc.guess import initial_guess
 from ngfpetsc.problem import HeapFlowProblem
 from ngfpetsc.solver import scene_grid
+from test_problem import _matrix_values, ordered_term
 
-rank = PETSc.COMM_WORLD.getRank()
-reverse = {"on": False}
-
-def ordered_term(p, coo=None):
-    momentum.floor_no_slip(p, coo)
-    if coo is not None:
-        rows, cols = 2 * p.own + V, 2 * p.own + G
-        vals = 1.0 + np.arange(rows.size, dtype=float)
-        if reverse["on"] and rank == 0:
-            rows, cols, vals = rows[::-1], cols[::-1], vals[::-1]
-        coo.add(rows, cols, vals)
-
+reverse = {"on": False, "ranks": [0]}
 sc = scene(W=6.0, H=8.0, spacing=0.5)
 grid = scene_grid(sc, 8.0, 0.5, 0.5)
-def matrix(problem, X):
-    J = grid.da.createMatrix()
-    problem.jacobian(None, X, J, J)
-    return J
-refilled = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term})
+refilled = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term(reverse)})
 X = initial_guess(refilled)
-matrix(refilled, X)
+_matrix_values(refilled, X)
 reverse["on"] = True
-A = matrix(refilled, X)
-B = matrix(HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term}), X)
-A.axpy(-1.0, B)
+A = _matrix_values(refilled, X)
+fresh = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term(reverse)})
+A.axpy(-1.0, _matrix_values(fresh, X))
 diff = A.norm(PETSc.NormType.FROBENIUS)
-if rank == 0:
+if PETSc.COMM_WORLD.getRank() == 0:
     print("difference", diff)
 """
 
