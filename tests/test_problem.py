@@ -252,3 +252,57 @@ def test_a_structure_rebuilt_on_one_rank_is_rebuilt_on_all(tmp_path):
                        cwd=ROOT, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "difference 0.0" in r.stdout
+
+
+def test_steady_and_time_step_jacobians_keep_a_structure_each():
+    """The dynamic form's time steps (TS, with U') add the rate term's list, its steady rows
+    (a SNES, no U') do not: a problem assembled both ways, alternately, keeps one structure
+    of each kind and refills it, and each matrix equals a fresh problem's."""
+    from petsc4py import PETSc
+    sc = scene(W=6.0, H=8.0, spacing=0.5, effects={"form": "dynamic"})
+    grid = scene_grid(sc, 8.0, 0.5, 0.5)
+
+    def matrices(problem, X, Xdot):
+        steady, step = grid.da.createMatrix(), grid.da.createMatrix()
+        problem.jacobian(None, X, steady, steady)
+        problem.ijacobian(None, 0.0, X, Xdot, 10.0, step, step)
+        return steady, step
+
+    def difference(A, B):
+        D = A.copy()
+        D.axpy(-1.0, B)
+        return D.norm(PETSc.NormType.FROBENIUS)
+
+    problem = HeapFlowProblem(sc, grid)
+    X = initial_guess(problem)
+    Xdot = X.copy()
+    Xdot.scale(0.1)
+    matrices(problem, X, Xdot)
+    built = dict(problem._patterns)
+    assert set(built) == {False, True}
+    assert built[True].triplets > built[False].triplets     # the rate term's list
+    again = matrices(problem, X, Xdot)
+    assert all(problem._patterns[k] is built[k] for k in built)   # refilled, not rebuilt
+    fresh = matrices(HeapFlowProblem(sc, grid), X, Xdot)
+    assert difference(again[0], fresh[0]) == 0.0 and difference(again[1], fresh[1]) == 0.0
+    assert difference(again[0], again[1]) > 0.0           # the rate term is in the step's
+
+
+def test_the_sorted_structure_of_narrow_patches_is_the_boxed_one(monkeypatch):
+    """A patch narrower than the stencil box takes the sort (``CSRPattern``'s fallback, np.unique):
+    forced here by a box wider than the patch, it gives the same CSR structure and values as
+    the boxed table."""
+    from ngfpetsc import assembly
+    sc = scene(W=6.0, H=8.0, spacing=0.5)
+    grid = scene_grid(sc, 8.0, 0.5, 0.5)
+    problem = HeapFlowProblem(sc, grid)
+    X = initial_guess(problem)
+    p, coo, boxed = problem.jacobian_triplets(X)
+    monkeypatch.setattr(assembly.CSRPattern, "REACH", 10 * grid.ncols)
+    p, coo, _ = HeapFlowProblem(sc, grid).jacobian_triplets(X)
+    sorted_ = coo.structure
+    assert np.array_equal(sorted_.indptr, boxed.indptr)
+    assert np.array_equal(sorted_.indices, boxed.indices)
+    assert np.array_equal(sorted_.position, boxed.position)
+    assert np.array_equal(sorted_.values(coo, p.ell, p.g),
+                          boxed.values(problem.jacobian_triplets(X)[1], p.ell, p.g))
