@@ -131,13 +131,14 @@ class JacobianCOO:
         rows = rows.ravel().astype(np.int32)
         cols = cols.ravel().astype(np.int32)
         k, start = len(self.fingerprints), self.count
-        self.fingerprints.append(fingerprint(rows, cols))
         self.count += rows.size
         if self.structure is None:
+            self.fingerprints.append(fingerprint(rows, cols))
             self.rows.append(rows)
             self.cols.append(cols)
             self.vals.append(vals.ravel())
-        elif self._matched:
+        elif self._matched:             # after a misfit the assembly is rebuilt: no more checks
+            self.fingerprints.append(fingerprint(rows, cols))
             known = self.structure.fingerprints
             self._matched = k < len(known) and known[k] == self.fingerprints[k]
             if self._matched:
@@ -145,9 +146,9 @@ class JacobianCOO:
 
     @property
     def fits(self) -> bool:
-        """Whether the lists collected so far are exactly those of ``structure``."""
-        return (self._matched and len(self.fingerprints) == len(self.structure.fingerprints)
-                and self.count == self.structure.triplets)
+        """Whether the lists collected so far are exactly those of ``structure`` (the
+        fingerprints hold the sizes)."""
+        return self._matched and len(self.fingerprints) == len(self.structure.fingerprints)
 
     def drop_rows(self, rows, drop=None):
         """Zero every entry collected so far in ``rows`` (where ``drop``, default all of them),

@@ -11,7 +11,6 @@ Exit status: 0 solved; 2 bad input (one line naming the key); 3 the solve did no
 from __future__ import annotations
 
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 USAGE = """usage: ngfpetsc run SCENE.toml [--out DIR] [--set section.key=value ...] [PETSc options]
@@ -374,10 +373,8 @@ def _run_single(scene, initial, out_dir: Path, no_plot: bool, rank: int, fail) -
                         lines[-1])
             return fail(2, f"PETSc: {said} (a misspelt -*_type value?)")
         raise
-    if sol.converged and not sol.static and scene.solver.get("error_estimate"):
-        from .error_estimate import for_solution
-        PETSc.Sys.Print("ngfpetsc: error estimate: solving the grids of spacing 2h and 4h")
-        sol = replace(sol, error_estimate=for_solution(sol))
+    from .error_estimate import attach
+    sol = attach(sol, announce=True)
     summary = write_results(sol, out_dir, plot=not no_plot)
     if not sol.converged:
         return fail(3, f"{failure_message(sol)} ({out_dir / 'summary.json'} records it with "

@@ -27,6 +27,9 @@ from .scene import Scene
 from .sequencing import levels
 
 QUANTITIES = ("Q_star", "v_max", "h_flow", "lambda", "stick_depth")
+LOCAL_ORDER = 1.0
+"""The local law's design order: its velocity has kinks (where the flow stops, at the edge of
+the sticking wall), resolved to O(h)."""
 SAFETY_OBSERVED, SAFETY_DESIGN = 1.25, 3.0
 ORDER_RANGE = (0.5, 4.0)
 
@@ -35,7 +38,7 @@ def design_order(scene: Scene) -> float:
     """The scheme's order for the scene's equations: 1 for the local law (its kinks), 1.5
     where the non-local source takes the nodal sqrt(P), else 2."""
     if scene.effects.rheology == "local":
-        return 1.0
+        return LOCAL_ORDER
     return 1.5 if scene.solver.get("source_sqrt_P") == "node" else 2.0
 
 
@@ -107,6 +110,19 @@ def estimate(scene: Scene, fine: dict, solve, collect, comm=None) -> dict:
     out["spacings"] = [[scene.geometry.dx, scene.geometry.dz]] + [list(s) for s in spacings]
     out["design_order"] = p_d
     return out
+
+
+def attach(sol, announce: bool = False):
+    """``sol`` with its grid-error estimate (:func:`for_solution`, collective) where its scene
+    asks for one (``solver.error_estimate``) and it is a converged steady solve; else ``sol``
+    itself. ``announce``: say so first (the command line)."""
+    if not (sol.converged and not sol.static and sol.scene.solver.get("error_estimate")):
+        return sol
+    from dataclasses import replace
+    if announce:
+        from petsc4py import PETSc
+        PETSc.Sys.Print("ngfpetsc: error estimate: solving the grids of spacing 2h and 4h")
+    return replace(sol, error_estimate=for_solution(sol))
 
 
 def for_solution(sol) -> dict:

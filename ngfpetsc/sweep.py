@@ -26,7 +26,6 @@ import csv
 import io
 import json
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from petsc4py import PETSc
@@ -305,9 +304,8 @@ def _point_row(sol, sc: Scene, point_dir: Path, plot: bool, value, k: int,
                record: dict) -> dict | None:
     """Write one solved point's directory (with its error estimate if the scene asks) and
     return its table row (on the group's first rank; None elsewhere)."""
-    if sol.converged and not sol.static and sc.solver.get("error_estimate"):
-        from .error_estimate import for_solution
-        sol = replace(sol, error_estimate=for_solution(sol))
+    from .error_estimate import attach
+    sol = attach(sol)
     summary = write_results(sol, point_dir, plot=plot, sweep_point=True)
     if summary is None:
         return None

@@ -156,6 +156,14 @@ def _matrix_values(problem, X):
     return J
 
 
+def difference(A, B) -> float:
+    """The Frobenius norm of A - B."""
+    from petsc4py import PETSc
+    D = A.copy()
+    D.axpy(-1.0, B)
+    return D.norm(PETSc.NormType.FROBENIUS)
+
+
 def ordered_term(reverse: dict):
     """The floor term and one more list of entries (v row, g column of each owned node),
     added in reverse order while ``reverse["on"]`` (on the ranks ``reverse["ranks"]``, default
@@ -182,16 +190,10 @@ def test_a_refilled_jacobian_is_the_collected_one_and_a_changed_structure_is_reb
     the same entries in reverse order (same sizes, same sums), is caught by the fingerprint and
     the structure rebuilt: with a size check alone its values would land in the wrong
     columns."""
-    from petsc4py import PETSc
     sc = scene(W=6.0, H=8.0, spacing=0.5)
     grid = scene_grid(sc, 8.0, 0.5, 0.5)
     reverse = {"on": False}
     term = ordered_term(reverse)
-
-    def difference(A, B):
-        D = A.copy()
-        D.axpy(-1.0, B)
-        return D.norm(PETSc.NormType.FROBENIUS)
 
     refilled = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": term})
     X = initial_guess(refilled)
@@ -216,7 +218,7 @@ from conftest import scene
 from ngfpetsc.guess import initial_guess
 from ngfpetsc.problem import HeapFlowProblem
 from ngfpetsc.solver import scene_grid
-from test_problem import _matrix_values, ordered_term
+from test_problem import _matrix_values, difference, ordered_term
 
 reverse = {"on": False, "ranks": [0]}
 sc = scene(W=6.0, H=8.0, spacing=0.5)
@@ -227,8 +229,7 @@ _matrix_values(refilled, X)
 reverse["on"] = True
 A = _matrix_values(refilled, X)
 fresh = HeapFlowProblem(sc, grid, replace_terms={"floor_no_slip": ordered_term(reverse)})
-A.axpy(-1.0, _matrix_values(fresh, X))
-diff = A.norm(PETSc.NormType.FROBENIUS)
+diff = difference(A, _matrix_values(fresh, X))
 if PETSc.COMM_WORLD.getRank() == 0:
     print("difference", diff)
 """
@@ -258,7 +259,6 @@ def test_steady_and_time_step_jacobians_keep_a_structure_each():
     """The dynamic form's time steps (TS, with U') add the rate term's list, its steady rows
     (a SNES, no U') do not: a problem assembled both ways, alternately, keeps one structure
     of each kind and refills it, and each matrix equals a fresh problem's."""
-    from petsc4py import PETSc
     sc = scene(W=6.0, H=8.0, spacing=0.5, effects={"form": "dynamic"})
     grid = scene_grid(sc, 8.0, 0.5, 0.5)
 
@@ -267,11 +267,6 @@ def test_steady_and_time_step_jacobians_keep_a_structure_each():
         problem.jacobian(None, X, steady, steady)
         problem.ijacobian(None, 0.0, X, Xdot, 10.0, step, step)
         return steady, step
-
-    def difference(A, B):
-        D = A.copy()
-        D.axpy(-1.0, B)
-        return D.norm(PETSc.NormType.FROBENIUS)
 
     problem = HeapFlowProblem(sc, grid)
     X = initial_guess(problem)

@@ -175,8 +175,6 @@ def answer(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-
-
 def spacing_label(sp) -> str:
     """'1.9x2', '2/3', '0.5' for the spacing of a level (in d)."""
     if isinstance(sp, list):

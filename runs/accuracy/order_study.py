@@ -65,8 +65,6 @@ from order_report import md_additivity, md_dwr, md_ladder, md_regions
 from order_solves import DWR_MIN_H, RTOL, ROOT, VARIANTS, solve_ladder, strip
 
 
-
-
 def solve_ladders(name: str, ov: dict, ladders: dict) -> dict:
     """Every ladder of one variant, each up to its first failed level."""
     return {ladder: solve_ladder(ov, ladder, hs, name) for ladder, hs in ladders.items()}

@@ -136,8 +136,6 @@ def markdown(rows: list[dict]) -> str:
     return head + body
 
 
-
-
 def plot(rows: list[dict], path: Path):
     """Log-log: (a) solve time and (b) peak memory per rank against unknowns, per preset and
     ranks; lines join the W = 142 grids, the W = 19 grid is an open marker of the same colour."""

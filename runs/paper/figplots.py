@@ -28,12 +28,14 @@ def fig2_local_note(c: dict) -> str:
 def fig2_profile_panels(ax_lin, ax_log, c: dict, angles) -> list:
     """(c) linear and (d) semi-log v_wall(z) of every model at ``angles``; returns the legend
     handles (line style: model; colour: angle)."""
-    floor = None
+    floor, local_corrections = None, []
     for angle in angles:
         for run in c["angles"][angle]["runs"].values():
             m = MODEL[run["kind"]]
             color, lw = ANGLE[angle]["color"], m.get("lw", 1.2)
             corrected = grid_corrected_local(run) if run["kind"] == "local" else None
+            if run["kind"] == "local":
+                local_corrections.append(corrected)
             for ax, log in ((ax_lin, False), (ax_log, True)):
                 if corrected:       # the run's own grid thin, the corrected part over it
                     draw_v_wall(ax, run, log, color, m["ls"], 0.7, alpha=0.6)
@@ -54,10 +56,8 @@ def fig2_profile_panels(ax_lin, ax_log, c: dict, angles) -> list:
     kinds = [k for k in MODEL if any(r["kind"] == k for a in angles
                                      for r in c["angles"][a]["runs"].values())]
     handles = model_handles(kinds)
-    corrected = [grid_corrected_local(r) for a in angles for r in c["angles"][a]["runs"].values()
-                 if r["kind"] == "local"]
-    if corrected and all(corrected):
-        fine = corrected[0]["grid_correction"]["spacings"][0]
+    if local_corrections and all(local_corrections):
+        fine = local_corrections[0]["grid_correction"]["spacings"][0]
         handles[-1].set_label(handles[-1].get_label() + rf", grid-corrected (thin: ${fine:g}\,d$)")
     elif "local" in kinds and fig2_local_note(c):
         handles[-1].set_label(handles[-1].get_label() + fig2_local_note(c))

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from figcommon import LAMBDA_WINDOWS, RECORD_PATH
+from ngfpetsc.error_estimate import LOCAL_ORDER
 from ngfpetsc.quantities import decade_window, decay_length, fixed_power_law_fit, power_law_fit
 
 DEEP_DECADES = (6, 8)
@@ -88,12 +89,6 @@ def fig2_comparisons(runs: dict) -> dict:
     return out
 
 
-LOCAL_DESIGN_ORDER = 1.0
-"""The local law's order where three grids give none: its velocity has kinks (where the flow
-stops, at the edge of the sticking wall), resolved to O(h); observed 1.08 and 1.20 on the
-fig2 scenes (runs/validation/results/local_grid.md; ``ngfpetsc.error_estimate.design_order``)."""
-
-
 ASYMPTOTIC_DIFF = 0.10
 """The asymptotic-range check of a local-law correction: a value is grid-corrected only where
 its two grids differ by at most this fraction. Fig. 4: at 26 to 30 deg, where the three-grid
@@ -108,7 +103,7 @@ def grid_corrected_local(run: dict) -> dict | None:
     extrapolation, pointwise, of the run (spacing h) and its coarser runs (2h, 4h:
     ``run["coarser"]``) at the nodes of the 2h grid (h's profile interpolated linearly to
     them), with the order of Q* observed on the three grids (where its differences are of one
-    sign and it lies in 0.5 to 4), else :data:`LOCAL_DESIGN_ORDER` (Roache's GCI,
+    sign and it lies in 0.5 to 4), else :data:`LOCAL_ORDER` (Roache's GCI,
     ``ngfpetsc.error_estimate.richardson``; the profile itself from h and 2h, 4h entering
     through the order only). The profile is corrected from the surface down
     to the first node where the two grids differ by more than :data:`ASYMPTOTIC_DIFF`
@@ -123,7 +118,7 @@ def grid_corrected_local(run: dict) -> dict | None:
     spacings = [run["spacing"][0]] + [c["spacing"][0] for c in coarser]
     ratio = spacings[1] / spacings[0]
     q = richardson([run["scalars"]["Q_star"]] + [c["scalars"]["Q_star"] for c in coarser],
-                   LOCAL_DESIGN_ORDER, ratio)
+                   LOCAL_ORDER, ratio)
     if q is None:
         return None
     zf, vf = run["profiles"]["z"], run["profiles"]["v_wall"]
@@ -159,7 +154,7 @@ def record_fig2(c: dict) -> dict:
 def corrected_local_sweep(loc: dict) -> dict | None:
     """A local-law sweep of fig4 corrected for its grid error (issue 25 item 8): at each angle
     solved on both grids (LOCAL_CELLS and half as many cells across), Richardson's
-    extrapolation of Q' and v'_max with :data:`LOCAL_DESIGN_ORDER` (two grids give no
+    extrapolation of Q' and v'_max with :data:`LOCAL_ORDER` (two grids give no
     observed order) and the refinement ratio of the two grids' cell areas, sqrt(A_2 / A_1)
     (2 at W = 19; 1.97 at W = 142, where H = 140 is no multiple of the coarse dz), and Q''s
     GCI (safety factor 3); ``corrected`` says whether the angle passes
@@ -176,8 +171,8 @@ def corrected_local_sweep(loc: dict) -> dict | None:
         c = by_theta.get(r["theta_deg"])
         if c is None:
             continue
-        q = richardson([r["Q_prime"], c["Q_prime"]], LOCAL_DESIGN_ORDER, ratio)
-        v = richardson([r["v_max_prime"], c["v_max_prime"]], LOCAL_DESIGN_ORDER, ratio)
+        q = richardson([r["Q_prime"], c["Q_prime"]], LOCAL_ORDER, ratio)
+        v = richardson([r["v_max_prime"], c["v_max_prime"]], LOCAL_ORDER, ratio)
         if q is None or v is None:
             continue
         rows.append({"theta_deg": r["theta_deg"], "Q_prime": q["limit"],
@@ -186,7 +181,7 @@ def corrected_local_sweep(loc: dict) -> dict | None:
                      "Q_prime_coarse": c["Q_prime"],
                      "corrected": abs(c["Q_prime"] / r["Q_prime"] - 1.0) <= ASYMPTOTIC_DIFF})
     return {"spacings": [loc["spacing"], coarse["spacing"]], "ratio": ratio,
-            "order": LOCAL_DESIGN_ORDER, "asymptotic_diff": ASYMPTOTIC_DIFF, "rows": rows}
+            "order": LOCAL_ORDER, "asymptotic_diff": ASYMPTOTIC_DIFF, "rows": rows}
 
 
 def local_correction_check(corrected: dict | None, W: float) -> dict | None:
@@ -194,10 +189,10 @@ def local_correction_check(corrected: dict | None, W: float) -> dict | None:
     of the same scene (``runs/validation/results/local_grid.json``: 28 deg, 0.5, 0.25 and
     0.125 d, its own eps): Q* = Q' W^(5/2) corrected from 0.5 and 1 d, the limit, the
     relative difference, and the 0.5 d value's relative error."""
-    path = RECORD_PATH.parents[2] / "runs" / "validation" / "results" / "local_grid.json"
-    if corrected is None or W != 19.0 or not path.exists():
+    grid_study = validation_result("local_grid")
+    if corrected is None or W != 19.0 or grid_study is None:
         return None
-    study = json.loads(path.read_text())["angles"].get("28.0")
+    study = grid_study["angles"].get("28.0")
     row = next((r for r in corrected["rows"] if r["theta_deg"] == 28.0), None)
     if study is None or row is None:
         return None
@@ -285,11 +280,18 @@ def record_lambda_vs_W(lw: dict) -> dict:
     return rec
 
 
+def validation_result(stem: str) -> dict | None:
+    """A committed study result, ``runs/validation/results/<stem>.json``; None when it is not
+    there."""
+    path = RECORD_PATH.parents[2] / "runs" / "validation" / "results" / f"{stem}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
 def lambda_grid_rows() -> dict:
     """The rows of the grid study of lambda by width (``runs/validation/lambda_grid.py``,
     committed in ``runs/validation/results/lambda_grid.json``); {} when it is not there."""
-    path = RECORD_PATH.parents[2] / "runs" / "validation" / "results" / "lambda_grid.json"
-    return {r["W"]: r for r in json.loads(path.read_text())["rows"]} if path.exists() else {}
+    study = validation_result("lambda_grid")
+    return {r["W"]: r for r in study["rows"]} if study else {}
 
 
 def lambda_grid_error(widths, lam, theta_deg: float, spacing: float) -> dict | None:

@@ -15,7 +15,7 @@ grows with it instead of converging. Writes ``runs/validation/results/no_slip_gr
 """
 from __future__ import annotations
 
-from results_io import run, write_results
+from results_io import ROOT, run, write_results
 
 SCENE = "runs/paper/fig2_theta28.0.toml"
 SPACINGS = (1.0, 0.5, 0.25, 0.125)
@@ -37,7 +37,6 @@ def measure(solved) -> dict:
 def solve_at(theta: float, spacing: float, X0=None):
     from ngfpetsc.scene import load_scene
     from ngfpetsc.studies import solve_and_collect
-    from results_io import ROOT
     sc = load_scene(ROOT / SCENE, NO_SLIP + [f"control.theta_deg={theta}",
                                              f"geometry.spacing={spacing}"])
     return solve_and_collect(sc, X0=X0, require=False)
