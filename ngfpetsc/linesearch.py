@@ -82,11 +82,31 @@ class MeritLineSearch:
             T.destroy()
             self.last_step = alpha_taken
             if self.monitor:
-                PETSc.Sys.Print(f"    pre-check: domain {alpha_domain:.3g}, step {alpha_taken:.3g}")
+                PETSc.Sys.Print(f"    pre-check: domain {alpha_domain:.3g}, step {alpha_taken:.3g}"
+                                + self._lng_change(Y, alpha))
             if alpha < 1.0:
                 Y.scale(alpha)
                 return True
             return changed
+
+    def _lng_change(self, Y, alpha: float) -> str:
+        """The monitor's account of how far the step moves ln g: its largest decrease (with the
+        node) and increase, all ranks. A Newton step in ln g lowers ln g by at most about one
+        on a row linear in g (ln g + (g* - g) / g >= ln g - 1): where the decrease sits at -1,
+        that bound paces the solve (docs/numerics.md, "The cold start")."""
+        grid = self.problem.grid
+        (xs, ys), (xm, ym) = grid.da.getCorners()
+        d = -alpha * Y.getArray().reshape(ym, xm, 2)[..., 1]      # SNES takes X - alpha Y
+        low = None
+        if d.size:
+            j, i = np.unravel_index(int(np.argmin(d)), d.shape)
+            low = (float(d[j, i]), float(grid.x[xs + i]), float(grid.z[ys + j]), float(d.max()))
+        rows = [r for r in Y.getComm().tompi4py().allgather(low) if r is not None]
+        if not rows:
+            return ""
+        dmin, x, z, _ = min(rows)
+        return (f", ln g change {dmin:+.3g} (x = {x:g}, z = {z:g}) to "
+                f"{max(r[3] for r in rows):+.3g}")
 
     def _finite_residual(self, T, X, Y, alpha: float, comm) -> float:
         """Halve a step without merit backtracking (PTC) until the residual at the trial point

@@ -37,6 +37,8 @@ class CliRun:
     error). Never an earlier run's: the directory is emptied first."""
     stderr: str
     out: Path
+    stdout: str = ""
+    """Standard output: the Newton progress lines and monitors (empty after a time-out)."""
 
     @property
     def ok(self) -> bool:
@@ -75,15 +77,15 @@ def run_cli(args: list, out: Path, ranks: int = 1, timeout: float | None = None,
     try:
         p = subprocess.run(cmd, cwd=tree or ROOT, env=run_env, capture_output=True, text=True,
                            timeout=timeout)
-        code, err = p.returncode, p.stderr
+        code, err, printed = p.returncode, p.stderr, p.stdout
     except subprocess.TimeoutExpired:
-        code, err = None, ""
+        code, err, printed = None, "", ""
     seconds = time.perf_counter() - t0
     try:
         summary = json.loads((out / "summary.json").read_text())
     except (OSError, ValueError):
         summary = None
-    return CliRun(exit=code, seconds=seconds, summary=summary, stderr=err, out=out)
+    return CliRun(exit=code, seconds=seconds, summary=summary, stderr=err, out=out, stdout=printed)
 
 
 @dataclass(frozen=True)

@@ -43,3 +43,20 @@ def test_solve_and_collect_reports_what_the_outputs_report_and_names_a_failure()
         solve_and_collect(bad)
     failed = solve_and_collect(bad, require=False)
     assert not failed.solution.converged and failed.data is None
+
+
+def test_the_precheck_monitor_reports_each_steps_ln_g_change_to_the_runner(tmp_path):
+    """``-ngf_precheck_monitor`` prints, for every Newton step, the largest decrease of ln g
+    with its node and the largest increase (what runs/bench/cold_path.py counts), and the
+    runner hands the study the standard output: one such line per step of every stage."""
+    import re
+    r = run_cli(["run", SCENE, "--no-plot", "--set", "geometry.spacing=1",
+                 "--set", "geometry.H=10", "-ngf_precheck_monitor"], tmp_path / "o", timeout=300)
+    assert r.ok, r.stderr
+    pat = re.compile(r"ln g change (\S+) \(x = (\S+), z = (\S+)\) to (\S+)")
+    found = [tuple(map(float, m.groups())) for m in pat.finditer(r.stdout)]
+    steps = sum(level["snes_its"] for level in r.summary["solver"]["levels"])
+    assert steps > 0 and len(found) == steps
+    for low, x, z, high in found:
+        assert low <= high
+        assert 0.0 <= x <= 19.0 and (z - 0.5) % 1.0 == 0.0 and 0.0 < z < 10.0
