@@ -90,19 +90,23 @@ def reported(data: dict) -> dict:
 
 def estimate(scene: Scene, fine: dict, solve, collect, comm=None) -> dict:
     """The error estimate of the solved scene whose quantities are ``fine`` (:func:`reported`):
-    ``solve(scene)`` solves each coarser grid, ``collect(solution)`` gathers its record
-    (``output.collect``; collective, the record on rank 0). Returns {quantity: richardson
-    record or None, "spacings": [...], "design_order": p_d}, or {"unavailable": why}."""
+    ``solve(scene, coarse)`` solves each coarser grid, coarsest first, each finer one started
+    from the one before (``coarse``; None for the first: the levels a cold solve would solve
+    again), ``collect(solution)`` gathers its record (``output.collect``; collective, the
+    record on rank 0). Returns {quantity: richardson record or None, "spacings": [...],
+    "design_order": p_d}, or {"unavailable": why}."""
     spacings = coarser_spacings(scene)
     if not spacings:
         return {"unavailable": "no coarser grid of spacing 2h at or below 1 d"}
-    rows = [fine]
-    for dx, dz in spacings:
-        sol = solve(scene.replace(**{"geometry.spacing": [dx, dz]}))
+    coarser, below = [], None
+    for dx, dz in reversed(spacings):
+        sol = solve(scene.replace(**{"geometry.spacing": [dx, dz]}), below)
         if not sol.converged:
             return {"unavailable": f"the {dx:g} x {dz:g} d grid did not converge ({sol.reason})"}
         data = collect(sol)
-        rows.append(reported(data) if data is not None else None)
+        coarser.insert(0, reported(data) if data is not None else None)
+        below = sol
+    rows = [fine] + coarser
     if comm is not None:
         rows = comm.bcast(rows if comm.Get_rank() == 0 else None, root=0)
     p_d = design_order(scene)
@@ -133,8 +137,13 @@ def for_solution(sol) -> dict:
     comm = sol.grid.da.getComm()
     data = collect(sol)
     fine = reported(data) if data is not None else None
-    return estimate(sol.scene, fine, lambda sc: solve(sc, verbose=False, comm=comm), collect,
-                    comm=comm.tompi4py())
+    # the local law's eps continuation starts at its first eps: a coarser solution at the
+    # last eps is no start for it
+    chain = sol.scene.effects.rheology != "local"
+    return estimate(sol.scene, fine,
+                    lambda sc, below: solve(sc, verbose=False, comm=comm,
+                                            coarse=below if chain else None),
+                    collect, comm=comm.tompi4py())
 
 
 def plus_minus(value: float, record: dict | None) -> str:

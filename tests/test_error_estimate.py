@@ -1,4 +1,5 @@
 """The grid-error estimate (Richardson / Roache's GCI) of the reported quantities."""
+import math
 import pytest
 
 from conftest import read_summary, run_cli
@@ -57,6 +58,9 @@ def test_the_paper_scene_estimate_brackets_the_true_error(tmp_path):
     s = read_summary(tmp_path / "o")
     est = s["error_estimate"]
     assert est["spacings"] == [[0.125, 0.125], [0.25, 0.25], [0.5, 0.5]]
+    # each coarser grid starts from the one below it: the same discrete solutions as the cold
+    # solves of runs/validation/results/stress_ratio.md (the face form's Q* at 0.25, 0.5 d)
+    assert est["Q_star"]["values"][1:] == pytest.approx([11.5398907, 11.5504580], rel=1e-7)
     for key, limit in (("Q_star", Q_LIMIT), ("v_max", V_MAX_LIMIT)):
         true = abs(s[key] - limit)
         assert true / 5 <= est[key]["abs"] <= 5 * true, (key, est[key], true)
@@ -116,3 +120,30 @@ def test_the_figures_grid_correction_recovers_an_exact_first_order_limit(monkeyp
     assert got["grid_correction"]["corrected_to_depth"] == z[0.25][~parted][-1]
     run["coarser"][0]["profiles"]["v_wall"] = 2.0 * z[0.25]      # parted at the first node
     assert grid_corrected_local(run) is None
+
+
+def test_the_figures_ngf_bars_are_the_estimates_gci_and_the_coarse_grids_distance(monkeypatch):
+    """Figs. 3 and 4 draw the NGF bars from ``error_estimate`` (issue 25 item 3): on values
+    exactly second order in h, Q* = 100 (1 + 0.01 h^2) on h = 0.5 and 1 d, the fine value's bar
+    is the GCI (F_s = 3, two grids: 3 |f_1 - f_2| / 3 = the true error times 3) scaled with Q'
+    = Q* / W^(5/2), and the 1 d curve's bar at the same angle is F_s times its distance from
+    the Richardson limit (here the exact 100: 3 x the true 1 d error)."""
+    import sys
+    from pathlib import Path
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "runs" / "paper"))
+    sys.modules.pop("figrecords", None)
+    from figrecords import coarse_point, gci_abs, gci_bar
+    f = [100 * (1 + 0.01 * h**2) for h in (0.5, 1.0)]
+    est = {"Q_star": richardson(f, 2.0), "stick_depth": None}
+    W = 142.0
+    assert est["Q_star"]["limit"] == pytest.approx(100.0, rel=1e-14)
+    assert gci_bar(est, "Q_prime", f[0] / W**2.5) == pytest.approx(
+        3 * (f[0] - 100.0) / W**2.5, rel=1e-12)
+    value, bar = coarse_point(est, "Q_prime", W)
+    assert value == pytest.approx(f[1] / W**2.5, rel=1e-14)
+    assert bar == pytest.approx(3 * (f[1] - 100.0) / W**2.5, rel=1e-12)
+    assert gci_abs(est, "Q_star") == pytest.approx(3 * 0.25, rel=1e-12)
+    for missing in (None, {"unavailable": "no coarser grid"}):     # nothing is drawn
+        assert math.isnan(gci_bar(missing, "Q_prime", 1.0))
+        assert all(math.isnan(x) for x in coarse_point(missing, "v_max_prime", W))
+    assert math.isnan(gci_abs(est, "stick_depth"))

@@ -55,6 +55,9 @@ def fig2_case(base, kind: str, sets: dict, label: str, angle: str, sp: float, co
     entry = run_entry(sol, d, kind)
     entry["scalars"]["wall_time_s"] = round(time.perf_counter() - t0, 2)
     entry["scalars"]["newton_total"] = int(sol.snes_its_total)
+    if kind == "steady":        # the stick/slip depth's bar: the grids 2h and 4h solved again
+        from ngfpetsc.error_estimate import for_solution
+        entry["error_estimate"] = for_solution(sol)
     print(f"  fig2 theta = {angle}: {label}: Q* = {entry['scalars']['Q_star']:.5g} "
           f"({time.perf_counter() - t0:.1f} s)", flush=True)
     return label, entry
@@ -104,6 +107,7 @@ def compute_fig2(quick: bool, comm=None, targets=FIG2_ANGLES) -> dict:
 
 def compute_fig3(quick: bool, comm=None, targets=FIG3_TARGETS) -> dict:
     """The fig3 flow-rate controls (``targets``: their Q*, by default all four)."""
+    from ngfpetsc.error_estimate import for_solution
     from ngfpetsc.flow_control import solve_flow_rate
     from ngfpetsc.output import collect
     from ngfpetsc.scene import load_scene
@@ -124,6 +128,8 @@ def compute_fig3(quick: bool, comm=None, targets=FIG3_TARGETS) -> dict:
         entry["scalars"]["control"] = {k: sol.control[k] for k in
                                        ("theta_deg", "iterations", "solves_on_scene_grid")}
         entry["scalars"]["wall_time_s"] = time.perf_counter() - t0
+        # the bars: the found angle solved again on 2h (1 d), ngfpetsc.error_estimate
+        entry["error_estimate"] = for_solution(sol)
         runs[q] = entry
         print(f"  fig3 Q* = {q}: theta = {sol.control['theta_deg']:.4f} deg, "
               f"Q* = {entry['scalars']['Q_star']:.6g}, {sol.control['iterations']} solves "
@@ -161,11 +167,13 @@ SWEEP_KEYS = ("Q_star", "Q_prime", "v_max", "v_max_prime", "h_flow", "lambda")
 
 
 def theta_sweep(W: float, spacing, thetas, H: float = 20.0, local: bool = False,
-                profiles: bool = False, comm=None):
+                profiles: bool = False, estimate: bool = False, comm=None):
     """One row per angle (scalars, lambda by window, wall stick/slip; with ``profiles`` also
-    z, v_center and the lambda window). NGF sweeps are warm-started from the previous angle
-    and must converge; the local rheology starts cold (warm starts failed there) and an angle
-    that does not converge is left out."""
+    z, v_center and the lambda window; with ``estimate`` the grid-error estimate of
+    ``ngfpetsc.error_estimate``, the grids 2h and 4h solved again at that angle). NGF sweeps
+    are warm-started from the previous angle and must converge; the local rheology starts cold
+    (warm starts failed there) and an angle that does not converge is left out."""
+    from ngfpetsc.error_estimate import for_solution
     rows, X = [], None
     what = f"sweep W = {W:g}" + (" (local)" if local else "")
     for th in thetas:
@@ -181,6 +189,8 @@ def theta_sweep(W: float, spacing, thetas, H: float = 20.0, local: bool = False,
         s = d["scalars"]
         row = {"theta_deg": th, **{k: s[k] for k in SWEEP_KEYS},
                "lambda_by_window": lambda_by_window(d, H), "wall": wall_record(d["walls"])}
+        if estimate:
+            row["error_estimate"] = for_solution(sol)
         if profiles:
             row.update(lambda_window=s["lambda_window"], H=H,
                        z=np.asarray(d["profiles"]["z"], float),
@@ -218,7 +228,7 @@ def compute_fig45(quick: bool, comm=None, targets=(0, 1)) -> dict:
     def mine(thetas):
         return [thetas[k] for k in blocks(len(thetas), count)[block]]
 
-    rows = theta_sweep(19.0, 0.25, mine(W19_THETAS), comm=comm)
+    rows = theta_sweep(19.0, 0.25, mine(W19_THETAS), estimate=True, comm=comm)
     deep = theta_sweep(19.0, 0.5, mine(W19_THETAS), H=60.0, comm=comm)  # lambda off the floor
     wide = theta_sweep(142.0, 1.0, mine(W142_THETAS[::3] if quick else W142_THETAS), H=140.0,
                        comm=comm)

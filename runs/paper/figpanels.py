@@ -101,15 +101,19 @@ def v_wall_curve(run: dict):
     return z, vw, stick
 
 
-def draw_v_wall(ax, run: dict, log: bool, color, ls, lw=1.2, alpha=1.0, stick=True):
+def draw_v_wall(ax, run: dict, log: bool, color, ls, lw=1.2, alpha=1.0, stick=True,
+                stick_bar: float | None = None):
     """v_wall(z) as a line (model curves carry no markers: in the paper's figures symbols are
-    measurements) and (``stick``) the stick/slip boundary; the local law's curve ends with a
-    bar where it was cut at the creep floor."""
+    measurements) and (``stick``) the stick/slip boundary, with ``stick_bar`` (d) as a bar in
+    depth; the local law's curve ends with a bar where it was cut at the creep floor."""
     z, vw, boundary = v_wall_curve(run)
     vv = np.where(vw > 0, vw, np.nan) if log else vw
     ax.plot(vv, z, color=color, ls=ls, lw=lw, alpha=alpha)
     if stick and boundary is not None and (boundary[0] > 0 or not log):
         ax.plot([boundary[0]], [boundary[1]], **STICK)
+        if stick_bar is not None and np.isfinite(stick_bar):
+            ax.errorbar([boundary[0]], [boundary[1]], yerr=[stick_bar], fmt="none", ecolor="k",
+                        elinewidth=0.8, capsize=2.5, zorder=6)
     if floor_cut_index(run) is not None and vv.size:    # the cut end of the local curve
         ax.plot([vv[-1]], [z[-1]], marker="|", color=color, ms=7, mew=1.2, ls="none",
                 alpha=alpha)

@@ -14,8 +14,8 @@ from ngfpetsc.quantities import floor_margin_depth
 from figpanels import (ANGLE, ISOLINE_NOTE, MODEL, Q_STYLE, STYLE, angle_handles, draw_v_wall,
                        floor_line, model_handles, panel_field, panel_letter, proxy, save,
                        stick_depth, stick_handle, style_depth_axis)
-from figrecords import (corrected_local_sweep, cutoff_depth, grid_corrected_local,
-                        old_record, window_fit)
+from figrecords import (coarse_point, corrected_local_sweep, cutoff_depth, gci_abs, gci_bar,
+                        grid_corrected_local, old_record, window_fit)
 
 
 def fig2_local_note(c: dict) -> str:
@@ -41,7 +41,8 @@ def fig2_profile_panels(ax_lin, ax_log, c: dict, angles) -> list:
                     draw_v_wall(ax, run, log, color, m["ls"], 0.7, alpha=0.6)
                     draw_v_wall(ax, corrected, log, color, m["ls"], lw, stick=False)
                 else:
-                    draw_v_wall(ax, run, log, color, m["ls"], lw)
+                    draw_v_wall(ax, run, log, color, m["ls"], lw,
+                                stick_bar=gci_abs(run.get("error_estimate"), "stick_depth"))
             if run["kind"] == "local":
                 floor = run["wall_slip_delta"]
     H = next(iter(c["angles"][angles[0]]["runs"].values()))["H"]
@@ -78,8 +79,10 @@ def fig2_figure(c: dict, path: Path):
     ax_lin.legend(handles=fig2_profile_panels(ax_lin, ax_log, c, angles), loc="lower right")
     panel_letter(ax_lin, "c")
     panel_letter(ax_log, "d")
-    fig.text(0.5, 0.005, rf"$W = 19d$, $H = 20d$, grid ${c['spacing']:g}\,d$. " + ISOLINE_NOTE
-             + r"; $v_{\rm wall} = v(x = d, z)$", ha="center", va="bottom", fontsize=8)
+    fig.text(0.5, 0.035, rf"$W = 19d$, $H = 20d$, grid ${c['spacing']:g}\,d$. " + ISOLINE_NOTE
+             + r"; $v_{\rm wall} = v(x = d, z)$." + "\n" + r"Bar on the steady NGF's "
+             r"stick/slip boundary: its grid-convergence index (from $0.25$ and $0.5\,d$)",
+             ha="center", va="top", fontsize=8)
     save(fig, path)
 
 
@@ -124,6 +127,13 @@ LOG_CLIP = 1e-8
 straight (the same decay, decade after decade) and carries nothing new."""
 
 
+def fig3_bar_note(runs: dict) -> str:
+    """The caption's account of the bars too small to see: v_max's largest relative GCI."""
+    rel = [((r.get("error_estimate") or {}).get("v_max") or {}).get("rel") for r in runs.values()]
+    rel = [x for x in rel if x is not None]
+    return rf" (at most ${100 * max(rel):.2g}\,\%$)" if rel else ""
+
+
 def fig3_figure(c: dict, path: Path):
     import matplotlib.pyplot as plt
     import matplotlib.ticker as mt
@@ -141,10 +151,15 @@ def fig3_figure(c: dict, path: Path):
     z_flow = flowing_depth(runs)
     for q, run in runs.items():
         col, ls, _ = Q_STYLE[q]
-        draw_v_wall(ax_lin, run, False, col, ls)
-        draw_v_wall(ax_log, run, True, col, ls)
+        est = run.get("error_estimate")
+        bar = gci_abs(est, "stick_depth")
+        draw_v_wall(ax_lin, run, False, col, ls, stick_bar=bar)
+        draw_v_wall(ax_log, run, True, col, ls, stick_bar=bar)
         pr = run["profiles"]
         ax_surf.plot(pr["x"], pr["v_surf"], color=col, ls=ls, label=q_label(q, run))
+        v_max = run["scalars"]["v_max"]
+        ax_surf.errorbar([0.5 * run["W"]], [v_max], yerr=[gci_bar(est, "v_max", v_max)],
+                         fmt="none", ecolor=col, elinewidth=0.8)     # within the line: no caps
     W, H = next(iter(runs.values()))["W"], next(iter(runs.values()))["H"]
     style_depth_axis(ax_lin, z_flow, False)
     ax_lin.set_xlim(left=0)
@@ -167,7 +182,9 @@ def fig3_figure(c: dict, path: Path):
     fig.text(0.5, 0.0, rf"$W = 142d$, $H = 140d$, grid ${c['spacing']:g}\,d$, $\theta$ by "
              r"flow-rate control to the flow rate $Q^* = \frac{1}{W}\int v\,dx\,dz\,/\,"
              r"(d^2\sqrt{Gd})$." + "\n" + ISOLINE_NOTE + r"; (e) down to $10^{-8}$ of the "
-             r"largest $v_{\rm wall}$", ha="center", va="top", fontsize=8)
+             r"largest $v_{\rm wall}$." + "\n" + r"Bars: grid-convergence index (the angle "
+             r"solved again on $1\,d$) of the stick/slip depth and of $v_{\max}$ in (d)"
+             + fig3_bar_note(runs), ha="center", va="top", fontsize=8)
     fig.subplots_adjust(bottom=0.17, top=0.96, left=0.09, right=0.98)
     save(fig, path)
 
@@ -182,25 +199,51 @@ def tan_deg(th):
 
 
 def fig4_curves(c: dict, fig3: dict | None) -> list:
-    """(label, Q', tan theta, v'_max, style, Q' error bar or None) for every curve of fig4;
-    each local-rheology curve on its grid (thin) and, where the cache has its coarse sweep,
-    grid-corrected over the angles whose two grids are in the asymptotic range
-    (``figrecords.corrected_local_sweep``), with Q''s GCI as the bar."""
+    """(label, Q', tan theta, v'_max, style, Q' bar or None, v'_max bar or None) for every
+    curve of fig4. The NGF bars are grid-convergence indices (``ngfpetsc.error_estimate``):
+    W = 19 at every angle (0.25 d with 0.5 and 1 d), the Fig. 3 runs (0.5 d with 1 d), and the
+    W = 142, 1 d sweep's own at the Fig. 3 angles (their 1 d values,
+    ``figrecords.coarse_point``). Each local-rheology curve on its grid (thin) and, where the
+    cache has its coarse sweep, grid-corrected over the angles whose two grids are in the
+    asymptotic range (``figrecords.corrected_local_sweep``), with Q''s GCI as the bar."""
     def cols(rows):
         return ([r["Q_prime"] for r in rows], tan_deg([r["theta_deg"] for r in rows]),
                 [r["v_max_prime"] for r in rows])
+
+    def ngf(label, q, tt, v, style, qerr=None, verr=None):
+        return (label + gci_note(q, qerr, v, verr) + ")", q, tt, v, style, qerr, verr)
+
+    def bars(rows):
+        return [[gci_bar(r.get("error_estimate"), k, r[k]) for r in rows]
+                for k in ("Q_prime", "v_max_prime")]
     loc = c["local"]
-    out = [(r"NGF, $W = 19d$ ($0.25\,d$)", *cols(c["sweep_w19"]),
-            dict(color="#0072B2", ls="-"), None),
-           (r"NGF, $W = 142d$ ($1\,d$)", *cols(c["sweep_w142"]),
-            dict(color="#D55E00", ls=(0, (5, 2))), None)]
-    if fig3:
-        runs = list(fig3.values())
-        out.append((r"NGF, $W = 142d$ ($0.5\,d$, fig. 3 runs)",
-                    [r["Q_prime"] for r in runs],
-                    tan_deg([r["control"]["theta_deg"] for r in runs]),
-                    [r["v_max_prime"] for r in runs],
-                    dict(color="k", ls="none", marker="^", ms=5), None))
+    out = [ngf(r"NGF, $W = 19d$ ($0.25\,d$", *cols(c["sweep_w19"]),
+               dict(color="#0072B2", ls="-"), *bars(c["sweep_w19"]))]
+    wide = ngf(r"NGF, $W = 142d$ ($1\,d$", *cols(c["sweep_w142"]),
+               dict(color="#D55E00", ls=(0, (5, 2))))
+    if not fig3:
+        return out + [wide] + local_curves(loc, cols)
+    runs = list(fig3.values())
+    tt = tan_deg([r["control"]["theta_deg"] for r in runs])
+    if any(r.get("error_estimate") for r in runs):
+        # the 1 d sweep's own bars, at its values for the fig. 3 angles (on the dashed curve)
+        q1, qe = zip(*(coarse_point(r.get("error_estimate"), "Q_prime", 142.0) for r in runs))
+        v1, ve = zip(*(coarse_point(r.get("error_estimate"), "v_max_prime", 142.0)
+                       for r in runs))
+        wide = (wide[0][:-1] + gci_note(q1, qe, v1, ve) + " at the fig. 3 angles)",
+                *wide[1:])
+        out += [wide, (None, q1, tt, v1, dict(color="#D55E00", ls="none"), qe, ve)]
+    else:
+        out.append(wide)
+    out.append(ngf(r"NGF, $W = 142d$ ($0.5\,d$, fig. 3 runs", [r["Q_prime"] for r in runs],
+                   tt, [r["v_max_prime"] for r in runs],
+                   dict(color="k", ls="none", marker="^", ms=5), *bars(runs)))
+    return out + local_curves(loc, cols)
+
+
+def local_curves(loc: dict, cols) -> list:
+    """Fig. 4's local-rheology curves (``fig4_curves``' tuples)."""
+    out = []
     for W, st in (("19", dict(color="#009E73", ls=(0, (1, 1.3)), lw=1.5)),
                   ("142", dict(color="#CC79A7", ls=(0, (5, 1.5, 1, 1.5)), lw=1.2))):
         if not loc[W]["rows"]:
@@ -210,26 +253,40 @@ def fig4_curves(c: dict, fig3: dict | None) -> list:
         if rows:
             thin = dict(st, lw=0.7, alpha=0.6)
             out.append((rf"local, $W = {W}d$, {LOCAL_CELLS} cells across", *cols(loc[W]["rows"]),
-                        thin, None))
+                        thin, None, None))
             out.append((rf"local, $W = {W}d$, grid-corrected ({LOCAL_CELLS}, "
                         rf"{LOCAL_CELLS // 2} cells; bar: GCI)", *cols(rows), st,
-                        [r["Q_prime_gci"] for r in rows]))
+                        [r["Q_prime_gci"] for r in rows], None))
         else:
             out.append((rf"local, $W = {W}d$ (${loc[W]['spacing'][0]:.2g}\,d$, "
-                        rf"{LOCAL_CELLS} cells across)", *cols(loc[W]["rows"]), st, None))
+                        rf"{LOCAL_CELLS} cells across)", *cols(loc[W]["rows"]), st, None, None))
     return out
+
+
+def gci_note(q, qerr, v, verr) -> str:
+    """'; GCI <= a % in Q', b % in v'_max' for a curve's bars (values q, v of Q' and v'_max
+    with their bars), '' without bars."""
+    def largest(vals, errs):
+        rel = [e / x for e, x in zip(errs or [], vals) if np.isfinite(e)]
+        return max(rel) if rel else None
+    rq, rv = largest(q, qerr), largest(v, verr)
+    if rq is None:
+        return ""
+    note = rf"; GCI $\leq {100 * rq:.2g}\,\%$ in $Q'$"
+    return note + (rf", ${100 * rv:.2g}\,\%$ in $v'_{{\max}}$" if rv is not None else "")
 
 
 def fig4_figure(c: dict, fig3: dict | None, path: Path):
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(1, 2, figsize=(6.9, 3.2), gridspec_kw={"wspace": 0.3})
-    for label, qp, tt, vm, st, qerr in fig4_curves(c, fig3):
-        ax[0].plot(qp, tt, label=label, **st)
-        ax[1].plot(qp, vm, label=label, **st)
-        if qerr is not None:
-            for a, y in ((ax[0], tt), (ax[1], vm)):
-                a.errorbar(qp, y, xerr=qerr, fmt="none", ecolor=st["color"], elinewidth=0.8,
-                           capsize=2.0)
+    for label, qp, tt, vm, st, qerr, verr in fig4_curves(c, fig3):
+        ax[0].plot(qp, tt, label=label or "_", **st)
+        ax[1].plot(qp, vm, label=label or "_", **st)
+        if qerr is not None:    # NGF bars without caps: mostly narrower than the line
+            caps = 0.0 if label is None or label.startswith("NGF") else 2.0
+            for a, y, yerr in ((ax[0], tt, None), (ax[1], vm, verr)):
+                a.errorbar(qp, y, xerr=qerr, yerr=yerr, fmt="none", ecolor=st["color"],
+                           elinewidth=0.8, capsize=caps)
     ax[0].set_xscale("log")
     ax[1].set_xscale("log")
     ax[1].set_yscale("log")
@@ -241,7 +298,7 @@ def fig4_figure(c: dict, fig3: dict | None, path: Path):
     handles, labels = ax[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=2, bbox_to_anchor=(0.5, -0.01),
                columnspacing=1.5)
-    fig.subplots_adjust(bottom=0.33, top=0.93, left=0.09, right=0.98)
+    fig.subplots_adjust(bottom=0.36, top=0.93, left=0.09, right=0.98)
     save(fig, path)
 
 
@@ -391,8 +448,8 @@ def fig5_figure(c: dict, rec: dict, path: Path, rec_Q: dict | None = None):
 
 def plot_fig45(c: dict, rec: dict):
     fig3 = load_cache("fig3")
-    fig3_scalars = ({q: r["scalars"] for q, r in fig3["runs"].items()} if fig3 else
-                    old_record().get("fig3", {}))
+    fig3_scalars = ({q: dict(r["scalars"], error_estimate=r.get("error_estimate"))
+                     for q, r in fig3["runs"].items()} if fig3 else old_record().get("fig3", {}))
     fig3_scalars = {q: s for q, s in fig3_scalars.items() if "control" in s} or None
     fig4_figure(c, fig3_scalars, FIG / "fig4.png")
     fig5_figure(c, rec["lambda_vs_W"], FIG / "fig5.png", rec.get("lambda_vs_Q_W19_H60"))

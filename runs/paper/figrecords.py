@@ -140,7 +140,9 @@ def grid_corrected_local(run: dict) -> dict | None:
 def record_fig2(c: dict) -> dict:
     rec = {}
     for angle, a in c["angles"].items():
-        r = {k: dict(run["scalars"], wall=wall_record(run["walls"]))
+        r = {k: dict(run["scalars"], wall=wall_record(run["walls"]),
+                     **({"error_estimate": run["error_estimate"]} if "error_estimate" in run
+                        else {}))
              for k, run in a["runs"].items()}
         for k, run in a["runs"].items():
             corrected = grid_corrected_local(run) if run["kind"] == "local" else None
@@ -206,8 +208,59 @@ def local_correction_check(corrected: dict | None, W: float) -> dict | None:
 
 
 def record_fig3(c: dict) -> dict:
-    return {"fig3": {q: dict(run["scalars"], wall=wall_record(run["walls"]))
+    return {"fig3": {q: dict(run["scalars"], wall=wall_record(run["walls"]),
+                             error_estimate=run.get("error_estimate"))
                      for q, run in c["runs"].items()}}
+
+
+SCALED = {"Q_prime": ("Q_star", 2.5), "v_max_prime": ("v_max", 1.5)}
+"""Fig. 4's scaled quantities: Q' = Q* / W^(5/2), v'_max = v_max / W^(3/2) (W in d)."""
+
+
+def gci_bar(estimate: dict | None, quantity: str, value: float) -> float:
+    """The error bar of ``value`` (a quantity of ``ngfpetsc.error_estimate.QUANTITIES`` or a
+    scaled one of :data:`SCALED`, which shares its relative error): the grid-convergence index
+    ``value * rel`` of the solve's estimate; nan where there is none (nothing is drawn)."""
+    rec = (estimate or {}).get(SCALED.get(quantity, (quantity,))[0])
+    return value * rec["rel"] if rec and rec.get("rel") is not None else math.nan
+
+
+def gci_abs(estimate: dict | None, quantity: str) -> float:
+    """The grid-convergence index (absolute) of ``quantity`` in a solve's estimate; nan where
+    there is none."""
+    rec = (estimate or {}).get(quantity)
+    return rec["abs"] if rec else math.nan
+
+
+def coarse_point(estimate: dict | None, quantity: str, W: float) -> tuple[float, float]:
+    """The value on the estimate's grid 2h and its bar, F_s |f_2 - limit| (the coarse
+    value's distance from the Richardson limit, with the estimate's safety factor): where
+    Fig. 4 draws the W = 142, 1 d sweep's own grid error, at the Fig. 3 angles solved on
+    0.5 and 1 d. ``quantity`` may be scaled (:data:`SCALED`, W in d); (nan, nan) without an
+    estimate."""
+    base, power = SCALED.get(quantity, (quantity, 0.0))
+    rec = (estimate or {}).get(base)
+    if not rec:
+        return math.nan, math.nan
+    scale = W ** -power
+    f2 = rec["values"][1]
+    return f2 * scale, rec["safety_factor"] * abs(f2 - rec["limit"]) * scale
+
+
+def ngf_bars(rows: list[dict]) -> dict | None:
+    """The largest relative bars of a Fig. 4 NGF curve (rows with ``error_estimate``) in Q'
+    and v'_max, and the orders used: what docs/validation.md quotes."""
+    est = [r["error_estimate"] for r in rows if r.get("error_estimate")]
+    if not est:
+        return None
+    out = {}
+    for q in ("Q_star", "v_max"):
+        recs = [e[q] for e in est if e.get(q)]
+        if recs:
+            out[q] = {"max_rel": max(r["rel"] for r in recs),
+                      "min_rel": min(r["rel"] for r in recs),
+                      "orders": sorted({f"{r['order']:.3g} ({r['order_source']})" for r in recs})}
+    return out
 
 
 def collapse(a: list[dict], b: list[dict]) -> dict:
@@ -341,6 +394,7 @@ def record_fig45(c: dict) -> dict:
             "sweep_local_w19_corrected": corr19, "sweep_local_w142_corrected": corr142,
             "local_correction_check": local_correction_check(corr19, 19.0),
             "fig4_collapse": collapse(rows, wide),
+            "fig4_ngf_bars_w19": ngf_bars(rows),
             "fig4_collapse_local": collapse(loc19["rows"], loc142["rows"]),
             "lambda_vs_Q_W19_H60": {"mean": float(lam.mean()),
                                     "relative_spread": float((lam.max() - lam.min()) / lam.mean()),

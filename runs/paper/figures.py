@@ -16,7 +16,8 @@ v_wall panel; the stick/slip boundary is where the grains stop slipping on the s
 * ``fig2.png``: W = 19, H = 20, 0.125 d (``--quick``: 0.25 d), theta = 26.1 and 28.0 deg
   (``runs/paper/fig2_theta*.toml``). (a), (b) linear contours of v of the steady NGF form, with
   dashed isolines v = 10^-k for the creeping bulk and the wall's sticking part as a thick bar;
-  (c) v_wall(z) = v(x = 1 d, z) linear and (d) semi-log for the steady form (solid), the dynamic
+  (c) v_wall(z) = v(x = 1 d, z) linear and (d) semi-log for the steady form (solid; its
+  stick/slip boundary with its grid-convergence index from 0.25 and 0.5 d), the dynamic
   form (dotted; TS to 1000 t_0) and the local rheology (dashed; A = 0, ``local_eps`` = 1e-4, the
   grid twice as coarse if the paper grid fails, said in the label), each angle one colour; the
   local curve grid-corrected (Richardson from 0.125, 0.25 and 0.5 d, down to where the grids
@@ -31,10 +32,14 @@ v_wall panel; the stick/slip boundary is where the grains stop slipping on the s
   91 (dashed isolines and stick bars as in fig2); the paper's panel letters: (c) v_wall(z)
   linear over the flowing layer (down to the deepest stick/slip boundary), (d) v_surf(x), (e)
   v_wall semi-log down to 1e-8 of its largest value (``figplots.LOG_CLIP``); Q* defined in the
-  caption.
+  caption; bars: the grid-convergence index of the stick/slip depth and (d) of v_max, from the
+  found angle solved again on 1 d (``ngfpetsc.error_estimate``).
 * ``fig4.png``: (a) tan(theta) and (b) v'_max against Q' for the NGF model, W = 19 (0.25 d, H = 20,
   22 to 30 deg) and W = 142 (1 d, H = 140, 21.75 to 26 deg; warm-started sweeps), the four 0.5 d
-  flow-rate-controlled runs of fig3 as markers, and the local rheology for W = 19 (0.5 d) and
+  flow-rate-controlled runs of fig3 as markers, each NGF curve with its grid-convergence index
+  (W = 19 at every angle from 0.5 and 1 d; the fig3 runs from 1 d; the 1 d sweep's own at the
+  fig3 angles, ``figrecords.coarse_point``) as bars and its largest value in the legend, and
+  the local rheology for W = 19 (0.5 d) and
   W = 142 (the same 38 cells across the width, 3.7 d), whose collapse is exact up to the grid:
   thin on 38 cells, and grid-corrected from 38 and 19 cells with Q''s GCI as a bar where the
   two grids are within 10 % (``figrecords.corrected_local_sweep``).
