@@ -48,6 +48,8 @@ OPTIONS: tuple[Option, ...] = (
     Option("ptc_dtau0", float, "first pseudo-time step, in units of the Jacobian diagonal",
            shown_default="10; local law 0.1"),
     Option("ptc_power", float, "SER exponent: dtau grows like (residual ratio)^power", 2.0),
+    Option("ptc_max_growth", float, "largest factor by which SER lengthens dtau in one step",
+           None, bounds=(1.0, None), shown_default="none: uncapped"),
     Option("warm_ptc_dtau0", float,
            "first pseudo-time step of a warm start (sweeps, flow-rate control)", 1000.0),
     Option("linesearch", str, "pre-check backtracking: Armijo on the row-scaled or the plain "
@@ -102,6 +104,7 @@ class SolverConfig:
     globalization: str
     ptc_dtau0: float | None
     ptc_power: float
+    ptc_max_growth: float | None
     warm_ptc_dtau0: float
     linesearch: str
     complementarity: str

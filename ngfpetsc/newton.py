@@ -182,7 +182,8 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
         if dtau0 is None:
             dtau0 = config.ptc_dtau0 if config.ptc_dtau0 is not None else \
                 (LOCAL_PTC_DTAU0 if problem.eliminate_g else PTC_DTAU0)
-        ptc = SER(dtau=dtau0, power=config.ptc_power, rows=run.ptc_rows)
+        ptc = SER(dtau=dtau0, power=config.ptc_power, rows=run.ptc_rows,
+                  max_growth=math.inf if config.ptc_max_growth is None else config.ptc_max_growth)
     step = MeritLineSearch(problem, merit=run.phase == "newton" and config.linesearch != "none",
                            accept_plain=run.accept_plain and config.linesearch != "scaled",
                            monitor=config.precheck_monitor)

@@ -21,11 +21,17 @@ within 6.6e-6 of it with the shift on the fluidity rows alone (one-off).
 
 The step is lengthened by switched evolution relaxation (SER)::
 
-    dtau_k = dtau_{k-1} r^p   (r > 1),   dtau_{k-1} r   (r <= 1),   r = ||D F_{k-1}|| / ||D F_k||
+    dtau_k = dtau_{k-1} min(r^p, G)   (r > 1),   dtau_{k-1} r   (r <= 1),
+    r = ||D F_{k-1}|| / ||D F_k||
 
 with D = 1 / (row sizes), so it turns into Newton's method (dtau -> infinity, quadratic
-convergence) as the residual falls. The residual is not changed, only the Jacobian, so PTC
-converges to the same discrete solution as Newton. ||D F|| is the row-scaled norm of
+convergence) as the residual falls. p = 2 (``-ngf_ptc_power``), G uncapped by default
+(``-ngf_ptc_max_growth``). p = 3 with G = 4 and the guess's tail floored at 1e-24 took the cold
+W = 142, H = 140 level from 39 / 28-31 / 28-31 to 20 / 23-26 / 25-26 Newton steps (21.7 /
+23.7 / 24 deg, six runs each), but doubled two cold starts of the robustness matrix, so it
+is not the default (docs/numerics.md, "The cold start"; p = 3 uncapped failed its PTC on
+W = 200, H = 60). The residual is not changed, only the Jacobian, so PTC converges to the
+same discrete solution as Newton. ||D F|| is the row-scaled norm of
 ``HeapFlowProblem.pointwise_error``: the plain 2-norm would ignore the creeping tail.
 
 >>> ser = SER(dtau=1.0, power=2.0)
@@ -37,9 +43,13 @@ converges to the same discrete solution as Newton. ||D F|| is the row-scaled nor
 0.25
 >>> ser.update(4.0)          # residual doubled: dtau shrinks by 2 (not 2^2)
 2.0
+>>> capped = SER(dtau=1.0, power=3.0, max_growth=4.0)
+>>> capped.update(4.0), capped.update(2.0), capped.update(1.6)   # 2^3 = 8 capped at 4; 1.25^3
+(1.0, 4.0, 7.8125)
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -55,6 +65,8 @@ class SER:
     dtau: float = 1.0
     power: float = 2.0
     max_dtau: float = 1e14
+    max_growth: float = math.inf
+    """The largest factor by which one step lengthens dtau."""
     last: float | None = None
     rows: str = "all"
     """Rows with the pseudo-time term: "all", or "fluidity" (the g rows only)."""
@@ -63,8 +75,8 @@ class SER:
         """Record the scaled residual norm of the new iterate; returns the next dtau."""
         if self.last is not None and norm > 0:
             ratio = self.last / norm
-            self.dtau = min(self.dtau * (ratio ** self.power if ratio > 1.0 else ratio),
-                            self.max_dtau)
+            growth = min(ratio ** self.power, self.max_growth) if ratio > 1.0 else ratio
+            self.dtau = min(self.dtau * growth, self.max_dtau)
         self.last = norm
         return self.dtau
 

@@ -16,6 +16,7 @@ def test_precedence_code_then_scene_then_command_line():
     finally:
         opts.delValue("ngf_max_it")
     assert config.read({}).ptc_power == 2.0 and config.read({}).ptc_dtau0 is None
+    assert config.read({}).ptc_max_growth is None and config.read({}).guess_floor == 1e-12
 
 
 def test_a_value_outside_the_choices_names_the_option():

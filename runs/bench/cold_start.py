@@ -2,17 +2,21 @@
 
     python runs/bench/cold_start.py            # about 5 min, one job at a time
     python runs/bench/cold_start.py --quick    # the default configuration only
+    python runs/bench/cold_start.py --options '-ngf_ptc_power 3 -ngf_ptc_max_growth 4
+        -ngf_guess_floor 1e-24' --variants rule --name cold_start_ser3   # a rule measured
 
 Every case is the cold 1 d level of a wide channel, solved alone (``geometry.spacing = 1``, so
 the level is the whole nodal solve; its cell-mean stage that follows is not counted) in a
 separate process, on 1, 2 and 3 ranks and from a start perturbed at the level of roundoff
 (``-ngf_start_perturbation 1e-10``, and -1e-10: two different perturbations). The question is
 how many Newton steps the start costs and whether that number depends on roundoff (issue: at
-most 20 steps, counts within 3 of each other). The variants
-section measures the column guess's wall drag (``-ngf_guess_drag``; the default is the
-centre-drag share of ``column.centre_drag_factor``), its tail floor (``-ngf_guess_floor``) and
-PTC from the first step on the same cases, one rank. Writes
-``runs/bench/results/cold_start.{json,md}``.
+most 20 steps, counts within 3 of each other). The variants section measures the column
+guess's wall drag (``-ngf_guess_drag``; the default is the centre-drag share of
+``column.centre_drag_factor``), its tail floor (``-ngf_guess_floor``) and PTC from the first
+step (``--variants start``, the default), or the parts of a pseudo-time step rule given with
+``--options`` (``--variants rule``), on the same cases, one rank. ``--options`` go to every run
+(a variant's own options after them: the later one wins). Writes
+``runs/bench/results/<name>.{json,md}`` (``--name``, default ``cold_start``).
 """
 from __future__ import annotations
 
@@ -41,12 +45,23 @@ RUNS = [    # (label, ranks, extra options)
     ("1 rank, -1e-10", 1, ["-ngf_start_perturbation", "-1e-10"]),
     ("2 ranks, +1e-10", 2, ["-ngf_start_perturbation", "1e-10"]),
 ]
-VARIANTS = [  # (label, options), one rank
-    ("drag 1 (full, the guess before)", ["-ngf_guess_drag", "1"]),
-    ("drag 0.5", ["-ngf_guess_drag", "0.5"]),
-    ("floor 1e-16", ["-ngf_guess_floor", "1e-16"]),
-    ("ptc first", ["-ngf_globalization", "ptc"]),
-]
+VARIANTS = {  # (label, options), one rank
+    "start": [
+        ("drag 1 (full, the guess before)", ["-ngf_guess_drag", "1"]),
+        ("drag 0.5", ["-ngf_guess_drag", "0.5"]),
+        ("floor 1e-16", ["-ngf_guess_floor", "1e-16"]),
+        ("ptc first", ["-ngf_globalization", "ptc"]),
+    ],
+    # with --options '-ngf_ptc_power 3 -ngf_ptc_max_growth 4 -ngf_guess_floor 1e-24': each part
+    # of that rule taken back (a later option wins)
+    "rule": [
+        ("SER before: power 2, uncapped, floor 1e-12",
+         ["-ngf_ptc_power", "2", "-ngf_ptc_max_growth", "1e300", "-ngf_guess_floor", "1e-12"]),
+        ("power 3 uncapped", ["-ngf_ptc_max_growth", "1e300"]),
+        ("power 2 (capped at 4)", ["-ngf_ptc_power", "2"]),
+        ("floor 1e-12", ["-ngf_guess_floor", "1e-12"]),
+    ],
+}
 TIMEOUT = 300.0
 
 
@@ -99,14 +114,19 @@ def table(rows: list, columns: list) -> list[str]:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the default configuration only")
+    ap.add_argument("--options", default="", help="PETSc options for every run")
+    ap.add_argument("--variants", choices=sorted(VARIANTS), default="start")
+    ap.add_argument("--name", default="cold_start", help="stem of the result files")
     args = ap.parse_args()
+    base = args.options.split()
+    variants = VARIANTS[args.variants]
     rows = []
     plan = [(c, r) for c in CASES for r in RUNS]
     if not args.quick:
-        plan += [(c, (label, 1, opts)) for c in CASES for label, opts in VARIANTS]
+        plan += [(c, (label, 1, opts)) for c in CASES for label, opts in variants]
     for k, ((case, W, H, theta), (run, ranks, extra)) in enumerate(plan):
         row = {"case": case, "run": run, "W": W, "H": H, "theta_deg": theta, "ranks": ranks,
-               "options": extra, **solve_first_level(W, H, theta, ranks, extra)}
+               "options": base + extra, **solve_first_level(W, H, theta, ranks, base + extra)}
         rows.append(row)
         print(f"[{k + 1}/{len(plan)}] {case}, {run}: "
               f"{row.get('newton', '-')} Newton ({phases_text(row)}), "
@@ -114,14 +134,15 @@ def main():
     md = ["# Cold start: the 1 d level of wide channels", "",
           "`python runs/bench/cold_start.py`: each cell is the Newton iterations of the cold "
           "1 d level (phases: newton, ptc, `vi` = SNESVI fallback, `!` = the phase stopped "
-          "without converging), and its time. One job at a time on this machine.", "",
+          "without converging), and its time. One job at a time on this machine."
+          + (f" Every run with `{args.options}`." if base else ""), "",
           "## Default configuration: ranks and roundoff", ""]
     md += table(rows, [r[0] for r in RUNS])
     if not args.quick:
         md += ["", "## Variants of the start (1 rank)", ""]
-        md += table(rows, [v[0] for v in VARIANTS])
+        md += table(rows, [v[0] for v in variants])
     from ngfpetsc.output import write_json_and_markdown
-    write_json_and_markdown(RESULTS, "cold_start", rows, "\n".join(md) + "\n")
+    write_json_and_markdown(RESULTS, args.name, rows, "\n".join(md) + "\n")
     print("\n".join(md))
 
 

@@ -1,6 +1,6 @@
 """Robustness matrix: run a list of hard scenes and tabulate how each one ends.
 
-    python runs/stress/matrix.py [--quick] [--out runs/stress/results]
+    python runs/stress/matrix.py [--quick] [--out runs/stress/results] [--options '-ngf_...']
 
 For every case: converged or the reason, Newton iterations (all stages), wall time, min g,
 max mu/mu_2, the wall complementarity residual, and Q*. Writes ``matrix.json`` and ``matrix.md``
@@ -74,11 +74,13 @@ QUICK = {"paper W19 28.0 deg", "near onset W10 22.0 deg 1 d", "narrow W5", "coar
          "deep H60", "deep H80"}
 
 
-def run_case(label, sets, out_root: Path, timeout: float, ranks: int = 1) -> dict:
+def run_case(label, sets, out_root: Path, timeout: float, ranks: int = 1,
+             options: tuple = ()) -> dict:
+    """One case in its own process; ``options``: PETSc options added to every case."""
     from ngfpetsc.studies import run_cli
     out = out_root / "cases" / label.replace(" ", "_").replace("=", "").replace(",", "")
-    r = run_cli(["run", BASE, "--no-plot", "-ngf_quiet"] + [a for s in sets for a in ("--set", s)],
-                out, ranks=ranks, timeout=timeout)
+    r = run_cli(["run", BASE, "--no-plot", "-ngf_quiet"] + [a for s in sets for a in ("--set", s)]
+                + list(options), out, ranks=ranks, timeout=timeout)
     err = [f"timed out after {timeout:.0f} s"] if r.exit is None else r.stderr.strip().splitlines()
     row = {"case": label, "exit": r.exit, "time_s": round(r.seconds, 2)}
     try:
@@ -115,13 +117,16 @@ def main():
     ap.add_argument("--quick", action="store_true", help="only the fast subset")
     ap.add_argument("--out", default=str(ROOT / "runs" / "stress" / "results"))
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per case")
+    ap.add_argument("--options", default="", help="PETSc options for every case, e.g. "
+                    "'-ngf_ptc_power 3' (a solver variant measured against the default)")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     cases = [c for c in CASES if not a.quick or c[0] in QUICK]
     rows, t0 = [], time.perf_counter()
     for k, (label, sets, *rest) in enumerate(cases):
-        row = run_case(label, sets, out, a.timeout, ranks=rest[0] if rest else 1)
+        row = run_case(label, sets, out, a.timeout, ranks=rest[0] if rest else 1,
+                       options=tuple(a.options.split()))
         rows.append(row)
         print(f"[{k + 1}/{len(cases)}] {label}: "
               f"{'converged' if row.get('converged') else row.get('reason')}"
