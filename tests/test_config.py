@@ -188,3 +188,18 @@ def test_options_that_would_solve_on_other_grids_are_refused_with_the_reason():
     # PCMG from the DMDA's own coarsening: 25 x 32 points (0.25 d), 13 x 16 (0.5 d) do not halve
     with pytest.raises(config.OptionError, match="-pc_type mg -pc_mg_levels 2"):
         _solve_with({"pc_type": "mg", "pc_mg_levels": "2", "ksp_type": "gmres"})
+
+
+def test_a_growth_cap_below_one_is_refused_and_a_given_cap_is_read():
+    opts = PETSc.Options()
+    opts.setValue("ngf_ptc_max_growth", "0.5")
+    try:
+        with pytest.raises(config.OptionError, match="-ngf_ptc_max_growth"):
+            config.read({})
+    finally:
+        opts.delValue("ngf_ptc_max_growth")
+    opts.setValue("ngf_ptc_max_growth", "4")
+    try:
+        assert config.read({}).ptc_max_growth == 4.0
+    finally:
+        opts.delValue("ngf_ptc_max_growth")

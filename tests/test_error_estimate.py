@@ -142,8 +142,39 @@ def test_the_figures_ngf_bars_are_the_estimates_gci_and_the_coarse_grids_distanc
     value, bar = coarse_point(est, "Q_prime", W)
     assert value == pytest.approx(f[1] / W**2.5, rel=1e-14)
     assert bar == pytest.approx(3 * (f[1] - 100.0) / W**2.5, rel=1e-12)
+    # v'_max = v_max / W^(3/2), the same relative error as v_max
+    v = [2 * (1 - 0.02 * h**2) for h in (0.5, 1.0)]
+    est["v_max"] = richardson(v, 2.0)
+    assert gci_bar(est, "v_max_prime", v[0] / W**1.5) == pytest.approx(
+        3 * (2.0 - v[0]) / W**1.5, rel=1e-12)
+    value, bar = coarse_point(est, "v_max_prime", W)
+    assert (value, bar) == pytest.approx((v[1] / W**1.5, 3 * (2.0 - v[1]) / W**1.5), rel=1e-12)
     assert gci_abs(est, "Q_star") == pytest.approx(3 * 0.25, rel=1e-12)
     for missing in (None, {"unavailable": "no coarser grid"}):     # nothing is drawn
         assert math.isnan(gci_bar(missing, "Q_prime", 1.0))
         assert all(math.isnan(x) for x in coarse_point(missing, "v_max_prime", W))
     assert math.isnan(gci_abs(est, "stick_depth"))
+
+
+def test_the_estimate_solves_the_coarsest_grid_first_and_starts_each_finer_one_from_it():
+    """``estimate`` solves 4h cold, then 2h from the 4h solution (``coarse``), and reports the
+    values in the order h, 2h, 4h."""
+    from types import SimpleNamespace
+    from conftest import scene
+    from ngfpetsc.error_estimate import estimate
+    sc = scene(W=8.0, H=8.0, spacing=0.25)
+    calls = []
+
+    def solve(s, below):
+        calls.append((s.geometry.dx, None if below is None else below.dx))
+        return SimpleNamespace(converged=True, reason="", dx=s.geometry.dx)
+
+    def collect(sol):
+        return {"scalars": {"Q_star": 1.0 + sol.dx**2, "v_max": 1.0, "h_flow": 1.0,
+                            "lambda": 1.0}, "walls": {}}
+    out = estimate(sc, {"Q_star": 1.0625, "v_max": 1.0, "h_flow": 1.0, "lambda": 1.0,
+                        "stick_depth": None}, solve, collect)
+    assert calls == [(1.0, None), (0.5, 1.0)]
+    assert out["Q_star"]["values"] == [1.0625, 1.25, 2.0]
+    assert out["Q_star"]["order"] == pytest.approx(2.0) and out["spacings"][1:] == [[0.5, 0.5],
+                                                                                    [1.0, 1.0]]

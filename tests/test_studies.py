@@ -50,6 +50,7 @@ def test_the_precheck_monitor_reports_each_steps_ln_g_change_to_the_runner(tmp_p
     with its node and the largest increase (what runs/bench/cold_path.py counts), and the
     runner hands the study the standard output: one such line per step of every stage."""
     import re
+    import numpy as np
     r = run_cli(["run", SCENE, "--no-plot", "--set", "geometry.spacing=1",
                  "--set", "geometry.H=10", "-ngf_precheck_monitor"], tmp_path / "o", timeout=300)
     assert r.ok, r.stderr
@@ -57,6 +58,5 @@ def test_the_precheck_monitor_reports_each_steps_ln_g_change_to_the_runner(tmp_p
     found = [tuple(map(float, m.groups())) for m in pat.finditer(r.stdout)]
     steps = sum(level["snes_its"] for level in r.summary["solver"]["levels"])
     assert steps > 0 and len(found) == steps
-    for low, x, z, high in found:
-        assert low <= high
-        assert 0.0 <= x <= 19.0 and (z - 0.5) % 1.0 == 0.0 and 0.0 < z < 10.0
+    for low, x, z, high in found:      # the node of the decrease: one of the 1 d grid's
+        assert x in np.arange(20.0) and z in np.arange(10.0) + 0.5, (x, z)

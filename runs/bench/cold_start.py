@@ -118,6 +118,8 @@ def main():
     ap.add_argument("--variants", choices=sorted(VARIANTS), default="start")
     ap.add_argument("--name", default="cold_start", help="stem of the result files")
     args = ap.parse_args()
+    if args.variants == "rule" and not args.options:
+        ap.error("--variants rule takes a rule back part by part: give the rule with --options")
     base = args.options.split()
     variants = VARIANTS[args.variants]
     rows = []
@@ -139,7 +141,8 @@ def main():
           "## Default configuration: ranks and roundoff", ""]
     md += table(rows, [r[0] for r in RUNS])
     if not args.quick:
-        md += ["", "## Variants of the start (1 rank)", ""]
+        md += ["", "## Variants of the start (1 rank)" if args.variants == "start" else
+               "## The rule taken back part by part (1 rank)", ""]
         md += table(rows, [v[0] for v in variants])
     from ngfpetsc.output import write_json_and_markdown
     write_json_and_markdown(RESULTS, args.name, rows, "\n".join(md) + "\n")

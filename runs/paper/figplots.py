@@ -65,6 +65,19 @@ def fig2_profile_panels(ax_lin, ax_log, c: dict, angles) -> list:
     return handles + angle_handles(angles) + [stick_handle()]
 
 
+def fig2_bar_note(c: dict) -> str:
+    """The caption's line on the steady NGF's stick/slip bar, naming the grids it came from
+    ('' where no run has an estimate: ``--quick`` on a grid without coarser levels)."""
+    est = [r.get("error_estimate") for a in c["angles"].values() for r in a["runs"].values()
+           if r["kind"] == "steady"]
+    spacings = next((e["spacings"][1:] for e in est if e and "spacings" in e), None)
+    if not spacings:
+        return ""
+    grids = " and ".join(f"${sp[0]:g}$" for sp in spacings)
+    return ("\n" + r"Bar on the steady NGF's stick/slip boundary: its grid-convergence index "
+            rf"(from {grids}$\,d$)")
+
+
 def fig2_figure(c: dict, path: Path):
     import matplotlib.pyplot as plt
     fig = plt.figure(figsize=(6.9, 6.6))
@@ -80,9 +93,8 @@ def fig2_figure(c: dict, path: Path):
     panel_letter(ax_lin, "c")
     panel_letter(ax_log, "d")
     fig.text(0.5, 0.035, rf"$W = 19d$, $H = 20d$, grid ${c['spacing']:g}\,d$. " + ISOLINE_NOTE
-             + r"; $v_{\rm wall} = v(x = d, z)$." + "\n" + r"Bar on the steady NGF's "
-             r"stick/slip boundary: its grid-convergence index (from $0.25$ and $0.5\,d$)",
-             ha="center", va="top", fontsize=8)
+             + r"; $v_{\rm wall} = v(x = d, z)$." + fig2_bar_note(c), ha="center", va="top",
+             fontsize=8)
     save(fig, path)
 
 
@@ -128,10 +140,14 @@ straight (the same decay, decade after decade) and carries nothing new."""
 
 
 def fig3_bar_note(runs: dict) -> str:
-    """The caption's account of the bars too small to see: v_max's largest relative GCI."""
+    """The caption's line on the bars, with v_max's largest relative GCI (too small to see);
+    '' where no run has an estimate (``--quick``: 1 d has no coarser grid)."""
     rel = [((r.get("error_estimate") or {}).get("v_max") or {}).get("rel") for r in runs.values()]
     rel = [x for x in rel if x is not None]
-    return rf" (at most ${100 * max(rel):.2g}\,\%$)" if rel else ""
+    if not rel:
+        return ""
+    return ("\n" + r"Bars: grid-convergence index (the angle solved again on $2h$) of the "
+            rf"stick/slip depth and of $v_{{\max}}$ in (d) (at most ${100 * max(rel):.2g}\,\%$)")
 
 
 def fig3_figure(c: dict, path: Path):
@@ -182,9 +198,7 @@ def fig3_figure(c: dict, path: Path):
     fig.text(0.5, 0.0, rf"$W = 142d$, $H = 140d$, grid ${c['spacing']:g}\,d$, $\theta$ by "
              r"flow-rate control to the flow rate $Q^* = \frac{1}{W}\int v\,dx\,dz\,/\,"
              r"(d^2\sqrt{Gd})$." + "\n" + ISOLINE_NOTE + r"; (e) down to $10^{-8}$ of the "
-             r"largest $v_{\rm wall}$." + "\n" + r"Bars: grid-convergence index (the angle "
-             r"solved again on $1\,d$) of the stick/slip depth and of $v_{\max}$ in (d)"
-             + fig3_bar_note(runs), ha="center", va="top", fontsize=8)
+             r"largest $v_{\rm wall}$." + fig3_bar_note(runs), ha="center", va="top", fontsize=8)
     fig.subplots_adjust(bottom=0.17, top=0.96, left=0.09, right=0.98)
     save(fig, path)
 
@@ -230,7 +244,8 @@ def fig4_curves(c: dict, fig3: dict | None) -> list:
         q1, qe = zip(*(coarse_point(r.get("error_estimate"), "Q_prime", 142.0) for r in runs))
         v1, ve = zip(*(coarse_point(r.get("error_estimate"), "v_max_prime", 142.0)
                        for r in runs))
-        wide = (wide[0][:-1] + gci_note(q1, qe, v1, ve) + " at the fig. 3 angles)",
+        note = gci_note(q1, qe, v1, ve, word="error")
+        wide = (wide[0][:-1] + (note + " at the fig. 3 angles" if note else "") + ")",
                 *wide[1:])
         out += [wide, (None, q1, tt, v1, dict(color="#D55E00", ls="none"), qe, ve)]
     else:
@@ -263,16 +278,16 @@ def local_curves(loc: dict, cols) -> list:
     return out
 
 
-def gci_note(q, qerr, v, verr) -> str:
+def gci_note(q, qerr, v, verr, word: str = "GCI") -> str:
     """'; GCI <= a % in Q', b % in v'_max' for a curve's bars (values q, v of Q' and v'_max
-    with their bars), '' without bars."""
+    with their bars; ``word`` names what the bars are), '' without bars."""
     def largest(vals, errs):
         rel = [e / x for e, x in zip(errs or [], vals) if np.isfinite(e)]
         return max(rel) if rel else None
     rq, rv = largest(q, qerr), largest(v, verr)
     if rq is None:
         return ""
-    note = rf"; GCI $\leq {100 * rq:.2g}\,\%$ in $Q'$"
+    note = rf"; {word} $\leq {100 * rq:.2g}\,\%$ in $Q'$"
     return note + (rf", ${100 * rv:.2g}\,\%$ in $v'_{{\max}}$" if rv is not None else "")
 
 
@@ -307,10 +322,15 @@ def fig5_Q_panel(ax, c: dict, err: dict | None = None):
     solved (``figrecords.lambda_point_error``), drawn as a bar on the H = 60 curve."""
     rows, deep = c["sweep_w19"], c["sweep_w19_H60"]
     q = lambda rr: [r["Q_prime"] for r in rr]                    # noqa: E731
-    ax.plot(q(rows), [r["h_flow"] for r in rows], color="#0072B2", ls="-",
-            label=r"$h/d$ ($H = 20d$)")
-    ax.plot(q(rows), [r["lambda"] or np.nan for r in rows], color="#D55E00", ls=(0, (5, 2)),
-            label=r"$\lambda/d$ ($H = 20d$)")
+    for key, sym, col, ls in (("h_flow", "h", "#0072B2", "-"),
+                              ("lambda", r"\lambda", "#D55E00", (0, (5, 2)))):
+        y = [r[key] if r[key] is not None else np.nan for r in rows]
+        bars = [gci_bar(r.get("error_estimate"), key, v) for r, v in zip(rows, y)]
+        rel = [b / v for b, v in zip(bars, y) if np.isfinite(b) and v]
+        note = rf"; GCI $\leq {100 * max(rel):.2g}\,\%$" if rel else ""
+        ax.plot(q(rows), y, color=col, ls=ls, label=rf"${sym}/d$ ($H = 20d${note})")
+        if rel:     # the sweep's grid-convergence index at each angle (0.5 and 1 d again)
+            ax.errorbar(q(rows), y, yerr=bars, fmt="none", ecolor=col, elinewidth=0.8)
     ax.plot(q(deep), [r["lambda"] or np.nan for r in deep], color="#009E73", ls=(0, (1, 1.3)),
             lw=1.5, label=r"$\lambda/d$ ($H = 60d$, $0.5\,d$)")
     if err:     # the 0.5 d value's distance from its Richardson limit (lambda_grid.json)

@@ -249,13 +249,13 @@ def coarse_point(estimate: dict | None, quantity: str, W: float) -> tuple[float,
 
 def ngf_bars(rows: list[dict]) -> dict | None:
     """The largest relative bars of a Fig. 4 NGF curve (rows with ``error_estimate``) in Q'
-    and v'_max, and the orders used: what docs/validation.md quotes."""
+    and v'_max, and the orders used: what docs/accuracy.md quotes."""
     est = [r["error_estimate"] for r in rows if r.get("error_estimate")]
     if not est:
         return None
     out = {}
     for q in ("Q_star", "v_max"):
-        recs = [e[q] for e in est if e.get(q)]
+        recs = [e[q] for e in est if e.get(q) and e[q].get("rel") is not None]
         if recs:
             out[q] = {"max_rel": max(r["rel"] for r in recs),
                       "min_rel": min(r["rel"] for r in recs),

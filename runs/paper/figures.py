@@ -45,8 +45,9 @@ v_wall panel; the stick/slip boundary is where the grains stop slipping on the s
   two grids are within 10 % (``figrecords.corrected_local_sweep``).
   The largest differences between the curves of the two widths go to figures.json
   (``fig4_collapse``, ``fig4_collapse_local``).
-* ``fig5.png``: (a) h/d and lambda/d against Q' for W = 19 (the fig4 sweep, and lambda again with
-  H = 60, where the floor is far from the fit window); (b) lambda/d against W/d for W = 12, 19, 38,
+* ``fig5.png``: (a) h/d and lambda/d against Q' for W = 19 (the fig4 sweep with its
+  grid-convergence index as bars, and lambda again with H = 60, where the floor is far from the
+  fit window); (b) lambda/d against W/d for W = 12, 19, 38,
   71, 142 at 1 d, 24 deg, H = max(60, W), with the least-squares power law and the W^(1/4) law
   with its least-squares prefactor, open markers for the 10 d and 20 d fit windows; (c) the
   centre-line tails ln v_center against z - z_top with the default 5 d fit window shaded and the

@@ -82,7 +82,8 @@ def run_case(label, sets, out_root: Path, timeout: float, ranks: int = 1,
     r = run_cli(["run", BASE, "--no-plot", "-ngf_quiet"] + [a for s in sets for a in ("--set", s)]
                 + list(options), out, ranks=ranks, timeout=timeout)
     err = [f"timed out after {timeout:.0f} s"] if r.exit is None else r.stderr.strip().splitlines()
-    row = {"case": label, "exit": r.exit, "time_s": round(r.seconds, 2)}
+    row = {"case": label, "exit": r.exit, "time_s": round(r.seconds, 2),
+           **({"options": list(options)} if options else {})}
     try:
         if r.summary is None:
             raise KeyError("no summary.json")
@@ -131,7 +132,8 @@ def main():
         print(f"[{k + 1}/{len(cases)}] {label}: "
               f"{'converged' if row.get('converged') else row.get('reason')}"
               f" ({row['time_s']:.1f} s, {row.get('newton')} Newton)", flush=True)
-        write_json_and_markdown(out, "matrix", rows, markdown(rows), indent=2)
+        head = f"Every case with `{a.options}`.\n\n" if a.options else ""
+        write_json_and_markdown(out, "matrix", rows, head + markdown(rows), indent=2)
     print(f"{len(rows)} cases in {time.perf_counter() - t0:.0f} s -> {out / 'matrix.md'}")
 
 
