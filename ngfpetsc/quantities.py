@@ -119,6 +119,11 @@ def default_window(z: np.ndarray, mu_center: np.ndarray, mu_s: float,
     return z_top, max(z_bottom, z_top)
 
 
+WIDTH_SCALED = {"Q_prime": ("Q_star", 2.5), "v_max_prime": ("v_max", 1.5)}
+"""The width-scaled quantities (the paper's Fig. 4): name -> (quantity, power of W / d),
+Q' = Q* / W^(5/2), v'_max = v_max / W^(3/2)."""
+
+
 def summarize(x, z, dz, H, v, mu, mu_s, window=None,
               creeping_tail: bool = True) -> tuple[dict, dict]:
     """Scalars for summary.json and the profiles for fields.h5.
@@ -138,9 +143,9 @@ def summarize(x, z, dz, H, v, mu, mu_s, window=None,
            else default_window(z, interp_x(x, mu, 0.5 * W), mu_s, H))
     out = {
         "Q_star": Q,
-        "Q_prime": Q / W**2.5,
+        "Q_prime": Q / W**WIDTH_SCALED["Q_prime"][1],
         "v_max": v_max,
-        "v_max_prime": v_max / W**1.5,
+        "v_max_prime": v_max / W**WIDTH_SCALED["v_max_prime"][1],
         "h_flow": Q / v_max if v_max > 0 else None,
     }
     fit = decay_length(z, v_center, win)

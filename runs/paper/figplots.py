@@ -224,36 +224,34 @@ def fig4_curves(c: dict, fig3: dict | None) -> list:
         return ([r["Q_prime"] for r in rows], tan_deg([r["theta_deg"] for r in rows]),
                 [r["v_max_prime"] for r in rows])
 
-    def ngf(label, q, tt, v, style, qerr=None, verr=None):
-        return (label + gci_note(q, qerr, v, verr) + ")", q, tt, v, style, qerr, verr)
-
     def bars(rows):
         return [[gci_bar(r.get("error_estimate"), k, r[k]) for r in rows]
                 for k in ("Q_prime", "v_max_prime")]
-    loc = c["local"]
-    out = [ngf(r"NGF, $W = 19d$ ($0.25\,d$", *cols(c["sweep_w19"]),
-               dict(color="#0072B2", ls="-"), *bars(c["sweep_w19"]))]
-    wide = ngf(r"NGF, $W = 142d$ ($1\,d$", *cols(c["sweep_w142"]),
-               dict(color="#D55E00", ls=(0, (5, 2))))
-    if not fig3:
-        return out + [wide] + local_curves(loc, cols)
-    runs = list(fig3.values())
+    runs = list(fig3.values()) if fig3 else []
     tt = tan_deg([r["control"]["theta_deg"] for r in runs])
+    w19, wide, note, extra = c["sweep_w19"], c["sweep_w142"], "", []
     if any(r.get("error_estimate") for r in runs):
         # the 1 d sweep's own bars, at its values for the fig. 3 angles (on the dashed curve)
-        q1, qe = zip(*(coarse_point(r.get("error_estimate"), "Q_prime", 142.0) for r in runs))
-        v1, ve = zip(*(coarse_point(r.get("error_estimate"), "v_max_prime", 142.0)
-                       for r in runs))
+        (q1, qe), (v1, ve) = (zip(*(coarse_point(r.get("error_estimate"), k, 142.0)
+                                    for r in runs)) for k in ("Q_prime", "v_max_prime"))
         note = gci_note(q1, qe, v1, ve, word="error")
-        wide = (wide[0][:-1] + (note + " at the fig. 3 angles" if note else "") + ")",
-                *wide[1:])
-        out += [wide, (None, q1, tt, v1, dict(color="#D55E00", ls="none"), qe, ve)]
-    else:
-        out.append(wide)
-    out.append(ngf(r"NGF, $W = 142d$ ($0.5\,d$, fig. 3 runs", [r["Q_prime"] for r in runs],
-                   tt, [r["v_max_prime"] for r in runs],
-                   dict(color="k", ls="none", marker="^", ms=5), *bars(runs)))
-    return out + local_curves(loc, cols)
+        note = note and note + " at the fig. 3 angles"
+        extra = [(None, q1, tt, v1, dict(color="#D55E00", ls="none"), qe, ve)]
+    out = [(r"NGF, $W = 19d$ ($0.25\,d$" + gci_note(*ngf_bar_values(w19, bars(w19))) + ")",
+            *cols(w19), dict(color="#0072B2", ls="-"), *bars(w19)),
+           (r"NGF, $W = 142d$ ($1\,d$" + note + ")", *cols(wide),
+            dict(color="#D55E00", ls=(0, (5, 2))), None, None)] + extra
+    if runs:
+        out.append((r"NGF, $W = 142d$ ($0.5\,d$, fig. 3 runs"
+                    + gci_note(*ngf_bar_values(runs, bars(runs))) + ")",
+                    [r["Q_prime"] for r in runs], tt, [r["v_max_prime"] for r in runs],
+                    dict(color="k", ls="none", marker="^", ms=5), *bars(runs)))
+    return out + local_curves(c["local"], cols)
+
+
+def ngf_bar_values(rows: list, errs: list) -> tuple:
+    """(Q', its bars, v'_max, its bars) of rows and their ``bars``: ``gci_note``'s arguments."""
+    return [r["Q_prime"] for r in rows], errs[0], [r["v_max_prime"] for r in rows], errs[1]
 
 
 def local_curves(loc: dict, cols) -> list:
@@ -278,13 +276,16 @@ def local_curves(loc: dict, cols) -> list:
     return out
 
 
+def largest_rel(values, bars) -> float | None:
+    """The largest bar relative to its value (bars that are nan: none drawn), None if none."""
+    rel = [e / x for e, x in zip(bars or [], values) if np.isfinite(e) and x]
+    return max(rel) if rel else None
+
+
 def gci_note(q, qerr, v, verr, word: str = "GCI") -> str:
     """'; GCI <= a % in Q', b % in v'_max' for a curve's bars (values q, v of Q' and v'_max
     with their bars; ``word`` names what the bars are), '' without bars."""
-    def largest(vals, errs):
-        rel = [e / x for e, x in zip(errs or [], vals) if np.isfinite(e)]
-        return max(rel) if rel else None
-    rq, rv = largest(q, qerr), largest(v, verr)
+    rq, rv = largest_rel(q, qerr), largest_rel(v, verr)
     if rq is None:
         return ""
     note = rf"; {word} $\leq {100 * rq:.2g}\,\%$ in $Q'$"
@@ -326,10 +327,10 @@ def fig5_Q_panel(ax, c: dict, err: dict | None = None):
                               ("lambda", r"\lambda", "#D55E00", (0, (5, 2)))):
         y = [r[key] if r[key] is not None else np.nan for r in rows]
         bars = [gci_bar(r.get("error_estimate"), key, v) for r, v in zip(rows, y)]
-        rel = [b / v for b, v in zip(bars, y) if np.isfinite(b) and v]
-        note = rf"; GCI $\leq {100 * max(rel):.2g}\,\%$" if rel else ""
+        rel = largest_rel(y, bars)
+        note = rf"; GCI $\leq {100 * rel:.2g}\,\%$" if rel is not None else ""
         ax.plot(q(rows), y, color=col, ls=ls, label=rf"${sym}/d$ ($H = 20d${note})")
-        if rel:     # the sweep's grid-convergence index at each angle (0.5 and 1 d again)
+        if rel is not None:     # the sweep's GCI at each angle (0.5 and 1 d again)
             ax.errorbar(q(rows), y, yerr=bars, fmt="none", ecolor=col, elinewidth=0.8)
     ax.plot(q(deep), [r["lambda"] or np.nan for r in deep], color="#009E73", ls=(0, (1, 1.3)),
             lw=1.5, label=r"$\lambda/d$ ($H = 60d$, $0.5\,d$)")

@@ -12,7 +12,8 @@ import numpy as np
 
 from figcommon import LAMBDA_WINDOWS, RECORD_PATH
 from ngfpetsc.error_estimate import LOCAL_ORDER
-from ngfpetsc.quantities import decade_window, decay_length, fixed_power_law_fit, power_law_fit
+from ngfpetsc.quantities import (WIDTH_SCALED, decade_window, decay_length, fixed_power_law_fit,
+                                 power_law_fit)
 
 DEEP_DECADES = (6, 8)
 """The paper's own lambda, the decay at large depth: fitted on the centre line between 10^-6
@@ -199,7 +200,7 @@ def local_correction_check(corrected: dict | None, W: float) -> dict | None:
     if study is None or row is None:
         return None
     limit = study["Q_star"]["richardson_limit"]
-    scale = W ** 2.5
+    scale = W ** WIDTH_SCALED["Q_prime"][1]
     return {"source": "runs/validation/results/local_grid.json", "theta_deg": 28.0,
             "Q_star_corrected": row["Q_prime"] * scale, "Q_star_limit": limit,
             "corrected_rel_diff": row["Q_prime"] * scale / limit - 1.0,
@@ -213,15 +214,12 @@ def record_fig3(c: dict) -> dict:
                      for q, run in c["runs"].items()}}
 
 
-SCALED = {"Q_prime": ("Q_star", 2.5), "v_max_prime": ("v_max", 1.5)}
-"""Fig. 4's scaled quantities: Q' = Q* / W^(5/2), v'_max = v_max / W^(3/2) (W in d)."""
-
-
 def gci_bar(estimate: dict | None, quantity: str, value: float) -> float:
     """The error bar of ``value`` (a quantity of ``ngfpetsc.error_estimate.QUANTITIES`` or a
-    scaled one of :data:`SCALED`, which shares its relative error): the grid-convergence index
-    ``value * rel`` of the solve's estimate; nan where there is none (nothing is drawn)."""
-    rec = (estimate or {}).get(SCALED.get(quantity, (quantity,))[0])
+    width-scaled one of ``quantities.WIDTH_SCALED``, which shares its relative error): the
+    grid-convergence index ``value * rel`` of the solve's estimate; nan where there is none
+    (nothing is drawn)."""
+    rec = (estimate or {}).get(WIDTH_SCALED.get(quantity, (quantity,))[0])
     return value * rec["rel"] if rec and rec.get("rel") is not None else math.nan
 
 
@@ -236,9 +234,9 @@ def coarse_point(estimate: dict | None, quantity: str, W: float) -> tuple[float,
     """The value on the estimate's grid 2h and its bar, F_s |f_2 - limit| (the coarse
     value's distance from the Richardson limit, with the estimate's safety factor): where
     Fig. 4 draws the W = 142, 1 d sweep's own grid error, at the Fig. 3 angles solved on
-    0.5 and 1 d. ``quantity`` may be scaled (:data:`SCALED`, W in d); (nan, nan) without an
-    estimate."""
-    base, power = SCALED.get(quantity, (quantity, 0.0))
+    0.5 and 1 d. ``quantity`` may be width-scaled (``quantities.WIDTH_SCALED``, W in d);
+    (nan, nan) without an estimate."""
+    base, power = WIDTH_SCALED.get(quantity, (quantity, 0.0))
     rec = (estimate or {}).get(base)
     if not rec:
         return math.nan, math.nan

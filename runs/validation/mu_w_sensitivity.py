@@ -29,6 +29,7 @@ CASES = [   # (label, W, H, spacing, angles, Q' at which to compare)
 def sweep(chain, comm=None):
     """One theta sweep (W, H, spacing, angles, mu_w), warm-started angle to angle:
     [(theta, Q')]."""
+    from ngfpetsc.quantities import WIDTH_SCALED
     from ngfpetsc.scene import scene_from_dict
     from ngfpetsc.solver import solve
     W, H, spacing, angles, mu_w = chain
@@ -39,7 +40,7 @@ def sweep(chain, comm=None):
         sol = solve(sc, X0=X, verbose=False, comm=comm)
         assert sol.converged, (W, th, mu_w, sol.reason)
         X = sol.start_state
-        out.append((th, sol.flow_rate() / W**2.5))
+        out.append((th, sol.flow_rate() / W**WIDTH_SCALED["Q_prime"][1]))
     return out
 
 
