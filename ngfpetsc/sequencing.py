@@ -5,9 +5,8 @@ still divides W and H into whole intervals, has at least 8 intervals each way, a
 stays at or below ``coarsest`` (0.5 d by default: the non-local length A d must stay resolved).
 
 Interpolation is bilinear in (x, z) of the stored unknowns ell and ln g (see ``grid``), on the
-coarse nodes extended by the boundary values that are known: ell at the free surface
-(second-order extrapolation) and ell = v = 0 at the floor; ln g is held constant into the
-boundary half cells (dg/dn = 0).
+coarse nodes extended to the free surface by linear extrapolation of both, to the floor by
+ell = v = 0 and ln g held constant (``prolong``).
 """
 from __future__ import annotations
 
@@ -65,7 +64,7 @@ def prolong(coarse: Grid, Xc: PETSc.Vec, fine: Grid) -> PETSc.Vec:
     ell, lg = u[..., V], u[..., G]
     z_ext = np.concatenate([[0.0], coarse.z, [coarse.H]])
     ell_ext = np.vstack([1.5 * ell[0] - 0.5 * ell[1], ell, np.zeros(coarse.nx + 1)])
-    lg_ext = np.vstack([lg[0], lg, lg[-1]])
+    lg_ext = np.vstack([1.5 * lg[0] - 0.5 * lg[1], lg, lg[-1]])
     (xs, ys), (xm, ym) = fine.da.getCorners()
     xf, zf = np.meshgrid(fine.x[xs:xs + xm], fine.z[ys:ys + ym])
     pts = np.column_stack([zf.ravel(), xf.ravel()])

@@ -140,23 +140,46 @@ def test_ctrl_c_in_a_sweep_keeps_the_finished_points(tmp_path):
     assert not (out / "points" / "001").exists()
 
 
-def test_a_diverging_pseudo_transient_phase_ends_finite_not_in_nan(tmp_path):
-    """No-slip walls at 0.25 d (a known failure, docs/robustness.md): the 0.25 d stage's PTC
-    left the physical domain, |F| grew from 0.6 to 1e19 and the next residual overflowed, so
-    the solve ended in DIVERGED_FNORM_NAN. Now a step is halved until its residual is finite
-    and a phase whose |F| grows 1e8-fold ends as DIVERGED_DTOL: still exit 3, but from a finite
-    state, and the reason says divergence, not NaN."""
-    import json
-
+def _no_slip_run(tmp_path, spacing):
     from conftest import ROOT, run_cli
     out = tmp_path / "ns"
     r = run_cli(["run", str(ROOT / "runs" / "paper" / "fig2_theta28.0.toml"), "--out", str(out),
                  "--set", "effects.walls=no_slip", "--set", "effects.mu_w=",
-                 "--set", "geometry.spacing=0.25", "--set", "control.theta_deg=26",
+                 "--set", f"geometry.spacing={spacing}", "--set", "control.theta_deg=26",
                  "--no-plot"])
-    assert r.returncode == 3, r.stderr
-    assert "FNORM_NAN" not in r.stderr and "DIVERGED_DTOL" in r.stderr
-    # and the run is warned that no-slip walls have no grid-converged answer (wall_laws)
+    # every run is warned that no-slip walls have no grid-converged answer (wall_laws)
     assert "warning: no-slip walls meet the free surface in a singular corner" in r.stderr
+    return r, out
+
+
+def test_no_slip_walls_at_a_quarter_d_converge_cold_to_the_warm_started_solution(tmp_path):
+    """No-slip walls, W = 19, 26 deg, 0.25 d: the cold solve failed (DIVERGED_FNORM_NAN, then
+    DIVERGED_DTOL at its 0.25 d stage) while a warm start from the 24 deg solution converged to
+    Q* = 4.696296 (runs/validation/results/no_slip_grid.md). With the refined stages' ln g
+    extrapolated to the free surface (``sequencing.prolong``) the cold solve reaches the same
+    solution: both solve the same discrete equations to pointwise 1e-9."""
+    import json
+
+    r, out = _no_slip_run(tmp_path, 0.25)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["solver"]["converged"]
+    assert abs(summary["Q_star"] / 4.696296 - 1) < 1e-6
+
+
+def test_a_diverging_pseudo_transient_phase_ends_finite_not_in_nan(tmp_path):
+    """No-slip walls at 0.125 d (a known failure, docs/robustness.md; at 0.25 d until the
+    refined stages' start changed): a PTC phase left the physical domain, |F| grew from 0.6
+    to 1e19 and the next residual overflowed, so the solve ended in DIVERGED_FNORM_NAN. Now a
+    step is halved until its residual is finite and a phase whose |F| grows 1e8-fold ends as
+    DIVERGED_DTOL: still exit 3, but from a finite state, and the reason says divergence, not
+    NaN."""
+    import json
+
+    r, out = _no_slip_run(tmp_path, 0.125)
+    assert r.returncode == 3, r.stderr
+    assert "FNORM_NAN" not in r.stderr and "did not converge" in r.stderr
     solver = json.loads((out / "summary.json").read_text())["solver"]
     assert not solver["converged"] and "FNORM_NAN" not in solver["reason"]
+    reasons = [p["reason"] for level in solver["levels"] for p in level["phases"]]
+    assert "DIVERGED_DTOL" in reasons and not any("NAN" in x for x in reasons)
