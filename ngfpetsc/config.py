@@ -65,6 +65,11 @@ OPTIONS: tuple[Option, ...] = (
            True),
     Option("precheck_monitor", bool,
            "print the step lengths chosen by the pre-check (domain, merit)", False),
+    Option("second_order_start", str, "what the second-order equations of the scene's grid "
+           "start from: the coarser grid's nodal solution interpolated (interpolated), or the "
+           "nodal solution on the scene's grid itself, one stage more (nodal); a cold start on "
+           "the scene's grid always takes the nodal stage first", "interpolated",
+           choices=("interpolated", "nodal")),
     Option("continuation", str, "continuation in theta when a direct solve fails",
            scene_key="continuation", choices=("auto", "none")),
     Option("depth_continuation", str, "solve shallower layers first (auto: deep static bulk)",
@@ -111,6 +116,7 @@ class SolverConfig:
     iterates: str
     eliminate_g: bool
     precheck_monitor: bool
+    second_order_start: str
     continuation: str
     depth_continuation: str
     grid_sequence: str

@@ -227,7 +227,7 @@ class ForwardMap:
         try:
             # trial points outside the physical domain make NaNs the solver handles
             with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-                sol = solve(scene, X0=X0, verbose=False, comm=self.comm)
+                sol = solve(scene, X0=X0, verbose=False, comm=self.comm, starts_others=True)
         except NoFlowError as exc:
             raise FitError(f"no steady flow at theta_deg = {theta:g} for "
                            f"{self.describe(p)}: {exc}") from None

@@ -116,7 +116,8 @@ def solve_flow_rate(scene: Scene, rtol: float = 1e-4, max_solves: int = 40,
 def _evaluate(scene: Scene, theta_deg: float, history: list, verbose: bool, X0=None,
               coarse=None, comm=None):
     target = scene.Q_star
-    sol = solve(scene.at_angle(theta_deg), X0=X0, verbose=False, coarse=coarse, comm=comm)
+    sol = solve(scene.at_angle(theta_deg), X0=X0, verbose=False, coarse=coarse, comm=comm,
+                starts_others=True)
     if not sol.converged:
         msg = (f"control.Q_star: the solve at theta = {theta_deg:.4f} deg did not converge "
                f"({sol.reason}) while searching for Q* = {target:g}")

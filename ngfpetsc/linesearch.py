@@ -168,8 +168,9 @@ class MeritLineSearch:
         D = 1.0 / np.maximum(p0.owned_rows(p0.R_abs), np.finfo(float).tiny)
 
         def merits(rows, ok):
-            local = (float(np.sum((rows * D) ** 2)), float(np.sum(rows ** 2))) if ok else \
-                (math.inf, math.inf)
+            with np.errstate(over="ignore", invalid="ignore"):     # an overflow is an inf merit
+                local = (float(np.sum((rows * D) ** 2)), float(np.sum(rows ** 2))) if ok else \
+                    (math.inf, math.inf)
             if not parallel.on_all(comm, ok):
                 return math.inf, math.inf
             return tuple(parallel.total(comm, x) for x in local)
@@ -181,7 +182,9 @@ class MeritLineSearch:
             return merits(pb.merit_rows(p) if ok else None, ok)
 
         phi0, plain0 = merits(pb.merit_rows(p0), True)
-        best_a, best = alpha, math.inf
+        # no finite merit at any trial point: no step (the phase then ends, newton.py); the
+        # first trial length taken instead overflowed the next residual (DIVERGED_FNORM_NAN)
+        best_a, best = 0.0, math.inf
         for _ in range(max_steps):
             f, plain = phi(alpha)
             if f < best:

@@ -358,6 +358,8 @@ class ConvergenceTest:
                 and scaled_norm > self.history[0]["scaled_norm"])):
             return R.DIVERGED_LINE_SEARCH
         if it > 0 and self.step.merit:
+            if self.step.last_step == 0.0:      # no trial point had a finite merit
+                return R.DIVERGED_LINE_SEARCH
             self.steps.append(self.step.last_step)
             self.short_steps = self.short_steps + 1 if short_step(self.step.last_step) else 0
             hopeless = it == DAMPED_START and max(self.steps) < DAMPED_STEP

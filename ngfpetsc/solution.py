@@ -137,7 +137,8 @@ class Solution:
         start first solves the nodal equations; from the second-order state (face stress
         ratio) the W = 142, H = 140, 1 d sweep's warm start from 30 to 29.5 deg stalled in its
         PTC and fell back to a cold solve (163 Newton iterations, 36 s), from the nodal state
-        it took 24 (3.1 s; one-off)."""
+        it took 24 (3.1 s; one-off). A solve that went straight to the second-order
+        equations has no nodal state: ``solver.solve(starts_others=True)`` keeps one."""
         return self.nodal_X if self.nodal_X is not None else self.X
 
     @property

@@ -13,9 +13,12 @@ defaults < scene ``solver.*`` < ``-ngf_*`` options) and builds the plan:
 * a warm start (``X0``: sweeps, flow-rate control): pseudo-transient continuation on the
   scene's grid, a cold solve if it fails;
 * the non-local law: every stage above with the nodal scheme (sqrt(P) of the source at the
-  node, mu = |grad v| / g), then a last stage on the scene's grid with the second-order one
-  (the cell-mean sqrt(P) and the face stress ratio, ``problem.stepping_stone_changes``,
-  :func:`_finish_second_order`), started from the nodal solution.
+  node, mu = |grad v| / g), but the scene's grid with the second-order one (the cell-mean
+  sqrt(P) and the face stress ratio, ``problem.stepping_stone_changes``): straight from the
+  interpolated coarser solution where there is one (``solver.second_order_start``), else (a
+  cold start on the scene's grid, a warm start, a solve whose nodal state will start others:
+  ``starts_others``, or when the direct attempt fails) in a last stage started from the
+  nodal solution on the scene's grid (:func:`_finish_second_order`).
 
 Every stage but the last (but not a warm start's nodal stage: :func:`_warm_start`) is solved
 to ``-ngf_intermediate_rtol`` (:func:`intermediate_rtol`), the last to the scene's
@@ -52,7 +55,8 @@ __all__ = ["solve", "Solution", "OptionError", "depth_plan", "failure_message", 
 
 def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = True,
           comm=None, coarse: Solution | None = None,
-          strategy: Strategy | None = None, initial: SavedRun | None = None) -> Solution:
+          strategy: Strategy | None = None, initial: SavedRun | None = None,
+          starts_others: bool = False) -> Solution:
     """Solve the steady problem of ``scene``; raises :class:`NoFlowError` where none exists.
 
     Without ``X0`` (and ``solver.grid_sequence = "auto"``) the solve runs on the grid sequence of
@@ -67,6 +71,13 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     ``initial``: an earlier run's results (``ngfpetsc.restart``) as the start: on the same
     nodes a warm start ``X0``, on another spacing a ``coarse`` level; the dynamic form
     continues its time integration from them.
+    ``starts_others``: the solution will be the warm start of solves at nearby parameters
+    (sweeps, flow-rate control, fits). The scene's grid then takes its nodal stage before the
+    second-order one even where an interpolated start could go straight to the second-order
+    equations (``solver.second_order_start``), because a warm start continues from the nodal
+    state (``Solution.start_state``): from the second-order state, W = 142, H = 140, 0.5 d,
+    30 -> 29.5 deg, the warm start's PTC stalled with either scheme and the solve fell back to
+    a cold start (171 Newton steps against 39 from the nodal state; one-off).
     """
     g = scene.geometry
     if initial is not None:
@@ -101,7 +112,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
             return sol
         warm_its, warm_ksp = sol.snes_its, sol.ksp_its
         X0 = None
-    sol = _run_plan(scene, X0, mms, comm, coarse, strategy, verbose)
+    sol = _run_plan(scene, X0, mms, comm, coarse, strategy, verbose, starts_others)
     sol.log.snes_its_total += warm_its
     sol.log.ksp_its_total += warm_ksp
     return sol
@@ -165,7 +176,8 @@ def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
     return replace(sol, X=None)      # the record of a discarded attempt keeps no state
 
 
-def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: bool) -> Solution:
+def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: bool,
+              starts_others: bool = False) -> Solution:
     """The stages of a cold (or ``X0``-started) solve, and the local law's eps continuation."""
     g, cfg = scene.geometry, strategy.config
     cold = X0 is None and mms is None and coarse is None
@@ -182,7 +194,7 @@ def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: 
             stages = [(lv, g.H, LOCAL_EPS_FIRST) for lv in plan]
         n_before = len(records)
         sol = _run_stages(scene, stages, prev, X0, mms, comm, strategy, verbose, records,
-                          continued)
+                          continued, nodal_route=starts_others)
         prev = None       # a given coarse solution serves the first pass only
         failed_first = not sol.converged and len(records) == n_before + 1
         if not (failed_first and depths == [g.H] and cfg.depth_continuation == "auto"
@@ -197,14 +209,15 @@ def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: 
     if eps_steps and sol.converged:
         sol, eps_records = strategy.continue_local_eps(scene, sol, verbose, n_stage=len(records))
         records += eps_records
-    if sol.converged and stepping_stone_changes(scene):     # the scene's own equations last
+    if sol.converged and stepping_stone_changes(scene) and not _own_scheme(records[-1]):
+        # the scene's own equations last, from the nodal solution on its grid
         sol, record = _finish_second_order(scene, sol, strategy, verbose, mms)
         records.append(record)
     sol = _with_stages(sol, records, t0)
     sol.log.continuation = continued
     if not sol.converged and len(stages) > 1:
-        sol = replace(sol, reason=sol.reason + f" (at stage {len(records) - n_before} of "
-                      f"{len(stages)})")
+        done = sum(1 for r in records[n_before:] if not r.get("abandoned"))
+        sol = replace(sol, reason=sol.reason + f" (at stage {done} of {len(stages)})")
     return sol
 
 
@@ -220,10 +233,17 @@ def _with_stages(sol: Solution, records: list, t0: float) -> Solution:
 
 
 def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm,
-                strategy: Strategy, verbose: bool, records: list, continued: list) -> Solution:
+                strategy: Strategy, verbose: bool, records: list, continued: list,
+                nodal_route: bool = False) -> Solution:
     """Solve ``stages`` ((dx, dz), H, eps) in turn, each from the last (or from ``prev``,
     ``X0``, the column guess); appends to ``records`` a record per stage and to ``continued``
-    the theta-continuation steps; stops at the first failure."""
+    the theta-continuation steps; stops at the first failure.
+
+    Every stage solves the nodal scheme, but the scene's grid started from an interpolated
+    coarser solution, which solves the scene's own equations straight away (with
+    ``solver.second_order_start = "interpolated"``, the default, and not ``nodal_route``);
+    should that fail, the nodal stage from the same start, and ``_finish_second_order``. W =
+    142, H = 140, 0.5 d: 8 Newton steps there instead of 5 + 5 (runs/bench/results)."""
     g = scene.geometry
     for k, ((dx, dz), H, eps) in enumerate(stages):
         changes = {}
@@ -233,7 +253,16 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
             changes["geometry.H"] = H
         if eps is not None:
             changes["effects.local_eps"] = eps
-        sc = start_scene(scene.replace(**changes) if changes else scene)
+        on_scene_grid = (dx, dz) == (g.dx, g.dz) and H == g.H
+        interpolated = prev is not None and prev.grid.H == H
+        # the scene's own (second-order) equations straight from the interpolated coarser
+        # solution, without a nodal stage on the scene's grid (second_order_start)
+        own = on_scene_grid and interpolated and eps is None and mms is None \
+            and strategy.config.second_order_start == "interpolated" and not nodal_route \
+            and bool(stepping_stone_changes(scene))
+        sc = scene.replace(**changes) if changes else scene
+        if not own:
+            sc = start_scene(sc)
         grid = scene_grid(scene, H, dx, dz, comm, mms=mms)
         problem = strategy.problem(sc, grid, mms=mms)
         X = _stage_start(problem, prev, X0, mms, strategy.config)
@@ -241,22 +270,38 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
             prev.problem.release_assembly()     # the coarser stage is done with assembling
         if verbose and len(stages) > 1:
             PETSc.Sys.Print(f"  stage {k + 1}/{len(stages)}: H = {H:g}, spacing {dx:g} x {dz:g}, "
-                            f"{grid.dofs} unknowns")
-        # an interpolated start: steps are judged by the scaled merit alone
-        on_scene_grid = (dx, dz) == (g.dx, g.dz) and H == g.H
+                            f"{grid.dofs} unknowns"
+                            + (", the second-order scheme" if own else ""))
         # a stage that only starts another (a coarser grid, a shallower layer, the nodal
         # equations before the second-order stage) is solved to intermediate_rtol
-        last = on_scene_grid and not stepping_stone_changes(scene)
+        last = on_scene_grid and (own or not stepping_stone_changes(scene))
         run = Run(prefix=ROLE_PREFIXES["scene" if on_scene_grid else "coarse"],
                   accept_plain=prev is None or LINESEARCH_PLAIN_ON_REFINED,
                   pointwise_rtol=None if last else intermediate_rtol(strategy.config),
-                  interpolated=prev is not None and prev.grid.H == H,
+                  interpolated=interpolated,
                   column_start=prev is None and X0 is None and mms is None
                   and kind_of(sc.effects.walls).stick_slip)
+        start = X.copy() if own else None
         sol = strategy.solve_level(problem, X, verbose, allow_continuation=(k == 0 and mms is None),
                                    run=run)
+        if own and not sol.converged:
+            # the nodal route instead: the nodal stage from the same start, then
+            # _finish_second_order (no-slip walls: the second-order equations straight from the
+            # interpolated start ended in DIVERGED_FNORM_NAN on W = 6, H = 8, 0.25 d)
+            records.append(stage_record(sol, H, [dx, dz], abandoned=True, **own_scheme(scene)))
+            if verbose:
+                PETSc.Sys.Print(f"  the second-order equations failed ({sol.reason}); the nodal "
+                                "equations first, from the same start")
+            problem.release_assembly()
+            problem = strategy.problem(start_scene(sc), grid, mms=mms)
+            start.copy(X)
+            own = False
+            sol = strategy.solve_level(problem, X, verbose, allow_continuation=False, run=replace(
+                run, pointwise_rtol=intermediate_rtol(strategy.config)))
+        if start is not None:
+            start.destroy()
         continued += [dict(c, stage=k + 1) for c in sol.continuation]
-        records.append(stage_record(sol, H, [dx, dz]))
+        records.append(stage_record(sol, H, [dx, dz], **(own_scheme(scene) if own else {})))
         if not sol.converged:
             break
         prev = sol
@@ -279,6 +324,11 @@ def own_scheme(scene: Scene) -> dict:
     stepping stones' differ (``source_sqrt_P = "cell_mean"``, ``stress_ratio = "face"``)."""
     names = (key.split(".")[1] for key in stepping_stone_changes(scene))
     return {name: scene.solver[name] for name in names}
+
+
+def _own_scheme(record: dict) -> bool:
+    """Whether a stage record's equations were the second-order ones (``own_scheme``)."""
+    return "source_sqrt_P" in record or "stress_ratio" in record
 
 
 def _finish_second_order(scene: Scene, prev: Solution, strategy: Strategy, verbose: bool,

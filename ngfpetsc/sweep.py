@@ -290,7 +290,7 @@ def _solve_point(sc: Scene, X0, comm, out_dir: Path, value, which: str, k: int, 
     try:
         if sc.Q_star is not None:
             return solve_flow_rate(sc, verbose=False, comm=comm)
-        return solve(sc, X0=X0, verbose=False, comm=comm)
+        return solve(sc, X0=X0, verbose=False, comm=comm, starts_others=True)
     except NoFlowError as exc:
         say(f"sweep point {which}: no steady flow: {exc}")
         if comm.getRank() == 0:

@@ -44,8 +44,8 @@ def test_help_shows_the_defaults_the_code_uses():
 
 
 def _solve_with(options: dict):
-    """W = 6, H = 8 at 0.25 d (grid levels 0.5 d, then 0.25 d, then the cell-mean sqrt(P) on
-    0.25 d), with PETSc options set."""
+    """W = 6, H = 8 at 0.25 d (the nodal 0.5 d level, then the second-order equations on
+    0.25 d from its interpolation), with PETSc options set."""
     from conftest import scene
     from ngfpetsc import solver
     opts = PETSc.Options()
@@ -68,7 +68,9 @@ def test_each_role_reads_its_own_options_prefix_and_the_unprefixed_ones():
     sol = _solve_with({"snes_max_it": "1"})
     assert not sol.converged and "at stage 1 of" in sol.reason
     sol = _solve_with({"snes_max_it": "1", "coarse_snes_max_it": "100"})
-    assert not sol.converged and [r["converged"] for r in sol.levels] == [True, False]
+    # (the second-order attempt from the interpolated start, then the nodal route: abandoned)
+    stages = [r["converged"] for r in sol.levels if not r.get("abandoned")]
+    assert not sol.converged and stages == [True, False]
     assert "at stage 2 of 2" in sol.reason      # the last stage failing names itself too
     assert sol.levels[0]["snes_its"] > 1
 
@@ -157,17 +159,25 @@ def test_the_direct_solve_limit_is_read_under_the_roles_prefix():
 
 
 def test_stages_that_only_start_the_next_stop_at_the_intermediate_tolerance():
-    # the 0.5 d level and the nodal 0.25 d stage stop at -ngf_intermediate_rtol (3e-3), the
-    # last stage at the scene's 1e-9; the same final equations to 1e-9 give the same Q* as
-    # converging every stage to 1e-9, with fewer Newton iterations
+    # the 0.5 d level (and, with -ngf_second_order_start nodal, the nodal 0.25 d stage) stop
+    # at -ngf_intermediate_rtol (3e-3), the last stage at the scene's 1e-9; the same final
+    # equations to 1e-9 give the same Q* as converging every stage to 1e-9, with fewer Newton
+    # iterations
     loose, tight = _solve_with({}), _solve_with({"ngf_intermediate_rtol": "1e-9"})
-    assert loose.converged and tight.converged and len(loose.levels) == 3
-    assert all(r["pointwise_error"] < 3e-3 for r in loose.levels[:-1])
-    assert loose.levels[-1]["pointwise_error"] < 1e-9
+    nodal = _solve_with({"ngf_second_order_start": "nodal"})
+    assert loose.converged and tight.converged and nodal.converged
+    assert [lv["spacing"] for lv in loose.levels] == [[0.5, 0.5], [0.25, 0.25]]
+    assert [lv["spacing"] for lv in nodal.levels] == [[0.5, 0.5], [0.25, 0.25], [0.25, 0.25]]
+    for sol in (loose, nodal):
+        assert "source_sqrt_P" in sol.levels[-1] and "source_sqrt_P" not in sol.levels[-2]
+        assert all(r["pointwise_error"] < 3e-3 for r in sol.levels[:-1])
+        assert sol.levels[-1]["pointwise_error"] < 1e-9
     assert all(r["pointwise_error"] < 1e-9 for r in tight.levels)
     assert loose.snes_its_total < tight.snes_its_total
     q_loose, q_tight = loose.flow_rate(), tight.flow_rate()
     assert abs(q_loose - q_tight) < 1e-7 * q_tight
+    # both routes solve the same second-order equations to 1e-9
+    assert abs(nodal.flow_rate() - q_tight) < 1e-7 * q_tight
 
 
 def test_a_warm_start_converges_its_nodal_stage_before_the_cell_mean_stage():

@@ -140,12 +140,12 @@ def test_ctrl_c_in_a_sweep_keeps_the_finished_points(tmp_path):
     assert not (out / "points" / "001").exists()
 
 
-def _no_slip_run(tmp_path, spacing):
+def _no_slip_run(tmp_path, spacing, theta=26):
     from conftest import ROOT, run_cli
     out = tmp_path / "ns"
     r = run_cli(["run", str(ROOT / "runs" / "paper" / "fig2_theta28.0.toml"), "--out", str(out),
                  "--set", "effects.walls=no_slip", "--set", "effects.mu_w=",
-                 "--set", f"geometry.spacing={spacing}", "--set", "control.theta_deg=26",
+                 "--set", f"geometry.spacing={spacing}", "--set", f"control.theta_deg={theta}",
                  "--no-plot"])
     # every run is warned that no-slip walls have no grid-converged answer (wall_laws)
     assert "warning: no-slip walls meet the free surface in a singular corner" in r.stderr
@@ -168,18 +168,25 @@ def test_no_slip_walls_at_a_quarter_d_converge_cold_to_the_warm_started_solution
 
 
 def test_a_diverging_pseudo_transient_phase_ends_finite_not_in_nan(tmp_path):
-    """No-slip walls at 0.125 d (a known failure, docs/robustness.md; at 0.25 d until the
-    refined stages' start changed): a PTC phase left the physical domain, |F| grew from 0.6
-    to 1e19 and the next residual overflowed, so the solve ended in DIVERGED_FNORM_NAN. Now a
-    step is halved until its residual is finite and a phase whose |F| grows 1e8-fold ends as
-    DIVERGED_DTOL: still exit 3, but from a finite state, and the reason says divergence, not
-    NaN."""
+    """No-slip walls at 0.125 d, 24 deg (a known failure, docs/robustness.md; the case was
+    0.25 d, 26 deg until the refined stages' start changed): a PTC phase left the physical
+    domain, |F| grew from 0.6 to 1e19 and the next residual overflowed, so the solve ended in
+    DIVERGED_FNORM_NAN. Now a step is halved until its residual is finite and a phase whose
+    |F| grows 1e8-fold ends as DIVERGED_DTOL: still exit 3, but from a finite state, and the
+    reason says divergence, not NaN. No phase ends in NaN either: the merit search of a
+    Newton phase whose every trial point overflowed took its first trial step anyway
+    (DIVERGED_FNORM_NAN in the 0.125 d stage at 26 deg), and now takes none."""
     import json
 
-    r, out = _no_slip_run(tmp_path, 0.125)
+    r, out = _no_slip_run(tmp_path, 0.125, theta=24)
     assert r.returncode == 3, r.stderr
     assert "FNORM_NAN" not in r.stderr and "did not converge" in r.stderr
     solver = json.loads((out / "summary.json").read_text())["solver"]
     assert not solver["converged"] and "FNORM_NAN" not in solver["reason"]
     reasons = [p["reason"] for level in solver["levels"] for p in level["phases"]]
     assert "DIVERGED_DTOL" in reasons and not any("NAN" in x for x in reasons)
+    r, out = _no_slip_run(tmp_path, 0.125, theta=26)
+    assert r.returncode == 3, r.stderr
+    solver = json.loads((out / "summary.json").read_text())["solver"]
+    reasons = [p["reason"] for level in solver["levels"] for p in level["phases"]]
+    assert not any("NAN" in x for x in reasons), reasons

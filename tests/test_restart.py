@@ -44,7 +44,8 @@ def test_another_spacing_is_interpolated_like_a_sequence_level(tmp_path, base):
     _, start = saved(scene(W=6.0, H=8.0, spacing=0.5), tmp_path)
     sol = solve(scene(W=6.0, H=8.0, spacing=0.25), verbose=False, initial=start)
     assert sol.converged
-    assert [lv["spacing"] for lv in sol.levels] == [[0.25, 0.25]] * 2   # no coarse levels
+    # no coarse levels: the second-order equations straight from the interpolated start
+    assert [lv["spacing"] for lv in sol.levels] == [[0.25, 0.25]]
     assert sol.snes_its_total < cold.snes_its_total
     assert sol.flow_rate() == pytest.approx(cold.flow_rate(), rel=1e-7)
 
