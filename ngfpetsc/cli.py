@@ -394,7 +394,11 @@ def _final_lines(sol, s: dict) -> list[str]:
     h = f"{s['h_flow']:.4g}" if s.get("h_flow") else "n/a"
     levels = sol.levels or []
     its = sol.snes_its_total if levels else sol.snes_its
-    over = f" over {len(levels)} stages" if len(levels) > 1 else ""
+    done = [lv for lv in levels if not lv.get("abandoned")]
+    given_up = len(levels) - len(done)
+    over = f" over {len(done)} stages" if len(done) > 1 else ""
+    if given_up:
+        over += f" (and {given_up} attempt{'s' if given_up > 1 else ''} given up)"
     lines = [f"converged (pointwise error {sol.pointwise_error:.1e}) in {its} Newton "
              f"iterations{over}, {sol.wall_time_s:.2f} s: Q* = {s['Q_star']:.6g}, "
              f"v_max = {s['v_max']:.6g}, h = {h}, lambda = {lam}"]

@@ -215,7 +215,8 @@ def stage_summary(levels: list) -> str:
         what = grid + (f", H = {lv['H']:g}" if lv["H"] != levels[-1]["H"] else "") + \
             (" 2nd order" if "source_sqrt_P" in lv or "stress_ratio" in lv else "") + \
             (f" eps {lv['local_eps']:.3g}" if "local_eps" in lv else "") + \
-            (" warm" if lv.get("warm_start") else "")
+            (" warm" if lv.get("warm_start") else "") + \
+            (" (given up)" if lv.get("abandoned") else "")
         out.append(f"{what}: {phase_summary(lv.get('phases', [])) or lv['snes_its']}, "
                    f"{lv['wall_time_s']:.2f} s")
     return "; ".join(out)

@@ -282,12 +282,17 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
                   column_start=prev is None and X0 is None and mms is None
                   and kind_of(sc.effects.walls).stick_slip)
         start = X.copy() if own else None
-        sol = strategy.solve_level(problem, X, verbose, allow_continuation=(k == 0 and mms is None),
-                                   run=run)
+        if own:     # the Newton phase alone: where it fails, the nodal route is cheaper
+            sol = strategy.newton_phase(problem, X, verbose, run)
+        else:
+            sol = strategy.solve_level(problem, X, verbose,
+                                       allow_continuation=(k == 0 and mms is None), run=run)
         if own and not sol.converged:
             # the nodal route instead: the nodal stage from the same start, then
-            # _finish_second_order (no-slip walls: the second-order equations straight from the
-            # interpolated start ended in DIVERGED_FNORM_NAN on W = 6, H = 8, 0.25 d)
+            # _finish_second_order. mu_w = 1 (W = 19, 0.25 d): the direct attempt with the
+            # whole fallback chain converged in its last PTC after 155 Newton steps (186 in
+            # all, against 70 by the nodal route); no-slip walls on W = 6, H = 8, 0.25 d: it
+            # ended in DIVERGED_FNORM_NAN
             records.append(stage_record(sol, H, [dx, dz], abandoned=True, **own_scheme(scene)))
             if verbose:
                 PETSc.Sys.Print(f"  the second-order equations failed ({sol.reason}); the nodal "

@@ -117,7 +117,7 @@ class Strategy:
         if mode != "auto":
             return self.solve_phase(problem, X, verbose, replace(run, phase=mode))
         start = X.copy()
-        first = self._newton_phase(problem, X, verbose, run)
+        first = self.newton_phase(problem, X, verbose, run)
         if first.converged:
             start.destroy()
             return first
@@ -130,9 +130,11 @@ class Strategy:
         sol.log.wall_time_s += first.wall_time_s
         return _absorb(sol, first)
 
-    def _newton_phase(self, problem, X, verbose, run: Run) -> Solution:
+    def newton_phase(self, problem, X, verbose, run: Run) -> Solution:
         """The merit-line-search Newton phase of ``globalized`` (at most NEWTON_PHASE_MAX_IT,
-        LOCAL_NEWTON_MAX_IT for the local law, iterations)."""
+        LOCAL_NEWTON_MAX_IT for the local law, iterations); alone, the direct attempt at the
+        second-order equations from an interpolated start (``solver._run_stages``), which the
+        nodal route backs up."""
         cap = LOCAL_NEWTON_MAX_IT if problem.eliminate_g else NEWTON_PHASE_MAX_IT
         return self.solve_phase(problem, X, verbose,
                                 replace(run, phase="newton", max_it=min(cap, self.config.max_it)))
@@ -188,7 +190,7 @@ class Strategy:
         fluidity PTC converges in 13 with the multigrid, where PTC on every row, whose shifted
         systems the V-cycle does not solve (``pseudo_transient``), sat at pointwise error 1
         for 60 iterations, and SNESVI took 10 + 10 with LU (the stage 31 s -> 11 s)."""
-        first = self._newton_phase(problem, X, verbose, run)
+        first = self.newton_phase(problem, X, verbose, run)
         if first.converged:
             return first
         sol = self._ptc_from(problem, backup, X, verbose, replace(run, ptc_rows="fluidity"),

@@ -190,3 +190,33 @@ def test_a_diverging_pseudo_transient_phase_ends_finite_not_in_nan(tmp_path):
     solver = json.loads((out / "summary.json").read_text())["solver"]
     reasons = [p["reason"] for level in solver["levels"] for p in level["phases"]]
     assert not any("NAN" in x for x in reasons), reasons
+
+
+def test_a_failed_direct_second_order_attempt_gives_way_to_the_nodal_route():
+    """mu_w = 1 (W = 19, 0.25 d): the second-order equations straight from the interpolated
+    0.5 d solution fail their Newton phase. The attempt is given up after that phase alone
+    (with the whole fallback chain it converged only in its last PTC, 186 Newton steps in
+    all), and the stage is solved the nodal way from the same start, then the second-order
+    stage: the same solution as -ngf_second_order_start nodal."""
+    from conftest import ROOT
+    from petsc4py import PETSc
+
+    from ngfpetsc.scene import load_scene
+    from ngfpetsc.solver import solve
+    sc = load_scene(ROOT / "runs" / "paper" / "fig2_theta28.0.toml",
+                    ["effects.mu_w=1.0", "geometry.spacing=0.25"])
+    direct = solve(sc, verbose=False)
+    assert direct.converged, direct.reason
+    given_up = [lv for lv in direct.levels if lv.get("abandoned")]
+    assert len(given_up) == 1 and "stress_ratio" in given_up[0]
+    assert [p["phase"] for p in given_up[0]["phases"]] == ["newton"]
+    last = direct.levels[-2:]
+    assert "stress_ratio" not in last[0] and "stress_ratio" in last[1]
+    opts = PETSc.Options()
+    opts.setValue("ngf_second_order_start", "nodal")
+    try:
+        nodal = solve(sc, verbose=False)
+    finally:
+        opts.delValue("ngf_second_order_start")
+    assert nodal.converged and not any(lv.get("abandoned") for lv in nodal.levels)
+    assert abs(direct.flow_rate() / nodal.flow_rate() - 1) < 1e-8

@@ -180,7 +180,10 @@ def _interpolated_stage_runs(fail: set):
         return newton(problem, X, cfg, verbose, run)
 
     sc = scene(W=6.0, H=8.0, spacing=0.25, solver={"continuation": "none"})
-    sol = solver.solve(sc, verbose=False, strategy=Strategy(config.read(sc.solver), newton=failing))
+    # the nodal route, whose interpolated stage runs the whole chain of
+    # Strategy._interpolated_start (the direct second-order attempt runs its Newton phase only)
+    cfg = replace(config.read(sc.solver), second_order_start="nodal")
+    sol = solver.solve(sc, verbose=False, strategy=Strategy(cfg, newton=failing))
     plain, _ = solved(sc)
     assert sol.converged
     assert abs(sol.flow_rate() / plain.flow_rate() - 1.0) < 1e-7   # the same discrete solution
