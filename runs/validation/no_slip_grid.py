@@ -3,8 +3,9 @@
     python runs/validation/no_slip_grid.py        # about 1 min
 
 The paper scene W = 19, H = 20 with ``effects.walls = "no_slip"`` at 24 and 26 deg, each
-solved cold on 1, 0.5, 0.25 and 0.125 d (26 deg on 0.25 d fails cold, robustness matrix;
-here it is also reached by warm starts from 24 deg in steps of 0.5 deg on the same grid).
+solved cold on 1, 0.5, 0.25 and 0.125 d (26 deg on 0.25 d failed cold until the grid
+sequence extrapolated ln g to the free surface; it is also reached by warm starts from 24 deg
+in steps of 0.5 deg on the same grid, the same Q* by another path).
 Reported per grid: Q*, v_max, the fluidity at the wall-surface corner node, the velocity of
 the first node beside the wall in the top row, and the largest mu / mu_2.
 
