@@ -73,11 +73,12 @@ def face_stress_ratio(scene: Scene) -> bool:
 
 
 def stepping_stone_changes(scene: Scene) -> dict:
-    """The scene keys that give the stages before the last one the nodal scheme where the
-    scene's own equations are the second-order one (``cell_mean_source``,
-    ``face_stress_ratio``): from an interpolated start or the column guess the second-order
-    equations are much harder to reach (docs/numerics.md), from the nodal solution on the
-    same grid they take a few Newton steps. Empty when the scene has no such last stage."""
+    """The scene keys that give the coarser stages (and a nodal stage on the scene's grid)
+    the nodal scheme where the scene's own equations are the second-order one
+    (``cell_mean_source``, ``face_stress_ratio``): from the column guess the second-order
+    equations are much harder to reach, from an interpolated nodal solution or the nodal
+    solution on the same grid they take a few Newton steps (docs/numerics.md, "How the
+    second-order equations are reached"). Empty when the scene has no second-order scheme."""
     changes = {}
     if cell_mean_source(scene):
         changes["solver.source_sqrt_P"] = "node"

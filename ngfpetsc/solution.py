@@ -111,7 +111,9 @@ class Solution:
     (``solver._finish_second_order``): the start of finer grids and of warm starts
     (:attr:`start_state`), which the second-order state is not (W = 142, H = 140, 0.5 d from
     the interpolated cell-mean 1 d solution: 96 Newton iterations on the nodal stage, from
-    the nodal one 11, runs/accuracy/results/cell_mean_stage_w142.md)."""
+    the nodal one 11, runs/accuracy/results/cell_mean_stage_w142.md). None where the scene's
+    grid went straight to the second-order equations (``solver._run_stages``): then finer
+    grids and warm starts start from X (``solver.solve(starts_others=True)`` keeps one)."""
     control: dict | None = None
     """Flow-rate control's search (``flow_control``)."""
     dynamic: dict | None = None

@@ -64,9 +64,9 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     converged solution of the same scene on a coarser grid, stands for those levels (the
     scene's grid then starts from it interpolated, as the last level of a sequence would:
     W = 142, H = 140, 0.5 d from 1 d: 11 Newton iterations, against 25 for the same start
-    taken as a warm start ``X0``). ``strategy``: how each stage is solved (default
-    ``Strategy(config.read(scene.solver))``). Returns the :class:`Solution` on the scene's
-    grid, or, when a stage fails, that stage's unconverged solution (``converged`` False; the
+    taken as a warm start ``X0``, when measured with the nodal route). ``strategy``: how
+    each stage is solved (default ``Strategy(config.read(scene.solver))``). Returns the
+    :class:`Solution` on the scene's grid, or, when a stage fails, that stage's unconverged solution (``converged`` False; the
     caller decides whether that is an error). ``levels`` records every stage.
     ``initial``: an earlier run's results (``ngfpetsc.restart``) as the start: on the same
     nodes a warm start ``X0``, on another spacing a ``coarse`` level; the dynamic form
@@ -196,7 +196,8 @@ def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: 
         sol = _run_stages(scene, stages, prev, X0, mms, comm, strategy, verbose, records,
                           continued, nodal_route=starts_others)
         prev = None       # a given coarse solution serves the first pass only
-        failed_first = not sol.converged and len(records) == n_before + 1
+        failed_first = not sol.converged and \
+            sum(1 for r in records[n_before:] if not r.get("abandoned")) == 1
         if not (failed_first and depths == [g.H] and cfg.depth_continuation == "auto"
                 and g.H > FIRST_DEPTH and X0 is None and mms is None and not eps_steps):
             break
@@ -301,8 +302,10 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
             problem = strategy.problem(start_scene(sc), grid, mms=mms)
             start.copy(X)
             own = False
-            sol = strategy.solve_level(problem, X, verbose, allow_continuation=False, run=replace(
-                run, pointwise_rtol=intermediate_rtol(strategy.config)))
+            sol = strategy.solve_level(problem, X, verbose,
+                                       allow_continuation=(k == 0 and mms is None),
+                                       run=replace(run, pointwise_rtol=intermediate_rtol(
+                                           strategy.config)))
         if start is not None:
             start.destroy()
         continued += [dict(c, stage=k + 1) for c in sol.continuation]
@@ -315,11 +318,12 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
 
 def start_scene(scene: Scene) -> Scene:
     """The scene with the nodal scheme where its own equations are the second-order one
-    (``problem.stepping_stone_changes``): the stages before the last solve these. From an
-    interpolated start the cell-mean equations took 96 Newton iterations on W = 142, H = 140,
-    0.5 d (and 148 from the column guess on 1 d), from the nodal solution on the same grid 3
-    (runs/accuracy/results/cell_mean_stage_w142.md); with the face stress ratio as well the
-    0.5 d stage's Newton phase stalled (10 steps, then PTC) where the nodal one takes 9."""
+    (``problem.stepping_stone_changes``): the coarser stages solve these, and the scene's grid
+    too where it does not go straight to the second-order equations (:func:`_run_stages`).
+    From the column guess on 1 d the cell-mean equations took 148 Newton iterations
+    (runs/accuracy/results/cell_mean_sqrtP_w142.md); from an interpolated start, with the
+    free-surface extension as it was, 96 on W = 142, H = 140, 0.5 d, from the nodal solution
+    on the same grid 3 (cell_mean_stage_w142.md)."""
     changes = stepping_stone_changes(scene)
     return scene.replace(**changes) if changes else scene
 
@@ -391,9 +395,9 @@ def intermediate_rtol(cfg) -> float:
     (``-ngf_intermediate_rtol``, default 3e-3; never tighter than the scene's own
     ``pointwise_rtol``). 3e-3 is a tenth of the pointwise error with which the next stage
     starts anyway: 2.8e-2 for the cell-mean stage from the converged nodal solution (W = 142,
-    H = 140, 1 d), 0.45 to 0.77 for a grid interpolated from the next coarser one
-    (``runs/bench/results/refine_start.md``). Converging those stages to the scene's 1e-9
-    instead only adds their last quadratic Newton steps, for the same final solution
+    H = 140, 1 d), 0.175 for a grid interpolated from the next coarser one
+    (``runs/bench/results/refine_start.md``; 0.45 with the surface extension before).
+    Converging those stages to the scene's 1e-9 instead only adds their last quadratic Newton steps, for the same final solution
     (``runs/bench/early_stops.py``)."""
     return max(cfg.intermediate_rtol, cfg.pointwise_rtol)
 

@@ -110,14 +110,17 @@ class Solved:
         return self.data["scalars"]
 
 
-def solve_and_collect(scene, X0=None, comm=None, require: bool = True) -> Solved:
+def solve_and_collect(scene, X0=None, comm=None, require: bool = True,
+                      starts_others: bool = True) -> Solved:
     """``solver.solve(scene)`` (quiet), then ``output.collect``. ``require``: a solve that
     does not converge raises RuntimeError naming the scene and the reason; else it is
-    returned with ``data`` None (a study that records failures)."""
+    returned with ``data`` None (a study that records failures). ``starts_others``
+    (``solver.solve``): studies warm-start their chains of angles from these solutions
+    (``Solution.start_state``), so by default the scene's grid keeps its nodal stage."""
     from .output import collect
     from .solver import solve
     t0 = time.perf_counter()
-    sol = solve(scene, X0=X0, verbose=False, comm=comm)
+    sol = solve(scene, X0=X0, verbose=False, comm=comm, starts_others=starts_others)
     if not sol.converged:
         if require:
             g = scene.geometry

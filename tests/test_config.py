@@ -213,3 +213,19 @@ def test_a_growth_cap_below_one_is_refused_and_a_given_cap_is_read():
         assert config.read({}).ptc_max_growth == 4.0
     finally:
         opts.delValue("ngf_ptc_max_growth")
+
+
+def test_a_solve_that_starts_others_keeps_its_nodal_state():
+    """The scene's grid goes straight to the second-order equations from the interpolated
+    coarser solution, so it has no nodal state; a solve whose state will start others
+    (sweeps, flow-rate control, fits, studies) keeps the nodal stage, the start a warm start
+    needs (``Solution.start_state``), and reaches the same solution."""
+    from conftest import scene
+    from ngfpetsc.solver import solve
+    sc = scene(W=6.0, H=8.0, spacing=0.25)
+    direct, kept = solve(sc, verbose=False), solve(sc, verbose=False, starts_others=True)
+    assert direct.converged and kept.converged
+    assert direct.nodal_X is None and direct.start_state is direct.X
+    assert kept.nodal_X is not None and kept.start_state is kept.nodal_X
+    assert len(kept.levels) == len(direct.levels) + 1
+    assert abs(kept.flow_rate() / direct.flow_rate() - 1) < 1e-8

@@ -28,6 +28,7 @@ def main():
         sv = json.loads(summary.read_text())["solver"]
         stages = [{"spacing": lv["spacing"][0],
                    "second_order": "source_sqrt_P" in lv or "stress_ratio" in lv,
+                   "given_up": bool(lv.get("abandoned")),
                    "newton": lv["snes_its"], "seconds": round(lv["wall_time_s"], 2)}
                   for lv in sv.get("levels", [])]
         rows.append({"run": summary.parent.parent.name, "converged": sv["converged"],
@@ -36,7 +37,8 @@ def main():
     md = ["| run | Newton per stage (spacing d: iterations, s) | Newton in all | solve s |",
           "|---|---|---|---|"]
     for r in rows:
-        st = "; ".join(f"{s['spacing']:g}{' 2nd' if s['second_order'] else ''}: {s['newton']}, "
+        st = "; ".join(f"{s['spacing']:g}{' 2nd' if s['second_order'] else ''}"
+                       f"{' (given up)' if s.get('given_up') else ''}: {s['newton']}, "
                        f"{s['seconds']:.2f}" for s in r["stages"])
         md.append(f"| {r['run']} | {st} | {r['newton_total']} | {r['solve_s']:.2f} |")
     text = "\n".join(md) + "\n"
