@@ -66,8 +66,8 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     W = 142, H = 140, 0.5 d from 1 d: 11 Newton iterations, against 25 for the same start
     taken as a warm start ``X0``, when measured with the nodal route). ``strategy``: how
     each stage is solved (default ``Strategy(config.read(scene.solver))``). Returns the
-    :class:`Solution` on the scene's grid, or, when a stage fails, that stage's unconverged solution (``converged`` False; the
-    caller decides whether that is an error). ``levels`` records every stage.
+    :class:`Solution` on the scene's grid, or, when a stage fails, that stage's unconverged
+    solution (``converged`` False; the caller decides whether that is an error). ``levels`` records every stage.
     ``initial``: an earlier run's results (``ngfpetsc.restart``) as the start: on the same
     nodes a warm start ``X0``, on another spacing a ``coarse`` level; the dynamic form
     continues its time integration from them.
@@ -397,8 +397,8 @@ def intermediate_rtol(cfg) -> float:
     starts anyway: 2.8e-2 for the cell-mean stage from the converged nodal solution (W = 142,
     H = 140, 1 d), 0.175 for a grid interpolated from the next coarser one
     (``runs/bench/results/refine_start.md``; 0.45 with the surface extension before).
-    Converging those stages to the scene's 1e-9 instead only adds their last quadratic Newton steps, for the same final solution
-    (``runs/bench/early_stops.py``)."""
+    Converging those stages to the scene's 1e-9 instead only adds their last quadratic
+    Newton steps, for the same final solution (``runs/bench/early_stops.py``)."""
     return max(cfg.intermediate_rtol, cfg.pointwise_rtol)
 
 
