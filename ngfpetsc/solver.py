@@ -67,7 +67,8 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     taken as a warm start ``X0``, when measured with the nodal route). ``strategy``: how
     each stage is solved (default ``Strategy(config.read(scene.solver))``). Returns the
     :class:`Solution` on the scene's grid, or, when a stage fails, that stage's unconverged
-    solution (``converged`` False; the caller decides whether that is an error). ``levels`` records every stage.
+    solution (``converged`` False; the caller decides whether that is an error). ``levels``
+    records every stage.
     ``initial``: an earlier run's results (``ngfpetsc.restart``) as the start: on the same
     nodes a warm start ``X0``, on another spacing a ``coarse`` level; the dynamic form
     continues its time integration from them.
