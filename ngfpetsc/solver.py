@@ -218,7 +218,9 @@ def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: 
     sol = _with_stages(sol, records, t0)
     sol.log.continuation = continued
     if not sol.converged and len(stages) > 1:
-        done = sum(1 for r in records[n_before:] if not r.get("abandoned"))
+        # (the stages' records, not attempts given up; a failed second-order stage after the
+        # nodal one on the scene's grid is the plan's last stage, its reason says so)
+        done = min(sum(1 for r in records[n_before:] if not r.get("abandoned")), len(stages))
         sol = replace(sol, reason=sol.reason + f" (at stage {done} of {len(stages)})")
     return sol
 
