@@ -389,12 +389,12 @@ def _run_single(scene, initial, out_dir: Path, no_plot: bool, rank: int, fail) -
 def _final_lines(sol, s: dict) -> list[str]:
     """What a converged run says at the end: the numbers, the error estimate, the stages, the
     flow-rate control's search, the dynamic form's integration."""
-    from .solution import stage_summary
+    from .solution import stage_summary, stages_done
     lam = f"{s['lambda']:.4g}" if s.get("lambda") else "n/a"
     h = f"{s['h_flow']:.4g}" if s.get("h_flow") else "n/a"
     levels = sol.levels or []
     its = sol.snes_its_total if levels else sol.snes_its
-    done = [lv for lv in levels if not lv.get("abandoned")]
+    done = stages_done(levels)
     given_up = len(levels) - len(done)
     over = f" over {len(done)} stages" if len(done) > 1 else ""
     if given_up:

@@ -174,6 +174,18 @@ def stage_record(sol: Solution, H: float, spacing: list, **extra) -> dict:
             "wall_time_s": sol.wall_time_s, "phases": list(sol.phases), **extra}
 
 
+def second_order(record: dict) -> bool:
+    """Whether a stage record's equations were the second-order scheme (the record names the
+    scene's own choices, ``solver.own_scheme``)."""
+    return "source_sqrt_P" in record or "stress_ratio" in record
+
+
+def stages_done(records: list) -> list[dict]:
+    """The records of stages that count, without the attempts given up for another route
+    (``abandoned``: a failed depth pass, a failed direct second-order attempt)."""
+    return [r for r in records if not r.get("abandoned")]
+
+
 def ksp_per_step(history: list) -> list[int]:
     """Krylov iterations of each Newton step of a stage, from the cumulative counts that the
     convergence test records (a new SNES, phase or retry starts again from 0 at it = 0)."""
@@ -215,7 +227,7 @@ def stage_summary(levels: list) -> str:
         dx, dz = lv["spacing"]
         grid = f"{dx:g} d" if dx == dz else f"{dx:g} x {dz:g} d"
         what = grid + (f", H = {lv['H']:g}" if lv["H"] != levels[-1]["H"] else "") + \
-            (" 2nd order" if "source_sqrt_P" in lv or "stress_ratio" in lv else "") + \
+            (" 2nd order" if second_order(lv) else "") + \
             (f" eps {lv['local_eps']:.3g}" if "local_eps" in lv else "") + \
             (" warm" if lv.get("warm_start") else "") + \
             (" (given up)" if lv.get("abandoned") else "")

@@ -46,7 +46,7 @@ from .problem import HeapFlowProblem, stepping_stone_changes
 from .restart import SavedRun
 from .scene import Scene, SceneError
 from .sequencing import FIRST_DEPTH, depth_steps, extend_depth, levels, prolong
-from .solution import Solution, stage_record
+from .solution import Solution, second_order, stage_record, stages_done
 from .strategy import LOCAL_EPS_FIRST, Strategy
 from .wall_laws import DEPTH_PLAN_DRAG, kind_of
 
@@ -197,8 +197,7 @@ def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: 
         sol = _run_stages(scene, stages, prev, X0, mms, comm, strategy, verbose, records,
                           continued, nodal_route=starts_others)
         prev = None       # a given coarse solution serves the first pass only
-        failed_first = not sol.converged and \
-            sum(1 for r in records[n_before:] if not r.get("abandoned")) == 1
+        failed_first = not sol.converged and len(stages_done(records[n_before:])) == 1
         if not (failed_first and depths == [g.H] and cfg.depth_continuation == "auto"
                 and g.H > FIRST_DEPTH and X0 is None and mms is None and not eps_steps):
             break
@@ -211,7 +210,7 @@ def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: 
     if eps_steps and sol.converged:
         sol, eps_records = strategy.continue_local_eps(scene, sol, verbose, n_stage=len(records))
         records += eps_records
-    if sol.converged and stepping_stone_changes(scene) and not _own_scheme(records[-1]):
+    if sol.converged and stepping_stone_changes(scene) and not second_order(records[-1]):
         # the scene's own equations last, from the nodal solution on its grid
         sol, record = _finish_second_order(scene, sol, strategy, verbose, mms)
         records.append(record)
@@ -220,7 +219,7 @@ def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: 
     if not sol.converged and len(stages) > 1:
         # (the stages' records, not attempts given up; a failed second-order stage after the
         # nodal one on the scene's grid is the plan's last stage, its reason says so)
-        done = min(sum(1 for r in records[n_before:] if not r.get("abandoned")), len(stages))
+        done = min(len(stages_done(records[n_before:])), len(stages))
         sol = replace(sol, reason=sol.reason + f" (at stage {done} of {len(stages)})")
     return sol
 
@@ -336,11 +335,6 @@ def own_scheme(scene: Scene) -> dict:
     stepping stones' differ (``source_sqrt_P = "cell_mean"``, ``stress_ratio = "face"``)."""
     names = (key.split(".")[1] for key in stepping_stone_changes(scene))
     return {name: scene.solver[name] for name in names}
-
-
-def _own_scheme(record: dict) -> bool:
-    """Whether a stage record's equations were the second-order ones (``own_scheme``)."""
-    return "source_sqrt_P" in record or "stress_ratio" in record
 
 
 def _finish_second_order(scene: Scene, prev: Solution, strategy: Strategy, verbose: bool,

@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,21 @@ def scene(W=4.0, H=5.0, spacing=0.5, theta=28.0, walls="friction", mu_w=0.32, **
     for name, values in sections.items():
         d.setdefault(name, {}).update(values)
     return scene_from_dict(d)
+
+
+@contextmanager
+def petsc_options(values: dict):
+    """PETSc options set for the length of a ``with`` block (deleted afterwards, also when
+    the block raises)."""
+    from petsc4py import PETSc
+    opts = PETSc.Options()
+    for k, v in values.items():
+        opts.setValue(k, v)
+    try:
+        yield
+    finally:
+        for k in values:
+            opts.delValue(k)
 
 
 def solved(sc, **kw):

@@ -46,17 +46,11 @@ def test_help_shows_the_defaults_the_code_uses():
 def _solve_with(options: dict):
     """W = 6, H = 8 at 0.25 d (the nodal 0.5 d level, then the second-order equations on
     0.25 d from its interpolation), with PETSc options set."""
-    from conftest import scene
+    from conftest import petsc_options, scene
     from ngfpetsc import solver
-    opts = PETSc.Options()
-    for k, v in options.items():
-        opts.setValue(k, v)
-    try:
+    with petsc_options(options):
         sc = scene(W=6.0, H=8.0, spacing=0.25, solver={"preset": "lu", "continuation": "none"})
         return solver.solve(sc, verbose=False)
-    finally:
-        for k in options:
-            opts.delValue(k)
 
 
 def test_each_role_reads_its_own_options_prefix_and_the_unprefixed_ones():
@@ -201,18 +195,12 @@ def test_options_that_would_solve_on_other_grids_are_refused_with_the_reason():
 
 
 def test_a_growth_cap_below_one_is_refused_and_a_given_cap_is_read():
-    opts = PETSc.Options()
-    opts.setValue("ngf_ptc_max_growth", "0.5")
-    try:
+    from conftest import petsc_options
+    with petsc_options({"ngf_ptc_max_growth": "0.5"}):
         with pytest.raises(config.OptionError, match="-ngf_ptc_max_growth"):
             config.read({})
-    finally:
-        opts.delValue("ngf_ptc_max_growth")
-    opts.setValue("ngf_ptc_max_growth", "4")
-    try:
+    with petsc_options({"ngf_ptc_max_growth": "4"}):
         assert config.read({}).ptc_max_growth == 4.0
-    finally:
-        opts.delValue("ngf_ptc_max_growth")
 
 
 def test_a_solve_that_starts_others_keeps_its_nodal_state():

@@ -198,8 +198,7 @@ def test_a_failed_direct_second_order_attempt_gives_way_to_the_nodal_route():
     (with the whole fallback chain it converged only in its last PTC, 186 Newton steps in
     all), and the stage is solved the nodal way from the same start, then the second-order
     stage: the same solution as -ngf_second_order_start nodal."""
-    from conftest import ROOT
-    from petsc4py import PETSc
+    from conftest import ROOT, petsc_options
 
     from ngfpetsc.scene import load_scene
     from ngfpetsc.solver import solve
@@ -212,11 +211,7 @@ def test_a_failed_direct_second_order_attempt_gives_way_to_the_nodal_route():
     assert [p["phase"] for p in given_up[0]["phases"]] == ["newton"]
     last = direct.levels[-2:]
     assert "stress_ratio" not in last[0] and "stress_ratio" in last[1]
-    opts = PETSc.Options()
-    opts.setValue("ngf_second_order_start", "nodal")
-    try:
+    with petsc_options({"ngf_second_order_start": "nodal"}):
         nodal = solve(sc, verbose=False)
-    finally:
-        opts.delValue("ngf_second_order_start")
     assert nodal.converged and not any(lv.get("abandoned") for lv in nodal.levels)
     assert abs(direct.flow_rate() / nodal.flow_rate() - 1) < 1e-8

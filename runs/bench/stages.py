@@ -20,6 +20,7 @@ RESULTS = ROOT / "runs" / "bench" / "results"
 def main():
     import argparse
     from ngfpetsc.output import write_json_and_markdown
+    from ngfpetsc.solution import second_order
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dir", default=str(RESULTS), help="the benchmark's --out directory")
     results = Path(ap.parse_args().dir)
@@ -27,7 +28,7 @@ def main():
     for summary in sorted(results.glob("runs/*/o/summary.json")):
         sv = json.loads(summary.read_text())["solver"]
         stages = [{"spacing": lv["spacing"][0],
-                   "second_order": "source_sqrt_P" in lv or "stress_ratio" in lv,
+                   "second_order": second_order(lv),
                    "given_up": bool(lv.get("abandoned")),
                    "newton": lv["snes_its"], "seconds": round(lv["wall_time_s"], 2)}
                   for lv in sv.get("levels", [])]
