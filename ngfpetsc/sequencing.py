@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 from petsc4py import PETSc
-from scipy.interpolate import RegularGridInterpolator
 
 from .grid import G, V, Grid, fields_from_state, state_from_fields
 
@@ -66,13 +65,34 @@ def prolong(coarse: Grid, Xc: PETSc.Vec, fine: Grid) -> PETSc.Vec:
     ell_ext = np.vstack([1.5 * ell[0] - 0.5 * ell[1], ell, np.zeros(coarse.nx + 1)])
     lg_ext = np.vstack([1.5 * lg[0] - 0.5 * lg[1], lg, lg[-1]])
     (xs, ys), (xm, ym) = fine.da.getCorners()
-    xf, zf = np.meshgrid(fine.x[xs:xs + xm], fine.z[ys:ys + ym])
-    pts = np.column_stack([zf.ravel(), xf.ravel()])
     Xf = fine.da.createGlobalVec()
     a = Xf.getArray().reshape(ym, xm, 2)
-    a[..., V] = RegularGridInterpolator((z_ext, coarse.x), ell_ext)(pts).reshape(ym, xm)
-    a[..., G] = RegularGridInterpolator((z_ext, coarse.x), lg_ext)(pts).reshape(ym, xm)
+    zf, xf = fine.z[ys:ys + ym], fine.x[xs:xs + xm]
+    a[..., V] = bilinear(z_ext, coarse.x, ell_ext, zf, xf)
+    a[..., G] = bilinear(z_ext, coarse.x, lg_ext, zf, xf)
     return Xf
+
+
+def _linear_weights(coarse: np.ndarray, fine: np.ndarray):
+    """(left index, weight of the right node) of linear interpolation from the increasing
+    nodes ``coarse`` at ``fine`` (inside [coarse[0], coarse[-1]])."""
+    left = np.clip(np.searchsorted(coarse, fine, side="right") - 1, 0, coarse.size - 2)
+    return left, (fine - coarse[left]) / (coarse[left + 1] - coarse[left])
+
+
+def bilinear(zc: np.ndarray, xc: np.ndarray, values: np.ndarray, zf: np.ndarray,
+             xf: np.ndarray) -> np.ndarray:
+    """The bilinear interpolant of ``values`` (len(zc), len(xc)) on the tensor grid zc x xc,
+    at the tensor grid zf x xf: linear in x along every coarse row, then linear in z.
+
+    >>> bilinear(np.array([0.0, 1.0]), np.array([0.0, 2.0]), np.array([[0.0, 2.0], [1.0, 3.0]]),
+    ...          np.array([0.5]), np.array([1.0])).tolist()
+    [[1.5]]
+    """
+    ix, wx = _linear_weights(xc, xf)
+    rows = values[:, ix] * (1.0 - wx) + values[:, ix + 1] * wx
+    iz, wz = _linear_weights(zc, zf)
+    return rows[iz] * (1.0 - wz)[:, None] + rows[iz + 1] * wz[:, None]
 
 
 FIRST_DEPTH = 20.0
