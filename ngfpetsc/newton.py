@@ -246,11 +246,12 @@ def _make_snes(problem: HeapFlowProblem, step: MeritLineSearch, ptc: SER | None,
         # vectors (docs/numerics.md)
         snes.setDM(gr.da)
     F = gr.da.createGlobalVec()
-    # a direct solve factorises the equations' own pattern; everything else gets the box.
+    # a direct solve factorises the equations' own pattern, and so does a Newton phase; a PTC
+    # phase of an iterative solve gets the DMDA's box (docs/numerics.md, "Jacobian").
     # (Read from the options in force, before setFromOptions: -snes_fd and -snes_fd_color
     # install their Jacobian there, which a later setJacobian would replace.)
     direct = PETSc.Options(prefix).getString("pc_type", "") in ("lu", "cholesky")
-    J = problem.pattern_matrix(X) if direct else gr.da.createMatrix()
+    J = problem.pattern_matrix(X) if direct or ptc is None else gr.da.createMatrix()
     snes.setFunction(problem.residual, F)
     snes.setJacobian(shifted_jacobian(problem.jacobian, ptc) if ptc else problem.jacobian, J)
     snes.setFromOptions()

@@ -96,12 +96,14 @@ def test_a_solve_record_is_frozen_and_a_discarded_attempt_keeps_no_state():
 def test_a_direct_solve_factorises_the_equations_own_pattern():
     """The DMDA's matrix holds the 9-point box of both fields (18 entries a row), the
     equations about 10: a factorisation treats the box's zeros as entries (the local law's
-    eps continuation on W = 19, 0.125 d spent 14 of its 21 s factorising). The direct solves
-    get a matrix with exactly the Jacobian's pattern: the same entries, fewer nonzeros."""
+    eps continuation on W = 19, 0.125 d spent 14 of its 21 s factorising). The direct solves,
+    and the Newton phases of every preset, get a matrix with exactly the Jacobian's pattern:
+    the same entries, fewer nonzeros; a PTC phase of an iterative solve keeps the box."""
     from petsc4py import PETSc
     from ngfpetsc.linesearch import MeritLineSearch
     from ngfpetsc.newton import _make_snes
     from ngfpetsc.options import OptionsScope, preset
+    from ngfpetsc.pseudo_transient import SER
     sc = scene(W=6.0, H=8.0, spacing=0.5, solver={"preset": "lu"})
     grid = scene_grid(sc, 8.0, 0.5, 0.5)
     problem = HeapFlowProblem(sc, grid)
@@ -118,8 +120,12 @@ def test_a_direct_solve_factorises_the_equations_own_pattern():
     with OptionsScope(preset("lu")):          # the SNES of an LU run gets the pattern's matrix
         _, _, J = _make_snes(problem, MeritLineSearch(problem), None, X)
         assert J.getInfo()["nz_allocated"] == sparse.getInfo()["nz_allocated"]
-    with OptionsScope(preset("mg")):          # the multigrid keeps the box
+    with OptionsScope(preset("mg")):
+        # a Newton phase of the multigrid gets the pattern's matrix too, a PTC phase the box
+        # (the cold start's PTC needs the box's fill in ILU(0) and the Galerkin products)
         _, _, J = _make_snes(problem, MeritLineSearch(problem), None, X)
+        assert J.getInfo()["nz_allocated"] == sparse.getInfo()["nz_allocated"]
+        _, _, J = _make_snes(problem, MeritLineSearch(problem), SER(), X)
         assert J.getInfo()["nz_allocated"] == box.getInfo()["nz_allocated"]
 
 
