@@ -193,6 +193,10 @@ class CSRPattern:
     from (:func:`fingerprint`), not their indices.
     """
 
+    CHUNK = 1 << 22
+    """Triplets summed per ``np.bincount`` call in :meth:`values` (4M: 32 MB of intp
+    positions at a time)."""
+
     REACH = 2
     """Stencil reach in nodes (the one-sided gradient's second neighbour): a row's columns
     lie in the (2 REACH + 1)^2 box of nodes around it, both fields."""
@@ -310,8 +314,10 @@ class CSRPattern:
         physical = np.zeros(self.nnz)
         start = 0
         for end, factor in coo.row_ops + [(flat.size, None)]:
-            if end > start:
-                physical += np.bincount(self.position[start:end], flat[start:end],
+            # in chunks: np.bincount copies its int32 positions to intp, 8 bytes a triplet
+            for a in range(start, end, self.CHUNK):
+                b = min(a + self.CHUNK, end)
+                physical += np.bincount(self.position[a:b], flat[a:b],
                                         minlength=self.nnz + 1)[:self.nnz]
             if factor is not None:
                 physical *= factor[self.entry_row]
@@ -561,8 +567,9 @@ def pattern_matrix(pattern: CSRPattern, geometry: PatchGeometry) -> PETSc.Mat:
     layout and local-to-global map (so :func:`insert_jacobian` fills it like the box).
 
     For direct solves: a factorisation treats the box's explicit zeros as entries, and they
-    only add fill. (The multigrid keeps the box: its ILU(0) smoothing and Galerkin products
-    take their fill from those zeros, docs/numerics.md.)"""
+    only add fill; and for the Newton phases of the multigrid (docs/numerics.md, "Which
+    matrix": its PTC phases keep the box, whose zeros give ILU(0) and the Galerkin products
+    the fill the cold start needs)."""
     da = geometry.grid.da
     lgmap = da.getLGMap()
     rows = 2 * geometry.own[:, None] + np.arange(2)[None, :]

@@ -187,10 +187,11 @@ def hierarchy(da: PETSc.DMDA, coarse_points: int = COARSE_POINTS):
 
 def row_scale(A: PETSc.Mat, d: PETSc.Vec) -> None:
     """d_i = 1 / max_j |A_ij| (1 for an empty row)."""
-    ai, _, av = A.getValuesCSR()
+    ai, aj, av = A.getValuesCSR()
+    del aj
     big = np.zeros(len(ai) - 1)
     nonempty = np.diff(ai) > 0
-    big[nonempty] = np.maximum.reduceat(np.abs(av), ai[:-1][nonempty])
+    big[nonempty] = np.maximum.reduceat(np.abs(av, out=av), ai[:-1][nonempty])
     big[big == 0.0] = 1.0
     d.getArray()[:] = 1.0 / big
 

@@ -190,6 +190,8 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
     label = run.label
     with OptionsScope(defaults, linear_solver_options(problem, run.prefix), extra or {},
                       sc.solver["options"], prefix=run.prefix) as scope:
+        # (the phase's time includes its matrix: the pattern's is built from an assembly)
+        t0 = time.perf_counter()
         snes, F, J = _make_snes(problem, step, ptc, X, run.prefix)
         tol = config.pointwise_rtol if run.pointwise_rtol is None else run.pointwise_rtol
         test = ConvergenceTest(problem, step, tol, snes.getTolerances()[3],
@@ -197,7 +199,6 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
         snes.setConvergenceTest(test)
         if problem.eliminate_g:
             problem.eliminate_fluidity(X)
-        t0 = time.perf_counter()
         snes.solve(None, X)
         interrupt.check(snes.getComm())
         wall = time.perf_counter() - t0
