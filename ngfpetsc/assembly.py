@@ -315,8 +315,10 @@ class CSRPattern:
         start = 0
         for end, factor in coo.row_ops + [(flat.size, None)]:
             # in chunks: np.bincount copies its int32 positions to intp, 8 bytes a triplet
-            for a in range(start, end, self.CHUNK):
-                b = min(a + self.CHUNK, end)
+            # (no smaller than the nnz-sized array each call returns)
+            chunk = max(self.CHUNK, self.nnz)
+            for a in range(start, end, chunk):
+                b = min(a + chunk, end)
                 physical += np.bincount(self.position[a:b], flat[a:b],
                                         minlength=self.nnz + 1)[:self.nnz]
             if factor is not None:
@@ -567,9 +569,9 @@ def pattern_matrix(pattern: CSRPattern, geometry: PatchGeometry) -> PETSc.Mat:
     layout and local-to-global map (so :func:`insert_jacobian` fills it like the box).
 
     For direct solves: a factorisation treats the box's explicit zeros as entries, and they
-    only add fill; and for the Newton phases of the multigrid (docs/numerics.md, "Which
-    matrix": its PTC phases keep the box, whose zeros give ILU(0) and the Galerkin products
-    the fill the cold start needs)."""
+    only add fill; and for the Newton phases of every preset (docs/numerics.md, "Which
+    matrix": the PTC phases of an iterative solve keep the box, whose zeros give the
+    multigrid's ILU(0) and Galerkin products the fill the cold start needs)."""
     da = geometry.grid.da
     lgmap = da.getLGMap()
     rows = 2 * geometry.own[:, None] + np.arange(2)[None, :]

@@ -19,6 +19,10 @@ from .problem import _EVENTS, HeapFlowProblem
 from .wall_friction import held_active
 
 MAX_HALVINGS = 40   # domain halvings of one step before it is taken anyway (then NaN backs off)
+RESIDUAL_LIMIT = 1e150
+"""The largest residual entry a PTC step may produce: SNES then takes the 2-norm of F, whose
+squares overflow from about 1e154 (no-slip walls at 0.125 d, 24 deg: a step raised ln g by 439
+at a corner node, every row stayed finite, the norm did not, DIVERGED_FNORM_NAN)."""
 
 
 class MeritLineSearch:
@@ -84,6 +88,9 @@ class MeritLineSearch:
             if self.monitor:
                 PETSc.Sys.Print(f"    pre-check: domain {alpha_domain:.3g}, step {alpha_taken:.3g}"
                                 + self._lng_change(Y, alpha))
+            if alpha == 0.0:        # no step (a direction that is not finite stays out)
+                Y.zeroEntries()
+                return True
             if alpha < 1.0:
                 Y.scale(alpha)
                 return True
@@ -114,12 +121,15 @@ class MeritLineSearch:
         not a finite residual: with the extended iterates of no-slip walls a PTC step reached
         mu = 1e14 mu_2, the next residual overflowed, and the solve ended in
         DIVERGED_FNORM_NAN. The evaluation is the one SNES makes next (``evaluate``'s cache),
-        so a finite step costs nothing."""
+        so a finite step costs nothing. Finite means below :data:`RESIDUAL_LIMIT` too, so that
+        the residual's norm is finite. Where no halving gives one (a direction that is not
+        finite) the step is 0 and the phase ends (``newton.ConvergenceTest``)."""
         pb = self.problem
         for _ in range(MAX_HALVINGS):
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                 p, _ = pb.evaluate(T)
-                finite = bool(np.all(np.isfinite(p.owned_rows(p.R))))
+                R = np.abs(p.owned_rows(p.R))
+                finite = bool(np.all(np.isfinite(R))) and float(R.max(initial=0.0)) < RESIDUAL_LIMIT
             if parallel.on_all(comm, finite and pb.step_ok(p)):
                 return alpha
             alpha *= 0.5
@@ -127,7 +137,7 @@ class MeritLineSearch:
                 self._trial(T, X, Y, alpha)
             else:
                 T.waxpy(-alpha, Y, X)
-        return alpha
+        return 0.0
 
     def _project(self, T: PETSc.Vec):
         """Wall ell >= 0 (what SNESVI's line search does to a trial point)."""

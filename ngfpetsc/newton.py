@@ -248,7 +248,7 @@ def _make_snes(problem: HeapFlowProblem, step: MeritLineSearch, ptc: SER | None,
         snes.setDM(gr.da)
     F = gr.da.createGlobalVec()
     # a direct solve factorises the equations' own pattern, and so does a Newton phase; a PTC
-    # phase of an iterative solve gets the DMDA's box (docs/numerics.md, "Jacobian").
+    # phase of an iterative solve gets the DMDA's box (docs/numerics.md, "Which matrix").
     # (Read from the options in force, before setFromOptions: -snes_fd and -snes_fd_color
     # install their Jacobian there, which a later setJacobian would replace.)
     direct = PETSc.Options(prefix).getString("pc_type", "") in ("lu", "cholesky")
@@ -359,9 +359,10 @@ class ConvergenceTest:
                 ptc.rows == "fluidity" and it >= FLUIDITY_PTC_HOPELESS
                 and scaled_norm > self.history[0]["scaled_norm"])):
             return R.DIVERGED_LINE_SEARCH
+        if it > 0 and self.step.last_step == 0.0:
+            # no trial point had a finite merit (or, without the merit, a finite residual)
+            return R.DIVERGED_LINE_SEARCH
         if it > 0 and self.step.merit:
-            if self.step.last_step == 0.0:      # no trial point had a finite merit
-                return R.DIVERGED_LINE_SEARCH
             self.steps.append(self.step.last_step)
             self.short_steps = self.short_steps + 1 if short_step(self.step.last_step) else 0
             hopeless = it == DAMPED_START and max(self.steps) < DAMPED_STEP

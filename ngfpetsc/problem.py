@@ -171,13 +171,17 @@ class HeapFlowProblem:
             grid, m.phi, self.theta,
             face_stress_ratio=face_stress_ratio(scene))
         self._last_patch = None     # the last evaluated patch (``evaluate``)
+        self._assembled_at = None   # (patch, triplets, structure) of pattern_matrix's assembly
 
     def pattern_matrix(self, X: PETSc.Vec) -> PETSc.Mat:
         """A matrix with exactly the nonzeros of this problem's Jacobian (assembled once at
-        X for its structure, ``assembly.pattern_matrix``): the matrix of direct solves."""
+        X for its structure, ``assembly.pattern_matrix``): the matrix of direct solves and of
+        Newton phases (``newton._make_snes``). The assembly that finds the structure is kept
+        for the run's first Jacobian, which SNES asks for at the same X."""
         pattern = self._patterns.get(False)
         if pattern is None:
-            _, _, pattern = self.jacobian_triplets(X)
+            self._assembled_at = self.jacobian_triplets(X)
+            pattern = self._assembled_at[2]
         return pattern_matrix(pattern, self._geometry)
 
     def jacobian_triplets(self, X: PETSc.Vec, Xdot: PETSc.Vec | None = None,
@@ -190,6 +194,10 @@ class HeapFlowProblem:
         collecting, with a new structure, on every rank if on one (collective)."""
         kind = Xdot is not None
         pattern = self._patterns.get(kind)
+        kept, self._assembled_at = self._assembled_at, None
+        if kept is not None and not kind and kept[2] is pattern \
+                and np.array_equal(kept[0].state, self.patch(X).state):
+            return kept         # the assembly pattern_matrix made at this state
         p, coo = self.evaluate(X, jacobian=True, Xdot=Xdot, shift=shift, structure=pattern)
         # every rank rebuilds if one must: the evaluation again is collective (its scatter)
         if pattern is None or not parallel.on_all(self.grid.da.getComm(), coo.fits):
@@ -207,6 +215,7 @@ class HeapFlowProblem:
         assembles on a finer grid. A later assembly rebuilds them."""
         self._patterns = {}
         self._last_patch = None
+        self._assembled_at = None
 
     # --- evaluation ------------------------------------------------------------------------
     def patch(self, X: PETSc.Vec, Xdot: PETSc.Vec | None = None, shift: float = 0.0) -> Patch:

@@ -76,6 +76,9 @@ def prolong(coarse: Grid, Xc: PETSc.Vec, fine: Grid) -> PETSc.Vec:
 def _linear_weights(coarse: np.ndarray, fine: np.ndarray):
     """(left index, weight of the right node) of linear interpolation from the increasing
     nodes ``coarse`` at ``fine`` (inside [coarse[0], coarse[-1]])."""
+    slack = 1e-9 * (coarse[-1] - coarse[0])      # (round-off of the nodes' coordinates)
+    assert coarse.size >= 2 and coarse[0] - slack <= fine.min() \
+        and fine.max() <= coarse[-1] + slack, "linear interpolation inside the coarse nodes only"
     left = np.clip(np.searchsorted(coarse, fine, side="right") - 1, 0, coarse.size - 2)
     return left, (fine - coarse[left]) / (coarse[left + 1] - coarse[left])
 

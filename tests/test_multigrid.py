@@ -126,3 +126,21 @@ def test_multigrid_preset_on_two_ranks(small_scene, tmp_path):
     assert out["mg2"]["solver"]["ksp_its_total"] > 2 * out["mg2"]["solver"]["snes_its_total"]
     for k in ("Q_star", "v_max", "h_flow"):
         assert math.isclose(out["mg2"][k], out["lu1"][k], rel_tol=1e-7), k
+
+
+def test_the_grid_sequences_bilinear_interpolation_is_scipys():
+    """``sequencing.bilinear`` (the start of a refined stage) against scipy's
+    RegularGridInterpolator, an independent bilinear interpolant, on the extended cell-centred
+    z nodes (surface and floor added) and the vertex-centred x nodes of a 1 d grid, at the
+    nodes of the 0.5 d grid (every fine node inside the coarse range, the end nodes included)."""
+    from scipy.interpolate import RegularGridInterpolator
+    from ngfpetsc.sequencing import bilinear
+    rng = np.random.default_rng(7)
+    zc = np.concatenate([[0.0], np.arange(0.5, 20.0, 1.0), [20.0]])
+    xc = np.arange(0.0, 10.0)
+    values = rng.normal(size=(zc.size, xc.size))
+    zf, xf = np.arange(0.25, 20.0, 0.5), np.arange(0.0, 9.01, 0.5)
+    Z, X = np.meshgrid(zf, xf, indexing="ij")
+    reference = RegularGridInterpolator((zc, xc), values)(
+        np.column_stack([Z.ravel(), X.ravel()])).reshape(Z.shape)
+    assert np.allclose(bilinear(zc, xc, values, zf, xf), reference, rtol=0, atol=1e-14)

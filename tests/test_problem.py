@@ -127,6 +127,11 @@ def test_a_direct_solve_factorises_the_equations_own_pattern():
         assert J.getInfo()["nz_allocated"] == sparse.getInfo()["nz_allocated"]
         _, _, J = _make_snes(problem, MeritLineSearch(problem), SER(), X)
         assert J.getInfo()["nz_allocated"] == box.getInfo()["nz_allocated"]
+    with OptionsScope(preset("fieldsplit_hypre")):       # and so for the field split
+        _, _, J = _make_snes(problem, MeritLineSearch(problem), None, X)
+        assert J.getInfo()["nz_allocated"] == sparse.getInfo()["nz_allocated"]
+        _, _, J = _make_snes(problem, MeritLineSearch(problem), SER(), X)
+        assert J.getInfo()["nz_allocated"] == box.getInfo()["nz_allocated"]
 
 
 def test_finite_difference_jacobian_options_still_reach_the_snes(monkeypatch):
@@ -307,3 +312,30 @@ def test_the_sorted_structure_of_narrow_patches_is_the_boxed_one(monkeypatch):
     assert np.array_equal(sorted_.position, boxed.position)
     assert np.array_equal(sorted_.values(coo, p.ell, p.g),
                           boxed.values(problem.jacobian_triplets(X)[1], p.ell, p.g))
+
+
+def test_the_first_jacobian_reuses_the_assembly_that_found_the_pattern():
+    """``pattern_matrix`` assembles the Jacobian once to find its structure; the SNES's first
+    Jacobian at the same state takes that assembly instead of a second one (a whole
+    assembly per stage: about 1.5 s at W = 142, 0.125 d on one rank), and it is the matrix a
+    fresh problem assembles. At another state it assembles anew."""
+    from petsc4py import PETSc
+    sc = scene(W=6.0, H=8.0, spacing=0.5)
+    grid = scene_grid(sc, 8.0, 0.5, 0.5)
+    problem = HeapFlowProblem(sc, grid)
+    X = initial_guess(problem)
+    J = problem.pattern_matrix(X)
+    calls = []
+    evaluate = problem.evaluate
+    problem.evaluate = lambda *a, **k: calls.append(k.get("jacobian")) or evaluate(*a, **k)
+    problem.jacobian(None, X, J, J)
+    assert True not in calls
+    fresh = HeapFlowProblem(sc, grid)
+    K = fresh.pattern_matrix(X)
+    fresh.jacobian(None, X, K, K)
+    K.axpy(-1.0, J)
+    assert K.norm(PETSc.NormType.FROBENIUS) == 0.0
+    Y = X.copy()
+    Y.scale(1.0 + 1e-3)
+    problem.jacobian(None, Y, J, J)
+    assert True in calls

@@ -79,8 +79,15 @@ def stages_of(summary: dict) -> str:
 
 def one(variant: str, sets: list[str], tmp: Path) -> dict:
     out = tmp / variant
-    subprocess.run([sys.executable, __file__, "--child", variant, "--out", str(out), "--"]
-                   + sets, cwd=ROOT, capture_output=True, text=True, timeout=1800)
+    try:
+        r = subprocess.run([sys.executable, __file__, "--child", variant, "--out", str(out),
+                            "--"] + sets, cwd=ROOT, capture_output=True, text=True,
+                           timeout=1800)
+    except subprocess.TimeoutExpired:
+        return {"converged": False, "newton": 0, "stages": "timed out after 1800 s"}
+    if not (out / "sweep.json").exists() and not (out / "summary.json").exists():
+        last = (r.stderr.strip().splitlines() or ["no output"])[-1]
+        return {"converged": False, "newton": 0, "stages": f"no result ({last})"}
     if (out / "sweep.json").exists():
         rows = json.loads((out / "sweep.json").read_text())["rows"]
         return {"converged": all(r["converged"] for r in rows),
