@@ -312,11 +312,11 @@ class CSRPattern:
             raise ValueError("the triplets do not refill this structure (JacobianCOO.adopt)")
         flat = coo.flat
         physical = np.zeros(self.nnz)
+        # in chunks: np.bincount copies its int32 positions to intp, 8 bytes a triplet (no
+        # smaller than the nnz-sized array each call returns)
+        chunk = max(self.CHUNK, self.nnz)
         start = 0
         for end, factor in coo.row_ops + [(flat.size, None)]:
-            # in chunks: np.bincount copies its int32 positions to intp, 8 bytes a triplet
-            # (no smaller than the nnz-sized array each call returns)
-            chunk = max(self.CHUNK, self.nnz)
             for a in range(start, end, chunk):
                 b = min(a + chunk, end)
                 physical += np.bincount(self.position[a:b], flat[a:b],

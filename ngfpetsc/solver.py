@@ -245,8 +245,9 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
     Every stage solves the nodal scheme, but the scene's grid started from an interpolated
     coarser solution, which solves the scene's own equations straight away (with
     ``solver.second_order_start = "interpolated"``, the default, and not ``nodal_route``);
-    should that fail, the nodal stage from the same start, and ``_finish_second_order``. W =
-    142, H = 140, 0.5 d: 8 Newton steps there instead of 5 + 5 (runs/bench/results)."""
+    should that fail, the nodal stage from the same start (:func:`_direct_second_order`), and
+    ``_finish_second_order``. W = 142, H = 140, 0.5 d: 8 Newton steps there instead of 5 + 5
+    (runs/bench/results)."""
     g = scene.geometry
     for k, ((dx, dz), H, eps) in enumerate(stages):
         changes = {}
@@ -284,38 +285,47 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
                   interpolated=interpolated,
                   column_start=prev is None and X0 is None and mms is None
                   and kind_of(sc.effects.walls).stick_slip)
-        start = X.copy() if own else None
-        if own:     # the Newton phase alone: where it fails, the nodal route is cheaper
-            sol = strategy.newton_phase(problem, X, verbose, run)
+        allow = k == 0 and mms is None
+        if own:
+            sol, own = _direct_second_order(scene, sc, problem, X, run, strategy, verbose,
+                                            allow, records, H, [dx, dz])
         else:
-            sol = strategy.solve_level(problem, X, verbose,
-                                       allow_continuation=(k == 0 and mms is None), run=run)
-        if own and not sol.converged:
-            # the nodal route instead: the nodal stage from the same start, then
-            # _finish_second_order. mu_w = 1 (W = 19, 0.25 d): the direct attempt with the
-            # whole fallback chain converged in its last PTC after 155 Newton steps (186 in
-            # all, against 70 by the nodal route); no-slip walls on W = 6, H = 8, 0.25 d: it
-            # ended in DIVERGED_FNORM_NAN
-            records.append(stage_record(sol, H, [dx, dz], abandoned=True, **own_scheme(scene)))
-            if verbose:
-                PETSc.Sys.Print(f"  the second-order equations failed ({sol.reason}); the nodal "
-                                "equations first, from the same start")
-            problem.release_assembly()
-            problem = strategy.problem(start_scene(sc), grid, mms=mms)
-            start.copy(X)
-            own = False
-            sol = strategy.solve_level(problem, X, verbose,
-                                       allow_continuation=(k == 0 and mms is None),
-                                       run=replace(run, pointwise_rtol=intermediate_rtol(
-                                           strategy.config)))
-        if start is not None:
-            start.destroy()
+            sol = strategy.solve_level(problem, X, verbose, allow_continuation=allow, run=run)
         continued += [dict(c, stage=k + 1) for c in sol.continuation]
         records.append(stage_record(sol, H, [dx, dz], **(own_scheme(scene) if own else {})))
         if not sol.converged:
             break
         prev = sol
     return sol
+
+
+def _direct_second_order(scene: Scene, sc: Scene, problem, X, run: Run, strategy: Strategy,
+                         verbose: bool, allow_continuation: bool, records: list, H: float,
+                         spacing: list):
+    """The scene's own (second-order) equations on its grid straight from the interpolated
+    start X: their Newton phase alone. Where it fails the attempt is recorded as given up
+    (``abandoned``) and the nodal stage is solved from the same start instead, to
+    intermediate_rtol (``_finish_second_order`` follows): mu_w = 1 (W = 19, 0.25 d): the direct
+    attempt with the whole fallback chain converged in its last PTC after 155 Newton steps
+    (186 in all, against 70 by the nodal route); no-slip walls on W = 6, H = 8, 0.25 d: it
+    ended in DIVERGED_FNORM_NAN. Returns (the stage's solution, whether it solved the
+    second-order equations)."""
+    start = X.copy()
+    sol = strategy.newton_phase(problem, X, verbose, run)
+    if sol.converged:
+        start.destroy()
+        return sol, True
+    records.append(stage_record(sol, H, spacing, abandoned=True, **own_scheme(scene)))
+    if verbose:
+        PETSc.Sys.Print(f"  the second-order equations failed ({sol.reason}); the nodal "
+                        "equations first, from the same start")
+    problem.release_assembly()
+    nodal = strategy.problem(start_scene(sc), problem.grid)
+    start.copy(X)
+    start.destroy()
+    sol = strategy.solve_level(nodal, X, verbose, allow_continuation=allow_continuation,
+                               run=replace(run, pointwise_rtol=intermediate_rtol(strategy.config)))
+    return sol, False
 
 
 def start_scene(scene: Scene) -> Scene:
