@@ -68,12 +68,20 @@ class RatioTerms:
 @dataclass
 class StressRatio:
     """mu = |(mu_x, mu_z)| on owned nodes from the face stresses of the momentum flux
-    (:attr:`PatchGeometry.stress_ratio_stencil`)."""
+    (:attr:`PatchGeometry.stress_ratio_stencil`), with mu_x at the wall nodes where the wall
+    law fixes it (:attr:`Patch.stress_ratio`)."""
 
     mux: np.ndarray
     muz: np.ndarray
     x: RatioTerms
     z: RatioTerms
+    wall: np.ndarray | None = None
+    """Positions (in the owned nodes) of the wall nodes, or None without a wall ratio."""
+    wall_stencil_weight: np.ndarray | None = None
+    """At those positions: the weight 1 - s of the stencil's mu_x (s the wall law's)."""
+    wall_dmux: tuple[np.ndarray, np.ndarray] | None = None
+    """At those positions: d mu_x / d v and d mu_x / d g of the node itself beyond the
+    stencil's weighted derivative (``wall_friction.WallRatio``)."""
 
     @cached_property
     def mu(self) -> np.ndarray:
@@ -337,12 +345,18 @@ class PatchGeometry:
     nodes, faces, gradient stencils and pressures. Built once per problem (``HeapFlowProblem``)
     and shared by the :class:`Patch` of every evaluation."""
 
-    def __init__(self, grid: Grid, phi: float, theta: float, face_stress_ratio: bool = True):
+    def __init__(self, grid: Grid, phi: float, theta: float, face_stress_ratio: bool = True,
+                 wall_ratio=None):
         """``face_stress_ratio``: mu at a node from the mean of its faces' stress ratios
         (:attr:`stress_ratio_stencil`, the default); else |grad v| / g with the nodal
-        gradient (:attr:`gradient_stencil`, scene key ``solver.stress_ratio``)."""
+        gradient (:attr:`gradient_stencil`, scene key ``solver.stress_ratio``).
+
+        ``wall_ratio``: with the face form, what the side walls' law fixes of mu_x at their
+        nodes (``wall_friction.WallRatio``, its ``at(v, g, dx)``), or None (the stencil's
+        one-sided difference everywhere)."""
         da = grid.da
         self.face_stress_ratio = face_stress_ratio
+        self.wall_ratio = wall_ratio if face_stress_ratio else None
         (self.gxs, self.gys), (self.gnx, self.gny) = da.getGhostCorners()
         (self.xs, self.ys), (self.xm, self.ym) = da.getCorners()
         self.grid = grid
@@ -446,6 +460,14 @@ class PatchGeometry:
         return nbx, wx, nbz, wz
 
     @cached_property
+    def wall_positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """(positions in the owned nodes of the side-wall nodes, the sign of mu_x there: +1 on
+        the wall x = 0, where v grows into the channel, -1 on x = W)."""
+        i = self.i[self.own]
+        at = np.flatnonzero(self.grid.is_wall(i))
+        return at, np.where(i[at] == 0, 1.0, -1.0)
+
+    @cached_property
     def stress_ratio_stencil(self) -> tuple[RatioTerms, RatioTerms]:
         """The terms of the nodal stress ratio's x and z components (:class:`RatioTerms`,
         :attr:`Patch.stress_ratio`).
@@ -529,7 +551,21 @@ class Patch:
     def stress_ratio(self) -> StressRatio:
         """mu from the faces' stress ratios (``PatchGeometry.stress_ratio_stencil``)."""
         tx, tz = self.geometry.stress_ratio_stencil
-        return StressRatio(mux=tx.value(self.v, self.g), muz=tz.value(self.v, self.g), x=tx, z=tz)
+        mux, muz = tx.value(self.v, self.g), tz.value(self.v, self.g)
+        law = self.geometry.wall_ratio
+        if law is None:
+            return StressRatio(mux=mux, muz=muz, x=tx, z=tz)
+        # At a wall node the x stress ratio is the wall traction over the pressure, which
+        # the wall law fixes where the wall slides (mu_w) or has no friction (0): the
+        # boundary condition itself, where the one-sided difference has an O(dx^2) error
+        # that was the largest part of Q*'s grid error (docs/numerics.md).
+        at, sign = self.geometry.wall_positions
+        nodes = self.own[at]
+        s, m, dm_dv, ds_dv, ds_dg = law.at(self.v[nodes], self.g[nodes], self.grid.dx)
+        gap = sign * m - mux[at]
+        mux[at] += s * gap
+        return StressRatio(mux=mux, muz=muz, x=tx, z=tz, wall=at, wall_stencil_weight=1.0 - s,
+                           wall_dmux=(s * sign * dm_dv + gap * ds_dv, gap * ds_dg))
 
     @cached_property
     def mu(self) -> np.ndarray:

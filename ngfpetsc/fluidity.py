@@ -257,6 +257,12 @@ def add_through_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_dmu: np.ndar
     r = rows[None, :]
     for comp, t in ((sr.mux, sr.x), (sr.muz, sr.z)):
         d = dR_dmu * np.divide(comp, mu, out=np.zeros_like(mu), where=mu > 0)
+        if t is sr.x and sr.wall is not None:
+            # the wall law's share of mu_x (Patch.stress_ratio): the node's own v and g
+            at, (dv_own, dg_own) = sr.wall, sr.wall_dmux
+            coo.add(rows[at], 2 * p.own[at] + V, d[at] * dv_own)
+            coo.add(rows[at], 2 * p.own[at] + G, d[at] * dg_own)
+            d[at] *= sr.wall_stencil_weight
         gbar = t.gbar(p.g)
         dv = d[None, :] * t.w / gbar
         dg = -0.5 * dv * (t.dv(p.v) / gbar)

@@ -72,6 +72,15 @@ def face_stress_ratio(scene: Scene) -> bool:
             and scene.solver.get("stress_ratio", "face") == "face")
 
 
+def wall_traction_ratio(scene: Scene) -> bool:
+    """Whether the face form's mu_x at a wall node is the wall's traction ratio where the wall
+    law fixes it (``solver.wall_stress_ratio = "traction"``, the default;
+    ``wall_friction.WallRatio``) rather than the stencil's one-sided difference everywhere
+    (``"one_sided"``, the scheme before it). Manufactured problems keep the one-sided
+    difference: their wall traction is the law's plus a manufactured source."""
+    return scene.solver.get("wall_stress_ratio", "traction") == "traction"
+
+
 def stepping_stone_changes(scene: Scene) -> dict:
     """The scene keys that give the coarser stages (and a nodal stage on the scene's grid)
     the nodal scheme where the scene's own equations are the second-order one
@@ -169,7 +178,9 @@ class HeapFlowProblem:
         self._local = grid.da.createLocalVec()
         self._geometry = PatchGeometry(
             grid, m.phi, self.theta,
-            face_stress_ratio=face_stress_ratio(scene))
+            face_stress_ratio=face_stress_ratio(scene),
+            wall_ratio=(wall_friction.wall_ratio(eff, self.wall_slip_delta, m.mu_2)
+                        if wall_traction_ratio(scene) and mms is None else None))
         self._last_patch = None     # the last evaluated patch (``evaluate``)
         self._assembled_at = None   # (patch, triplets, structure) of pattern_matrix's assembly
 
@@ -421,5 +432,5 @@ class HeapFlowProblem:
         return wall_friction.lower_bounds(self.grid)
 
 
-__all__ = ["HeapFlowProblem", "G", "cell_mean_source", "face_stress_ratio",
+__all__ = ["HeapFlowProblem", "G", "cell_mean_source", "face_stress_ratio", "wall_traction_ratio",
            "stepping_stone_changes"]

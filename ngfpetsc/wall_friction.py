@@ -112,6 +112,63 @@ def law_of(effects) -> FrictionLaw:
     return FrictionLaw(effects.mu_w)
 
 
+SLIDE_BLEND = 0.1
+"""A friction wall's node takes its traction ratio mu_w fully where it slides by more than
+this many cells' worth of the wall's shear, v > SLIDE_BLEND mu_w g dx (at a sliding wall
+dv/dx = mu_w g); below, the stencil's ratio and mu_w are blended smoothly, so mu_x is C1 in
+the state through v = 0 (:meth:`WallRatio.at`)."""
+
+
+@dataclass(frozen=True)
+class WallRatio:
+    """The x component of the stress ratio at a wall node where the wall law fixes it.
+
+    mu_x at a wall node is the wall traction over the pressure, tau_w / P (the x stress
+    (P / g) dv/dx over P at the wall). Where the wall slides, the friction law gives it,
+    tau_w = mu_w(v) P, so |mu_x| = mu_w(v); a frictionless wall has tau_w = 0 everywhere. A
+    sticking node's traction is whatever holds it (below mu_w P), known only through the
+    half-cell balance: there the stencil's one-sided difference stays
+    (``assembly.PatchGeometry.stress_ratio_stencil``), and the two are blended over the
+    slowest slides (:data:`SLIDE_BLEND`), where they differ by the stencil's O(dx^2) error.
+    Used by the face form of the stress ratio (``assembly.Patch.stress_ratio``); ``law``
+    None is the frictionless wall."""
+
+    law: FrictionLaw | None
+
+    def at(self, v: np.ndarray, g: np.ndarray, dx: float):
+        """(s, m, dm/dv, ds/dv, ds/dg) at wall nodes of velocity v and fluidity g: the
+        wall's |mu_x| is ``(1 - s) |stencil| + s m``, with m = mu_w(v) the traction ratio
+        and s in [0, 1] its weight, the smoothstep 3 q^2 - 2 q^3 of
+        q = v / (SLIDE_BLEND mu_w g dx) (0 for v <= 0, 1 from q = 1 on)."""
+        if self.law is None:
+            one, zero = np.ones_like(v), np.zeros_like(v)
+            return one, zero, zero, zero, zero
+        m, dm = self.law.coefficient(v)
+        scale = SLIDE_BLEND * self.law.mu_w * g * dx
+        q = np.clip(v / scale, 0.0, 1.0)
+        s = q * q * (3.0 - 2.0 * q)
+        ds_dq = 6.0 * q * (1.0 - q)
+        return s, m, dm, ds_dq / scale, -ds_dq * q / g
+
+
+def wall_ratio(effects, delta: float, mu_2: float) -> WallRatio | None:
+    """What the scene's walls fix of mu_x at their nodes (:class:`WallRatio`): friction walls
+    with the exact complementarity (``delta`` = 0) where they slide, frictionless walls
+    everywhere; None for no-slip walls, the smoothed law (the local rheology's, which keeps
+    the nodal stress ratio anyway) and friction the material cannot reach, mu_w >= mu_2 at
+    any slip velocity: a wall with mu = |(mu_x, mu_z)| >= mu_w >= mu_2 at its nodes never
+    slides in a solution, and a trial state that lets it slide would leave the physical
+    domain mu < mu_2 at once."""
+    kind = kind_of(effects.walls)
+    if kind.pins_velocity:
+        return None
+    if not kind.stick_slip:
+        return WallRatio(None)
+    law = law_of(effects)
+    reach = max(law.mu_w, law.mu_w1 if law.rate_dependent else law.mu_w)
+    return WallRatio(law) if delta == 0.0 and reach < mu_2 else None
+
+
 def coulomb_traction(p: Patch, law: FrictionLaw, coo: JacobianCOO | None = None):
     """Sliding traction ``mu_w(v) P dz`` on each wall node (the constant law: no Jacobian
     entry; the rate-dependent one: d/dv = mu_w'(v) P dz)."""

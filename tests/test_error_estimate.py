@@ -59,8 +59,8 @@ def test_the_paper_scene_estimate_brackets_the_true_error(tmp_path):
     est = s["error_estimate"]
     assert est["spacings"] == [[0.125, 0.125], [0.25, 0.25], [0.5, 0.5]]
     # each coarser grid starts from the one below it: the same discrete solutions as the cold
-    # solves of runs/validation/results/stress_ratio.md (the face form's Q* at 0.25, 0.5 d)
-    assert est["Q_star"]["values"][1:] == pytest.approx([11.5398907, 11.5504580], rel=1e-7)
+    # solves of runs/accuracy/results/order_study.md (ladder iso: Q* at 0.25, 0.5 d)
+    assert est["Q_star"]["values"][1:] == pytest.approx([11.5410804, 11.5600943], rel=1e-7)
     for key, limit in (("Q_star", Q_LIMIT), ("v_max", V_MAX_LIMIT)):
         true = abs(s[key] - limit)
         assert true / 5 <= est[key]["abs"] <= 5 * true, (key, est[key], true)

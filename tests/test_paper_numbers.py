@@ -2,8 +2,8 @@
 the stored numbers is then a deliberate act (with the reason in the commit).
 
 Tolerances from the grid-error analysis (runs/accuracy/results/order_study.md): at 0.5 d the
-grid error of Q* at W = 19, 28 deg is 1.4e-3 relative to its Richardson limit, that of v_max
-3e-3; the solver's own noise (pointwise_rtol 1e-9, rank counts, BLAS) is below 1e-10. A
+grid error of Q* at W = 19, 28 deg is 2.2e-3 relative to its Richardson limit, that of v_max
+3.5e-3; the solver's own noise (pointwise_rtol 1e-9, rank counts, BLAS) is below 1e-10. A
 relative tolerance of 1e-6 therefore passes any change of the solution path and fails any
 change of the discrete equations larger than a thousandth of their 0.5 d grid error. The angle
 for Q* = 91 is found to the flow-rate control's rtol 1e-4 on Q*, about 1e-4 deg (d ln Q* /
@@ -22,13 +22,15 @@ from conftest import ROOT
 PAPER = ROOT / "runs" / "paper"
 REL = 1e-6
 
-# Q* and v_max at 0.5 d with the second-order scheme (cell-mean sqrt(P), face stress ratio).
-# runs/validation/results/stress_ratio.md (28 deg also order_study.md, ladder iso, 0.5 d); the
+# Q* and v_max at 0.5 d with the second-order scheme (cell-mean sqrt(P), face stress ratio,
+# the wall's traction ratio; 28 deg also order_study.md, ladder iso, 0.5 d). With the one-sided
+# difference at the walls (``solver.wall_stress_ratio = "one_sided"``) they were 11.5504579564,
+# 2.47104091 and 4.47286472927, 1.11166756 (runs/validation/results/stress_ratio.md); the
 # nodal stress ratio gave 4.44959464969 and 1.09544736 at 26.1 deg, 0.30 % and 1.1 % below
-# the grid limits 4.46285 and 1.1080, where these are 0.22 % and 0.33 % above.
+# the grid limits 4.46285 and 1.1080, where these are 0.38 % and 0.43 % above.
 PAPER_05 = {
-    "fig2_theta28.0.toml": (11.5504579564, 2.47104091),
-    "fig2_theta26.1.toml": (4.47286472927, 1.11166756),
+    "fig2_theta28.0.toml": (11.5600943171, 2.47234459),
+    "fig2_theta26.1.toml": (4.47963296186, 1.11271439),
 }
 
 
@@ -51,7 +53,7 @@ def test_the_angle_for_q_91_on_the_coarse_grid():
     sol = solve_flow_rate(load_scene(PAPER / "fig3_w142_Q91.toml", ["geometry.spacing=1"]),
                           verbose=False)
     assert sol.converged, sol.reason
-    assert sol.control["theta_deg"] == pytest.approx(23.714352, abs=3e-4)
+    assert sol.control["theta_deg"] == pytest.approx(23.713909, abs=3e-4)
     assert sol.flow_rate() == pytest.approx(91.0, rel=1e-4)
 
 
@@ -70,3 +72,20 @@ def test_the_wide_channel_v_max_at_half_a_grain_is_within_its_grid_error():
     assert sol.converged, sol.reason
     v_max = collect(sol)["scalars"]["v_max"]
     assert abs(v_max / 0.48568 - 1.0) < 2e-3, v_max
+
+
+def test_the_paper_scenes_q_converges_at_second_order_on_the_finest_levels():
+    """Issue 25, item 1: the observed order of Q* at W = 19, 28 deg from 0.25, 0.125 and
+    0.0625 d is at least 1.7 (the design order 2; 1.89 with the wall's traction ratio, 1.64
+    with the one-sided difference at the walls, runs/accuracy/results/order_study.md)."""
+    import math
+    from ngfpetsc.scene import load_scene
+    from ngfpetsc.solver import solve
+    Q = []
+    for h in (0.25, 0.125, 0.0625):
+        sol = solve(load_scene(PAPER / "fig2_theta28.0.toml", [f"geometry.spacing={h}"]),
+                    verbose=False)
+        assert sol.converged, sol.reason
+        Q.append(sol.flow_rate())
+    order = math.log2((Q[0] - Q[1]) / (Q[1] - Q[2]))
+    assert 1.7 <= order <= 2.3, (Q, order)

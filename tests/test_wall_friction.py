@@ -260,3 +260,50 @@ def test_the_rate_dependent_law_is_checked_like_every_scene_key():
             scene(effects=effects)
     with pytest.raises(SceneError, match=r"effects\.wall_law"):
         scene(walls="no_slip", effects=RATE)
+
+
+def test_the_stress_ratio_at_a_sliding_wall_is_its_friction_coefficient():
+    """The face form's mu_x at a wall node is the wall traction over the pressure where the
+    law fixes it (wall_friction.WallRatio): mu_w where the wall slides by more than
+    SLIDE_BLEND cells' worth of its shear, the one-sided difference where it sticks."""
+    from ngfpetsc.wall_friction import SLIDE_BLEND
+    sc = scene(W=6.0, H=8.0, spacing=0.25, theta=28.0)
+    sol, u = solved(sc)
+    p, _ = sol.problem.evaluate(sol.X)
+    sr = p.stress_ratio
+    gr = sol.grid
+    mux = sr.mux.reshape(gr.nz, gr.ncols)[:, 0]
+    stencil = sr.x.value(p.v, p.g).reshape(gr.nz, gr.ncols)[:, 0]
+    v, g = (a.reshape(gr.nz, gr.ncols)[:, 0] for a in (p.v[p.own], p.g[p.own]))
+    slides = v > SLIDE_BLEND * sc.effects.mu_w * g * gr.dx
+    stick = v == 0.0
+    assert slides.sum() > 3 and stick.sum() > 3
+    assert np.all(mux[slides] == sc.effects.mu_w)
+    assert np.array_equal(mux[stick], stencil[stick])
+    one_sided = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0,
+                             solver={"wall_stress_ratio": "one_sided"}))[0]
+    q = one_sided.problem.evaluate(one_sided.X)[0]
+    assert np.array_equal(q.stress_ratio.mux, q.stress_ratio.x.value(q.v, q.g))
+
+
+def test_the_wall_ratio_blend_is_smooth_through_the_bound():
+    """s = 3 q^2 - 2 q^3 of q = v / (SLIDE_BLEND mu_w g dx): 0 at and below v = 0, 1 from
+    q = 1 on, its derivatives those of central differences everywhere (C1 at both ends)."""
+    from ngfpetsc.wall_friction import SLIDE_BLEND, FrictionLaw, WallRatio
+    law = WallRatio(FrictionLaw(0.32, 0.5, 0.3))
+    g, dx = np.full(9, 0.02), 0.25
+    scale = SLIDE_BLEND * 0.32 * g * dx
+    v = scale * np.array([-0.5, 0.0, 0.1, 0.5, 0.9, 0.999, 1.0, 1.5, 3.0])
+    s, m, dm_dv, ds_dv, ds_dg = law.at(v, g, dx)
+    assert s[0] == s[1] == 0.0 and np.all(s[6:] == 1.0) and np.all(np.diff(s) >= 0)
+    h = 1e-7 * scale
+    fd_v = (law.at(v + h, g, dx)[0] - law.at(v - h, g, dx)[0]) / (2 * h)
+    fd_g = (law.at(v, g + 1e-7 * g, dx)[0] - law.at(v, g - 1e-7 * g, dx)[0]) / (2e-7 * g)
+    hm = 1e-4 * scale      # m is smooth in v > 0 (its own scale v0 = 0.3): a larger step
+    fd_m = (law.at(v + hm, g, dx)[1] - law.at(v - hm, g, dx)[1]) / (2 * hm)
+    skip = v >= 0.0     # central differences straddle v = 0 only at the bound itself
+    np.testing.assert_allclose(ds_dv[skip], fd_v[skip], atol=1e-6 / scale[0])
+    np.testing.assert_allclose(ds_dg, fd_g, atol=1e-6 / g[0])
+    np.testing.assert_allclose(dm_dv[v > 0], fd_m[v > 0], rtol=1e-6)
+    frictionless = WallRatio(None).at(v, g, dx)
+    assert np.all(frictionless[0] == 1.0) and np.all(frictionless[1] == 0.0)
