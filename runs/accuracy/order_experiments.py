@@ -109,6 +109,7 @@ def ladder_rows(ov: dict, ladder: str, hs: list, tag: str, replace_terms=None) -
 
 
 NODE_SQRT_P = {"solver.source_sqrt_P": "node"}
+ONE_SIDED = {"solver.wall_stress_ratio": "one_sided"}
 
 
 def experiment_cases() -> list[tuple]:
@@ -124,6 +125,10 @@ def experiment_cases() -> list[tuple]:
         ("E2", "quadratic face fluidity at the wall x face",
          "`shear_flux` replaced by `shear_flux_wall_face_g`", {},
          {"shear_flux": shear_flux_wall_face_g}, [("paper", {}, "x", H_1D)]),
+        ("E3", "the one-sided difference for mu_x at every wall node (the scheme before the "
+         "wall's traction ratio)", "`solver.wall_stress_ratio = one_sided`", ONE_SIDED, None,
+         [("paper", {}, "iso", H_ISO + [0.03125]),
+          ("paper", {}, "x", H_1D)]),
     ]
 
 
@@ -144,7 +149,7 @@ def with_differences(rows: list[dict], qref: dict) -> list[dict]:
 
 
 def run_experiments(paper_levels: dict, z_stick) -> tuple[dict, str]:
-    """E0, E1 and E2 (module docstring); the scheme's own levels of the paper scene are
+    """E0 to E3 (module docstring); the scheme's own levels of the paper scene are
     ``paper_levels``. Returns (results, markdown)."""
     split, md0 = e0_wall_rows(paper_levels, z_stick)
     out, md = {"wall_row_split": split}, [md0]

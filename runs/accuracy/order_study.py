@@ -42,10 +42,12 @@ changes one part of the scheme through the scene or ``HeapFlowProblem``'s ``repl
   control-volume mean; D = Q*(scheme) - Q*(E1) isolates the midpoint rule's error at the free
   surface (about -0.0218 h^1.5). The study of the scheme with the nodal value as the scheme is
   ``results/order_study_node_sqrtP.{md,json}`` (measured before the cell mean was adopted);
-* E2: a quadratic face fluidity on the wall x faces (``shear_flux_wall_face_g``).
+* E2: a quadratic face fluidity on the wall x faces (``shear_flux_wall_face_g``);
+* E3: mu_x at every wall node from the one-sided difference
+  (``solver.wall_stress_ratio = "one_sided"``, the scheme before the wall's traction ratio).
 
 The jobs: ``order_solves`` (scenes, ladders, one level's solve), ``order_analysis`` (two levels
-compared, orders, partitions, DWR), ``order_experiments`` (E0-E2), ``order_report`` (markdown).
+compared, orders, partitions, DWR), ``order_experiments`` (E0-E3), ``order_report`` (markdown).
 Writes ``runs/accuracy/results/order_study.json`` and ``order_study.md`` (atomically) and
 prints the markdown.
 """
@@ -139,7 +141,7 @@ def main():
     ap.add_argument("--no-finest", action="store_true",
                     help="leave 0.015625 d out of the paper scene's iso ladder (130 s, 5.5 GB)")
     ap.add_argument("--quick", action="store_true", help="paper scene and frictionless column only")
-    ap.add_argument("--no-experiments", action="store_true", help="skip the experiments E0-E2")
+    ap.add_argument("--no-experiments", action="store_true", help="skip the experiments E0-E3")
     ap.add_argument("--out", default=str(ROOT / "runs" / "accuracy" / "results"))
     a = ap.parse_args()
     out_dir = Path(a.out)
