@@ -1,0 +1,83 @@
+"""The grid-error estimate of one run against the true error: the paper scene at 0.125 d.
+
+    python runs/validation/error_bar.py
+
+Solves ``runs/paper/fig2_theta28.0.toml`` (W = 19, H = 20, 28 deg, 0.125 d) with
+``solver.error_estimate = true`` (Roache's grid-convergence index over 0.125, 0.25 and 0.5 d,
+``ngfpetsc/error_estimate.py``) and sets each estimate beside the true error of the fine value,
+against the Richardson limits of the order study's two finest levels (1/32 and 1/64 d, order 2,
+``runs/accuracy/results/order_study.md``): Q* 11.534340, v_max 2.463783. Also reports the
+Richardson extrapolation from the three levels with their observed order, and its error; and
+the same with the one-sided difference at the walls (``solver.wall_stress_ratio = one_sided``).
+
+Writes ``runs/validation/results/error_bar.{json,md}`` (docs/accuracy.md quotes it).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from results_io import ROOT, run, write_results
+
+LIMITS = {"Q_star": 11.534340, "v_max": 2.463783}
+"""Richardson limits (order 2) of the 1/32 and 1/64 d levels of order_study.md."""
+
+
+SCHEMES = {"traction": "the default scheme", "one_sided": "the one-sided difference at the "
+            "walls (`solver.wall_stress_ratio = one_sided`, the scheme before it)"}
+
+
+def estimate_against_truth(scheme: str) -> tuple[str, list[dict], dict]:
+    """(the run's final estimate line, one row per quantity, the summary's estimate)."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "o"
+        r = subprocess.run([sys.executable, "-m", "ngfpetsc", "run",
+                            str(ROOT / "runs" / "paper" / "fig2_theta28.0.toml"),
+                            "--out", str(out), "--no-plot", "--error-estimate", "-ngf_quiet",
+                            "--set", f"solver.wall_stress_ratio={scheme}"],
+                           capture_output=True, text=True, cwd=ROOT)
+        if r.returncode != 0:
+            raise SystemExit(f"the run failed:\n{r.stderr}")
+        s = json.loads((out / "summary.json").read_text())
+    est = s["error_estimate"]
+    line = next(ln for ln in r.stdout.splitlines() if "grid error" in ln)
+    rows = []
+    for key, limit in LIMITS.items():
+        e = est[key]
+        fine, mid, coarse = e["values"]
+        p = math.log2((coarse - mid) / (mid - fine))
+        extrap = fine - (mid - fine) / (2.0 ** p - 1.0)
+        true = abs(s[key] - limit)
+        rows.append({"quantity": key, "value": s[key], "estimate": e["abs"], "order": e["order"],
+                     "order_source": e["order_source"], "true_error": true,
+                     "estimate_over_true": e["abs"] / true, "richardson": extrap,
+                     "richardson_error": extrap - limit, "limit": limit})
+    return line, rows, est
+
+
+def main():
+    md = ["# The grid-error estimate of the paper scene at 0.125 d against its true error\n",
+          "`python runs/validation/error_bar.py`: W = 19, H = 20, 28 deg, "
+          "`solver.error_estimate = true`. True errors against the Richardson limits of "
+          "order_study.md's 1/32 and 1/64 d levels; the extrapolation uses the three levels' "
+          "observed order.\n"]
+    data = {}
+    for scheme, title in SCHEMES.items():
+        line, rows, est = estimate_against_truth(scheme)
+        data[scheme] = {"line": line, "rows": rows, "error_estimate": est}
+        md += [f"## {title}\n", f"```\n{line}\n```\n",
+               "| quantity | value (0.125 d) | estimate | order | true error | estimate / true "
+               "| extrapolated | its error |", "|---|---|---|---|---|---|---|---|"]
+        md += [f"| {r['quantity']} | {r['value']:.7f} | {r['estimate']:.2e} | {r['order']:.2f} "
+               f"({r['order_source']}) | {r['true_error']:.2e} | {r['estimate_over_true']:.2f} "
+               f"| {r['richardson']:.7f} | {r['richardson_error']:+.1e} |" for r in rows]
+        md.append("")
+    write_results("error_bar", data, "\n".join(md) + "\n")
+
+
+if __name__ == "__main__":
+    run(main)
