@@ -485,7 +485,9 @@ class PatchGeometry:
         (v(H) = 0, the node's g; its ratio belongs to +dz/4) to the node (1/3, 2/3, the half
         face's length dz/2 making the weight 4/(3 dz)). The wall columns keep the one-sided
         difference over the node's own g, ``(-3 v_0 + 4 v_1 - v_2) / (2 dx g_0)``: with the
-        wall faces' fluidities the no-slip corner diverged. The symmetry line has mu_x = 0.
+        wall faces' fluidities the no-slip corner diverged; where the wall law fixes the wall's
+        x stress (a sliding or frictionless wall) :attr:`Patch.stress_ratio` puts that value
+        in its place. The symmetry line has mu_x = 0.
         With a uniform g every weight is that of :attr:`gradient_stencil`.
         """
         gr, own, nx = self.grid, self.own, self.gnx
