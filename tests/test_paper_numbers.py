@@ -8,10 +8,11 @@ relative tolerance of 1e-6 therefore passes any change of the solution path and 
 change of the discrete equations larger than a thousandth of their 0.5 d grid error. The angle
 for Q* = 91 is found to the flow-rate control's rtol 1e-4 on Q*, about 1e-4 deg (d ln Q* /
 d theta is about 1 per degree there), so 3e-4 deg passes any change of the search's path; its
-1 d grid error is about 3e-4 deg since the face stress ratio (the 23.71435 stored here against
-23.71463 on 0.5 d, docs/figures/figures.json, fig3; the nodal form's 1 d angle was 23.7053,
-7e-3 deg off), so the test fails any change of the scheme that moves the 1 d angle by more
-than its own grid error.
+1 d grid error is about 7e-4 deg with the wall's traction ratio (the 23.713909 stored here
+against 23.714561 on 0.5 d, docs/figures/figures.json, fig3; 3e-4 deg with the one-sided
+difference at the walls, whose 1 d angle was 23.714352; the nodal form's 23.7053 was 7e-3 deg
+off), so the test fails any change of the scheme that moves the 1 d angle by half its own grid
+error.
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ REL = 1e-6
 # difference at the walls (``solver.wall_stress_ratio = "one_sided"``) they were 11.5504579564,
 # 2.47104091 and 4.47286472927, 1.11166756 (runs/validation/results/stress_ratio.md); the
 # nodal stress ratio gave 4.44959464969 and 1.09544736 at 26.1 deg, 0.30 % and 1.1 % below
-# the grid limits 4.46285 and 1.1080, where these are 0.38 % and 0.43 % above.
+# the grid limits 4.46290 and 1.1080 (stress_ratio.md), where these are 0.38 % and 0.42 % above.
 PAPER_05 = {
     "fig2_theta28.0.toml": (11.5600943171, 2.47234459),
     "fig2_theta26.1.toml": (4.47963296186, 1.11271439),
