@@ -139,12 +139,14 @@ class WallRatio:
         """(s, m, dm/dv, ds/dv, ds/dg) at wall nodes of velocity v and fluidity g: the
         wall's |mu_x| is ``(1 - s) |stencil| + s m``, with m = mu_w(v) the traction ratio
         and s in [0, 1] its weight, the smoothstep 3 q^2 - 2 q^3 of
-        q = v / (SLIDE_BLEND mu_w g dx) (0 for v <= 0, 1 from q = 1 on)."""
+        q = v / (SLIDE_BLEND mu_w g dx) (0 for v <= 0, 1 from q = 1 on; mu_w the larger of a
+        rate-dependent law's two values)."""
         if self.law is None:
             one, zero = np.ones_like(v), np.zeros_like(v)
             return one, zero, zero, zero, zero
         m, dm = self.law.coefficient(v)
-        scale = SLIDE_BLEND * self.law.mu_w * g * dx
+        law = self.law    # a rate-dependent law may start from mu_w0 = 0: its larger value
+        scale = SLIDE_BLEND * max(law.mu_w, law.mu_w1 if law.rate_dependent else 0.0) * g * dx
         q = np.clip(v / scale, 0.0, 1.0)
         s = q * q * (3.0 - 2.0 * q)
         ds_dq = 6.0 * q * (1.0 - q)
@@ -166,7 +168,10 @@ def wall_ratio(effects, delta: float, mu_2: float) -> WallRatio | None:
         return WallRatio(None)
     law = law_of(effects)
     reach = max(law.mu_w, law.mu_w1 if law.rate_dependent else law.mu_w)
-    return WallRatio(law) if delta == 0.0 and reach < mu_2 else None
+    if delta > 0.0 or reach >= mu_2:
+        return None
+    # mu_w = 0 at every slip velocity: no traction whether the wall slides or not
+    return WallRatio(law) if reach > 0.0 else WallRatio(None)
 
 
 def coulomb_traction(p: Patch, law: FrictionLaw, coo: JacobianCOO | None = None):

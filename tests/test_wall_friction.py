@@ -307,3 +307,21 @@ def test_the_wall_ratio_blend_is_smooth_through_the_bound():
     np.testing.assert_allclose(dm_dv[v > 0], fd_m[v > 0], rtol=1e-6)
     frictionless = WallRatio(None).at(v, g, dx)
     assert np.all(frictionless[0] == 1.0) and np.all(frictionless[1] == 0.0)
+
+
+def test_which_walls_fix_their_stress_ratio():
+    """wall_friction.wall_ratio: friction walls with mu_w below mu_2 (their law), frictionless
+    walls and mu_w = 0 (mu_x = 0), none for no-slip walls, the smoothed law and mu_w >= mu_2;
+    a rate-dependent law from mu_w0 = 0 blends on its larger value (finite everywhere)."""
+    from ngfpetsc.wall_friction import wall_ratio
+    mu_2 = scene().material.mu_2
+    assert wall_ratio(scene().effects, 0.0, mu_2).law.mu_w == 0.32
+    assert wall_ratio(scene().effects, 1e-8, mu_2) is None
+    assert wall_ratio(scene(mu_w=1.0).effects, 0.0, mu_2) is None
+    assert wall_ratio(scene(walls="no_slip").effects, 0.0, mu_2) is None
+    assert wall_ratio(scene(walls="frictionless").effects, 0.0, mu_2).law is None
+    assert wall_ratio(scene(mu_w=0.0).effects, 0.0, mu_2).law is None
+    rate = scene(mu_w=0.0, effects={"wall_law": "rate_dependent", "mu_w1": 0.4, "v_w0": 0.3})
+    law = wall_ratio(rate.effects, 0.0, mu_2)
+    out = law.at(np.array([0.0, 1e-4, 1.0]), np.full(3, 1e-2), 0.25)
+    assert all(np.all(np.isfinite(a)) for a in out) and out[0][-1] == 1.0
