@@ -89,6 +89,37 @@ class StressRatio:
 
 
 @dataclass
+class WallHalfCell:
+    """mu and g at the centroid x = dx/4 of each wall node's half cell (inward from the wall),
+    where the half cell's relaxation and source are evaluated (:attr:`Patch.wall_half_cell`).
+
+    x component: the mean of the wall node's mu_x (the wall law's where it fixes it) and the
+    ratio of the half cell's inner x face, ``s (v_nb - v_0) / (dx gbar)`` (s = +1 on x = 0,
+    -1 on x = W, the sign of mu_x there; nb the next node inward; ``mux_face`` holds
+    ``(v_nb - v_0) / (dx gbar)``). z component: the wall node's mu_z plus
+    ``(dx/4) d mu_z / dx``, with ``d mu_z / dx = s mu_x d ln g / dz`` at the wall: grad v is
+    curl-free (d v_z / dx = d v_x / dz), dg/dx = 0 on the wall, and d mu_x / dz (0 where the
+    wall slides) is left out, which keeps the row inside the star stencil. g: ``(3 g_0 +
+    g_nb) / 4``. Arrays are per wall node (``PatchGeometry.wall_positions``)."""
+
+    at: np.ndarray       # positions of the wall nodes in the owned nodes
+    nb: np.ndarray       # local indices of their inward neighbours
+    up: np.ndarray       # local indices of the z neighbours of ln g's difference (the node
+    down: np.ndarray     # itself at the top and bottom rows, where dg/dz = 0 on the face)
+    span: np.ndarray     # the difference's length, 2 dz
+    mux_face: np.ndarray
+    gbar: np.ndarray
+    dlng_dz: np.ndarray
+    mux: np.ndarray
+    muz: np.ndarray
+    g: np.ndarray
+
+    @cached_property
+    def mu(self) -> np.ndarray:
+        return np.hypot(self.mux, self.muz)
+
+
+@dataclass
 class Gradient:
     """Nodal gradient of v on owned nodes: ``vx = sum_k wx[k] v[nbx[k]]`` (same for z)."""
 
@@ -346,17 +377,19 @@ class PatchGeometry:
     and shared by the :class:`Patch` of every evaluation."""
 
     def __init__(self, grid: Grid, phi: float, theta: float, face_stress_ratio: bool = True,
-                 wall_ratio=None):
+                 wall_ratio=None, half_cell_centroid: bool = False):
         """``face_stress_ratio``: mu at a node from the mean of its faces' stress ratios
         (:attr:`stress_ratio_stencil`, the default); else |grad v| / g with the nodal
         gradient (:attr:`gradient_stencil`, scene key ``solver.stress_ratio``).
 
         ``wall_ratio``: with the face form, what the side walls' law fixes of mu_x at their
         nodes (``wall_friction.WallRatio``, its ``at(v, g, dx)``), or None (the stencil's
-        one-sided difference everywhere)."""
+        one-sided difference everywhere). ``half_cell_centroid``: with a wall ratio, each wall
+        node's half cell evaluates the law at its centroid (:attr:`Patch.wall_half_cell`)."""
         da = grid.da
         self.face_stress_ratio = face_stress_ratio
         self.wall_ratio = wall_ratio if face_stress_ratio else None
+        self.half_cell_centroid = half_cell_centroid and self.wall_ratio is not None
         (self.gxs, self.gys), (self.gnx, self.gny) = da.getGhostCorners()
         (self.xs, self.ys), (self.xm, self.ym) = da.getCorners()
         self.grid = grid
@@ -568,6 +601,48 @@ class Patch:
         mux[at] += s * gap
         return StressRatio(mux=mux, muz=muz, x=tx, z=tz, wall=at, wall_stencil_weight=1.0 - s,
                            wall_dmux=(s * sign * dm_dv + gap * ds_dv, gap * ds_dg))
+
+    @cached_property
+    def wall_half_cell(self) -> WallHalfCell | None:
+        """mu and g at the centroid of each wall node's half cell (:class:`WallHalfCell`)
+        with ``solver.wall_stress_ratio = "traction_centroid"`` (``PatchGeometry.
+        half_cell_centroid``); else None. The half cell [0, dx/2] of a wall node then carries
+        its relaxation and source at its centroid: at the node itself the midpoint rule of
+        the half cell is first order, and the source's steep c(mu) near mu_s makes that error
+        large in slow flows (docs/numerics.md, "The wall's half cell": measured, not the
+        default)."""
+        if not self.geometry.half_cell_centroid:
+            return None
+        sr, gr = self.stress_ratio, self.grid
+        at, sign = self.geometry.wall_positions
+        nodes = self.own[at]
+        nb = nodes + np.where(sign > 0, 1, -1)
+        j = self.j[nodes]
+        top, bottom = j == 0, j == gr.nz - 1
+        up = np.where(top, nodes, nodes - self.gnx)
+        down = np.where(bottom, nodes, nodes + self.gnx)
+        # central difference; in the top and bottom rows, where dg/dz = 0 on the face dz/2
+        # away, the quadratic through that condition gives the same 2 dz with the node itself
+        span = np.full(nodes.size, 2.0 * gr.dz)
+        gbar = 0.5 * (self.g[nodes] + self.g[nb])
+        mux_face = (self.v[nb] - self.v[nodes]) / (gr.dx * gbar)       # inward
+        dlng = (np.log(self.g[down]) - np.log(self.g[up])) / span
+        mux0 = sr.mux[at]
+        return WallHalfCell(at=at, nb=nb, up=up, down=down, span=span, mux_face=mux_face,
+                            gbar=gbar, dlng_dz=dlng, mux=0.5 * (mux0 + sign * mux_face),
+                            muz=sr.muz[at] + 0.25 * gr.dx * sign * mux0 * dlng,
+                            g=0.5 * (self.g[nodes] + gbar))
+
+    @cached_property
+    def law_point(self) -> tuple[np.ndarray, np.ndarray]:
+        """(mu, g) on owned nodes where each g row evaluates the law: the node's own, but at
+        the wall nodes' half-cell centroids where :attr:`wall_half_cell` exists."""
+        half = self.wall_half_cell
+        if half is None:
+            return self.mu, self.g[self.own]
+        mu, g = self.mu.copy(), self.g[self.own].copy()
+        mu[half.at], g[half.at] = half.mu, half.g
+        return mu, g
 
     @cached_property
     def mu(self) -> np.ndarray:

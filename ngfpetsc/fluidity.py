@@ -42,14 +42,15 @@ def nonlocal_diffusion(p: Patch, A: float, coo: JacobianCOO | None = None):
 
 def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None,
                      cell_mean: bool = True):
-    """Nodal term ``|CV| (c(mu) g - S(mu, P))`` with its full dependence on v through mu.
+    """Nodal term ``|CV| (c(mu) g - S(mu, P))`` with its full dependence on v through mu, at
+    ``Patch.law_point`` (the wall nodes' half cells at their centroids where the wall law fixes
+    mu_x at the node).
 
     ``cell_mean``: the sqrt(P) inside S is its exact control-volume mean
     (``PatchGeometry.P_cell_mean_root``); else the nodal value, which leaves an h^(3/2) term in Q*
     (scene key ``solver.source_sqrt_P``)."""
     own = p.own
-    g = p.g[own]
-    mu = p.mu
+    mu, g = p.law_point
     P = (p.P_cell_mean_root if cell_mean else p.P_node)[own]
     area = p.area(own)
     c = rh.relaxation_rate(mu, m)
@@ -57,11 +58,81 @@ def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None,
     p.add_nodal(G, own, relax - source, size=np.abs(relax) + np.abs(source))
     if coo is None:
         return
-    row = 2 * own + G
-    coo.add(row, row, area * c)
     # d/dmu of (c g - S) at fixed g, then chained through mu = s / g
-    add_through_mu(p, coo, row,
-                   area * (rh.relaxation_rate_dmu(mu, m) * g - rh.local_source_dmu(mu, P, m)))
+    _add_through_law_point(p, coo, area * c, area * (
+        rh.relaxation_rate_dmu(mu, m) * g - rh.local_source_dmu(mu, P, m)))
+
+
+def _add_through_law_point(p: Patch, coo: JacobianCOO, dR_dg: np.ndarray, dR_dmu: np.ndarray):
+    """The Jacobian of the owned g rows of a nodal term R(mu, g) evaluated at
+    ``Patch.law_point``: at the nodes through g and mu (``add_through_mu``), at the wall
+    nodes' half-cell centroids through g_q = (3 g_0 + g_nb) / 4 and the centroid's mu
+    (:func:`_add_through_half_cell_mu`)."""
+    row = 2 * p.own + G
+    half = p.wall_half_cell
+    if half is None:
+        coo.add(row, row, dR_dg)
+        add_through_mu(p, coo, row, dR_dmu)
+        return
+    at = half.at
+    weight = np.ones_like(dR_dg)
+    weight[at] = 0.75
+    coo.add(row, row, dR_dg * weight)
+    coo.add(row[at], 2 * half.nb + G, 0.25 * dR_dg[at])
+    wall = dR_dmu[at]
+    dR_dmu = dR_dmu.copy()
+    dR_dmu[at] = 0.0          # (zeros keep the structure of the nodes' entries)
+    add_through_mu(p, coo, row, dR_dmu)
+    _add_through_half_cell_mu(p, coo, row[at], wall, half)
+
+
+def _add_through_half_cell_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_dmu: np.ndarray,
+                              half):
+    """The Jacobian of wall rows through the half cell's centroid mu
+    (``assembly.WallHalfCell``): mu_q = |(mu_x,q, mu_z,q)| with
+    ``mu_x,q = (mu_x,0 + s mu_face) / 2`` and ``mu_z,q = mu_z,0 + (dx/4) s mu_x,0 dlng/dz``."""
+    sr, gr = p.stress_ratio, p.grid
+    at, sign = p.geometry.wall_positions
+    nodes = p.own[at]
+    mu_q = half.mu
+    safe = mu_q > 0
+    A = dR_dmu * np.divide(half.mux, mu_q, out=np.zeros_like(mu_q), where=safe)
+    B = dR_dmu * np.divide(half.muz, mu_q, out=np.zeros_like(mu_q), where=safe)
+    quarter = 0.25 * gr.dx
+    # through mu_x,0: the stencil's share (its weight 1 - s) and the wall law's own v and g
+    c_mux0 = 0.5 * A + B * quarter * sign * half.dlng_dz
+    _add_ratio_terms(p, coo, rows, sr.x, at, c_mux0 * sr.wall_stencil_weight)
+    dv_own, dg_own = sr.wall_dmux
+    coo.add(rows, 2 * nodes + V, c_mux0 * dv_own)
+    coo.add(rows, 2 * nodes + G, c_mux0 * dg_own)
+    # through mu_z,0
+    _add_ratio_terms(p, coo, rows, sr.z, at, B)
+    # through the inner face's ratio (v_nb - v_0) / (dx gbar)
+    c_face = 0.5 * A * sign
+    dv = c_face / (gr.dx * half.gbar)
+    dgf = -0.5 * c_face * half.mux_face / half.gbar
+    coo.add(rows, 2 * half.nb + V, dv)
+    coo.add(rows, 2 * nodes + V, -dv)
+    coo.add(rows, 2 * nodes + G, dgf)
+    coo.add(rows, 2 * half.nb + G, dgf)
+    # through d ln g / dz of the wall column
+    c_dl = B * quarter * sign * sr.mux[at] / half.span
+    coo.add(rows, 2 * half.down + G, c_dl / p.g[half.down])
+    coo.add(rows, 2 * half.up + G, -c_dl / p.g[half.up])
+
+
+def _add_ratio_terms(p: Patch, coo: JacobianCOO, rows: np.ndarray, t, pos: np.ndarray,
+                     coef: np.ndarray):
+    """``coef`` times the derivative of one stress-ratio component (``assembly.RatioTerms``
+    ``t``) of the owned nodes at positions ``pos``, into ``rows`` (one per position)."""
+    gbar = t.gbar(p.g)[:, pos]
+    dv = coef[None, :] * t.w[:, pos] / gbar
+    dg = -0.5 * dv * (t.dv(p.v)[:, pos] / gbar)
+    r = rows[None, :]
+    coo.add(r, 2 * t.b[:, pos] + V, t.m[:, pos] * dv)
+    coo.add(r, 2 * t.a[:, pos] + V, -dv)
+    coo.add(r, 2 * t.c0[:, pos] + G, dg)
+    coo.add(r, 2 * t.c1[:, pos] + G, dg)
 
 
 def local_fluidity(p: Patch, m: rh.Material, eps: float, coo: JacobianCOO | None = None):
@@ -200,8 +271,7 @@ def dynamic_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None)
     the top row's sink is integrated exactly instead of at the midpoint.
     """
     own = p.own
-    g = p.g[own]
-    mu = p.mu
+    mu, g = p.law_point
     w = p.inv_sqrt_P_cv[own]                 # the control-volume mean of 1 / sqrt(P)
     area = p.area(own)
     k = rh.dynamic_rate(mu, m)
@@ -209,9 +279,8 @@ def dynamic_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None)
     p.add_nodal(G, own, lin + quad, size=np.abs(lin) + np.abs(quad))
     if coo is None:
         return
-    row = 2 * own + G
-    coo.add(row, row, area * (k + 2.0 * m.b * mu * g * w))
-    add_through_mu(p, coo, row, area * (rh.dynamic_rate_dmu(mu, m) * g + m.b * g * g * w))
+    _add_through_law_point(p, coo, area * (k + 2.0 * m.b * mu * g * w),
+                           area * (rh.dynamic_rate_dmu(mu, m) * g + m.b * g * g * w))
 
 
 def fluidity_rate(p: Patch, t0: float, coo: JacobianCOO | None = None):

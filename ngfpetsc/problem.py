@@ -78,7 +78,14 @@ def wall_traction_ratio(scene: Scene) -> bool:
     ``wall_friction.WallRatio``) rather than the stencil's one-sided difference everywhere
     (``"one_sided"``, the scheme before it). Manufactured problems keep the one-sided
     difference: their wall traction is the law's plus a manufactured source."""
-    return scene.solver.get("wall_stress_ratio", "traction") == "traction"
+    return scene.solver.get("wall_stress_ratio", "traction") != "one_sided"
+
+
+def wall_half_cell_centroid(scene: Scene) -> bool:
+    """Whether each wall node's half cell evaluates the law at its centroid x = dx/4
+    (``solver.wall_stress_ratio = "traction_centroid"``; ``assembly.WallHalfCell``) instead
+    of at the node. Measured and not the default (docs/numerics.md, "The wall's half cell")."""
+    return scene.solver.get("wall_stress_ratio", "traction") == "traction_centroid"
 
 
 def stepping_stone_changes(scene: Scene) -> dict:
@@ -180,7 +187,8 @@ class HeapFlowProblem:
             grid, m.phi, self.theta,
             face_stress_ratio=face_stress_ratio(scene),
             wall_ratio=(wall_friction.wall_ratio(eff, self.wall_slip_delta, m.mu_2)
-                        if wall_traction_ratio(scene) and mms is None else None))
+                        if wall_traction_ratio(scene) and mms is None else None),
+            half_cell_centroid=wall_half_cell_centroid(scene))
         self._last_patch = None     # the last evaluated patch (``evaluate``)
         self._assembled_at = None   # (patch, triplets, structure) of pattern_matrix's assembly
 
@@ -276,8 +284,10 @@ class HeapFlowProblem:
         return self.physical(p) if self.keep_physical else self.in_domain(p)
 
     def physical(self, p: Patch) -> bool:
-        """The physical bounds of a solution: g > 0, mu < mu_2 (v >= 0 is checked on output)."""
-        return self.in_domain(p) and bool(np.all(p.mu < self.material.mu_2))
+        """The physical bounds of a solution: g > 0, mu < mu_2 wherever the g rows evaluate
+        the law (``Patch.law_point``: the nodes, the wall half cells' centroids in their
+        place; v >= 0 is checked on output)."""
+        return self.in_domain(p) and bool(np.all(p.law_point[0] < self.material.mu_2))
 
     # --- SNES callbacks --------------------------------------------------------------------
     def residual(self, snes, X, F, Xdot=None):
@@ -433,4 +443,5 @@ class HeapFlowProblem:
 
 
 __all__ = ["HeapFlowProblem", "G", "cell_mean_source", "face_stress_ratio", "wall_traction_ratio",
+           "wall_half_cell_centroid",
            "stepping_stone_changes"]

@@ -167,12 +167,16 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, Callable | None, str]]] = {
                          "mu at a node: 'face' = the mean of its faces' stress ratios "
                          "(v_b - v_a) / (h gbar), consistent with the momentum flux; 'node' = "
                          "|grad v| / g with the nodal gradient (the scheme of earlier versions)"),
-        "wall_stress_ratio": (str, "traction", _one_of("traction", "one_sided"),
+        "wall_stress_ratio": (str, "traction",
+                              _one_of("traction", "one_sided", "traction_centroid"),
                               "with the 'face' stress ratio, mu_x at a wall node: 'traction' "
                               "= the wall's traction over the pressure where the wall law "
                               "fixes it (mu_w where the wall slides, 0 on frictionless "
                               "walls), else the one-sided difference; 'one_sided' = the "
-                              "one-sided difference everywhere (the scheme before it)"),
+                              "one-sided difference everywhere (the scheme before it); "
+                              "'traction_centroid' = 'traction' with each wall node's half "
+                              "cell evaluating the law at its centroid (measured, not the "
+                              "default: docs/numerics.md)"),
         "initial_guess": (str, "column", _one_of("column", "uniform", "zero_velocity"),
                           "start of a cold solve: the x-invariant 'column' (default), or, to "
                           "test robustness, 'uniform' (v and g at the column's means) or "

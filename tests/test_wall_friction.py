@@ -287,12 +287,13 @@ def test_the_stress_ratio_at_a_sliding_wall_is_its_friction_coefficient():
 
 
 def test_the_wall_ratio_blend_is_smooth_through_the_bound():
-    """s = 3 q^2 - 2 q^3 of q = v / (SLIDE_BLEND mu_w g dx): 0 at and below v = 0, 1 from
+    """s = 3 q^2 - 2 q^3 of q = v / (SLIDE_BLEND mu_w g dx) (mu_w the larger of a
+    rate-dependent law's two coefficients): 0 at and below v = 0, 1 from
     q = 1 on, its derivatives those of central differences everywhere (C1 at both ends)."""
     from ngfpetsc.wall_friction import SLIDE_BLEND, FrictionLaw, WallRatio
     law = WallRatio(FrictionLaw(0.32, 0.5, 0.3))
     g, dx = np.full(9, 0.02), 0.25
-    scale = SLIDE_BLEND * 0.32 * g * dx
+    scale = SLIDE_BLEND * 0.5 * g * dx          # a rate-dependent law's larger coefficient
     v = scale * np.array([-0.5, 0.0, 0.1, 0.5, 0.9, 0.999, 1.0, 1.5, 3.0])
     s, m, dm_dv, ds_dv, ds_dg = law.at(v, g, dx)
     assert s[0] == s[1] == 0.0 and np.all(s[6:] == 1.0) and np.all(np.diff(s) >= 0)
