@@ -99,7 +99,8 @@ class WallHalfCell:
     ``(v_nb - v_0) / (dx gbar)``). z component: the wall node's mu_z plus
     ``(dx/4) d mu_z / dx``, with ``d mu_z / dx = s mu_x d ln g / dz`` at the wall: grad v is
     curl-free (d v_z / dx = d v_x / dz), dg/dx = 0 on the wall, and d mu_x / dz (0 where the
-    wall slides) is left out, which keeps the row inside the star stencil. g: ``(3 g_0 +
+    wall slides with a constant mu_w) is left out, which keeps the row inside the star
+    stencil. g: ``(3 g_0 +
     g_nb) / 4``. Arrays are per wall node (``PatchGeometry.wall_positions``)."""
 
     at: np.ndarray       # positions of the wall nodes in the owned nodes

@@ -43,8 +43,8 @@ def nonlocal_diffusion(p: Patch, A: float, coo: JacobianCOO | None = None):
 def local_relaxation(p: Patch, m: rh.Material, coo: JacobianCOO | None = None,
                      cell_mean: bool = True):
     """Nodal term ``|CV| (c(mu) g - S(mu, P))`` with its full dependence on v through mu, at
-    ``Patch.law_point`` (the wall nodes' half cells at their centroids where the wall law fixes
-    mu_x at the node).
+    ``Patch.law_point``: the node's mu and g, or with ``solver.wall_stress_ratio =
+    "traction_centroid"`` every wall node's half cell at its centroid (``Patch.wall_half_cell``).
 
     ``cell_mean``: the sqrt(P) inside S is its exact control-volume mean
     (``PatchGeometry.P_cell_mean_root``); else the nodal value, which leaves an h^(3/2) term in Q*
@@ -317,7 +317,9 @@ def add_through_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_dmu: np.ndar
     ``d/dg_c0 = d/dg_c1 = -(w / 2) (m v_b - v_a) / gbar^2``.
     Nodal form (mu = |grad v| / g): dmu/dg = -mu / g on the node itself;
     dmu/dv_k = (v_x w_x,k + v_z w_z,k) / (s g) over the gradient stencil.
-    Both are 0 where mu = 0.
+    Both are 0 where mu = 0. At wall nodes whose mu_x the wall law fixes
+    (``StressRatio.wall``) the x component's stencil derivative is weighted by 1 - s and the
+    law's share enters through the node's own v and g (``StressRatio.wall_dmux``).
     """
     if not p.geometry.face_stress_ratio:
         return _add_through_nodal_mu(p, coo, rows, dR_dmu)

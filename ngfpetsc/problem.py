@@ -76,8 +76,9 @@ def wall_traction_ratio(scene: Scene) -> bool:
     """Whether the face form's mu_x at a wall node is the wall's traction ratio where the wall
     law fixes it (``solver.wall_stress_ratio = "traction"``, the default;
     ``wall_friction.WallRatio``) rather than the stencil's one-sided difference everywhere
-    (``"one_sided"``, the scheme before it). Manufactured problems keep the one-sided
-    difference: their wall traction is the law's plus a manufactured source."""
+    (``"one_sided"``, the scheme before it). ``HeapFlowProblem`` gives manufactured problems
+    the one-sided difference whatever this says: their wall traction is the law's plus a
+    manufactured source."""
     return scene.solver.get("wall_stress_ratio", "traction") != "one_sided"
 
 

@@ -137,7 +137,8 @@ class WallRatio:
 
     def at(self, v: np.ndarray, g: np.ndarray, dx: float):
         """(s, m, dm/dv, ds/dv, ds/dg) at wall nodes of velocity v and fluidity g: the
-        wall's |mu_x| is ``(1 - s) |stencil| + s m``, with m = mu_w(v) the traction ratio
+        wall's mu_x is ``(1 - s) stencil + s sign m`` (sign +1 on x = 0, -1 on x = W;
+        ``assembly.Patch.stress_ratio``), with m = mu_w(v) the traction ratio
         and s in [0, 1] its weight, the smoothstep 3 q^2 - 2 q^3 of
         q = v / (SLIDE_BLEND mu_w g dx) (0 for v <= 0, 1 from q = 1 on; mu_w the larger of a
         rate-dependent law's two values)."""

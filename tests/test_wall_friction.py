@@ -278,12 +278,15 @@ def test_the_stress_ratio_at_a_sliding_wall_is_its_friction_coefficient():
     slides = v > SLIDE_BLEND * sc.effects.mu_w * g * gr.dx
     stick = v == 0.0
     assert slides.sum() > 3 and stick.sum() > 3
-    assert np.all(mux[slides] == sc.effects.mu_w)
+    np.testing.assert_allclose(mux[slides], sc.effects.mu_w, rtol=1e-14)
     assert np.array_equal(mux[stick], stencil[stick])
     one_sided = solved(scene(W=6.0, H=8.0, spacing=0.25, theta=28.0,
                              solver={"wall_stress_ratio": "one_sided"}))[0]
     q = one_sided.problem.evaluate(one_sided.X)[0]
     assert np.array_equal(q.stress_ratio.mux, q.stress_ratio.x.value(q.v, q.g))
+    # ... which at this grid differs from mu_w where the wall slides (the O(dx^2) error)
+    wall_q = q.stress_ratio.mux.reshape(gr.nz, gr.ncols)[:, 0]
+    assert np.abs(wall_q[slides] - sc.effects.mu_w).max() > 1e-3
 
 
 def test_the_wall_ratio_blend_is_smooth_through_the_bound():

@@ -15,8 +15,8 @@ Scenes: the paper scene W = 19, H = 20, 28 deg on 0.5 ... 0.0625 d, and a slow f
 W = 10, H = 20, 22 deg (tan(theta) 6 % above mu_s, Q* about 0.02) on 1 ... 0.0625 d. For each
 scheme: Q*, its successive orders, and its error against a reference: the paper scene's
 Richardson limit 11.534340 (order_study.md's 1/32 and 1/64 d levels), near onset the
-Richardson limit of the default scheme's two finest levels with their observed order (every
-scheme converges to it).
+Richardson limit of the default scheme's two finest levels with their observed order (an
+estimate: each scheme's own limit may differ from it by about its finest level's error).
 
 Writes ``runs/validation/results/wall_half_cell.{json,md}``.
 """
