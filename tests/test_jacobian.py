@@ -29,6 +29,11 @@ CASES = {
     # the slip velocities at the wall are O(0.1-1) here: v_w0 = 0.3 puts them on the curve
     "friction, rate-dependent wall law": dict(walls="friction", effects={
         "wall_law": "rate_dependent", "mu_w1": 0.5, "v_w0": 0.3}),
+    # both walls (the other cases solve the mirrored half width): the wall x = W, where mu_x < 0
+    "friction, full width": dict(walls="friction", geometry={"symmetry": "none"}),
+    "friction, full width, wall half cells at their centroids": dict(
+        walls="friction", geometry={"symmetry": "none"},
+        solver={"wall_stress_ratio": "traction_centroid"}),
     # the wall half cells evaluated at their centroids (solver.wall_stress_ratio), every wall
     # row then through the inner face's ratio and the wall column's d ln g / dz
     "friction, wall half cells at their centroids": dict(walls="friction", solver={
