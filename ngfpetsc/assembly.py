@@ -107,7 +107,6 @@ class WallHalfCell:
     nb: np.ndarray       # local indices of their inward neighbours
     up: np.ndarray       # local indices of the z neighbours of ln g's difference (the node
     down: np.ndarray     # itself at the top and bottom rows, where dg/dz = 0 on the face)
-    span: np.ndarray     # the difference's length, 2 dz
     mux_face: np.ndarray
     gbar: np.ndarray
     dlng_dz: np.ndarray
@@ -622,14 +621,14 @@ class Patch:
         top, bottom = j == 0, j == gr.nz - 1
         up = np.where(top, nodes, nodes - self.gnx)
         down = np.where(bottom, nodes, nodes + self.gnx)
-        # central difference; in the top and bottom rows, where dg/dz = 0 on the face dz/2
-        # away, the quadratic through that condition gives the same 2 dz with the node itself
-        span = np.full(nodes.size, 2.0 * gr.dz)
         gbar = 0.5 * (self.g[nodes] + self.g[nb])
         mux_face = (self.v[nb] - self.v[nodes]) / (gr.dx * gbar)       # inward
-        dlng = (np.log(self.g[down]) - np.log(self.g[up])) / span
+        # central difference over 2 dz; in the top and bottom rows, where dg/dz = 0 on the
+        # face dz/2 away, the quadratic through that condition gives the same 2 dz with the
+        # node itself
+        dlng = (np.log(self.g[down]) - np.log(self.g[up])) / (2.0 * gr.dz)
         mux0 = sr.mux[at]
-        return WallHalfCell(at=at, nb=nb, up=up, down=down, span=span, mux_face=mux_face,
+        return WallHalfCell(at=at, nb=nb, up=up, down=down, mux_face=mux_face,
                             gbar=gbar, dlng_dz=dlng, mux=0.5 * (mux0 + sign * mux_face),
                             muz=sr.muz[at] + 0.25 * gr.dx * sign * mux0 * dlng,
                             g=0.5 * (self.g[nodes] + gbar))

@@ -99,12 +99,9 @@ def _add_through_half_cell_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_d
     A = dR_dmu * np.divide(half.mux, mu_q, out=np.zeros_like(mu_q), where=safe)
     B = dR_dmu * np.divide(half.muz, mu_q, out=np.zeros_like(mu_q), where=safe)
     quarter = 0.25 * gr.dx
-    # through mu_x,0: the stencil's share (its weight 1 - s) and the wall law's own v and g
+    # through mu_x,0: the wall law's own v and g, and the stencil's share
     c_mux0 = 0.5 * A + B * quarter * sign * half.dlng_dz
-    _add_ratio_terms(p, coo, rows, sr.x, at, c_mux0 * sr.wall_stencil_weight)
-    dv_own, dg_own = sr.wall_dmux
-    coo.add(rows, 2 * nodes + V, c_mux0 * dv_own)
-    coo.add(rows, 2 * nodes + G, c_mux0 * dg_own)
+    _add_ratio_terms(p, coo, rows, sr.x, at, _add_wall_law_share(p, coo, rows, c_mux0))
     # through mu_z,0
     _add_ratio_terms(p, coo, rows, sr.z, at, B)
     # through the inner face's ratio (v_nb - v_0) / (dx gbar)
@@ -116,15 +113,29 @@ def _add_through_half_cell_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_d
     coo.add(rows, 2 * nodes + G, dgf)
     coo.add(rows, 2 * half.nb + G, dgf)
     # through d ln g / dz of the wall column
-    c_dl = B * quarter * sign * sr.mux[at] / half.span
+    c_dl = B * quarter * sign * sr.mux[at] / (2.0 * gr.dz)
     coo.add(rows, 2 * half.down + G, c_dl / p.g[half.down])
     coo.add(rows, 2 * half.up + G, -c_dl / p.g[half.up])
 
 
-def _add_ratio_terms(p: Patch, coo: JacobianCOO, rows: np.ndarray, t, pos: np.ndarray,
+def _add_wall_law_share(p: Patch, coo: JacobianCOO, rows: np.ndarray,
+                        coef: np.ndarray) -> np.ndarray:
+    """``coef`` times the wall law's share of d mu_x at the wall nodes (``StressRatio.wall``:
+    through the node's own v and g) into ``rows`` (one per wall node); returns the coefficient
+    left for the stencil's derivative, ``coef (1 - s)``."""
+    sr = p.stress_ratio
+    nodes = p.own[sr.wall]
+    dv_own, dg_own = sr.wall_dmux
+    coo.add(rows, 2 * nodes + V, coef * dv_own)
+    coo.add(rows, 2 * nodes + G, coef * dg_own)
+    return coef * sr.wall_stencil_weight
+
+
+def _add_ratio_terms(p: Patch, coo: JacobianCOO, rows: np.ndarray, t, pos,
                      coef: np.ndarray):
     """``coef`` times the derivative of one stress-ratio component (``assembly.RatioTerms``
-    ``t``) of the owned nodes at positions ``pos``, into ``rows`` (one per position)."""
+    ``t``) of the owned nodes at positions ``pos`` (an index array, or ``slice(None)`` for
+    all), into ``rows`` (one per position)."""
     gbar = t.gbar(p.g)[:, pos]
     dv = coef[None, :] * t.w[:, pos] / gbar
     dg = -0.5 * dv * (t.dv(p.v)[:, pos] / gbar)
@@ -325,22 +336,11 @@ def add_through_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_dmu: np.ndar
         return _add_through_nodal_mu(p, coo, rows, dR_dmu)
     sr = p.stress_ratio
     mu = sr.mu
-    r = rows[None, :]
     for comp, t in ((sr.mux, sr.x), (sr.muz, sr.z)):
         d = dR_dmu * np.divide(comp, mu, out=np.zeros_like(mu), where=mu > 0)
         if t is sr.x and sr.wall is not None:
-            # the wall law's share of mu_x (Patch.stress_ratio): the node's own v and g
-            at, (dv_own, dg_own) = sr.wall, sr.wall_dmux
-            coo.add(rows[at], 2 * p.own[at] + V, d[at] * dv_own)
-            coo.add(rows[at], 2 * p.own[at] + G, d[at] * dg_own)
-            d[at] *= sr.wall_stencil_weight
-        gbar = t.gbar(p.g)
-        dv = d[None, :] * t.w / gbar
-        dg = -0.5 * dv * (t.dv(p.v) / gbar)
-        coo.add(r, 2 * t.b + V, t.m * dv)
-        coo.add(r, 2 * t.a + V, -dv)
-        coo.add(r, 2 * t.c0 + G, dg)
-        coo.add(r, 2 * t.c1 + G, dg)
+            d[sr.wall] = _add_wall_law_share(p, coo, rows[sr.wall], d[sr.wall])
+        _add_ratio_terms(p, coo, rows, t, slice(None), d)
 
 
 def _add_through_nodal_mu(p: Patch, coo: JacobianCOO, rows: np.ndarray, dR_dmu: np.ndarray):

@@ -14,10 +14,10 @@ Writes ``runs/validation/results/error_bar.{json,md}`` (docs/accuracy.md quotes 
 """
 from __future__ import annotations
 
-import math
+import tempfile
 from pathlib import Path
 
-from results_io import ROOT, run, write_results
+from results_io import run, write_results
 
 LIMITS = {"Q_star": 11.534340, "v_max": 2.463783}
 """Richardson limits (order 2) of the 1/32 and 1/64 d levels of order_study.md."""
@@ -29,33 +29,23 @@ SCHEMES = {"traction": "the default scheme", "one_sided": "the one-sided differe
 
 def estimate_against_truth(scheme: str) -> tuple[str, list[dict], dict]:
     """(the run's final estimate line, one row per quantity, the summary's estimate)."""
-    import json
-    import subprocess
-    import sys
-    import tempfile
+    from ngfpetsc.studies import run_cli
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "o"
-        r = subprocess.run([sys.executable, "-m", "ngfpetsc", "run",
-                            str(ROOT / "runs" / "paper" / "fig2_theta28.0.toml"),
-                            "--out", str(out), "--no-plot", "--error-estimate", "-ngf_quiet",
-                            "--set", f"solver.wall_stress_ratio={scheme}"],
-                           capture_output=True, text=True, cwd=ROOT)
-        if r.returncode != 0:
-            raise SystemExit(f"the run failed:\n{r.stderr}")
-        s = json.loads((out / "summary.json").read_text())
-    est = s["error_estimate"]
+        r = run_cli(["run", "runs/paper/fig2_theta28.0.toml", "--no-plot", "--error-estimate",
+                     "-ngf_quiet", "--set", f"solver.wall_stress_ratio={scheme}"],
+                    Path(tmp) / "o")
+    if r.exit != 0 or r.summary is None:
+        raise SystemExit(f"the run failed:\n{r.stderr}")
+    s, est = r.summary, r.summary["error_estimate"]
     line = next(ln for ln in r.stdout.splitlines() if "grid error" in ln)
     rows = []
     for key, limit in LIMITS.items():
-        e = est[key]
-        fine, mid, coarse = e["values"]
-        p = math.log2((coarse - mid) / (mid - fine))
-        extrap = fine - (mid - fine) / (2.0 ** p - 1.0)
+        e = est[key]       # its limit: the extrapolation with the order it used (observed)
         true = abs(s[key] - limit)
         rows.append({"quantity": key, "value": s[key], "estimate": e["abs"], "order": e["order"],
                      "order_source": e["order_source"], "true_error": true,
-                     "estimate_over_true": e["abs"] / true, "richardson": extrap,
-                     "richardson_error": extrap - limit, "limit": limit})
+                     "estimate_over_true": e["abs"] / true, "richardson": e["limit"],
+                     "richardson_error": e["limit"] - limit, "limit": limit})
     return line, rows, est
 
 

@@ -22,14 +22,13 @@ Writes ``runs/validation/results/wall_half_cell.{json,md}``.
 """
 from __future__ import annotations
 
-import json
 import math
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
-from results_io import ROOT, run, write_results
+from ngfpetsc.error_estimate import richardson
+from ngfpetsc.studies import run_cli
+from results_io import run, write_results
 
 SCHEMES = ("traction", "traction_centroid", "one_sided")
 SCENES = {
@@ -42,20 +41,16 @@ PAPER_LIMIT = 11.534340
 
 def solve(sets: list[str], h: float, scheme: str) -> dict:
     """Q* and the Newton count of one level (its own process, the command line)."""
+    args = ["run", "runs/paper/fig2_theta28.0.toml", "--no-plot", "-ngf_quiet",
+            "--set", f"geometry.spacing={h}", "--set", f"solver.wall_stress_ratio={scheme}"]
+    for s in sets:
+        args += ["--set", s]
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "o"
-        args = [sys.executable, "-m", "ngfpetsc", "run",
-                str(ROOT / "runs" / "paper" / "fig2_theta28.0.toml"), "--out", str(out),
-                "--no-plot", "-ngf_quiet", "--set", f"geometry.spacing={h}",
-                "--set", f"solver.wall_stress_ratio={scheme}"]
-        for s in sets:
-            args += ["--set", s]
-        r = subprocess.run(args, capture_output=True, text=True, cwd=ROOT)
-        if r.returncode != 0:
-            return {"spacing": h, "converged": False, "reason": r.stderr.strip()[-300:]}
-        s = json.loads((out / "summary.json").read_text())
-    return {"spacing": h, "converged": True, "Q_star": s["Q_star"],
-            "newton": s["solver"]["snes_its_total"]}
+        r = run_cli(args, Path(tmp) / "o")
+    if r.exit != 0 or r.summary is None:
+        return {"spacing": h, "converged": False, "reason": r.stderr.strip()[-300:]}
+    return {"spacing": h, "converged": True, "Q_star": r.summary["Q_star"],
+            "newton": r.summary["solver"]["snes_its_total"]}
 
 
 def orders(q: list[float]) -> list:
@@ -63,11 +58,10 @@ def orders(q: list[float]) -> list:
     return [math.log2(abs(a / b)) if b != 0 and a * b > 0 else None for a, b in zip(d, d[1:])]
 
 
-def richardson(q: list[float]) -> float:
-    """The two finest levels' limit with the three finest's observed order (else 2)."""
-    p = orders(q[-3:])[0]
-    p = p if p is not None and 0.5 <= p <= 4 else 2.0
-    return q[-1] - (q[-2] - q[-1]) / (2.0 ** p - 1.0)
+def richardson_limit(q: list[float]) -> float:
+    """The two finest levels' limit with the three finest's observed order, else 2
+    (``ngfpetsc.error_estimate.richardson``; ``q`` coarse to fine)."""
+    return richardson(q[::-1][:3], 2.0)["limit"]
 
 
 def main():
@@ -80,7 +74,7 @@ def main():
         if name.startswith("paper"):
             ref, ref_name = PAPER_LIMIT, "the order study's Richardson limit 11.534340"
         else:
-            ref = richardson([r["Q_star"] for r in rows["traction"]]) if ok else None
+            ref = richardson_limit([r["Q_star"] for r in rows["traction"]]) if ok else None
             ref_name = f"the default scheme's Richardson limit {ref:.7f}" if ref else "none"
         data[name] = {"sets": sets, "reference": ref, "levels": rows}
         md += [f"## {name} (reference: {ref_name})\n",
