@@ -139,39 +139,55 @@ class Gradient:
 class JacobianCOO:
     """Collects Jacobian triplets (row, col, value) in local (ghosted) numbering.
 
-    Terms add entries in the physical columns (d/dv, d/dg); :meth:`CSRPattern.values` sums them
-    into CSR order and applies the chain rule to the stored unknowns. Rows of ghost nodes are
-    collected too and dropped there (so a term need not filter them).
+    Terms add entries in the physical columns (d/dv, d/dg); :meth:`CSRPattern.values` applies
+    the chain rule to the stored unknowns. Rows of ghost nodes are collected too and dropped
+    there (so a term need not filter them).
 
     Without ``structure`` (a problem's first assembly) every list's rows, columns and values are
     kept, for :class:`CSRPattern` to find their structure. With the ``structure`` of an earlier
-    assembly the values go into one flat array at their place in it and only a fingerprint of
-    each list's rows and columns is kept (:func:`fingerprint`): refilling the Jacobian then
-    holds 8 bytes per triplet instead of 16, and the structure 4 instead of 12.
-    :attr:`fits` says whether every list was the structure's. A term must not change an array
-    after adding it (collecting keeps the values it was given, refilling copies them).
+    assembly the values are summed into their CSR entries as they come (:attr:`physical`,
+    ``np.add.at`` at the structure's positions) and only a fingerprint of each list's rows and
+    columns is kept (:func:`fingerprint`): a refill holds one value per CSR entry instead of
+    every triplet's value and the temporaries of summing them (about three values per entry:
+    at W = 142, 0.125 d on two ranks the Jacobian's transient made the run's peak memory,
+    1643 MB per rank, 1512 MB with the values summed by chunks, about 1460 MB now). Row
+    operations scale the sums so far. Collecting-then-adopting and refilling sum in the same
+    order, so they give the same matrix to the last bit. :attr:`fits` says whether every list
+    was the structure's. A term must not change an array after adding it (collecting keeps it).
     """
 
     def __init__(self, owned_node: np.ndarray, structure: "CSRPattern | None" = None):
         self.owned_node = owned_node
         self.structure = structure
         self.fingerprints = []
-        self.row_ops = []      # (number of entries collected before, factor per row)
+        self.row_ops = []      # collecting: (number of entries collected before, factor per row)
         self.count = 0         # entries collected
         self._matched = structure is not None
         if structure is None:
             self.rows, self.cols, self.vals = [], [], []
         else:
-            self.flat = np.empty(structure.triplets)
+            self._start_sums()
+
+    def _start_sums(self):
+        self.physical = np.zeros(self.structure.nnz + 1)    # the last entry: ghost rows' sink
+
+    def _accumulate(self, vals: np.ndarray) -> None:
+        # in order, without an intp copy of the positions or a result per call (np.bincount)
+        np.add.at(self.physical, self.structure.position[self.count:self.count + vals.size],
+                  vals)
+        self.count += vals.size
+
+    def _scale_summed(self, factor: np.ndarray) -> None:
+        self.physical[:-1] *= factor[self.structure.entry_row]
 
     def add(self, rows, cols, vals):
         rows, cols, vals = np.broadcast_arrays(rows, cols, vals)
         # local indices fit 32 bits; the triplets are the assembly's largest arrays
         rows = rows.ravel().astype(np.int32)
         cols = cols.ravel().astype(np.int32)
-        k, start = len(self.fingerprints), self.count
-        self.count += rows.size
+        k = len(self.fingerprints)
         if self.structure is None:
+            self.count += rows.size
             self.fingerprints.append(fingerprint(rows, cols))
             self.rows.append(rows)
             self.cols.append(cols)
@@ -181,7 +197,7 @@ class JacobianCOO:
             known = self.structure.fingerprints
             self._matched = k < len(known) and known[k] == self.fingerprints[k]
             if self._matched:
-                self.flat[start:self.count] = vals.ravel()
+                self._accumulate(vals.ravel())
 
     @property
     def fits(self) -> bool:
@@ -199,17 +215,40 @@ class JacobianCOO:
         """Multiply every entry collected so far in ``rows`` by ``factor`` (same order)."""
         f = np.ones(2 * self.owned_node.size)
         f[rows] = factor
-        self.row_ops.append((self.count, f))
+        if self.structure is None:
+            self.row_ops.append((self.count, f))
+        elif self._matched:
+            self._scale_summed(f)
+
+    def summed(self) -> np.ndarray:
+        """The triplets summed into the structure's CSR entries, row operations applied
+        (refill or adopted): a view of :attr:`physical`, which the caller may change."""
+        if self.structure is None or not self._matched:
+            raise ValueError("the triplets do not refill a structure (JacobianCOO.adopt)")
+        if self.physical is None:
+            raise ValueError("these triplets' values were taken already (CSRPattern.values)")
+        return self.physical[:-1]
 
     def adopt(self, structure: "CSRPattern") -> None:
         """Turn the collected lists into a refill of ``structure``, which was built from them:
-        the indices are dropped and the values joined into one flat array."""
+        the indices are dropped and the values summed into its entries, replaying the row
+        operations where they were made."""
         if structure.fingerprints != self.fingerprints:
             raise ValueError("the structure was not built from these triplets")
-        self.rows = self.cols = None
-        self.flat = np.concatenate(self.vals) if self.vals else np.zeros(0)
-        self.vals = None
+        vals, ops = self.vals, self.row_ops
+        self.rows = self.cols = self.vals = None
+        self.row_ops = []
         self.structure, self._matched = structure, True
+        self.count = 0
+        self._start_sums()
+        k = 0
+        for v in vals:
+            while k < len(ops) and ops[k][0] == self.count:
+                self._scale_summed(ops[k][1])
+                k += 1
+            self._accumulate(v)
+        for _, f in ops[k:]:
+            self._scale_summed(f)
 
 
 def fingerprint(rows: np.ndarray, cols: np.ndarray) -> tuple[int, int]:
@@ -231,10 +270,6 @@ class CSRPattern:
     :meth:`values` puts its second part. It keeps the fingerprints of the lists it was built
     from (:func:`fingerprint`), not their indices.
     """
-
-    CHUNK = 1 << 22
-    """Triplets summed per ``np.bincount`` call in :meth:`values` (4M: 32 MB of intp
-    positions at a time)."""
 
     REACH = 2
     """Stencil reach in nodes (the one-sided gradient's second neighbour): a row's columns
@@ -336,12 +371,10 @@ class CSRPattern:
         self._v_node = self.indices[self._v_entry] // 2
 
     def values(self, coo: JacobianCOO, ell: np.ndarray, g: np.ndarray) -> np.ndarray:
-        """CSR values in the columns of the stored unknowns (ell, ln g) at every local node.
-
-        The triplets are summed into their entries in the segments between the row
-        operations (``JacobianCOO.scale_rows``), each operation scaling the entries summed
-        before it. Terms give d/dv and d/dg; with v = ell h(g) and g = exp(ln g)
-        (``grid.fields_from_state``)::
+        """CSR values in the columns of the stored unknowns (ell, ln g) at every local node,
+        from the triplets ``coo`` summed into this structure (``JacobianCOO.summed``; the
+        sums are turned into the result in place, so a refill gives its values once). Terms
+        give d/dv and d/dg; with v = ell h(g) and g = exp(ln g) (``grid.fields_from_state``)::
 
             dR/d ell = h(g) dR/dv,     dR/d ln g = ell g h'(g) dR/dv + g dR/dg
 
@@ -349,26 +382,15 @@ class CSRPattern:
         """
         if coo.structure is not self:
             raise ValueError("the triplets do not refill this structure (JacobianCOO.adopt)")
-        flat = coo.flat
-        physical = np.zeros(self.nnz)
-        # in chunks: np.bincount copies its int32 positions to intp, 8 bytes a triplet (no
-        # smaller than the nnz-sized array each call returns)
-        chunk = max(self.CHUNK, self.nnz)
-        start = 0
-        for end, factor in coo.row_ops + [(flat.size, None)]:
-            for a in range(start, end, chunk):
-                b = min(a + chunk, end)
-                physical += np.bincount(self.position[a:b], flat[a:b],
-                                        minlength=self.nnz + 1)[:self.nnz]
-            if factor is not None:
-                physical *= factor[self.entry_row]
-            start = end
+        physical = coo.summed()
+        coo.physical = None
         dv_dell, dv_du = dv_dstate(ell, g)
         column_factor = np.empty(2 * ell.size)
         column_factor[V::2], column_factor[G::2] = dv_dell, g
-        out = physical * column_factor[self.indices]
-        out[self._lng_entry] += physical[self._v_entry] * dv_du[self._v_node]
-        return out
+        through_v = physical[self._v_entry] * dv_du[self._v_node]
+        physical *= column_factor[self.indices]
+        physical[self._lng_entry] += through_v
+        return physical
 
 
 class PatchGeometry:

@@ -230,11 +230,10 @@ class GalerkinMG:
         if self.direct:        # LU needs no row scaling (it pivots): factor A itself
             operator = A
         else:
-            if self.As is None:
-                self.As = A.duplicate(copy=True)
+            if self.As is None:     # sharing A's structure (copy=2: MAT_SHARE_NONZERO_PATTERN)
+                self.As = A.duplicate(copy=2)
                 self.d, self.work = A.createVecLeft(), A.createVecLeft()
-            else:
-                A.copy(self.As, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+            A.copy(self.As, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
             row_scale(A, self.d)
             self.As.diagonalScale(L=self.d)
             operator = self.As
