@@ -55,6 +55,10 @@ OPTIONS: tuple[Option, ...] = (
     Option("linesearch", str, "pre-check backtracking: Armijo on the row-scaled or the plain "
            "norm (merit), the row-scaled alone (scaled), none (PETSc's own)", "merit",
            choices=("merit", "scaled", "none")),
+    Option("fluidity_step", str, "how a Newton phase's step moves a node where it lowers ln g: "
+           "linearly in (v, g), the step of the physical fields (linear), or in (ell, ln g) like "
+           "every other node (log); pseudo-transient phases always step in (ell, ln g)",
+           "linear", choices=("linear", "log")),
     Option("complementarity", str, "friction walls' stick/slip complementarity: SNESVI (vi), "
            "the rows min(c ell, R) (semismooth), or semismooth with a SNESVI fallback (auto)",
            scene_key="complementarity", choices=("auto", "vi", "semismooth")),
@@ -112,6 +116,7 @@ class SolverConfig:
     ptc_max_growth: float | None
     warm_ptc_dtau0: float
     linesearch: str
+    fluidity_step: str
     complementarity: str
     iterates: str
     eliminate_g: bool

@@ -81,6 +81,30 @@ def state_from_fields(v, g):
         return v / _h(g), np.log(g)
 
 
+def fluidity_falls_linearly(ell, lng, d_ell, d_lng):
+    """The state (ell, ln g) + (d_ell, d_lng), with the nodes where the step lowers ln g moved
+    linearly in the physical fields instead: (v, g) + (dv, dg), the same tangent step::
+
+        dv = (dv/d ell) d_ell + (dv/d ln g) d_lng,     dg = g d_lng
+
+    A Newton step in ln g lowers ln g by at most one e-fold on a row linear in g
+    (ln g + (g* - g) / g >= ln g - 1, docs/numerics.md, "The e-fold bound"), where the step in
+    g lands on the row's own solution g*. In the creeping tail every row is homogeneous of
+    degree one in (v, g) (mu = |grad v| / g does not change under a common scale), so v must
+    move with g: g moved alone changes mu. Nodes whose linear g would not be positive
+    (1 + d_lng <= 0) and nodes where ln g rises keep the step in (ell, ln g). Returns new
+    arrays.
+    """
+    v, g = fields_from_state(ell, lng)
+    dv_dell, dv_dlng = dv_dstate(ell, g)
+    fall = (d_lng < 0.0) & (d_lng > -1.0)
+    ell_new, lng_new = ell + d_ell, lng + d_lng
+    g_fall = g[fall] * (1.0 + d_lng[fall])
+    v_fall = v[fall] + dv_dell[fall] * d_ell[fall] + dv_dlng[fall] * d_lng[fall]
+    ell_new[fall], lng_new[fall] = state_from_fields(v_fall, g_fall)
+    return ell_new, lng_new
+
+
 @dataclass(frozen=True)
 class Grid:
     """Geometry of the discretisation plus the DMDA that distributes it.

@@ -16,6 +16,7 @@ from petsc4py import PETSc
 
 from . import parallel
 from .problem import _EVENTS, HeapFlowProblem
+from .grid import G, V, fluidity_falls_linearly
 from .wall_friction import held_active
 
 MAX_HALVINGS = 40   # domain halvings of one step before it is taken anyway (then NaN backs off)
@@ -29,11 +30,14 @@ class MeritLineSearch:
     """Step control of one Newton phase (see the module docstring and :meth:`precheck`)."""
 
     def __init__(self, problem: HeapFlowProblem, merit: bool = True, accept_plain: bool = True,
-                 monitor: bool = False):
+                 monitor: bool = False, fluidity_step: str = "log"):
         self.problem = problem
         self.merit = merit
         self.accept_plain = accept_plain
         self.monitor = monitor
+        if fluidity_step not in ("log", "linear"):
+            raise ValueError(f"fluidity_step: {fluidity_step!r} is not 'log' or 'linear'")
+        self.fluidity_step = fluidity_step
         self.last_step = 1.0           # the step length the last pre-check chose
 
     def precheck(self, X, Y):
@@ -55,6 +59,10 @@ class MeritLineSearch:
         4. Local law (``eliminate_g``): every trial point has its g put on the root of its row
            (``HeapFlowProblem.eliminate_fluidity``), and Y is replaced by X - (the chosen trial
            point).
+        5. ``fluidity_step = "linear"`` (Newton phases, ``-ngf_fluidity_step``): every trial
+           point moves the nodes where the step lowers ln g linearly in (v, g)
+           (``grid.fluidity_falls_linearly``), the path tangent to the Newton step at alpha = 0
+           (so the Armijo condition keeps its meaning), and Y becomes X - (the chosen point).
 
         Returns True when Y was changed.
         """
@@ -64,8 +72,9 @@ class MeritLineSearch:
             changed = self._land_on_bound(X, Y) if pb.uses_vi else False
             T = X.duplicate()
             alpha = 1.0
+            moved = pb.eliminate_g or self.fluidity_step == "linear"     # not X - alpha Y
             for _ in range(MAX_HALVINGS):
-                if pb.eliminate_g:
+                if moved:
                     self._trial(T, X, Y, alpha)
                 else:
                     T.waxpy(-alpha, Y, X)
@@ -79,7 +88,7 @@ class MeritLineSearch:
             if self.merit:
                 alpha = self._backtrack(X, Y, T, alpha, comm)
             alpha_taken = alpha
-            if pb.eliminate_g:        # SNES takes X - Y: make that the eliminated point
+            if moved:                 # SNES takes X - Y: make that the trial point
                 self._trial(T, X, Y, alpha)
                 Y.waxpy(-1.0, T, X)
                 changed, alpha = True, 1.0
@@ -133,7 +142,7 @@ class MeritLineSearch:
             if parallel.on_all(comm, finite and pb.step_ok(p)):
                 return alpha
             alpha *= 0.5
-            if pb.eliminate_g:
+            if pb.eliminate_g or self.fluidity_step == "linear":
                 self._trial(T, X, Y, alpha)
             else:
                 T.waxpy(-alpha, Y, X)
@@ -150,10 +159,19 @@ class MeritLineSearch:
             a[:, wall, 0] = np.maximum(a[:, wall, 0], 0.0)
 
     def _trial(self, T: PETSc.Vec, X: PETSc.Vec, Y: PETSc.Vec, a: float):
-        """T = X - a Y, projected onto the wall bounds (VI) and, for the local law, with every g
-        on the root of its row (``HeapFlowProblem.eliminate_fluidity``)."""
+        """T = X - a Y (with ``fluidity_step = "linear"`` moved linearly in (v, g) where it
+        lowers ln g, ``grid.fluidity_falls_linearly``), projected onto the wall bounds (VI)
+        and, for the local law, with every g on the root of its row
+        (``HeapFlowProblem.eliminate_fluidity``)."""
         pb = self.problem
-        T.waxpy(-a, Y, X)
+        if self.fluidity_step == "linear":
+            x = X.getArray(readonly=True).reshape(-1, 2)
+            y = Y.getArray(readonly=True).reshape(-1, 2)
+            t = T.getArray().reshape(-1, 2)
+            t[:, V], t[:, G] = fluidity_falls_linearly(x[:, V], x[:, G], -a * y[:, V],
+                                                       -a * y[:, G])
+        else:
+            T.waxpy(-a, Y, X)
         self._project(T)
         if pb.eliminate_g:
             pb.eliminate_fluidity(T)

@@ -186,7 +186,8 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
                   max_growth=math.inf if config.ptc_max_growth is None else config.ptc_max_growth)
     step = MeritLineSearch(problem, merit=run.phase == "newton" and config.linesearch != "none",
                            accept_plain=run.accept_plain and config.linesearch != "scaled",
-                           monitor=config.precheck_monitor)
+                           monitor=config.precheck_monitor,
+                           fluidity_step=config.fluidity_step if run.phase == "newton" else "log")
     label = run.label
     with OptionsScope(defaults, linear_solver_options(problem, run.prefix), extra or {},
                       sc.solver["options"], prefix=run.prefix) as scope:

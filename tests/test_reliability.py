@@ -140,13 +140,13 @@ def test_ctrl_c_in_a_sweep_keeps_the_finished_points(tmp_path):
     assert not (out / "points" / "001").exists()
 
 
-def _no_slip_run(tmp_path, spacing, theta=26):
+def _no_slip_run(tmp_path, spacing, theta=26, extra=()):
     from conftest import ROOT, run_cli
     out = tmp_path / "ns"
     r = run_cli(["run", str(ROOT / "runs" / "paper" / "fig2_theta28.0.toml"), "--out", str(out),
                  "--set", "effects.walls=no_slip", "--set", "effects.mu_w=",
                  "--set", f"geometry.spacing={spacing}", "--set", f"control.theta_deg={theta}",
-                 "--no-plot"])
+                 "--no-plot", *extra])
     # every run is warned that no-slip walls have no grid-converged answer (wall_laws)
     assert "warning: no-slip walls meet the free surface in a singular corner" in r.stderr
     return r, out
@@ -175,10 +175,18 @@ def test_a_diverging_pseudo_transient_phase_ends_finite_not_in_nan(tmp_path):
     |F| grows 1e8-fold ends as DIVERGED_DTOL: still exit 3, but from a finite state, and the
     reason says divergence, not NaN. No phase ends in NaN either: the merit search of a
     Newton phase whose every trial point overflowed took its first trial step anyway
-    (DIVERGED_FNORM_NAN in the 0.125 d stage at 26 deg), and now takes none."""
+    (DIVERGED_FNORM_NAN in the 0.125 d stage at 26 deg), and now takes none. The 24 deg case
+    reaches its diverging PTC phase with the Newton phases' steps in (ell, ln g)
+    (``-ngf_fluidity_step log``); with the default linear fluidity step it fails in other
+    phases, none of them in NaN either."""
     import json
 
     r, out = _no_slip_run(tmp_path, 0.125, theta=24)
+    assert r.returncode == 3, r.stderr
+    solver = json.loads((out / "summary.json").read_text())["solver"]
+    reasons = [p["reason"] for level in solver["levels"] for p in level["phases"]]
+    assert not solver["converged"] and not any("NAN" in x for x in reasons), reasons
+    r, out = _no_slip_run(tmp_path, 0.125, theta=24, extra=("-ngf_fluidity_step", "log"))
     assert r.returncode == 3, r.stderr
     assert "FNORM_NAN" not in r.stderr and "did not converge" in r.stderr
     solver = json.loads((out / "summary.json").read_text())["solver"]
