@@ -278,7 +278,7 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
                             + (", the second-order scheme" if own else ""))
         # a stage that only starts another (a coarser grid, a shallower layer, the nodal
         # equations before the second-order stage) is solved to intermediate_rtol
-        last = on_scene_grid and (own or not stepping_stone_changes(scene))
+        last = on_scene_grid and (own or nodal_route or not stepping_stone_changes(scene))
         run = Run(prefix=ROLE_PREFIXES["scene" if on_scene_grid else "coarse"],
                   accept_plain=prev is None or LINESEARCH_PLAIN_ON_REFINED,
                   pointwise_rtol=None if last else intermediate_rtol(strategy.config),

@@ -217,3 +217,7 @@ def test_a_solve_that_starts_others_keeps_its_nodal_state():
     assert kept.nodal_X is not None and kept.start_state is kept.nodal_X
     assert len(kept.levels) == len(direct.levels) + 1
     assert abs(kept.flow_rate() / direct.flow_rate() - 1) < 1e-8
+    # the nodal state it hands on is converged like a warm start's nodal stage, not only to
+    # the intermediate 3e-3: from that looser state the W = 142, Q* = 4.4 control's 1 d warm
+    # starts took 106 Newton steps where they take 34 (docs/numerics.md, "Grid sequencing")
+    assert kept.levels[-2]["pointwise_error"] < 1e-9 < direct.levels[-2]["pointwise_error"]
