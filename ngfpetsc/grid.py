@@ -95,13 +95,13 @@ def fluidity_falls_linearly(ell, lng, d_ell, d_lng):
     (1 + d_lng <= 0) and nodes where ln g rises keep the step in (ell, ln g). Returns new
     arrays.
     """
-    v, g = fields_from_state(ell, lng)
-    dv_dell, dv_dlng = dv_dstate(ell, g)
-    fall = (d_lng < 0.0) & (d_lng > -1.0)
     ell_new, lng_new = ell + d_ell, lng + d_lng
-    g_fall = g[fall] * (1.0 + d_lng[fall])
-    v_fall = v[fall] + dv_dell[fall] * d_ell[fall] + dv_dlng[fall] * d_lng[fall]
-    ell_new[fall], lng_new[fall] = state_from_fields(v_fall, g_fall)
+    fall = np.flatnonzero((d_lng < 0.0) & (d_lng > -1.0))
+    e, s, de, ds = ell[fall], lng[fall], d_ell[fall], d_lng[fall]
+    v, g = fields_from_state(e, s)
+    dv_dell, dv_dlng = dv_dstate(e, g)
+    ell_new[fall], lng_new[fall] = state_from_fields(v + dv_dell * de + dv_dlng * ds,
+                                                     g * (1.0 + ds))
     return ell_new, lng_new
 
 
