@@ -39,6 +39,10 @@ NEWTON_PHASE_MAX_IT = 40
 LOCAL_NEWTON_MAX_IT = 80
 WARM_MAX_IT = 60
 """Iterations of a warm start's PTC phase (its first step: ``-ngf_warm_ptc_dtau0``, 1000)."""
+WARM_REFERENCE_ERROR = 1e-2
+"""The start's pointwise error for which a warm start's first pseudo-time step is
+``-ngf_warm_ptc_dtau0``; a closer start begins with a step longer in proportion (the SER rule's
+dtau ~ 1 / residual, ``Strategy.warm_start``)."""
 GUESS_RETRIES = (1.0, 0.6)
 """Wall-drag factors of the column guess tried after a cold start from the centre-drag column
 (``column.centre_drag_factor``) failed (friction walls): the full width-averaged drag
@@ -148,10 +152,18 @@ class Strategy:
         """A start next to the solution (sweeps, flow-rate control): PTC from a large first
         step, ``config.warm_ptc_dtau0``. From the solution at a neighbouring angle the merit
         search takes steps of 0.01 and PTC from dtau 10 needs 95 iterations; from 1000:
-        W = 142, H = 140, 1 d, 24 -> 23.5 deg, 17 iterations (6.6 s against 28.6 s cold)."""
+        W = 142, H = 140, 1 d, 24 -> 23.5 deg, 17 iterations (6.6 s against 28.6 s cold).
+        A start closer than ``WARM_REFERENCE_ERROR`` (pointwise) takes a first step longer in
+        proportion: a flow-rate control's last step at 0.5 d (0.0009 deg, the start's error
+        2.2e-5) crawled through 16 PTC steps from 1000 and takes 8 from 4.6e5; the whole
+        W = 142, Q* = 4.4 control 166 -> 144 Newton steps (one-off); with 10 times the
+        reference its 0.5 deg step took 66 instead of 34."""
+        e0 = problem.pointwise_error(X)
+        dtau0 = self.config.warm_ptc_dtau0 * (max(1.0, WARM_REFERENCE_ERROR / e0)
+                                              if 0.0 < e0 < math.inf else 1.0)
         return self.solve_phase(problem, X, verbose, Run(
             phase="ptc", max_it=min(WARM_MAX_IT, self.config.max_it),
-            dtau0=self.config.warm_ptc_dtau0, label="[warm start] ",
+            dtau0=dtau0, label="[warm start] ",
             prefix=ROLE_PREFIXES["warm"]))
 
     def solve_level(self, problem: HeapFlowProblem, X: PETSc.Vec, verbose: bool,

@@ -128,3 +128,28 @@ def test_a_warm_start_continues_from_the_nodal_solution():
                 X0=first.start_state, verbose=False)
     assert sol.converged, sol.reason
     assert all(lv.get("warm_start") for lv in sol.levels[:-1]), sol.levels   # no cold fallback
+
+
+def test_a_warm_start_closer_than_the_reference_error_takes_a_longer_first_step(monkeypatch):
+    """A warm start's first pseudo-time step grows as the start's pointwise error falls below
+    ``strategy.WARM_REFERENCE_ERROR`` (W = 142, H = 140, 1 d, 23.7 -> 23.701 deg: 4 PTC steps
+    instead of 9 from the fixed first step, which the reference 0 restores), to the same
+    solution."""
+    from ngfpetsc import strategy
+    from ngfpetsc.scene import load_scene
+    from ngfpetsc.solver import solve
+    from conftest import ROOT
+    path = ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"
+    first = solve(load_scene(path, ["geometry.spacing=1"]), verbose=False, starts_others=True)
+    near = load_scene(path, ["geometry.spacing=1", "control.theta_deg=23.701"])
+
+    def warm_ptc_steps():
+        sol = solve(near, X0=first.start_state, verbose=False, starts_others=True)
+        assert sol.converged and sol.levels[0]["phases"][0]["phase"] == "ptc"
+        return sol.levels[0]["phases"][0]["its"], sol.flow_rate()
+
+    scaled, q_scaled = warm_ptc_steps()
+    monkeypatch.setattr(strategy, "WARM_REFERENCE_ERROR", 0.0)
+    fixed, q_fixed = warm_ptc_steps()
+    assert scaled < fixed
+    assert abs(q_scaled / q_fixed - 1) < 1e-9
