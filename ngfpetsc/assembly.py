@@ -264,11 +264,11 @@ class CSRPattern:
 
     Every assembly on a given problem collects the same triplets in the same order (terms
     zero what they replace instead of removing it), so sorting them into CSR order, the
-    costly part, is done once: later assemblies only sum the values into place
-    (``np.bincount`` over :attr:`position`, the CSR entry of each triplet). The structure also
-    holds the (row, ln g column) entry next to every v column entry, where the chain rule of
-    :meth:`values` puts its second part. It keeps the fingerprints of the lists it was built
-    from (:func:`fingerprint`), not their indices.
+    costly part, is done once: later assemblies only sum the values into place (``JacobianCOO``:
+    ``np.add.at`` at :attr:`position`, the CSR entry of each triplet). The structure also holds the
+    (row, ln g column) entry next to every v column entry, where the chain rule of :meth:`values`
+    puts its second part. It keeps the fingerprints of the lists it was built from
+    (:func:`fingerprint`), not their indices.
     """
 
     REACH = 2

@@ -51,7 +51,8 @@ OPTIONS: tuple[Option, ...] = (
     Option("ptc_max_growth", float, "largest factor by which SER lengthens dtau in one step",
            None, bounds=(1.0, None), shown_default="none: uncapped"),
     Option("warm_ptc_dtau0", float,
-           "first pseudo-time step of a warm start (sweeps, flow-rate control)", 1000.0),
+           "first pseudo-time step of a warm start (sweeps, flow-rate control) from pointwise "
+           "error 1e-2 or more; a closer start's is longer in proportion", 1000.0),
     Option("linesearch", str, "pre-check backtracking: Armijo on the row-scaled or the plain "
            "norm (merit), the row-scaled alone (scaled), none (PETSc's own)", "merit",
            choices=("merit", "scaled", "none")),

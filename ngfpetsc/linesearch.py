@@ -38,6 +38,14 @@ class MeritLineSearch:
         if fluidity_step not in ("log", "linear"):
             raise ValueError(f"fluidity_step: {fluidity_step!r} is not 'log' or 'linear'")
         self.fluidity_step = fluidity_step
+
+    @property
+    def _moved(self) -> bool:
+        """Whether a trial point is not X - alpha Y (``_trial``): then SNES is given
+        Y = X - (the chosen point). SNES's own evaluation at X - Y then differs from the trial
+        point's in the last bits and costs a residual more per step (0.06 s of all residuals
+        at W = 142, 0.5 d)."""
+        return self.problem.eliminate_g or self.fluidity_step == "linear"
         self.last_step = 1.0           # the step length the last pre-check chose
 
     def precheck(self, X, Y):
@@ -63,6 +71,8 @@ class MeritLineSearch:
            point moves the nodes where the step lowers ln g linearly in (v, g)
            (``grid.fluidity_falls_linearly``), the path tangent to the Newton step at alpha = 0
            (so the Armijo condition keeps its meaning), and Y becomes X - (the chosen point).
+           With the local law's elimination (4.) only the linear v survives: g goes onto its
+           row's root, as with every step there.
 
         Returns True when Y was changed.
         """
@@ -72,7 +82,7 @@ class MeritLineSearch:
             changed = self._land_on_bound(X, Y) if pb.uses_vi else False
             T = X.duplicate()
             alpha = 1.0
-            moved = pb.eliminate_g or self.fluidity_step == "linear"     # not X - alpha Y
+            moved = self._moved
             for _ in range(MAX_HALVINGS):
                 if moved:
                     self._trial(T, X, Y, alpha)
@@ -126,13 +136,14 @@ class MeritLineSearch:
 
     def _finite_residual(self, T, X, Y, alpha: float, comm) -> float:
         """Halve a step without merit backtracking (PTC) until the residual at the trial point
-        T = X - alpha Y is finite on every rank. The domain check guarantees finite fields,
+        T (``_trial``) is finite on every rank. The domain check guarantees finite fields,
         not a finite residual: with the extended iterates of no-slip walls a PTC step reached
         mu = 1e14 mu_2, the next residual overflowed, and the solve ended in
-        DIVERGED_FNORM_NAN. The evaluation is the one SNES makes next (``evaluate``'s cache),
-        so a finite step costs nothing. Finite means below :data:`RESIDUAL_LIMIT` too, so that
-        the residual's norm is finite. Where no halving gives one (a direction that is not
-        finite) the step is 0 and the phase ends (``newton.ConvergenceTest``)."""
+        DIVERGED_FNORM_NAN. Where T is X - alpha Y the evaluation is the one SNES makes next
+        (``evaluate``'s cache), so a finite step costs nothing. Finite means below
+        :data:`RESIDUAL_LIMIT` too, so that the residual's norm is finite. Where no halving gives
+        one (a direction that is not finite) the step is 0 and the phase ends
+        (``newton.ConvergenceTest``)."""
         pb = self.problem
         for _ in range(MAX_HALVINGS):
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -142,7 +153,7 @@ class MeritLineSearch:
             if parallel.on_all(comm, finite and pb.step_ok(p)):
                 return alpha
             alpha *= 0.5
-            if pb.eliminate_g or self.fluidity_step == "linear":
+            if self._moved:
                 self._trial(T, X, Y, alpha)
             else:
                 T.waxpy(-alpha, Y, X)
@@ -170,6 +181,7 @@ class MeritLineSearch:
             t = T.getArray().reshape(-1, 2)
             t[:, V], t[:, G] = fluidity_falls_linearly(x[:, V], x[:, G], -a * y[:, V],
                                                        -a * y[:, G])
+            del x, y, t         # (the arrays are released before the projection's scatter)
         else:
             T.waxpy(-a, Y, X)
         self._project(T)

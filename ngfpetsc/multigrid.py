@@ -230,8 +230,10 @@ class GalerkinMG:
         if self.direct:        # LU needs no row scaling (it pivots): factor A itself
             operator = A
         else:
-            if self.As is None:     # sharing A's structure (copy=2: MAT_SHARE_NONZERO_PATTERN)
-                self.As = A.duplicate(copy=2)
+            if self.As is None:
+                # shares A's structure, which never changes after the first set-up (the
+                # pattern matrix refuses new nonzeros; the DMDA's box is preallocated whole)
+                self.As = A.duplicate(copy=PETSc.Mat.DuplicateOption.SHARE_NONZERO_PATTERN)
                 self.d, self.work = A.createVecLeft(), A.createVecLeft()
             A.copy(self.As, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
             row_scale(A, self.d)
@@ -282,7 +284,7 @@ class GalerkinMG:
             self.inner.view(viewer)
 
     def destroy(self, pc):
-        for obj in (self.inner, self.As, self.work):
+        for obj in (self.inner, self.As, self.work, getattr(self, "d", None)):
             if obj is not None:
                 obj.destroy()
 

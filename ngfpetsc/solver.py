@@ -20,11 +20,12 @@ defaults < scene ``solver.*`` < ``-ngf_*`` options) and builds the plan:
   ``starts_others``, or when the direct attempt fails) in a last stage started from the
   nodal solution on the scene's grid (:func:`_finish_second_order`).
 
-Every stage but the last (but not a warm start's nodal stage: :func:`_warm_start`) is solved
-to ``-ngf_intermediate_rtol`` (:func:`intermediate_rtol`), the last to the scene's
-``pointwise_rtol``. The first stage starts from the column guess (``ngfpetsc.guess``). How one
-stage is solved (Newton, PTC, SNESVI fallback, retries, theta continuation) is
-``ngfpetsc.strategy``; one SNES run is ``ngfpetsc.newton``.
+Every stage but the last (but not a warm start's nodal stage, :func:`_warm_start`, nor the
+nodal stage of a solve that starts others) is solved to ``-ngf_intermediate_rtol``
+(:func:`intermediate_rtol`), the last to the scene's ``pointwise_rtol``. The first stage starts
+from the column guess (``ngfpetsc.guess``). How one stage is solved (Newton, PTC, SNESVI
+fallback, retries, theta continuation) is ``ngfpetsc.strategy``; one SNES run is
+``ngfpetsc.newton``.
 """
 from __future__ import annotations
 
@@ -247,7 +248,7 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
     ``solver.second_order_start = "interpolated"``, the default, and not ``nodal_route``);
     should that fail, the nodal stage from the same start (:func:`_direct_second_order`), and
     ``_finish_second_order``. W = 142, H = 140, 0.5 d: 8 Newton steps there instead of 5 + 5
-    (runs/bench/results)."""
+    (runs/bench/results; 6 since the linear fluidity step, ``grid.fluidity_falls_linearly``)."""
     g = scene.geometry
     for k, ((dx, dz), H, eps) in enumerate(stages):
         changes = {}
@@ -277,7 +278,8 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
                             f"{grid.dofs} unknowns"
                             + (", the second-order scheme" if own else ""))
         # a stage that only starts another (a coarser grid, a shallower layer, the nodal
-        # equations before the second-order stage) is solved to intermediate_rtol
+        # equations before the second-order stage) is solved to intermediate_rtol; the nodal
+        # stage of a solve that starts others is handed on, so it is converged like the last
         last = on_scene_grid and (own or nodal_route or not stepping_stone_changes(scene))
         run = Run(prefix=ROLE_PREFIXES["scene" if on_scene_grid else "coarse"],
                   accept_plain=prev is None or LINESEARCH_PLAIN_ON_REFINED,

@@ -30,6 +30,7 @@ from .guess import initial_guess
 from .newton import Run
 from .options import ROLE_PREFIXES
 from .presets import is_fieldsplit
+from .pseudo_transient import SER
 from .problem import HeapFlowProblem
 from .scene import Scene
 from .wall_laws import kind_of
@@ -159,8 +160,8 @@ class Strategy:
         W = 142, Q* = 4.4 control 166 -> 144 Newton steps (one-off); with 10 times the
         reference its 0.5 deg step took 66 instead of 34."""
         e0 = problem.pointwise_error(X)
-        dtau0 = self.config.warm_ptc_dtau0 * (max(1.0, WARM_REFERENCE_ERROR / e0)
-                                              if 0.0 < e0 < math.inf else 1.0)
+        closer = max(1.0, WARM_REFERENCE_ERROR / e0) if 0.0 < e0 < math.inf else 1.0
+        dtau0 = min(self.config.warm_ptc_dtau0 * closer, SER.max_dtau)
         return self.solve_phase(problem, X, verbose, Run(
             phase="ptc", max_it=min(WARM_MAX_IT, self.config.max_it),
             dtau0=dtau0, label="[warm start] ",

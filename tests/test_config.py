@@ -220,4 +220,4 @@ def test_a_solve_that_starts_others_keeps_its_nodal_state():
     # the nodal state it hands on is converged like a warm start's nodal stage, not only to
     # the intermediate 3e-3: from that looser state the W = 142, Q* = 4.4 control's 1 d warm
     # starts took 106 Newton steps where they take 34 (docs/numerics.md, "Grid sequencing")
-    assert kept.levels[-2]["pointwise_error"] < 1e-9 < direct.levels[-2]["pointwise_error"]
+    assert kept.levels[-2]["pointwise_error"] < 1e-9

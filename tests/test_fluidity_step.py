@@ -4,7 +4,7 @@ bound")."""
 import numpy as np
 import pytest
 
-from ngfpetsc.grid import fields_from_state, fluidity_falls_linearly
+from ngfpetsc.grid import TAIL_FLUIDITY, fields_from_state, fluidity_falls_linearly
 
 
 def _state(n=400, seed=3):
@@ -20,10 +20,10 @@ def test_where_ln_g_falls_the_fields_move_linearly_and_elsewhere_the_stored_unkn
     v, g = fields_from_state(ell, lng)
     v_new, g_new = fields_from_state(ell_new, lng_new)
     fall = (d_lng < 0) & (d_lng > -1)
-    assert fall.any() and (~fall).any()
+    assert fall.any() and (~fall & (d_lng < 0)).any() and (d_lng > 0).any()
     # g + dg with dg = g d_lng; v + dv, dv = h d_ell + ell g h' d_lng (v = ell h(g))
     np.testing.assert_allclose(g_new[fall], g[fall] * (1 + d_lng[fall]), rtol=1e-12)
-    gc = 1e-2                                   # grid.TAIL_FLUIDITY
+    gc = TAIL_FLUIDITY
     h = g * gc / (g + gc)
     dv = h * d_ell + ell * g * gc**2 / (g + gc) ** 2 * d_lng     # ell g dh/dg d ln g
     np.testing.assert_allclose(v_new[fall], (v + dv)[fall], rtol=1e-10, atol=1e-300)
@@ -45,7 +45,7 @@ def test_the_path_is_tangent_to_the_newton_step(a):
 def test_a_deep_narrow_channel_takes_fewer_newton_steps_to_the_same_solution():
     """W = 19, H = 140, 1 d (the robustness matrix's deep case): the second-order stage
     moves the tail's ln g by several e-folds, which the step in ln g closes at about one per
-    Newton step (21 Newton steps in all with -ngf_fluidity_step log, 18 with the linear step;
+    Newton step (the matrix: 21 Newton steps in all before the linear step, 18 with it;
     runs/stress/results/matrix.md)."""
     from conftest import petsc_options
     from ngfpetsc.solver import solve
