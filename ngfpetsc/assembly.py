@@ -149,8 +149,8 @@ class JacobianCOO:
     ``np.add.at`` at the structure's positions) and only a fingerprint of each list's rows and
     columns is kept (:func:`fingerprint`): a refill holds one value per CSR entry instead of
     every triplet's value and the temporaries of summing them (about three values per entry:
-    at W = 142, 0.125 d on two ranks the Jacobian's transient made the run's peak memory,
-    1643 MB per rank, 1512 MB with the values summed by chunks, about 1460 MB now). Row
+    at W = 142, 0.125 d on two ranks that transient made the run's peak memory, 1643 MB per
+    rank; 1457 MB now, with the multigrid's copy sharing the structure, docs/numerics.md). Row
     operations scale the sums so far. Collecting-then-adopting and refilling sum in the same
     order, so they give the same matrix to the last bit. :attr:`fits` says whether every list
     was the structure's. A term must not change an array after adding it (collecting keeps it).

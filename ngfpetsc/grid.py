@@ -93,7 +93,7 @@ def fluidity_falls_linearly(ell, lng, d_ell, d_lng):
     degree one in (v, g) (mu = |grad v| / g does not change under a common scale), so v must
     move with g: g moved alone changes mu. Nodes whose linear g would not be positive
     (1 + d_lng <= 0) and nodes where ln g rises keep the step in (ell, ln g). (So the fall is
-    not monotone in d_lng: it grows without bound as d_lng -> -1 from above and is -1 below.
+    not monotone in d_lng: it grows without bound as d_lng -> -1 from above and is d_lng below.
     A fall capped at K e-folds, continuous there, gave the same 6 second-order steps on
     W = 142, 0.5 d for K = 3 to 40 and nearly the same robustness matrix for K = 10: one-off,
     not kept, docs/numerics.md.) Returns new arrays.

@@ -94,6 +94,12 @@ class FrictionLaw:
     def rate_dependent(self) -> bool:
         return self.mu_w1 is not None
 
+    @property
+    def largest(self) -> float:
+        """The largest coefficient mu_w(v) takes over v >= 0 (mu_w0 or mu_w1: the law is
+        monotone in v)."""
+        return max(self.mu_w, self.mu_w1) if self.rate_dependent else self.mu_w
+
     def coefficient(self, v: np.ndarray):
         """(mu_w(v), d mu_w / dv) at slip velocities v (v < 0, a linear solver's roundoff at a
         sticking node, counts as 0)."""
@@ -146,8 +152,8 @@ class WallRatio:
             one, zero = np.ones_like(v), np.zeros_like(v)
             return one, zero, zero, zero, zero
         m, dm = self.law.coefficient(v)
-        law = self.law    # a rate-dependent law may start from mu_w0 = 0: its larger value
-        scale = SLIDE_BLEND * max(law.mu_w, law.mu_w1 if law.rate_dependent else 0.0) * g * dx
+        # a rate-dependent law may start from mu_w0 = 0: its larger value
+        scale = SLIDE_BLEND * self.law.largest * g * dx
         q = np.clip(v / scale, 0.0, 1.0)
         s = q * q * (3.0 - 2.0 * q)
         ds_dq = 6.0 * q * (1.0 - q)
@@ -168,11 +174,10 @@ def wall_ratio(effects, delta: float, mu_2: float) -> WallRatio | None:
     if not kind.stick_slip:
         return WallRatio(None)
     law = law_of(effects)
-    reach = max(law.mu_w, law.mu_w1 if law.rate_dependent else law.mu_w)
-    if delta > 0.0 or reach >= mu_2:
+    if delta > 0.0 or law.largest >= mu_2:
         return None
     # mu_w = 0 at every slip velocity: no traction whether the wall slides or not
-    return WallRatio(law) if reach > 0.0 else WallRatio(None)
+    return WallRatio(law) if law.largest > 0.0 else WallRatio(None)
 
 
 def coulomb_traction(p: Patch, law: FrictionLaw, coo: JacobianCOO | None = None):
