@@ -38,6 +38,7 @@ class MeritLineSearch:
         if fluidity_step not in ("log", "linear"):
             raise ValueError(f"fluidity_step: {fluidity_step!r} is not 'log' or 'linear'")
         self.fluidity_step = fluidity_step
+        self.last_step = 1.0           # the step length the last pre-check chose
 
     @property
     def _moved(self) -> bool:
@@ -46,7 +47,6 @@ class MeritLineSearch:
         point's in the last bits and costs a residual more per step (0.06 s of all residuals
         at W = 142, 0.5 d)."""
         return self.problem.eliminate_g or self.fluidity_step == "linear"
-        self.last_step = 1.0           # the step length the last pre-check chose
 
     def precheck(self, X, Y):
         """The step length of each Newton step (SNES then takes X - Y with the basic line search).
