@@ -9,7 +9,9 @@ Each run is its own ``python -m ngfpetsc run`` process (``ngfpetsc.studies.run_c
 one after the other; the 1- and 2-rank runs alternate, so a slow spell of the machine (other
 tenants of the host: steal time) hits both. Reported per run: the Newton iterations and seconds
 of every stage and the solve time; then the median, the range and the median 1-to-2-rank
-speed-up over the pairs.
+speed-up over the pairs. Before each pair the machine's two-process capacity is probed
+(:func:`two_process_capacity`: 2.0 when two CPU-bound processes run as fast as one alone, 1.0
+when they share one core's worth), which bounds what the pair's speed-up can be.
 
     python runs/bench/repeat.py --against <commit> [--repeats 4]
         [--set key=value ...] [--name STEM]  # -> runs/bench/results/repeat_against_<scene>.*
@@ -51,6 +53,26 @@ def one_run(scene: Path, ranks: int, root: Path = ROOT, sets=()) -> dict:
             "peak_rss_mb_per_rank": s["solver"].get("peak_rss_mb_per_rank")}
 
 
+PROBE = "s = 0\nfor i in range(3_000_000):\n    s += i * i\n"
+"""A CPU-bound task of about 0.4 s in pure Python: no memory traffic, no threads."""
+
+
+def two_process_capacity() -> float:
+    """2 t_1 / t_2, with t_1 the wall time of :data:`PROBE` alone and t_2 that of two copies
+    started together (the later one to finish): 2.0 when the machine gives the second process
+    a whole core, 1.0 when the two share one."""
+    import sys
+    import time
+
+    def timed(n: int) -> float:
+        t = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-c", PROBE]) for _ in range(n)]
+        for proc in procs:
+            proc.wait()
+        return time.perf_counter() - t
+    return round(2.0 * timed(1) / timed(2), 2)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=4)
@@ -66,8 +88,9 @@ def main(argv=None):
         return against(args)
     runs = []
     for k in range(args.repeats):
+        capacity = two_process_capacity()
         for ranks in (1, 2):
-            r = one_run(Path(args.scene), ranks)
+            r = dict(one_run(Path(args.scene), ranks), two_process_capacity=capacity)
             runs.append(r)
             print(f"repeat {k + 1} ranks {ranks}: {r['solve_s']:.2f} s, Newton {r['newton']}, "
                   f"stages {r['stages']}", flush=True)
@@ -76,20 +99,25 @@ def main(argv=None):
     summary = {"scene": str(Path(args.scene).relative_to(ROOT)), "repeats": args.repeats,
                "median_1": statistics.median(t1), "range_1": [min(t1), max(t1)],
                "median_2": statistics.median(t2), "range_2": [min(t2), max(t2)],
-               "median_speedup": round(statistics.median(a / b for a, b in zip(t1, t2)), 2)}
+               "median_speedup": round(statistics.median(a / b for a, b in zip(t1, t2)), 2),
+               "median_two_process_capacity": statistics.median(
+                   r["two_process_capacity"] for r in runs)}
     from ngfpetsc.output import atomic_path
     with atomic_path(RESULTS / "repeat.json") as tmp:
         tmp.write_text(json.dumps({"summary": summary, "runs": runs}, indent=1) + "\n")
     md = [f"`python runs/bench/repeat.py`: `{summary['scene']}`, default preset, 1 and 2 ranks "
-          f"alternating, {args.repeats} times.", "",
-          "| run | ranks | Newton | stages (spacing, Newton, s) | solve s |",
-          "|---|---|---|---|---|"]
+          f"alternating, {args.repeats} times. Capacity: the machine's two-process capacity "
+          "probed before the pair (2.0: a whole core for the second process).", "",
+          "| run | ranks | Newton | stages (spacing, Newton, s) | solve s | capacity |",
+          "|---|---|---|---|---|---|"]
     md += [f"| {i // 2 + 1} | {r['ranks']} | {r['newton']} | "
            + "; ".join(f"{a:g}: {b}, {c:.2f}" for a, b, c in r["stages"])
-           + f" | {r['solve_s']:.2f} |" for i, r in enumerate(runs)]
+           + f" | {r['solve_s']:.2f} | {r['two_process_capacity']:.2f} |"
+           for i, r in enumerate(runs)]
     md += ["", f"1 rank: median {summary['median_1']:.2f} s (range {min(t1):.2f} to "
            f"{max(t1):.2f}); 2 ranks: median {summary['median_2']:.2f} s (range {min(t2):.2f} "
-           f"to {max(t2):.2f}); median speed-up of the pairs {summary['median_speedup']:.2f}x."]
+           f"to {max(t2):.2f}); median speed-up of the pairs {summary['median_speedup']:.2f}x; "
+           f"median two-process capacity {summary['median_two_process_capacity']:.2f}."]
     with atomic_path(RESULTS / "repeat.md") as tmp:
         tmp.write_text("\n".join(md) + "\n")
     print("\n".join(md))
