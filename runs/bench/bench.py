@@ -10,7 +10,9 @@ Newton step), the time in residual evaluation (``ngfResidual``), Jacobian assemb
 (``ngfJacobian``), preconditioner setup (``PCSetUp``) and Krylov solve (``KSPSolve``), the
 total time, and the peak resident memory per rank (``summary.json``). Ratios are
 taken within the same run: each preset against ``lu`` on the same grid and ranks, and 2 ranks
-against 1 for the same preset and grid.
+against 1 for the same preset and grid. Before a parallel run the machine's two-process
+capacity is probed (``capacity``, ``repeat.two_process_capacity``: 2.0 when a second process
+gets a whole core), which bounds that run's speed-up.
 
 Writes ``runs/bench/results/bench.json``, ``bench.md`` (the table) and ``bench.png``
 (time per grid and preset), each atomically, after every configuration, so an interrupted
@@ -74,12 +76,15 @@ def run_one(grid: str, preset: str, ranks: int, out_root: Path, timeout: float) 
     log = out / "log_view.txt"
     base, extra = VARIANTS.get(preset, (preset, []))
     from ngfpetsc.studies import run_cli
+    from repeat import two_process_capacity     # (this directory's study: a sibling module)
+    # how much of a second core the machine gives just before a parallel run (repeat.py)
+    capacity = two_process_capacity() if ranks > 1 else None
     r = run_cli(["run", scene, "--no-plot", "-ngf_quiet", "--set", f"solver.preset={base}",
                  "-log_view", f":{log}"] + [a for s in sets for a in ("--set", s)] + extra,
                 out / "o", ranks=ranks, timeout=timeout)
     err = f"timed out after {timeout:.0f} s" if r.exit is None else r.stderr
     row = {"grid": grid, "preset": preset, "ranks": ranks, "wall_s": round(r.seconds, 2),
-           "exit": r.exit}
+           "exit": r.exit, "capacity": capacity}
     try:
         if r.summary is None:
             raise KeyError("no summary.json")
@@ -121,7 +126,8 @@ def markdown(rows: list[dict]) -> str:
             ("ngfResidual", ".2f"), ("ngfJacobian", ".2f"), ("PCSetUp", ".2f"),
             ("KSPSolve", ".2f"), ("finest_s", ".2f"), ("solve_s", ".2f"), ("peak_rss_mb", ".0f"),
             ("time_vs_lu", ".2f"),
-            ("speedup_vs_1_rank", ".2f"), ("ksp_per_step", "steps"), ("Q_star", ".10g")]
+            ("speedup_vs_1_rank", ".2f"), ("capacity", ".2f"), ("ksp_per_step", "steps"),
+            ("Q_star", ".10g")]
     head = "| " + " | ".join(c for c, _ in cols) + " |\n|" + "---|" * len(cols) + "\n"
     body = ""
     for r in rows:
