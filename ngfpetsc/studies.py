@@ -1,7 +1,8 @@
 """What scripted studies share (the benchmarks and studies under ``runs/``, and yours): one run
 of the command line in a directory of its own, read back through its ``summary.json``
-(:func:`run_cli`), and one solve in this process with the quantities the outputs report
-(:func:`solve_and_collect`).
+(:func:`run_cli`), one solve in this process with the quantities the outputs report
+(:func:`solve_and_collect`), and a probe of how much of a second core the machine gives just
+then (:func:`two_process_capacity`), for the timing studies' parallel runs.
 
 >>> r = CliRun(exit=0, seconds=1.0, summary={"Q_star": 1.0}, stderr="", out=Path("o"))
 >>> r.ok, r.last_error
@@ -86,6 +87,35 @@ def run_cli(args: list, out: Path, ranks: int = 1, timeout: float | None = None,
     except (OSError, ValueError):
         summary = None
     return CliRun(exit=code, seconds=seconds, summary=summary, stderr=err, out=out, stdout=printed)
+
+
+CAPACITY_PROBE = "s = 0\nfor i in range(3_000_000):\n    s += i * i\n"
+"""The task :func:`two_process_capacity` times: about 0.4 s of pure Python (no memory
+traffic, no threads)."""
+
+
+def two_process_capacity(timeout: float = 60.0) -> float | None:
+    """2 t_1 / t_2, with t_1 the wall time (s) of :data:`CAPACITY_PROBE` alone and t_2 that of
+    two copies started together, until the later one ends: about 2 when the machine gives the
+    second process a whole core, about 1 when the two share one. One probe is a sample of a
+    fraction of a second, interpreter start-up included, on a machine whose state can change
+    within seconds: an indicator of the spell a timing ran in, not a bound on its speed-up.
+    None when a probe process fails or outlasts ``timeout``."""
+    def timed(n: int) -> float | None:
+        t = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-c", CAPACITY_PROBE]) for _ in range(n)]
+        try:
+            codes = [proc.wait(timeout=timeout) for proc in procs]
+        except subprocess.TimeoutExpired:
+            for proc in procs:
+                proc.kill()
+            return None
+        return time.perf_counter() - t if not any(codes) else None
+    try:
+        alone, both = timed(1), timed(2)
+    except OSError:
+        return None
+    return None if alone is None or not both else round(2.0 * alone / both, 2)
 
 
 @dataclass(frozen=True)

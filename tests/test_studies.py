@@ -60,3 +60,15 @@ def test_the_precheck_monitor_reports_each_steps_ln_g_change_to_the_runner(tmp_p
     assert steps > 0 and len(found) == steps
     for low, x, z, high in found:      # the node of the decrease: one of the 1 d grid's
         assert x in np.arange(20.0) and z in np.arange(10.0) + 0.5, (x, z)
+
+
+def test_the_capacity_probe_reports_a_failed_probe_as_unknown(monkeypatch):
+    """``two_process_capacity`` times a probe alone and two at once; a probe process that fails
+    gives None, not a ratio of the times of crashed processes (a review found the exit codes
+    unchecked)."""
+    from ngfpetsc import studies
+    monkeypatch.setattr(studies, "CAPACITY_PROBE", "raise SystemExit(3)")
+    assert studies.two_process_capacity() is None
+    monkeypatch.setattr(studies, "CAPACITY_PROBE", "pass")
+    capacity = studies.two_process_capacity()
+    assert capacity is not None and capacity > 0.0

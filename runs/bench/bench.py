@@ -11,8 +11,8 @@ Newton step), the time in residual evaluation (``ngfResidual``), Jacobian assemb
 total time, and the peak resident memory per rank (``summary.json``). Ratios are
 taken within the same run: each preset against ``lu`` on the same grid and ranks, and 2 ranks
 against 1 for the same preset and grid. Before a parallel run the machine's two-process
-capacity is probed (``capacity``, ``repeat.two_process_capacity``: 2.0 when a second process
-gets a whole core), which bounds that run's speed-up.
+capacity is probed (``capacity``, ``ngfpetsc.studies.two_process_capacity``: about 2 when a
+second process gets a whole core): an indicator of the spell the run fell in, not a bound.
 
 Writes ``runs/bench/results/bench.json``, ``bench.md`` (the table) and ``bench.png``
 (time per grid and preset), each atomically, after every configuration, so an interrupted
@@ -75,9 +75,8 @@ def run_one(grid: str, preset: str, ranks: int, out_root: Path, timeout: float) 
     out.mkdir(parents=True)
     log = out / "log_view.txt"
     base, extra = VARIANTS.get(preset, (preset, []))
-    from ngfpetsc.studies import run_cli
-    from repeat import two_process_capacity     # (this directory's study: a sibling module)
-    # how much of a second core the machine gives just before a parallel run (repeat.py)
+    from ngfpetsc.studies import run_cli, two_process_capacity
+    # how much of a second core the machine gives just before a parallel run: an indicator
     capacity = two_process_capacity() if ranks > 1 else None
     r = run_cli(["run", scene, "--no-plot", "-ngf_quiet", "--set", f"solver.preset={base}",
                  "-log_view", f":{log}"] + [a for s in sets for a in ("--set", s)] + extra,

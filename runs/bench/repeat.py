@@ -10,8 +10,8 @@ one after the other; the 1- and 2-rank runs alternate, so a slow spell of the ma
 tenants of the host: steal time) hits both. Reported per run: the Newton iterations and seconds
 of every stage and the solve time; then the median, the range and the median 1-to-2-rank
 speed-up over the pairs. Before each pair the machine's two-process capacity is probed
-(:func:`two_process_capacity`: 2.0 when two CPU-bound processes run as fast as one alone, 1.0
-when they share one core's worth), which bounds what the pair's speed-up can be.
+(``ngfpetsc.studies.two_process_capacity``: about 2 when two CPU-bound processes run as fast
+as one alone, about 1 when they share one core): an indicator of the spell, not a bound.
 
     python runs/bench/repeat.py --against <commit> [--repeats 4]
         [--set key=value ...] [--name STEM]  # -> runs/bench/results/repeat_against_<scene>.*
@@ -53,24 +53,14 @@ def one_run(scene: Path, ranks: int, root: Path = ROOT, sets=()) -> dict:
             "peak_rss_mb_per_rank": s["solver"].get("peak_rss_mb_per_rank")}
 
 
-PROBE = "s = 0\nfor i in range(3_000_000):\n    s += i * i\n"
-"""A CPU-bound task of about 0.4 s in pure Python: no memory traffic, no threads."""
+def _median_known(values) -> float | None:
+    """The median of the values that are not None (rounded to 0.01), or None."""
+    known = [v for v in values if v is not None]
+    return round(statistics.median(known), 2) if known else None
 
 
-def two_process_capacity() -> float:
-    """2 t_1 / t_2, with t_1 the wall time of :data:`PROBE` alone and t_2 that of two copies
-    started together (the later one to finish): 2.0 when the machine gives the second process
-    a whole core, 1.0 when the two share one."""
-    import sys
-    import time
-
-    def timed(n: int) -> float:
-        t = time.perf_counter()
-        procs = [subprocess.Popen([sys.executable, "-c", PROBE]) for _ in range(n)]
-        for proc in procs:
-            proc.wait()
-        return time.perf_counter() - t
-    return round(2.0 * timed(1) / timed(2), 2)
+def _fmt(x: float | None) -> str:
+    return "?" if x is None else f"{x:.2f}"
 
 
 def main(argv=None):
@@ -86,6 +76,7 @@ def main(argv=None):
     args.scene = str(Path(args.scene).resolve())
     if args.against:
         return against(args)
+    from ngfpetsc.studies import two_process_capacity
     runs = []
     for k in range(args.repeats):
         capacity = two_process_capacity()
@@ -100,7 +91,7 @@ def main(argv=None):
                "median_1": statistics.median(t1), "range_1": [min(t1), max(t1)],
                "median_2": statistics.median(t2), "range_2": [min(t2), max(t2)],
                "median_speedup": round(statistics.median(a / b for a, b in zip(t1, t2)), 2),
-               "median_two_process_capacity": statistics.median(
+               "median_two_process_capacity": _median_known(
                    r["two_process_capacity"] for r in runs)}
     from ngfpetsc.output import atomic_path
     with atomic_path(RESULTS / "repeat.json") as tmp:
@@ -112,12 +103,12 @@ def main(argv=None):
           "|---|---|---|---|---|---|"]
     md += [f"| {i // 2 + 1} | {r['ranks']} | {r['newton']} | "
            + "; ".join(f"{a:g}: {b}, {c:.2f}" for a, b, c in r["stages"])
-           + f" | {r['solve_s']:.2f} | {r['two_process_capacity']:.2f} |"
+           + f" | {r['solve_s']:.2f} | {_fmt(r['two_process_capacity'])} |"
            for i, r in enumerate(runs)]
     md += ["", f"1 rank: median {summary['median_1']:.2f} s (range {min(t1):.2f} to "
            f"{max(t1):.2f}); 2 ranks: median {summary['median_2']:.2f} s (range {min(t2):.2f} "
            f"to {max(t2):.2f}); median speed-up of the pairs {summary['median_speedup']:.2f}x; "
-           f"median two-process capacity {summary['median_two_process_capacity']:.2f}."]
+           f"median two-process capacity {_fmt(summary['median_two_process_capacity'])}."]
     with atomic_path(RESULTS / "repeat.md") as tmp:
         tmp.write_text("\n".join(md) + "\n")
     print("\n".join(md))

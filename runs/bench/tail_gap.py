@@ -26,12 +26,18 @@ X_INNER = 10.0                                           # a column near the wal
 
 
 def ln_g(grid, X) -> np.ndarray:
-    """ln g on the grid's nodes, (z, x) with x from the wall to the centre line."""
-    ny, nx = grid.da.getSizes()[1], grid.da.getSizes()[0]
-    return X.getArray(readonly=True).reshape(ny, nx, 2)[..., 1].copy()
+    """ln g (the fluidity in the code's units: lengths in d, times in sqrt(d / gravity)) on the
+    nodes of a one-rank grid, shape (z, x), x from the wall to the last stored column (the
+    centre line on a mirrored grid)."""
+    from ngfpetsc.grid import G
+    ncols, nz = grid.da.getSizes()
+    return X.getArray(readonly=True).reshape(nz, ncols, 2)[..., G].copy()
 
 
 def measure(theta: float) -> dict:
+    """The nodal solution and the column guess of the cold 1 d level at ``theta`` (deg): ln g
+    of each at the wall column, at x = X_INNER and on the centre line, at the DEPTHS, and the
+    gaps (start minus solution, e-folds) at the floor node."""
     from ngfpetsc.guess import initial_guess
     from ngfpetsc.problem import HeapFlowProblem
     from ngfpetsc.scene import load_scene
@@ -43,6 +49,8 @@ def measure(theta: float) -> dict:
     if not sol.converged:
         raise RuntimeError(f"{theta} deg: {sol.reason}")
     grid = sol.grid
+    if grid.da.getComm().getSize() != 1 or not grid.mirror:
+        raise SystemExit("tail_gap.py runs on one rank, on the mirrored half width")
     solution = ln_g(grid, sol.X)
     start = ln_g(grid, initial_guess(HeapFlowProblem(sc, grid)))
     z, x = grid.z, grid.x[:solution.shape[1]]
@@ -50,22 +58,24 @@ def measure(theta: float) -> dict:
     rows = []
     for depth in DEPTHS:
         j = int(np.argmin(abs(z - depth)))
-        rows.append({"z": float(z[j]), **{f"solution_{k}": round(float(solution[j, i]), 2)
-                                          for k, i in cols.items()},
-                     "start": round(float(start[j, 0]), 2)})
+        rows.append({"z": float(z[j]),
+                     **{f"solution_{k}": round(float(solution[j, i]), 2) for k, i in cols.items()},
+                     **{f"start_{k}": round(float(start[j, i]), 2) for k, i in cols.items()}})
     floor = rows[-1]
     return {"theta_deg": theta, "newton": sol.snes_its_total,
-            "gap_wall_floor": round(floor["start"] - floor["solution_wall"], 2),
-            "gap_centre_floor": round(floor["start"] - floor["solution_centre"], 2),
+            "gap_wall_floor": round(floor["start_wall"] - floor["solution_wall"], 2),
+            "gap_centre_floor": round(floor["start_centre"] - floor["solution_centre"], 2),
             "depths": rows}
 
 
 def markdown(results: list) -> str:
+    """The result file's text: one table per angle."""
     md = ["# The cold start's tail against the solution's (W = 142, H = 140, 1 d)", "",
           "`python runs/bench/tail_gap.py`: ln g of the nodal solution at the wall column "
           "(x = 0), at x = 10 d and on the centre line, and of the column guess that starts "
-          "the cold level (the same in every column), by depth. `gap`: the start's ln g minus "
-          "the solution's at the floor node (z = 139.5 d), in e-folds.", ""]
+          "the cold level at the wall column (the same in every column there), by depth. "
+          "`gap`: the start's ln g minus the solution's at the floor node (z = 139.5 d) of "
+          "the same column, in e-folds.", ""]
     for r in results:
         md += [f"## {r['theta_deg']:g} deg (Newton steps of the whole solve: {r['newton']}; "
                f"gap at the wall's floor {r['gap_wall_floor']:g}, at the centre's "
@@ -73,12 +83,13 @@ def markdown(results: list) -> str:
                "| z (d) | solution, wall | solution, x = 10 d | solution, centre | start |",
                "|---|---|---|---|---|"]
         md += [f"| {d['z']:g} | {d['solution_wall']:.2f} | {d['solution_x10']:.2f} | "
-               f"{d['solution_centre']:.2f} | {d['start']:.2f} |" for d in r["depths"]]
+               f"{d['solution_centre']:.2f} | {d['start_wall']:.2f} |" for d in r["depths"]]
         md.append("")
     return "\n".join(md)
 
 
 def main():
+    """Measure every angle and write ``tail_gap.{json,md}``."""
     from ngfpetsc.output import write_json_and_markdown
     results = []
     for theta in ANGLES:
