@@ -52,6 +52,7 @@ LEVEL_DEFAULTS = {
     "mg_coarse_ksp_type": "preonly",
     "mg_coarse_pc_type": "lu",
     "mg_coarse_pc_factor_mat_solver_type": "mumps",
+    "mg_coarse_mat_mumps_icntl_7": 2,      # approximate minimum fill, as the lu preset
 }
 
 

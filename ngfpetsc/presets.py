@@ -5,8 +5,12 @@ on the command line. Kept PETSc-free so that scenes are validated before PETSc s
 """
 
 PRESETS: dict[str, dict] = {
-    # Direct solve (reference): MUMPS works on one rank and under mpiexec alike.
-    "lu": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
+    # Direct solve (reference): MUMPS works on one rank and under mpiexec alike. Its ordering
+    # is the approximate minimum fill (ICNTL(7) = 2) instead of its automatic choice (PORD
+    # with Debian's build), which costs more than it saves on these 2-field grid matrices
+    # (docs/solvers.md, "MUMPS's ordering").
+    "lu": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
+           "mat_mumps_icntl_7": 2},
     # PETSc's own sparse LU (one rank only).
     "lu_petsc": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_ordering_type": "nd"},
     # Geometric multigrid on the coupled Jacobian (ngfpetsc.multigrid): Galerkin coarse
