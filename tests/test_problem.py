@@ -339,3 +339,28 @@ def test_the_first_jacobian_reuses_the_assembly_that_found_the_pattern():
     Y.scale(1.0 + 1e-3)
     problem.jacobian(None, Y, J, J)
     assert True in calls
+
+
+@pytest.mark.parametrize("name", ["lu", "mg"])
+def test_mumps_orders_by_approximate_minimum_fill(name):
+    """The lu preset (every small grid's direct solve) and the multigrid's coarsest level order
+    MUMPS's factorisation by approximate minimum fill (ICNTL(7) = 2; MUMPS's automatic choice
+    took longer, docs/solvers.md, "MUMPS's ordering"): INFOG(7) is the ordering MUMPS used."""
+    from ngfpetsc.linesearch import MeritLineSearch
+    from ngfpetsc.newton import _make_snes
+    from ngfpetsc.options import OptionsScope, preset
+    sc = scene(W=6.0, H=8.0, spacing=0.125, solver={"preset": name})
+    grid = scene_grid(sc, 8.0, 0.125, 0.125)
+    problem = HeapFlowProblem(sc, grid)
+    X = initial_guess(problem)
+    # (the multigrid on this small grid: no factorisation of the whole grid instead)
+    with OptionsScope(preset(name), {"pc_gmg_direct_points": 0}):
+        snes, _, J = _make_snes(problem, MeritLineSearch(problem), None, X)
+        problem.jacobian(None, X, J, J)
+        ksp = snes.getKSP()
+        ksp.setOperators(J)
+        ksp.setUp()
+        pc = ksp.getPC()
+        if name == "mg":
+            pc = pc.getPythonContext().inner.getMGCoarseSolve().getPC()
+        assert pc.getFactorMatrix().getMumpsInfog(7) == 2
