@@ -264,10 +264,12 @@ class GalerkinMG:
             inner.setOptionsPrefix(prefix + "mg_coarse_")
             inner.setType(PETSc.PC.Type.LU)
         inner.setOperators(operator, operator)
-        inner.setFromOptions()
-        inner.setUp()   # the level solvers read their options here
-        for key in inserted:
-            opts.delValue(prefix + key)
+        try:
+            inner.setFromOptions()
+            inner.setUp()   # the level solvers read their options here
+        finally:            # (also after a failed set-up: no default left in the database)
+            for key in inserted:
+                opts.delValue(prefix + key)
         self.levels = len(mats) + 1
         return inner
 

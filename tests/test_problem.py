@@ -353,8 +353,9 @@ def test_mumps_orders_by_approximate_minimum_fill(name):
     grid = scene_grid(sc, 8.0, 0.125, 0.125)
     problem = HeapFlowProblem(sc, grid)
     X = initial_guess(problem)
-    # (the multigrid on this small grid: no factorisation of the whole grid instead)
-    with OptionsScope(preset(name), {"pc_gmg_direct_points": 0}):
+    # (the preset itself, not the solver's choice, which factorises a grid this small: the
+    # multigrid has one coarser level of at most COARSE_POINTS here)
+    with OptionsScope(preset(name)):
         snes, _, J = _make_snes(problem, MeritLineSearch(problem), None, X)
         problem.jacobian(None, X, J, J)
         ksp = snes.getKSP()

@@ -145,7 +145,8 @@ def against(args):
                "against": args.against, "sets": args.set}
     sets = "".join(f" --set {x}" for x in args.set)
     md = [f"`python runs/bench/repeat.py --against {args.against}{sets}`: `{summary['scene']}`, "
-          f"default preset, this tree (now) and {args.against} (then) alternating, "
+          "the scene's preset (unless a --set changes it), this tree (now) and "
+          f"{args.against} (then) alternating, "
           f"{args.ranks} ranks, {args.repeats} times.", "",
           "| ranks | code | Newton | median solve s | range s | peak MB per rank | Q* |",
           "|---|---|---|---|---|---|---|"]
