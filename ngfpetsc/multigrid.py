@@ -39,6 +39,8 @@ import numpy as np
 import scipy.sparse as sp
 from petsc4py import PETSc
 
+from .presets import MUMPS_ORDERING
+
 COARSE_POINTS = 1500
 DIRECT_POINTS = 5000
 """Grids of at most this many points are solved with the lu preset (:func:`factorise_instead`)."""
@@ -52,7 +54,7 @@ LEVEL_DEFAULTS = {
     "mg_coarse_ksp_type": "preonly",
     "mg_coarse_pc_type": "lu",
     "mg_coarse_pc_factor_mat_solver_type": "mumps",
-    "mg_coarse_mat_mumps_icntl_7": 2,      # approximate minimum fill, as the lu preset
+    "mg_coarse_mat_mumps_icntl_7": MUMPS_ORDERING,
 }
 
 

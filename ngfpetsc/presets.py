@@ -4,13 +4,16 @@ Selected by ``solver.preset`` in a scene; every entry can be overridden by ``sol
 on the command line. Kept PETSc-free so that scenes are validated before PETSc starts.
 """
 
+MUMPS_ORDERING = 2
+"""MUMPS's ICNTL(7) for its factorisations (the lu preset, the multigrid's coarsest level, the
+sensitivity solve): the approximate minimum fill, instead of MUMPS's automatic choice (PORD
+with Debian's build), which costs more than it saves on these 2-field grid matrices
+(docs/solvers.md, "MUMPS's ordering")."""
+
 PRESETS: dict[str, dict] = {
-    # Direct solve (reference): MUMPS works on one rank and under mpiexec alike. Its ordering
-    # is the approximate minimum fill (ICNTL(7) = 2) instead of its automatic choice (PORD
-    # with Debian's build), which costs more than it saves on these 2-field grid matrices
-    # (docs/solvers.md, "MUMPS's ordering").
+    # Direct solve (reference): MUMPS works on one rank and under mpiexec alike.
     "lu": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
-           "mat_mumps_icntl_7": 2},
+           "mat_mumps_icntl_7": MUMPS_ORDERING},
     # PETSc's own sparse LU (one rank only).
     "lu_petsc": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_ordering_type": "nd"},
     # Geometric multigrid on the coupled Jacobian (ngfpetsc.multigrid): Galerkin coarse

@@ -30,6 +30,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from .observables import Observables
+from .presets import MUMPS_ORDERING
 from .scene import Scene, value_range
 from .solution import Solution
 
@@ -62,6 +63,9 @@ class Sensitivity:
         pc.setType("lu")
         pc.setFactorSolverType("mumps")
         ksp.setFromOptions()
+        if pc.getType() == PETSc.PC.Type.LU and pc.getFactorSolverType() == "mumps":
+            pc.setFactorSetUpSolverType()        # (-sensitivity_mat_mumps_icntl_7 still wins)
+            pc.getFactorMatrix().setMumpsIcntl(7, MUMPS_ORDERING)
         ksp.setUp()
         self.ksp = ksp
         self._dR: dict[str, PETSc.Vec] = {}

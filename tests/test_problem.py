@@ -365,3 +365,18 @@ def test_mumps_orders_by_approximate_minimum_fill(name):
         if name == "mg":
             pc = pc.getPythonContext().inner.getMGCoarseSolve().getPC()
         assert pc.getFactorMatrix().getMumpsInfog(7) == 2
+
+
+def test_the_sensitivity_solve_orders_mumps_like_the_presets():
+    """The fit's sensitivity solve sets its MUMPS factorisation up itself (not from a preset):
+    it takes the same ordering (presets.MUMPS_ORDERING)."""
+    from ngfpetsc.presets import MUMPS_ORDERING
+    from ngfpetsc.sensitivity import Sensitivity
+    from ngfpetsc.solver import solve
+    sc = scene(W=6.0, H=8.0, spacing=0.5)
+    sol = solve(sc, verbose=False)
+    s = Sensitivity(sol, lambda sc_, g=sol.grid: HeapFlowProblem(sc_, g))
+    try:
+        assert s.ksp.getPC().getFactorMatrix().getMumpsInfog(7) == MUMPS_ORDERING
+    finally:
+        s.destroy()
