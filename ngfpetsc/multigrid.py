@@ -207,7 +207,7 @@ class GalerkinMG:
         self.inner = None
         self.As = None
         self.direct = False      # the grid is no larger than a coarsest level: LU alone
-        self.work = None
+        self.d = self.work = None
         self.mats = []
 
     def setFromOptions(self, pc):
@@ -289,7 +289,7 @@ class GalerkinMG:
             self.inner.view(viewer)
 
     def destroy(self, pc):
-        for obj in (self.inner, self.As, self.work, getattr(self, "d", None)):
+        for obj in (self.inner, self.As, self.work, self.d):
             if obj is not None:
                 obj.destroy()
 

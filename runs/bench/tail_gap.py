@@ -1,6 +1,6 @@
 """How far the cold start's creeping tail lies from the solution's, column by column.
 
-    python runs/bench/tail_gap.py        # about 30 s; one rank, no timings
+    python runs/bench/tail_gap.py        # about 30 s; counts and fields, no timings
 
 For the cold 1 d level of W = 142, H = 140 (the angles of ``cold_start.py``) the nodal
 equations are solved on the 1 d grid, and ln g of the solution and of the column guess
@@ -26,12 +26,10 @@ X_INNER = 10.0                                           # a column near the wal
 
 
 def ln_g(grid, X) -> np.ndarray:
-    """ln g (the fluidity in the code's units: lengths in d, times in sqrt(d / gravity)) on the
-    nodes of a one-rank grid, shape (z, x), x from the wall to the last stored column (the
-    centre line on a mirrored grid)."""
+    """ln g (the fluidity in the code's units: lengths in d, times in sqrt(d / gravity)) on
+    every node of the full width, shape (z, x) (``Grid.gather``, a mirrored half reflected)."""
     from ngfpetsc.grid import G
-    ncols, nz = grid.da.getSizes()
-    return X.getArray(readonly=True).reshape(nz, ncols, 2)[..., G].copy()
+    return grid.gather(X, to_all=True)[..., G]
 
 
 def measure(theta: float) -> dict:
@@ -49,12 +47,11 @@ def measure(theta: float) -> dict:
     if not sol.converged:
         raise RuntimeError(f"{theta} deg: {sol.reason}")
     grid = sol.grid
-    if grid.da.getComm().getSize() != 1 or not grid.mirror:
-        raise SystemExit("tail_gap.py runs on one rank, on the mirrored half width")
     solution = ln_g(grid, sol.X)
     start = ln_g(grid, initial_guess(HeapFlowProblem(sc, grid)))
-    z, x = grid.z, grid.x[:solution.shape[1]]
-    cols = {"wall": 0, "x10": int(np.argmin(abs(x - X_INNER))), "centre": solution.shape[1] - 1}
+    z, x = grid.z, grid.x
+    cols = {"wall": 0, "x10": int(np.argmin(abs(x - X_INNER))),
+            "centre": int(np.argmin(abs(x - 0.5 * grid.W)))}
     rows = []
     for depth in DEPTHS:
         j = int(np.argmin(abs(z - depth)))
