@@ -60,6 +60,10 @@ OPTIONS: tuple[Option, ...] = (
            "linearly in (v, g), the step of the physical fields (linear), or in (ell, ln g) like "
            "every other node (log); pseudo-transient phases always step in (ell, ln g)",
            "linear", choices=("linear", "log")),
+    Option("final_step_safety", float, "a Newton step from pointwise error e <= 10 "
+           "sqrt(pointwise_rtol), which can end the solve, takes its Krylov tolerance as "
+           "min(ksp_rtol, this x pointwise_rtol / e); 0: ksp_rtol on every step", 0.1,
+           bounds=(0.0, 1.0)),
     Option("complementarity", str, "friction walls' stick/slip complementarity: SNESVI (vi), "
            "the rows min(c ell, R) (semismooth), or semismooth with a SNESVI fallback (auto)",
            scene_key="complementarity", choices=("auto", "vi", "semismooth")),
@@ -118,6 +122,7 @@ class SolverConfig:
     warm_ptc_dtau0: float
     linesearch: str
     fluidity_step: str
+    final_step_safety: float
     complementarity: str
     iterates: str
     eliminate_g: bool

@@ -78,6 +78,14 @@ LOCAL_PTC_DTAU0 = 0.1
 """First pseudo-time step of the local law's PTC phase: W = 19, 0.125 d, eps = 1e-2 converges
 in 60 PTC iterations from 0.1 and diverges (v of -1e3) from 1 and from 10."""
 
+FINAL_STEP_WINDOW = 10.0
+"""A step from a pointwise error e <= FINAL_STEP_WINDOW sqrt(tol) can end the solve: near the
+solution Newton's error falls like e_{k+1} <= eta e_k + C e_k^2 (eta: the linear solve's
+relative tolerance), with C of order one. Such a step solves to eta = s tol / e
+(``-ngf_final_step_safety`` s, 0.1) when that is tighter than the preset's fixed eta (1e-4
+for mg), which would leave e_{k+1} near eta e_k, above tol, and cost a whole Newton step more
+for the last decades (:class:`FinalStepTolerance`)."""
+
 MUMPS_WORKSPACE_ERRORS = {-8, -9, -11, -12, -14, -15, -17, -20}
 """INFOG(1) values of a MUMPS factorisation whose working space was estimated too small
 (numerical pivoting added fill: W = 30, H = 30, 0.25 d on 3 ranks stopped with -8)."""
@@ -196,7 +204,8 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
         snes, F, J = _make_snes(problem, step, ptc, X, run.prefix)
         tol = config.pointwise_rtol if run.pointwise_rtol is None else run.pointwise_rtol
         test = ConvergenceTest(problem, step, tol, snes.getTolerances()[3],
-                               ptc, label + ("[ptc] " if ptc else ""), verbose)
+                               ptc, label + ("[ptc] " if ptc else ""), verbose,
+                               FinalStepTolerance(snes, tol, config.final_step_safety))
         snes.setConvergenceTest(test)
         if problem.eliminate_g:
             problem.eliminate_fluidity(X)
@@ -316,6 +325,29 @@ def short_step(alpha: float) -> bool:
     return alpha <= STALL_STEP * (1.0 + 1e-9)
 
 
+class FinalStepTolerance:
+    """The Krylov solve's relative tolerance for the next Newton step: the one in force
+    (the preset's ``ksp_rtol`` or the user's), tightened to ``safety tol / e`` for a step from
+    a pointwise error ``e <= FINAL_STEP_WINDOW sqrt(tol)``, which can end the solve. Left alone
+    for ``safety = 0``, under PETSc's Eisenstat-Walker rule (``-snes_ksp_ew``) and with
+    ``-ksp_type preonly`` (a direct solve)."""
+
+    def __init__(self, snes: PETSc.SNES, tol: float, safety: float):
+        self.ksp, self.tol, self.safety = snes.getKSP(), tol, safety
+        self.rtol = self.ksp.getTolerances()[0]
+        self.active = safety > 0 and not snes.getUseEW() \
+            and self.ksp.getType() != PETSc.KSP.Type.PREONLY
+
+    def update(self, err: float) -> None:
+        """Set the tolerance for the step from a state of pointwise error ``err``."""
+        if not self.active:
+            return
+        rtol = self.rtol
+        if err <= FINAL_STEP_WINDOW * math.sqrt(self.tol):
+            rtol = min(rtol, self.safety * self.tol / err)
+        self.ksp.setTolerances(rtol=rtol)
+
+
 class ConvergenceTest:
     """SNES convergence test: the pointwise criterion, the stall rules, PTC's step update.
 
@@ -323,8 +355,10 @@ class ConvergenceTest:
     norm, the cumulative Krylov iterations (and PTC's dtau)."""
 
     def __init__(self, problem: HeapFlowProblem, step: MeritLineSearch, tol: float, max_it: int,
-                 ptc: SER | None, label: str, verbose: bool):
+                 ptc: SER | None, label: str, verbose: bool,
+                 linear_tolerance: FinalStepTolerance | None = None):
         self.problem, self.step, self.tol, self.max_it, self.ptc = problem, step, tol, max_it, ptc
+        self.linear_tolerance = linear_tolerance
         self.label, self.verbose = label, verbose
         self.window = LOCAL_STALL_WINDOW if problem.eliminate_g else STALL_WINDOW
         self.history: list = []
@@ -369,6 +403,8 @@ class ConvergenceTest:
             hopeless = it == DAMPED_START and max(self.steps) < DAMPED_STEP
             if hopeless or self.short_steps >= STALL_COUNT or self._not_halved(self.window):
                 return R.DIVERGED_LINE_SEARCH
+        if self.linear_tolerance is not None:
+            self.linear_tolerance.update(err)
         return R.ITERATING
 
     def _not_halved(self, window: int) -> bool:

@@ -7,6 +7,9 @@
 * The multigrid preset, forced onto a grid small enough for the test (``-pc_gmg_direct_points
   0``), solves the same discrete equations as lu: Q*, v_max, v_wall agree to the convergence
   tolerance (asserted at 1e-7, as for the other presets), and Krylov iterations really ran.
+* A Newton step that can end the solve (pointwise error e <= 10 sqrt(tol)) solves its linear
+  system to min(ksp_rtol, 0.1 tol / e) (``newton.FinalStepTolerance``), and on W = 19,
+  H = 20, 0.125 d that saves the finest stage a Newton step (measured: 5 -> 4).
 """
 import math
 
@@ -14,8 +17,9 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from conftest import key_numbers, read_summary, run_cli, scene, solved
+from conftest import ROOT, key_numbers, petsc_options, read_summary, run_cli, scene, solved
 from ngfpetsc.multigrid import Level, coarse_subset, hierarchy, interpolation_1d
+from ngfpetsc.newton import FinalStepTolerance
 
 
 def test_coarse_subset_keeps_both_ends():
@@ -144,3 +148,44 @@ def test_the_grid_sequences_bilinear_interpolation_is_scipys():
     reference = RegularGridInterpolator((zc, xc), values)(
         np.column_stack([Z.ravel(), X.ravel()])).reshape(Z.shape)
     assert np.allclose(bilinear(zc, xc, values, zf, xf), reference, rtol=0, atol=1e-14)
+
+
+def _snes(ksp_type="gmres", ew=False):
+    snes = PETSc.SNES().create(comm=PETSc.COMM_SELF)
+    snes.getKSP().setType(ksp_type)
+    snes.getKSP().setTolerances(rtol=1e-4)
+    snes.setUseEW(ew)
+    return snes
+
+
+def test_a_step_that_can_end_the_solve_gets_a_tighter_krylov_tolerance():
+    snes = _snes()
+    rule = FinalStepTolerance(snes, tol=1e-9, safety=0.1)
+    rtol = lambda: snes.getKSP().getTolerances()[0]      # noqa: E731
+    rule.update(1e-2)                       # far: the preset's tolerance
+    assert rtol() == 1e-4
+    rule.update(4e-5)                       # within 10 sqrt(1e-9) = 3.16e-4
+    assert math.isclose(rtol(), 0.1 * 1e-9 / 4e-5)
+    rule.update(3.3e-4)                     # just outside: back to the preset's
+    assert rtol() == 1e-4
+    rule.update(1e-8)                       # 0.1 tol / e = 1e-2 is looser: the preset's
+    assert rtol() == 1e-4
+    for off in (FinalStepTolerance(snes, 1e-9, 0.0),
+                FinalStepTolerance(_snes("preonly"), 1e-9, 0.1),
+                FinalStepTolerance(_snes(ew=True), 1e-9, 0.1)):
+        off.update(4e-5)
+        assert off.ksp.getTolerances()[0] == 1e-4
+    snes.destroy()
+
+
+def test_the_final_step_tolerance_saves_the_finest_stage_a_newton_step():
+    from ngfpetsc.scene import load_scene
+    from ngfpetsc.solver import solve
+    sc = load_scene(ROOT / "runs" / "paper" / "fig2_theta28.0.toml", ["geometry.spacing=0.125"])
+    finest = {}
+    for safety in ("0.1", "0"):
+        with petsc_options({"ngf_final_step_safety": safety}):
+            sol = solve(sc, verbose=False)
+        assert sol.converged, sol.reason
+        finest[safety] = sol.levels[-1]["snes_its"]
+    assert finest["0.1"] < finest["0"], finest
