@@ -333,19 +333,22 @@ class FinalStepTolerance:
     ``-ksp_type preonly`` (a direct solve)."""
 
     def __init__(self, snes: PETSc.SNES, tol: float, safety: float):
-        self.ksp, self.tol, self.safety = snes.getKSP(), tol, safety
-        self.rtol = self.ksp.getTolerances()[0]
+        # (no reference to the KSP is kept: it would outlive the SNES's destroy with its
+        # preconditioner, 19 MB more at the peak of W = 142, H = 140, 0.5 d)
+        ksp = snes.getKSP()
+        self.tol, self.safety, self.rtol = tol, safety, ksp.getTolerances()[0]
         self.active = safety > 0 and not snes.getUseEW() \
-            and self.ksp.getType() != PETSc.KSP.Type.PREONLY
+            and ksp.getType() != PETSc.KSP.Type.PREONLY
 
-    def update(self, err: float) -> None:
-        """Set the tolerance for the step from a state of pointwise error ``err``."""
+    def update(self, snes: PETSc.SNES, err: float) -> None:
+        """Set the tolerance of ``snes``'s next linear solve, from a state of pointwise error
+        ``err``."""
         if not self.active:
             return
         rtol = self.rtol
         if err <= FINAL_STEP_WINDOW * math.sqrt(self.tol):
             rtol = min(rtol, self.safety * self.tol / err)
-        self.ksp.setTolerances(rtol=rtol)
+        snes.getKSP().setTolerances(rtol=rtol)
 
 
 class ConvergenceTest:
@@ -404,7 +407,7 @@ class ConvergenceTest:
             if hopeless or self.short_steps >= STALL_COUNT or self._not_halved(self.window):
                 return R.DIVERGED_LINE_SEARCH
         if self.linear_tolerance is not None:
-            self.linear_tolerance.update(err)
+            self.linear_tolerance.update(snes, err)
         return R.ITERATING
 
     def _not_halved(self, window: int) -> bool:

@@ -153,7 +153,7 @@ def test_the_grid_sequences_bilinear_interpolation_is_scipys():
 def _snes(ksp_type="gmres", ew=False):
     snes = PETSc.SNES().create(comm=PETSc.COMM_SELF)
     snes.getKSP().setType(ksp_type)
-    snes.getKSP().setTolerances(rtol=1e-4)
+    snes.getKSP().setTolerances(rtol=1e-4, atol=1e-50, max_it=500)
     snes.setUseEW(ew)
     return snes
 
@@ -162,20 +162,20 @@ def test_a_step_that_can_end_the_solve_gets_a_tighter_krylov_tolerance():
     snes = _snes()
     rule = FinalStepTolerance(snes, tol=1e-9, safety=0.1)
     rtol = lambda: snes.getKSP().getTolerances()[0]      # noqa: E731
-    rule.update(1e-2)                       # far: the preset's tolerance
+    others = snes.getKSP().getTolerances()[1:]           # atol, divtol, max_it
+    rule.update(snes, 1e-2)     # far: the preset's tolerance
     assert rtol() == 1e-4
-    rule.update(4e-5)                       # within 10 sqrt(1e-9) = 3.16e-4
+    rule.update(snes, 4e-5)     # within 10 sqrt(1e-9) = 3.16e-4
     assert math.isclose(rtol(), 0.1 * 1e-9 / 4e-5)
-    rule.update(3.3e-4)                     # just outside: back to the preset's
+    assert snes.getKSP().getTolerances()[1:] == others and others[2] == 500    # kept
+    rule.update(snes, 3.3e-4)   # just outside: back to the preset's
     assert rtol() == 1e-4
-    rule.update(1e-8)                       # 0.1 tol / e = 1e-2 is looser: the preset's
+    rule.update(snes, 1e-8)     # 0.1 tol / e = 1e-2 is looser: the preset's
     assert rtol() == 1e-4
-    for off in (FinalStepTolerance(snes, 1e-9, 0.0),
-                FinalStepTolerance(_snes("preonly"), 1e-9, 0.1),
-                FinalStepTolerance(_snes(ew=True), 1e-9, 0.1)):
-        off.update(4e-5)
-        assert off.ksp.getTolerances()[0] == 1e-4
-    snes.destroy()
+    for other, safety in ((snes, 0.0), (_snes("preonly"), 0.1), (_snes(ew=True), 0.1)):
+        FinalStepTolerance(other, 1e-9, safety).update(other, 4e-5)
+        assert other.getKSP().getTolerances()[0] == 1e-4
+        other.destroy()
 
 
 def test_the_final_step_tolerance_saves_the_finest_stage_a_newton_step():
