@@ -60,8 +60,8 @@ OPTIONS: tuple[Option, ...] = (
            "linearly in (v, g), the step of the physical fields (linear), or in (ell, ln g) like "
            "every other node (log); pseudo-transient phases always step in (ell, ln g)",
            "linear", choices=("linear", "log")),
-    Option("final_step_safety", float, "a Newton step from pointwise error e <= 10 "
-           "sqrt(pointwise_rtol), which can end the solve, takes its Krylov tolerance as "
+    Option("final_step_safety", float, "a Newton step from a pointwise error e within "
+           "reach of pointwise_rtol (newton.FINAL_STEP_WINDOW) takes its Krylov tolerance as "
            "min(ksp_rtol, this x pointwise_rtol / e); 0: ksp_rtol on every step", 0.1,
            bounds=(0.0, 1.0)),
     Option("complementarity", str, "friction walls' stick/slip complementarity: SNESVI (vi), "

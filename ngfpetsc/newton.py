@@ -78,13 +78,15 @@ LOCAL_PTC_DTAU0 = 0.1
 """First pseudo-time step of the local law's PTC phase: W = 19, 0.125 d, eps = 1e-2 converges
 in 60 PTC iterations from 0.1 and diverges (v of -1e3) from 1 and from 10."""
 
-FINAL_STEP_WINDOW = 10.0
-"""A step from a pointwise error e <= FINAL_STEP_WINDOW sqrt(tol) can end the solve: near the
+FINAL_STEP_WINDOW = 3.0
+"""A step from a pointwise error e <= FINAL_STEP_WINDOW sqrt(tol) may end the solve. Near the
 solution Newton's error falls like e_{k+1} <= eta e_k + C e_k^2 (eta: the linear solve's
-relative tolerance), with C of order one. Such a step solves to eta = s tol / e
-(``-ngf_final_step_safety`` s, 0.1) when that is tighter than the preset's fixed eta (1e-4
-for mg), which would leave e_{k+1} near eta e_k, above tol, and cost a whole Newton step more
-for the last decades (:class:`FinalStepTolerance`)."""
+relative tolerance); the last steps measured C = 0.1 to 0.25 (W = 19, 0.125 d: 3.9e-5 -> 1.8e-10;
+W = 142, 0.5 d: 7.4e-5 -> 1.27e-9), so from e > 3 sqrt(tol) a step lands below tol only if
+C < 0.11. Such a step solves to eta = s tol / e (``-ngf_final_step_safety`` s, 0.1) when that is
+tighter than the preset's fixed eta (1e-4 for mg), which would leave e_{k+1} near eta e_k,
+above tol, and cost a whole Newton step more for the last decades
+(:class:`FinalStepTolerance`; ``runs/bench/final_step.py`` compares windows of 10, 3 and 2)."""
 
 MUMPS_WORKSPACE_ERRORS = {-8, -9, -11, -12, -14, -15, -17, -20}
 """INFOG(1) values of a MUMPS factorisation whose working space was estimated too small

@@ -7,7 +7,7 @@
 * The multigrid preset, forced onto a grid small enough for the test (``-pc_gmg_direct_points
   0``), solves the same discrete equations as lu: Q*, v_max, v_wall agree to the convergence
   tolerance (asserted at 1e-7, as for the other presets), and Krylov iterations really ran.
-* A Newton step that can end the solve (pointwise error e <= 10 sqrt(tol)) solves its linear
+* A Newton step that can end the solve (pointwise error e <= 3 sqrt(tol)) solves its linear
   system to min(ksp_rtol, 0.1 tol / e) (``newton.FinalStepTolerance``), and on W = 19,
   H = 20, 0.125 d that saves the finest stage a Newton step (measured: 5 -> 4).
 """
@@ -165,10 +165,10 @@ def test_a_step_that_can_end_the_solve_gets_a_tighter_krylov_tolerance():
     others = snes.getKSP().getTolerances()[1:]           # atol, divtol, max_it
     rule.update(snes, 1e-2)     # far: the preset's tolerance
     assert rtol() == 1e-4
-    rule.update(snes, 4e-5)     # within 10 sqrt(1e-9) = 3.16e-4
+    rule.update(snes, 4e-5)     # within 3 sqrt(1e-9) = 9.5e-5
     assert math.isclose(rtol(), 0.1 * 1e-9 / 4e-5)
     assert snes.getKSP().getTolerances()[1:] == others and others[2] == 500    # kept
-    rule.update(snes, 3.3e-4)   # just outside: back to the preset's
+    rule.update(snes, 1e-4)     # just outside: back to the preset's
     assert rtol() == 1e-4
     rule.update(snes, 1e-8)     # 0.1 tol / e = 1e-2 is looser: the preset's
     assert rtol() == 1e-4
