@@ -17,7 +17,9 @@ D J, D = diag(1 / max_j |J_ij|)::
   coefficient P/g and the v-g coupling through mu = |grad v| / g survive coarsening.
 * Smoother: one Richardson sweep of ILU(0) (block Jacobi + ILU(0) across ranks) before and
   after the coarse correction: the v-g coupling is local to a point, which ILU on the
-  interleaved ordering resolves on every level. MUMPS LU on the coarsest level.
+  interleaved ordering resolves on every level. MUMPS LU on the coarsest level, factorised
+  whole on every rank (:class:`ReplicatedLU`): parallel MUMPS schedules its work dynamically,
+  and the same run on 4 ranks took 33, 34 or 89 Newton steps from one run to the next.
 
 The inner PCMG has the options prefix of this PC followed by ``gmg_``: every PCMG option is
 reachable, e.g. ``-gmg_mg_levels_ksp_max_it 2`` or ``-gmg_pc_mg_cycle_type w``. Own options
@@ -52,10 +54,15 @@ LEVEL_DEFAULTS = {
     "mg_levels_pc_type": "bjacobi",
     "mg_levels_sub_pc_type": "ilu",
     "mg_coarse_ksp_type": "preonly",
-    "mg_coarse_pc_type": "lu",
-    "mg_coarse_pc_factor_mat_solver_type": "mumps",
-    "mg_coarse_mat_mumps_icntl_7": MUMPS_ORDERING,
+    "mg_coarse_pc_type": "python",
+    "mg_coarse_pc_python_type": "ngfpetsc.multigrid.ReplicatedLU",
+    "mg_coarse_replicated_pc_type": "lu",
+    "mg_coarse_replicated_pc_factor_mat_solver_type": "mumps",
+    "mg_coarse_replicated_mat_mumps_icntl_7": MUMPS_ORDERING,
 }
+COARSE_FACTOR_PREFIX = "mg_coarse_replicated_"
+"""Options prefix (under the multigrid's ``gmg_``) of the coarsest level's factorisation, e.g.
+``-gmg_mg_coarse_replicated_mat_mumps_icntl_14 100``."""
 
 
 def coarse_subset(n: int) -> np.ndarray:
@@ -199,6 +206,59 @@ def row_scale(A: PETSc.Mat, d: PETSc.Vec) -> None:
     d.getArray()[:] = 1.0 / big
 
 
+class ReplicatedLU:
+    """petsc4py Python-PC context: the LU solve of a small parallel matrix, factorised whole on
+    every rank (PCREDUNDANT's idea, with the factor reachable from Python: ``self.lu``).
+
+    Each set-up gathers the matrix onto every rank (``Mat.getRedundantMatrix``) and factorises
+    it there with a sequential PC (type and package from the options under this PC's prefix
+    followed by ``replicated_``; the multigrid's defaults give MUMPS); each application gathers
+    the right-hand side, solves, and keeps the owned part. A sequential factorisation is the
+    same from run to run, where parallel MUMPS is not (its dynamic scheduling); on one rank the
+    matrix is factorised as it is, without a copy."""
+
+    def __init__(self):
+        self.lu = self.copy = self.scatter = self.b = self.x = None
+
+    def setUp(self, pc):
+        _, A = pc.getOperators()
+        size = A.getComm().getSize()
+        if size > 1:
+            self.copy = A.getRedundantMatrix(size, out=self.copy)
+        operator = self.copy if size > 1 else A
+        if self.lu is None:
+            self.lu = PETSc.PC().create(comm=PETSc.COMM_SELF)
+            self.lu.setOptionsPrefix((pc.getOptionsPrefix() or "") + "replicated_")
+            self.lu.setOperators(operator, operator)
+            self.lu.setFromOptions()
+            if size > 1:
+                self.scatter, self.b = PETSc.Scatter.toAll(A.createVecRight())
+                self.x = self.b.duplicate()
+        else:
+            self.lu.setOperators(operator, operator)
+        self.lu.setUp()
+
+    def apply(self, pc, x, y):
+        if self.scatter is None:
+            self.lu.apply(x, y)
+            return
+        self.scatter.scatter(x, self.b, addv=PETSc.InsertMode.INSERT_VALUES,
+                             mode=PETSc.ScatterMode.FORWARD)
+        self.lu.apply(self.b, self.x)
+        start, end = y.getOwnershipRange()
+        y.getArray()[:] = self.x.getArray(readonly=True)[start:end]
+
+    def view(self, pc, viewer):
+        viewer.printfASCII("  LU of the whole matrix on every rank\n")
+        if self.lu is not None:
+            self.lu.view(viewer)
+
+    def destroy(self, pc):
+        for obj in (self.lu, self.copy, self.scatter, self.b, self.x):
+            if obj is not None:
+                obj.destroy()
+
+
 class GalerkinMG:
     """petsc4py Python-PC context: one V-cycle of Galerkin PCMG on the row-scaled operator."""
 
@@ -264,7 +324,8 @@ class GalerkinMG:
                 inner.setMGInterpolation(level, P)
         else:   # a grid no larger than a coarsest level: its coarse solve alone
             inner.setOptionsPrefix(prefix + "mg_coarse_")
-            inner.setType(PETSc.PC.Type.LU)
+            inner.setType(PETSc.PC.Type.PYTHON)
+            inner.setPythonContext(ReplicatedLU())
         inner.setOperators(operator, operator)
         try:
             inner.setFromOptions()

@@ -36,7 +36,7 @@ from . import interrupt
 from .config import OptionError, SolverConfig
 from .grid import Grid
 from .linesearch import MeritLineSearch
-from .multigrid import factorise_instead
+from .multigrid import COARSE_FACTOR_PREFIX, factorise_instead
 from .options import BASE, OptionsScope, dmda_coarsening_ok, preset
 from .presets import reduced_space_ok
 from .problem import HeapFlowProblem
@@ -138,7 +138,7 @@ def newton(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, verbose
         its, kits = sol.snes_its, sol.ksp_its
         sol = _solve_once(problem, X, config, verbose, run,
                           extra={"mat_mumps_icntl_14": pct,
-                                 "gmg_mg_coarse_mat_mumps_icntl_14": pct})
+                                 f"gmg_{COARSE_FACTOR_PREFIX}mat_mumps_icntl_14": pct})
         sol.log.snes_its += its
         sol.log.ksp_its += kits
     start.destroy()
@@ -154,6 +154,10 @@ def factor_code(pc: PETSc.PC) -> int:
         if inner is None:
             return 0
         pc = inner if getattr(ctx, "direct", False) else inner.getMGCoarseSolve().getPC()
+        if pc.getType() == PETSc.PC.Type.PYTHON:        # multigrid.ReplicatedLU
+            pc = getattr(pc.getPythonContext(), "lu", None)
+            if pc is None:
+                return 0
     try:
         if pc.getType() != PETSc.PC.Type.LU or pc.getFactorSolverType() != "mumps":
             return 0

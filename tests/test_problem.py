@@ -362,8 +362,8 @@ def test_mumps_orders_by_approximate_minimum_fill(name):
         ksp.setOperators(J)
         ksp.setUp()
         pc = ksp.getPC()
-        if name == "mg":
-            pc = pc.getPythonContext().inner.getMGCoarseSolve().getPC()
+        if name == "mg":        # the coarsest level's factorisation (multigrid.ReplicatedLU)
+            pc = pc.getPythonContext().inner.getMGCoarseSolve().getPC().getPythonContext().lu
         assert pc.getFactorMatrix().getMumpsInfog(7) == 2
 
 
