@@ -7,6 +7,9 @@
 * The multigrid preset, forced onto a grid small enough for the test (``-pc_gmg_direct_points
   0``), solves the same discrete equations as lu: Q*, v_max, v_wall agree to the convergence
   tolerance (asserted at 1e-7, as for the other presets), and Krylov iterations really ran.
+* The coarsest level's factorisation (``multigrid.ReplicatedLU``) on 3 ranks: each rank holds
+  a sequential MUMPS factor of the whole matrix, the solve is exact (to roundoff) and two
+  set-ups give the same solution to the last bit.
 * A Newton step that can end the solve (pointwise error e <= 3 sqrt(tol)) solves its linear
   system to min(ksp_rtol, 0.1 tol / e) (``newton.FinalStepTolerance``), and on W = 19,
   H = 20, 0.125 d that saves the finest stage a Newton step (measured: 5 -> 4).
@@ -189,3 +192,67 @@ def test_the_final_step_tolerance_saves_the_finest_stage_a_newton_step():
         assert sol.converged, sol.reason
         finest[safety] = sol.levels[-1]["snes_its"]
     assert finest["0.1"] < finest["0"], finest
+
+
+REPLICATED_CHECK = """
+import numpy as np
+from petsc4py import PETSc
+from ngfpetsc.multigrid import ReplicatedLU
+n = 300
+A = PETSc.Mat().createAIJ(size=(n, n), nnz=(3, 2), comm=PETSc.COMM_WORLD)
+lo, hi = A.getOwnershipRange()
+for i in range(lo, hi):      # a nonsymmetric tridiagonal matrix, diagonally dominant
+    A.setValue(i, i, 4.0 + i / n)
+    if i > 0:
+        A.setValue(i, i - 1, -1.0 - 0.5 * (i % 3))
+    if i < n - 1:
+        A.setValue(i, i + 1, -1.5)
+A.assemble()
+opts = PETSc.Options()
+opts.setValue("t_replicated_pc_type", "lu")
+opts.setValue("t_replicated_pc_factor_mat_solver_type", "mumps")
+pc = PETSc.PC().create(comm=PETSc.COMM_WORLD)
+pc.setOptionsPrefix("t_")
+pc.setType(PETSc.PC.Type.PYTHON)
+ctx = ReplicatedLU()
+pc.setPythonContext(ctx)
+pc.setOperators(A, A)
+pc.setUp()
+x_true = A.createVecRight()
+x_true.setArray(np.sin(np.arange(lo, hi)))
+b = A.createVecLeft()
+A.mult(x_true, b)
+x = A.createVecRight()
+pc.apply(b, x)
+x.axpy(-1.0, x_true)
+err = x.norm(PETSc.NormType.INFINITY)
+first = x.getArray().copy()
+pc.setUp()                   # a second set-up (a later Newton step) refactorises
+x2 = A.createVecRight()
+pc.apply(b, x2)
+x2.axpy(-1.0, x_true)
+same = bool(np.array_equal(x2.getArray(), first))
+comm = PETSc.COMM_WORLD.tompi4py()
+sequential = ctx.lu.getFactorMatrix().getComm().getSize() == 1 and \
+    ctx.lu.getFactorSolverType() == "mumps"
+ok = comm.allreduce(err < 1e-12 and same and sequential, op=__import__("mpi4py.MPI").MPI.LAND)
+PETSc.Sys.Print("replicated", "ok" if ok else f"WRONG {err} {same} {sequential}")
+for obj in (pc, A, b, x, x2, x_true):   # before PETSc's finalisation, as the solver does
+    obj.destroy()
+"""
+
+
+def test_the_coarsest_factorisation_is_whole_on_every_rank(tmp_path):
+    import shutil
+    import subprocess
+    import sys
+    from conftest import cli_env
+    script = tmp_path / "check.py"
+    script.write_text(REPLICATED_CHECK)
+    mpiexec = shutil.which("mpiexec")
+    if mpiexec is None:
+        pytest.skip("mpiexec not available")
+    r = subprocess.run([mpiexec, "-n", "3", sys.executable, str(script)], capture_output=True,
+                       text=True, env=cli_env(), timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "replicated ok" in r.stdout, r.stdout
