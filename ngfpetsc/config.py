@@ -79,6 +79,10 @@ OPTIONS: tuple[Option, ...] = (
            "nodal solution on the scene's grid itself, one stage more (nodal); a cold start on "
            "the scene's grid always takes the nodal stage first", "interpolated",
            choices=("interpolated", "nodal")),
+    Option("replicated_start", bool, "a cold first stage that starts finer ones and has few "
+           "points (solver.REPLICATED_POINTS) runs whole on every rank, so that its Newton path "
+           "is the one-rank path whatever the rank count (slower where the ranks share cores); "
+           "0: on the ranks together", False),
     Option("continuation", str, "continuation in theta when a direct solve fails",
            scene_key="continuation", choices=("auto", "none")),
     Option("depth_continuation", str, "solve shallower layers first (auto: deep static bulk)",
@@ -128,6 +132,7 @@ class SolverConfig:
     eliminate_g: bool
     precheck_monitor: bool
     second_order_start: str
+    replicated_start: bool
     continuation: str
     depth_continuation: str
     grid_sequence: str

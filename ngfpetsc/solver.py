@@ -236,6 +236,51 @@ def _with_stages(sol: Solution, records: list, t0: float) -> Solution:
     return sol
 
 
+REPLICATED_POINTS = 50_000
+"""With ``-ngf_replicated_start``, a cold first stage on at most this many points, followed
+by others, is solved whole on every rank (:func:`_replicated_stage`; its record says
+``whole_on_every_rank``): W = 142, H = 140 at 1 d has 10080 on the half width."""
+
+
+def _replicated_stage(comm, grid_points: int, cold: bool, last: bool, cfg) -> bool:
+    """Whether a stage runs whole on every rank (its own copy on ``PETSc.COMM_SELF``) instead
+    of on the ranks of ``comm`` together: a cold first stage that only starts later ones, of
+    at most ``REPLICATED_POINTS`` points, on more than one rank. Its Newton path is then the
+    one-rank path on any rank count: on the ranks together the cold 1 d level of W = 142,
+    H = 140 took 28 / 28 / 29 / 34 PTC steps on 1 / 2 / 3 / 4 ranks at 24 deg, the parallel
+    matrix products and factorisations rounding differently (docs/numerics.md, "Where the
+    4-rank scatter was"), and with it 28 on every rank count. Off by default: on this 2-core
+    machine two copies of the stage took 2.47 to 2.63 s where the two ranks together took
+    1.13 to 1.95 s and one rank 1.74 to 2.61 s (W = 142, H = 140, 0.5 d, three alternating
+    runs, one-off): the copies compete for the cores."""
+    size = (comm or PETSc.COMM_WORLD).getSize()
+    return cfg.replicated_start and cold and not last and size > 1 \
+        and grid_points <= REPLICATED_POINTS
+
+
+def _on_comm(sol: Solution, comm, strategy: Strategy, mms) -> Solution:
+    """A replicated stage's solution (on ``COMM_SELF``, the same on every rank) as a solution
+    on ``comm``: rank 0's state and verdict on a grid of the same nodes, so that every rank
+    continues alike even if the copies differed."""
+    comm = comm or PETSc.COMM_WORLD
+    g = sol.grid
+    world = create_grid(g.W, g.H, g.dx, g.dz, comm=comm, mirror=g.mirror)
+    mpi = comm.tompi4py()
+    full = sol.X.getArray(readonly=True).reshape(g.nz, g.ncols, 2)
+    full, converged, reason = mpi.bcast((full, sol.converged, sol.reason) if mpi.rank == 0
+                                        else None, root=0)
+    (xs, ys), (xm, ym) = world.da.getCorners()
+    X = world.da.createGlobalVec()
+    X.getArray().reshape(ym, xm, 2)[...] = full[ys:ys + ym, xs:xs + xm]
+    if sol.problem is not None:
+        sol.problem.release_assembly()
+    for vec in (sol.X, sol.nodal_X):
+        if vec is not None:
+            vec.destroy()
+    return replace(sol, grid=world, X=X, nodal_X=None, converged=converged, reason=reason,
+                   problem=strategy.problem(sol.scene, world, mms=mms))
+
+
 def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm,
                 strategy: Strategy, verbose: bool, records: list, continued: list,
                 nodal_route: bool = False) -> Solution:
@@ -268,7 +313,17 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         sc = scene.replace(**changes) if changes else scene
         if not own:
             sc = start_scene(sc)
+        # a stage that only starts another (a coarser grid, a shallower layer, the nodal
+        # equations before the second-order stage) is solved to intermediate_rtol; the nodal
+        # stage of a solve that starts others is handed on, so it is converged like the last
+        last = on_scene_grid and (own or nodal_route or not stepping_stone_changes(scene))
         grid = scene_grid(scene, H, dx, dz, comm, mms=mms)
+        replicated = _replicated_stage(comm, int(np.prod(grid.da.getSizes())),
+                                       k == 0 and prev is None and X0 is None and mms is None,
+                                       last, strategy.config)
+        if replicated:
+            grid.da.destroy()
+            grid = scene_grid(scene, H, dx, dz, PETSc.COMM_SELF, mms=mms)
         problem = strategy.problem(sc, grid, mms=mms)
         X = _stage_start(problem, prev, X0, mms, strategy.config)
         if prev is not None and prev.problem is not None:
@@ -276,11 +331,8 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         if verbose and len(stages) > 1:
             PETSc.Sys.Print(f"  stage {k + 1}/{len(stages)}: H = {H:g}, spacing {dx:g} x {dz:g}, "
                             f"{grid.dofs} unknowns"
-                            + (", the second-order scheme" if own else ""))
-        # a stage that only starts another (a coarser grid, a shallower layer, the nodal
-        # equations before the second-order stage) is solved to intermediate_rtol; the nodal
-        # stage of a solve that starts others is handed on, so it is converged like the last
-        last = on_scene_grid and (own or nodal_route or not stepping_stone_changes(scene))
+                            + (", the second-order scheme" if own else "")
+                            + (", whole on every rank" if replicated else ""))
         run = Run(prefix=ROLE_PREFIXES["scene" if on_scene_grid else "coarse"],
                   accept_plain=prev is None or LINESEARCH_PLAIN_ON_REFINED,
                   pointwise_rtol=None if last else intermediate_rtol(strategy.config),
@@ -293,8 +345,11 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
                                             allow, records, H, [dx, dz])
         else:
             sol = strategy.solve_level(problem, X, verbose, allow_continuation=allow, run=run)
+        if replicated:
+            sol = _on_comm(sol, comm, strategy, mms)
         continued += [dict(c, stage=k + 1) for c in sol.continuation]
-        records.append(stage_record(sol, H, [dx, dz], **(own_scheme(scene) if own else {})))
+        records.append(stage_record(sol, H, [dx, dz], **(own_scheme(scene) if own else {}),
+                                    **({"whole_on_every_rank": True} if replicated else {})))
         if not sol.converged:
             break
         prev = sol

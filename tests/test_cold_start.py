@@ -153,3 +153,26 @@ def test_a_warm_start_closer_than_the_reference_error_takes_a_longer_first_step(
     fixed, q_fixed = warm_ptc_steps()
     assert scaled < fixed
     assert abs(q_scaled / q_fixed - 1) < 1e-9
+
+
+def test_a_replicated_first_stage_takes_the_one_rank_path_on_two_ranks(tmp_path):
+    """``-ngf_replicated_start``: the cold first stage runs whole on every rank, so on two
+    ranks it is the one-rank computation to the last bit (its Newton steps and final pointwise
+    error equal), and the finer stages, on the two ranks together, reach the same Q*."""
+    from conftest import read_summary, run_cli
+    p = tmp_path / "w30.toml"
+    p.write_text('[geometry]\nW = 30.0\nH = 30.0\nspacing = 0.5\n[effects]\nwalls = "friction"'
+                 '\nmu_w = 0.32\n[control]\ntheta_deg = 26.0\n')
+    out = {}
+    for name, ranks in (("one", None), ("two", 2)):
+        r = run_cli(["run", str(p), "--out", str(tmp_path / name), "--no-plot", "-ngf_quiet",
+                     "-ngf_replicated_start"], ranks=ranks)
+        assert r.returncode == 0, r.stderr
+        out[name] = read_summary(tmp_path / name)
+    one, two = (out[k]["solver"]["levels"] for k in ("one", "two"))
+    assert len(one) == len(two) >= 2
+    assert two[0].get("whole_on_every_rank") and "whole_on_every_rank" not in two[1]
+    assert "whole_on_every_rank" not in one[0]          # one rank: nothing to replicate
+    assert (two[0]["snes_its"], two[0]["pointwise_error"]) == \
+        (one[0]["snes_its"], one[0]["pointwise_error"])
+    assert out["two"]["Q_star"] == pytest.approx(out["one"]["Q_star"], rel=1e-8)
