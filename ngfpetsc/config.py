@@ -61,8 +61,8 @@ OPTIONS: tuple[Option, ...] = (
            "every other node (log); pseudo-transient phases always step in (ell, ln g)",
            "linear", choices=("linear", "log")),
     Option("final_step_safety", float, "a Newton step from a pointwise error e within "
-           "reach of pointwise_rtol (newton.FINAL_STEP_WINDOW) takes its Krylov tolerance as "
-           "min(ksp_rtol, this x pointwise_rtol / e); 0: ksp_rtol on every step", 0.1,
+           "reach of its stage's tolerance tol (newton.FINAL_STEP_WINDOW) takes its Krylov "
+           "tolerance as min(ksp_rtol, this x tol / e); 0: ksp_rtol on every step", 0.1,
            bounds=(0.0, 1.0)),
     Option("complementarity", str, "friction walls' stick/slip complementarity: SNESVI (vi), "
            "the rows min(c ell, R) (semismooth), or semismooth with a SNESVI fallback (auto)",

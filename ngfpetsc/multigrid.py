@@ -56,13 +56,15 @@ LEVEL_DEFAULTS = {
     "mg_coarse_ksp_type": "preonly",
     "mg_coarse_pc_type": "python",
     "mg_coarse_pc_python_type": "ngfpetsc.multigrid.ReplicatedLU",
-    "mg_coarse_replicated_pc_type": "lu",
-    "mg_coarse_replicated_pc_factor_mat_solver_type": "mumps",
-    "mg_coarse_replicated_mat_mumps_icntl_7": MUMPS_ORDERING,
 }
-COARSE_FACTOR_PREFIX = "mg_coarse_replicated_"
+REPLICATED_PREFIX = "replicated_"
+"""Options prefix of :class:`ReplicatedLU`'s sequential factorisation, after its own PC's."""
+COARSE_FACTOR_PREFIX = "mg_coarse_" + REPLICATED_PREFIX
 """Options prefix (under the multigrid's ``gmg_``) of the coarsest level's factorisation, e.g.
 ``-gmg_mg_coarse_replicated_mat_mumps_icntl_14 100``."""
+LEVEL_DEFAULTS.update({COARSE_FACTOR_PREFIX + "pc_type": "lu",
+                       COARSE_FACTOR_PREFIX + "pc_factor_mat_solver_type": "mumps",
+                       COARSE_FACTOR_PREFIX + "mat_mumps_icntl_7": MUMPS_ORDERING})
 
 
 def coarse_subset(n: int) -> np.ndarray:
@@ -212,10 +214,12 @@ class ReplicatedLU:
 
     Each set-up gathers the matrix onto every rank (``Mat.getRedundantMatrix``) and factorises
     it there with a sequential PC (type and package from the options under this PC's prefix
-    followed by ``replicated_``; the multigrid's defaults give MUMPS); each application gathers
-    the right-hand side, solves, and keeps the owned part. A sequential factorisation is the
-    same from run to run, where parallel MUMPS is not (its dynamic scheduling); on one rank the
-    matrix is factorised as it is, without a copy."""
+    followed by ``REPLICATED_PREFIX``; the multigrid's defaults give MUMPS); each application
+    gathers the right-hand side, solves, and keeps the owned part. A sequential factorisation
+    is the same from run to run, where parallel MUMPS is not (its dynamic scheduling); on one
+    rank the matrix is factorised as it is, without a copy. Later set-ups refill the gathered
+    copy in place: the operator's nonzero pattern must not change (the multigrid's Galerkin
+    products keep theirs)."""
 
     def __init__(self):
         self.lu = self.copy = self.scatter = self.b = self.x = None
@@ -227,13 +231,14 @@ class ReplicatedLU:
             self.copy = A.getRedundantMatrix(size, out=self.copy)
         operator = self.copy if size > 1 else A
         if self.lu is None:
-            self.lu = PETSc.PC().create(comm=PETSc.COMM_SELF)
-            self.lu.setOptionsPrefix((pc.getOptionsPrefix() or "") + "replicated_")
-            self.lu.setOperators(operator, operator)
-            self.lu.setFromOptions()
-            if size > 1:
+            if size > 1:     # (first: a failed set-up below leaves no PC without its scatter)
                 self.scatter, self.b = PETSc.Scatter.toAll(A.createVecRight())
                 self.x = self.b.duplicate()
+            lu = PETSc.PC().create(comm=PETSc.COMM_SELF)
+            lu.setOptionsPrefix((pc.getOptionsPrefix() or "") + REPLICATED_PREFIX)
+            lu.setOperators(operator, operator)
+            lu.setFromOptions()
+            self.lu = lu
         else:
             self.lu.setOperators(operator, operator)
         self.lu.setUp()

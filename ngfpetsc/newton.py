@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 from petsc4py import PETSc
 
-from . import interrupt
+from . import interrupt, parallel
 from .config import OptionError, SolverConfig
 from .grid import Grid
 from .linesearch import MeritLineSearch
@@ -81,11 +81,12 @@ in 60 PTC iterations from 0.1 and diverges (v of -1e3) from 1 and from 10."""
 FINAL_STEP_WINDOW = 3.0
 """A step from a pointwise error e <= FINAL_STEP_WINDOW sqrt(tol) may end the solve. Near the
 solution Newton's error falls like e_{k+1} <= eta e_k + C e_k^2 (eta: the linear solve's
-relative tolerance); the last steps measured C = 0.1 to 0.25 (W = 19, 0.125 d: 3.9e-5 -> 1.8e-10;
-W = 142, 0.5 d: 7.4e-5 -> 1.27e-9), so from e > 3 sqrt(tol) a step lands below tol only if
-C < 0.11. Such a step solves to eta = s tol / e (``-ngf_final_step_safety`` s, 0.1) when that is
-tighter than the preset's fixed eta (1e-4 for mg), which would leave e_{k+1} near eta e_k,
-above tol, and cost a whole Newton step more for the last decades
+relative tolerance); the last steps measured C = 0.1 to 0.25 (W = 19, 0.125 d: 3.9e-5 -> 1.8e-10
+with GMRES to 1e-7; W = 142, 0.5 d: 7.4e-5 -> 1.27e-9), so from e > 3 sqrt(tol) a step lands
+below tol only if C < 0.11. Such a step solves to eta = s tol / e (``-ngf_final_step_safety``)
+when that is tighter than the preset's fixed eta, which would leave e_{k+1} near eta e_k,
+above tol, and cost a whole Newton step more for the last decades. PTC phases apply the rule
+too: there a step from within the window is one whose dtau has grown large, close to Newton's
 (:class:`FinalStepTolerance`; ``runs/bench/final_step.py`` compares windows of 10, 3 and 2)."""
 
 MUMPS_WORKSPACE_ERRORS = {-8, -9, -11, -12, -14, -15, -17, -20}
@@ -229,7 +230,10 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
                        reason=reason_name(code),
                        pointwise_error=history[-1]["pointwise"] if history else math.inf,
                        options=scope.in_force(),
-                       factor_code=factor_code(snes.getKSP().getPC()) if code < 0 else 0,
+                       # (the same on every rank: the retry that reads it is collective)
+                       factor_code=parallel.smallest(gr.da.getComm(),
+                                                     factor_code(snes.getKSP().getPC()))
+                       if code < 0 else 0,
                        log=log)
         for obj in (snes, F, J):
             obj.destroy()

@@ -41,6 +41,7 @@ from .column import column_profile, flowing_depth, require_steady_flow
 from .config import OptionError  # noqa: F401  (re-exported: raised by a refused -snes_type)
 from .grid import Grid, create_grid, half_width
 from .guess import initial_guess, make_feasible, perturb
+from .multigrid import COARSE_FACTOR_PREFIX
 from .newton import MUMPS_WORKSPACE_RETRIES, Run
 from .options import ROLE_PREFIXES
 from .problem import HeapFlowProblem, stepping_stone_changes
@@ -525,8 +526,9 @@ def failure_message(sol: Solution) -> str:
            f"iterations, pointwise residual {sol.pointwise_error:.2e})")
     if sol.factor_error:      # a linear-algebra failure, not the discretisation's
         return (f"{msg}: {sol.factor_error}, also with -mat_mumps_icntl_14 "
-                f"{MUMPS_WORKSPACE_RETRIES[-1]}; try a larger -mat_mumps_icntl_14, another "
-                "rank count, or solver.preset = 'mg'")
+                f"{MUMPS_WORKSPACE_RETRIES[-1]}; try a larger -mat_mumps_icntl_14 (the "
+                f"multigrid's coarsest level: -gmg_{COARSE_FACTOR_PREFIX}mat_mumps_icntl_14), "
+                "another rank count, or solver.preset = 'mg'")
     if sol.problem is not None and sol.X is not None:
         w = sol.problem.worst_row(sol.X)
         if w:

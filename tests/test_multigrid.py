@@ -8,8 +8,9 @@
   0``), solves the same discrete equations as lu: Q*, v_max, v_wall agree to the convergence
   tolerance (asserted at 1e-7, as for the other presets), and Krylov iterations really ran.
 * The coarsest level's factorisation (``multigrid.ReplicatedLU``) on 3 ranks: each rank holds
-  a sequential MUMPS factor of the whole matrix, the solve is exact (to roundoff) and two
-  set-ups give the same solution to the last bit.
+  a sequential MUMPS factor of the whole matrix, the solve is exact (to roundoff), also after
+  a set-up on new values, and a second PC on the same matrix gives the same solution to the
+  last bit.
 * A Newton step that can end the solve (pointwise error e <= 3 sqrt(tol)) solves its linear
   system to min(ksp_rtol, 0.1 tol / e) (``newton.FinalStepTolerance``), and on W = 19,
   H = 20, 0.125 d that saves the finest stage a Newton step (measured: 5 -> 4).
@@ -22,7 +23,7 @@ from petsc4py import PETSc
 
 from conftest import ROOT, key_numbers, petsc_options, read_summary, run_cli, scene, solved
 from ngfpetsc.multigrid import Level, coarse_subset, hierarchy, interpolation_1d
-from ngfpetsc.newton import FinalStepTolerance
+from ngfpetsc.newton import FINAL_STEP_WINDOW, FinalStepTolerance
 
 
 def test_coarse_subset_keeps_both_ends():
@@ -162,21 +163,23 @@ def _snes(ksp_type="gmres", ew=False):
 
 
 def test_a_step_that_can_end_the_solve_gets_a_tighter_krylov_tolerance():
+    tol, safety = 1e-9, 0.1
+    edge = FINAL_STEP_WINDOW * math.sqrt(tol)        # the window's edge
     snes = _snes()
-    rule = FinalStepTolerance(snes, tol=1e-9, safety=0.1)
+    rule = FinalStepTolerance(snes, tol=tol, safety=safety)
     rtol = lambda: snes.getKSP().getTolerances()[0]      # noqa: E731
     others = snes.getKSP().getTolerances()[1:]           # atol, divtol, max_it
-    rule.update(snes, 1e-2)     # far: the preset's tolerance
+    rule.update(snes, 1e-2)             # far: the preset's tolerance
     assert rtol() == 1e-4
-    rule.update(snes, 4e-5)     # within 3 sqrt(1e-9) = 9.5e-5
-    assert math.isclose(rtol(), 0.1 * 1e-9 / 4e-5)
+    rule.update(snes, 0.5 * edge)       # inside the window
+    assert math.isclose(rtol(), safety * tol / (0.5 * edge))
     assert snes.getKSP().getTolerances()[1:] == others and others[2] == 500    # kept
-    rule.update(snes, 1e-4)     # just outside: back to the preset's
+    rule.update(snes, 1.05 * edge)      # just outside: back to the preset's
     assert rtol() == 1e-4
-    rule.update(snes, 1e-8)     # 0.1 tol / e = 1e-2 is looser: the preset's
+    rule.update(snes, 1e-3 * safety * tol / 1e-4)   # safety tol / e above 1e-4: the preset's
     assert rtol() == 1e-4
     for other, safety in ((snes, 0.0), (_snes("preonly"), 0.1), (_snes(ew=True), 0.1)):
-        FinalStepTolerance(other, 1e-9, safety).update(other, 4e-5)
+        FinalStepTolerance(other, 1e-9, safety).update(other, 1e-5)
         assert other.getKSP().getTolerances()[0] == 1e-4
         other.destroy()
 
@@ -227,17 +230,29 @@ pc.apply(b, x)
 x.axpy(-1.0, x_true)
 err = x.norm(PETSc.NormType.INFINITY)
 first = x.getArray().copy()
-pc.setUp()                   # a second set-up (a later Newton step) refactorises
+A.scale(2.0)                 # new values on the same pattern (a later Newton step)
+pc.setUp()
 x2 = A.createVecRight()
-pc.apply(b, x2)
-x2.axpy(-1.0, x_true)
-same = bool(np.array_equal(x2.getArray(), first))
+pc.apply(b, x2)              # the refactorised solve: x_true / 2
+x2.axpy(-0.5, x_true)
+err = max(err, x2.norm(PETSc.NormType.INFINITY))
+A.scale(0.5)                 # a fresh PC on the first values: the same solution to the last bit
+pc2 = PETSc.PC().create(comm=PETSc.COMM_WORLD)
+pc2.setOptionsPrefix("t_")
+pc2.setType(PETSc.PC.Type.PYTHON)
+pc2.setPythonContext(ReplicatedLU())
+pc2.setOperators(A, A)
+pc2.setUp()
+x3 = A.createVecRight()
+pc2.apply(b, x3)
+x3.axpy(-1.0, x_true)
+same = bool(np.array_equal(x3.getArray(), first))
 comm = PETSc.COMM_WORLD.tompi4py()
 sequential = ctx.lu.getFactorMatrix().getComm().getSize() == 1 and \
     ctx.lu.getFactorSolverType() == "mumps"
 ok = comm.allreduce(err < 1e-12 and same and sequential, op=__import__("mpi4py.MPI").MPI.LAND)
 PETSc.Sys.Print("replicated", "ok" if ok else f"WRONG {err} {same} {sequential}")
-for obj in (pc, A, b, x, x2, x_true):   # before PETSc's finalisation, as the solver does
+for obj in (pc, pc2, A, b, x, x2, x3, x_true):   # before PETSc's finalisation, as the solver does
     obj.destroy()
 """
 

@@ -67,7 +67,7 @@ def main():
     md = ["# The linear tolerance of the step that can end the solve", "",
           "`python runs/bench/final_step.py`: " + __doc__.split("\n\n")[2].replace("\n", " "),
           "", "| case | config | last stage Newton | Krylov | pointwise at the end | Newton in all "
-          "| Q* | s |", "|---|---|---|---|---|---|---|---|"]
+          "| Q* | seconds |", "|---|---|---|---|---|---|---|---|"]
     md += [f"| {r['case']} | {r['config']} | {r['last_newton']} | {r['last_krylov']} | "
            f"{r['last_pointwise']:.1e} | {r['newton_total']} | {r['Q_star']:.10g} | "
            f"{r['seconds']:.2f} |" for r in rows]
