@@ -231,7 +231,8 @@ class ReplicatedLU:
             self.copy = A.getRedundantMatrix(size, out=self.copy)
         operator = self.copy if size > 1 else A
         if self.lu is None:
-            if size > 1:     # (first: a failed set-up below leaves no PC without its scatter)
+            if size > 1 and self.scatter is None:    # (before the PC: a failed set-up
+                # below leaves no PC without its scatter, and a retry makes no second one)
                 self.scatter, self.b = PETSc.Scatter.toAll(A.createVecRight())
                 self.x = self.b.duplicate()
             lu = PETSc.PC().create(comm=PETSc.COMM_SELF)

@@ -36,7 +36,7 @@ from dataclasses import replace
 import numpy as np
 from petsc4py import PETSc
 
-from . import config, restart
+from . import config, interrupt, parallel, restart
 from .column import column_profile, flowing_depth, require_steady_flow
 from .config import OptionError  # noqa: F401  (re-exported: raised by a refused -snes_type)
 from .grid import Grid, create_grid, half_width
@@ -255,31 +255,53 @@ def _replicated_stage(comm, grid_points: int, cold: bool, last: bool, cfg) -> bo
     1.13 to 1.95 s and one rank 1.74 to 2.61 s (W = 142, H = 140, 0.5 d, three alternating
     runs, one-off): the copies compete for the cores."""
     size = (comm or PETSc.COMM_WORLD).getSize()
-    return cfg.replicated_start and cold and not last and size > 1 \
+    opts = PETSc.Options()
+    layout = opts.hasName("da_processors_x") or opts.hasName("da_processors_y")
+    return cfg.replicated_start and cold and not last and size > 1 and not layout \
         and grid_points <= REPLICATED_POINTS
 
 
-def _on_comm(sol: Solution, comm, strategy: Strategy, mms) -> Solution:
+def _replicated_solve(solve_stage, comm):
+    """Run ``solve_stage()`` (a stage on every rank's own copy) and stop every rank if it
+    stopped on any: a Ctrl-C or an error seen on one copy only would otherwise leave the
+    others waiting for it in the next collective call."""
+    stopped = None
+    try:
+        sol = solve_stage()
+    except BaseException as exc:           # (KeyboardInterrupt too)
+        stopped = exc
+    if parallel.on_any(comm or PETSc.COMM_WORLD, stopped is not None):
+        if stopped is not None:
+            raise stopped
+        raise KeyboardInterrupt if interrupt.requested() else RuntimeError(
+            "the replicated first stage stopped on another rank (-ngf_replicated_start)")
+    return sol
+
+
+def _on_comm(sol: Solution, target: Grid, strategy: Strategy, mms) -> Solution:
     """A replicated stage's solution (on ``COMM_SELF``, the same on every rank) as a solution
-    on ``comm``: rank 0's state and verdict on a grid of the same nodes, so that every rank
-    continues alike even if the copies differed."""
-    comm = comm or PETSc.COMM_WORLD
+    on ``target``, the stage's grid on the solve's ranks: rank 0's state, verdict and record,
+    so that every rank continues alike even if the copies differed."""
     g = sol.grid
-    world = create_grid(g.W, g.H, g.dx, g.dz, comm=comm, mirror=g.mirror)
-    mpi = comm.tompi4py()
-    full = sol.X.getArray(readonly=True).reshape(g.nz, g.ncols, 2)
-    full, converged, reason = mpi.bcast((full, sol.converged, sol.reason) if mpi.rank == 0
-                                        else None, root=0)
-    (xs, ys), (xm, ym) = world.da.getCorners()
-    X = world.da.createGlobalVec()
+    assert (g.nz, g.ncols) == (target.nz, target.ncols), "the same nodes on both grids"
+    mpi = target.da.getComm().tompi4py()
+    full = sol.X.getArray(readonly=True).reshape(g.nz, g.ncols, 2)   # one process: natural
+    mine = (full, sol.converged, sol.reason, sol.pointwise_error, sol.factor_code, sol.log)
+    full, converged, reason, error, code, log = mpi.bcast(mine if mpi.rank == 0 else None,
+                                                          root=0)
+    (xs, ys), (xm, ym) = target.da.getCorners()
+    X = target.da.createGlobalVec()
     X.getArray().reshape(ym, xm, 2)[...] = full[ys:ys + ym, xs:xs + xm]
+    vi = sol.problem is not None and sol.problem.uses_vi
     if sol.problem is not None:
         sol.problem.release_assembly()
     for vec in (sol.X, sol.nodal_X):
         if vec is not None:
             vec.destroy()
-    return replace(sol, grid=world, X=X, nodal_X=None, converged=converged, reason=reason,
-                   problem=strategy.problem(sol.scene, world, mms=mms))
+    g.da.destroy()
+    return replace(sol, grid=target, X=X, nodal_X=None, converged=converged, reason=reason,
+                   pointwise_error=error, factor_code=code, log=log,
+                   problem=strategy.problem(sol.scene, target, mms=mms, snesvi=vi))
 
 
 def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm,
@@ -322,9 +344,8 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         replicated = _replicated_stage(comm, int(np.prod(grid.da.getSizes())),
                                        k == 0 and prev is None and X0 is None and mms is None,
                                        last, strategy.config)
-        if replicated:
-            grid.da.destroy()
-            grid = scene_grid(scene, H, dx, dz, PETSc.COMM_SELF, mms=mms)
+        if replicated:      # the stage on every rank's own copy; ``target`` takes its result
+            target, grid = grid, scene_grid(scene, H, dx, dz, PETSc.COMM_SELF, mms=mms)
         problem = strategy.problem(sc, grid, mms=mms)
         X = _stage_start(problem, prev, X0, mms, strategy.config)
         if prev is not None and prev.problem is not None:
@@ -344,10 +365,12 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         if own:
             sol, own = _direct_second_order(scene, sc, problem, X, run, strategy, verbose,
                                             allow, records, H, [dx, dz])
+        elif replicated:
+            sol = _replicated_solve(lambda: strategy.solve_level(
+                problem, X, verbose, allow_continuation=allow, run=run), comm)
+            sol = _on_comm(sol, target, strategy, mms)
         else:
             sol = strategy.solve_level(problem, X, verbose, allow_continuation=allow, run=run)
-        if replicated:
-            sol = _on_comm(sol, comm, strategy, mms)
         continued += [dict(c, stage=k + 1) for c in sol.continuation]
         records.append(stage_record(sol, H, [dx, dz], **(own_scheme(scene) if own else {}),
                                     **({"whole_on_every_rank": True} if replicated else {})))

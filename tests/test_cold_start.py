@@ -155,11 +155,14 @@ def test_a_warm_start_closer_than_the_reference_error_takes_a_longer_first_step(
     assert abs(q_scaled / q_fixed - 1) < 1e-9
 
 
-def test_a_replicated_first_stage_takes_the_one_rank_path_on_two_ranks(tmp_path):
+def test_a_replicated_first_stage_takes_the_one_rank_path_on_two_ranks(tmp_path, monkeypatch):
     """``-ngf_replicated_start``: the cold first stage runs whole on every rank, so on two
     ranks it is the one-rank computation to the last bit (its Newton steps and final pointwise
-    error equal), and the finer stages, on the two ranks together, reach the same Q*."""
+    error equal); handed on to the two ranks together, the finer stage starts from the same
+    state (its Newton steps within 1 of one rank's) and reaches the same Q*."""
     from conftest import read_summary, run_cli
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):   # the same arithmetic in both
+        monkeypatch.setenv(name, "1")
     p = tmp_path / "w30.toml"
     p.write_text('[geometry]\nW = 30.0\nH = 30.0\nspacing = 0.5\n[effects]\nwalls = "friction"'
                  '\nmu_w = 0.32\n[control]\ntheta_deg = 26.0\n')
@@ -175,4 +178,5 @@ def test_a_replicated_first_stage_takes_the_one_rank_path_on_two_ranks(tmp_path)
     assert "whole_on_every_rank" not in one[0]          # one rank: nothing to replicate
     assert (two[0]["snes_its"], two[0]["pointwise_error"]) == \
         (one[0]["snes_its"], one[0]["pointwise_error"])
+    assert abs(two[1]["snes_its"] - one[1]["snes_its"]) <= 1
     assert out["two"]["Q_star"] == pytest.approx(out["one"]["Q_star"], rel=1e-8)

@@ -249,7 +249,10 @@ x3.axpy(-1.0, x_true)
 same = bool(np.array_equal(x3.getArray(), first))
 comm = PETSc.COMM_WORLD.tompi4py()
 sequential = ctx.lu.getFactorMatrix().getComm().getSize() == 1 and \
-    ctx.lu.getFactorSolverType() == "mumps"
+    ctx.lu.getFactorSolverType() == "mumps" and ctx.lu.getOperators()[0].getSize() == (n, n)
+# every rank's copy solves the whole system alike: the gathered right-hand side's solution
+whole = ctx.x.getArray() if ctx.x is not None else None
+same = same and (whole is None or len({w.tobytes() for w in comm.allgather(whole)}) == 1)
 ok = comm.allreduce(err < 1e-12 and same and sequential, op=__import__("mpi4py.MPI").MPI.LAND)
 PETSc.Sys.Print("replicated", "ok" if ok else f"WRONG {err} {same} {sequential}")
 for obj in (pc, pc2, A, b, x, x2, x3, x_true):   # before PETSc's finalisation, as the solver does
