@@ -328,10 +328,9 @@ class GalerkinMG:
             inner.setMGLevels(len(mats) + 1)
             for level, P in enumerate(mats, start=1):
                 inner.setMGInterpolation(level, P)
-        else:   # a grid no larger than a coarsest level: its coarse solve alone
+        else:   # a grid no larger than a coarsest level: its coarse solve alone (the
+            # coarse level's PC from LEVEL_DEFAULTS: ReplicatedLU)
             inner.setOptionsPrefix(prefix + "mg_coarse_")
-            inner.setType(PETSc.PC.Type.PYTHON)
-            inner.setPythonContext(ReplicatedLU())
         inner.setOperators(operator, operator)
         try:
             inner.setFromOptions()

@@ -23,7 +23,6 @@ comparison with an older result file (another day, another load) cannot give.
 from __future__ import annotations
 
 import argparse
-import json
 from contextlib import contextmanager
 import statistics
 import subprocess
@@ -93,9 +92,6 @@ def main(argv=None):
                "median_speedup": round(statistics.median(a / b for a, b in zip(t1, t2)), 2),
                "median_two_process_capacity": _median_known(
                    r["two_process_capacity"] for r in runs)}
-    from ngfpetsc.output import atomic_path
-    with atomic_path(RESULTS / "repeat.json") as tmp:
-        tmp.write_text(json.dumps({"summary": summary, "runs": runs}, indent=1) + "\n")
     md = [f"`python runs/bench/repeat.py`: `{summary['scene']}`, default preset, 1 and 2 ranks "
           f"alternating, {args.repeats} times. Capacity: the machine's two-process capacity "
           "probed before the pair (2.0: a whole core for the second process).", "",
@@ -109,8 +105,9 @@ def main(argv=None):
            f"{max(t1):.2f}); 2 ranks: median {summary['median_2']:.2f} s (range {min(t2):.2f} "
            f"to {max(t2):.2f}); median speed-up of the pairs {summary['median_speedup']:.2f}x; "
            f"median two-process capacity {_fmt(summary['median_two_process_capacity'])}."]
-    with atomic_path(RESULTS / "repeat.md") as tmp:
-        tmp.write_text("\n".join(md) + "\n")
+    from ngfpetsc.output import write_json_and_markdown
+    write_json_and_markdown(RESULTS, "repeat", {"summary": summary, "runs": runs},
+                            "\n".join(md) + "\n")
     print("\n".join(md))
 
 
