@@ -43,3 +43,18 @@ def test_fieldsplit_preset_on_two_ranks(preset, small_scene, tmp_path):
     assert out["fs2"]["solver"]["n_ranks"] == 2
     for k in ("Q_star", "v_max", "h_flow"):
         assert math.isclose(out["fs2"][k], out["lu1"][k], rel_tol=1e-7), k
+
+
+def test_fieldsplit_krylov_limit_does_not_end_newton():
+    """A Krylov solve stopped by its iteration limit gives its step: with 8 FGMRES iterations
+    (W = 19, 0.5 d needs 8 to 27 for 1e-10), PETSc's default of one linear-solve failure per
+    SNES run failed every phase and the solve; with the preset's the cold PTC and the Newton
+    stage converge, in at most two Newton steps more than the unlimited solve's 14."""
+    from ngfpetsc.options import preset
+    assert preset("fieldsplit_hypre")["snes_max_linear_solve_fail"] > 100
+    sc = scene(W=19.0, H=20.0, spacing=0.5, theta=28.0,
+               solver={"preset": "fieldsplit_hypre", "options": {"ksp_max_it": 8}})
+    sol, _ = solved(sc)
+    phases = [ph["phase"] for level in sol.levels for ph in level["phases"]]
+    assert phases == ["ptc", "newton"], phases        # no fallback
+    assert sol.snes_its_total <= 14 + 2
