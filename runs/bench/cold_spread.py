@@ -3,6 +3,8 @@ perturbations, on several rank counts, this tree against another commit.
 
     python runs/bench/cold_spread.py [--against COMMIT] [--theta 24] [--W 142 --H 140]
         [--ranks 1,3] [--perturbations 8]   # -> runs/bench/results/cold_spread_<case>.*
+    python runs/bench/cold_spread.py --ranks 1,2,4 --perturbations 6 --name cold_spread_solvers \
+        --variant 'lu: solver.preset=lu' --variant 'GMRES to 1e-6: -ksp_rtol 1e-6'
 
 Each run is the scene at ``geometry.spacing = 1`` (the nodal 1 d level and its cell-mean
 stage) started from the column guess multiplied by 1 + eps r (``-ngf_start_perturbation``,
@@ -10,6 +12,8 @@ eps = +-1e-10, +-2e-10, ... ), in its own process. Reported per code and rank co
 Newton steps of the 1 d level in every run, how many runs needed the SNESVI fallback (a PTC
 phase that failed), and the median. cold_start.py samples six scenes at two perturbations;
 this samples one scene densely, which is what a fallback that strikes one run in ten needs.
+``--variant 'label: options'`` (repeatable) adds a row per rank count for this tree with those
+options after the scene's (``key=value`` items are ``--set``, the rest PETSc options).
 """
 from __future__ import annotations
 
@@ -26,11 +30,11 @@ RESULTS = ROOT / "runs" / "bench" / "results"
 SCENE = ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"
 
 
-def one_run(root: Path, ranks: int, sets: list[str], eps: float) -> dict:
+def one_run(root: Path, ranks: int, sets: list[str], eps: float, extra: tuple = ()) -> dict:
     from ngfpetsc.studies import run_cli
     with tempfile.TemporaryDirectory() as tmp:
         r = run_cli(["run", SCENE, "--no-plot", "-ngf_quiet", "-ngf_start_perturbation",
-                     repr(eps)] + [a for item in sets for a in ("--set", item)],
+                     repr(eps)] + [a for item in sets for a in ("--set", item)] + list(extra),
                     Path(tmp) / "o", ranks=ranks, tree=root)
     if r.summary is None:
         return {"eps": eps, "converged": False, "newton": None, "fallback": None}
@@ -50,31 +54,39 @@ def main(argv=None):
     ap.add_argument("--H", type=float, default=140.0)
     ap.add_argument("--ranks", default="1,3")
     ap.add_argument("--perturbations", type=int, default=8)
+    ap.add_argument("--variant", action="append", default=[],
+                    help="'label: options' run on this tree besides the default (repeatable)")
+    ap.add_argument("--name", default=None, help="result file stem (default cold_spread_<case>)")
     a = ap.parse_args(argv)
     sets = [f"control.theta_deg={a.theta}", f"geometry.W={a.W}", f"geometry.H={a.H}",
             "geometry.spacing=1"]
     eps = [s * k * 1e-10 for k in range(1, a.perturbations // 2 + 1) for s in (1, -1)]
     with ExitStack() as stack:
-        trees = [("now", ROOT)]
+        trees = [("now", ROOT, ())]
         if a.against:
-            trees.append(("then", stack.enter_context(other_tree(a.against))))
+            trees.append(("then", stack.enter_context(other_tree(a.against)), ()))
+        for v in a.variant:
+            label, _, opts = v.partition(":")
+            trees.append((label.strip(), ROOT, tuple(
+                x for item in opts.split() for x in (("--set", item) if "=" in item else (item,)))))
         runs = []
         for e in eps:
             for ranks in [int(r) for r in a.ranks.split(",")]:
-                for label, root in trees:
-                    r = dict(one_run(root, ranks, sets, e), code=label, ranks=ranks)
+                for label, root, extra in trees:
+                    r = dict(one_run(root, ranks, sets, e, extra), code=label, ranks=ranks)
                     runs.append(r)
                     print(f"{label} {ranks} rank(s) eps {e:+.0e}: {r['newton']} "
                           f"{r.get('phases')}", flush=True)
     case = f"W{a.W:g}_H{a.H:g}_theta{a.theta:g}"
     md = [f"`python runs/bench/cold_spread.py --theta {a.theta:g} --W {a.W:g} --H {a.H:g} --ranks "
-          f"{a.ranks}{' --against ' + a.against if a.against else ''}`: the cold 1 d level, "
+          f"{a.ranks}{' --against ' + a.against if a.against else ''}"
+          + "".join(f" --variant '{v}'" for v in a.variant) + "`: the cold 1 d level, "
           f"start perturbations {', '.join(f'{e:+.0e}' for e in eps)}.", "",
           "| code | ranks | Newton of the 1 d level, per perturbation "
           "| runs with a failed PTC phase | median |",
           "|---|---|---|---|---|"]
     summary = {}
-    for label, _ in trees:
+    for label, _, _ in trees:
         for ranks in [int(r) for r in a.ranks.split(",")]:
             rr = [r for r in runs if r["code"] == label and r["ranks"] == ranks]
             counts = [r["newton"] for r in rr if r["newton"] is not None]
@@ -84,7 +96,8 @@ def main(argv=None):
             md.append(f"| {label} | {ranks} | {', '.join(str(c) for c in counts)} | {fails} of "
                       f"{len(rr)} | {summary[f'{label}_{ranks}']['median']} |")
     from ngfpetsc.output import write_json_and_markdown
-    write_json_and_markdown(RESULTS, f"cold_spread_{case}", {"summary": summary, "runs": runs},
+    write_json_and_markdown(RESULTS, a.name or f"cold_spread_{case}",
+                            {"summary": summary, "runs": runs},
                             "\n".join(md) + "\n")
     print("\n".join(md))
 

@@ -19,6 +19,11 @@ as one alone, about 1 when they share one core): an indicator of the spell, not 
 runs this tree and ``<commit>`` (a temporary git worktree) alternately, each on 1 and 2
 ranks: the ratio now / then of the same scene in the same spell of the machine, which a
 comparison with an older result file (another day, another load) cannot give.
+
+    python runs/bench/repeat.py --with '-coarse_pc_gmg_direct_points 20000' [--repeats 4]
+        [--set key=value ...] [--name STEM]  # -> runs/bench/results/<STEM>.*
+
+does the same within this tree: with those PETSc options (now) and without them (then).
 """
 from __future__ import annotations
 
@@ -33,13 +38,13 @@ ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "runs" / "bench" / "results"
 
 
-def one_run(scene: Path, ranks: int, root: Path = ROOT, sets=()) -> dict:
-    """One solve of ``scene`` (``sets``: --set assignments) with the package of the tree
-    ``root``."""
+def one_run(scene: Path, ranks: int, root: Path = ROOT, sets=(), options=()) -> dict:
+    """One solve of ``scene`` (``sets``: --set assignments; ``options``: PETSc options) with
+    the package of the tree ``root``."""
     from ngfpetsc.studies import run_cli
     with tempfile.TemporaryDirectory() as tmp:
         r = run_cli(["run", scene, "--no-plot", "-ngf_quiet"]
-                    + [a for item in sets for a in ("--set", item)],
+                    + [a for item in sets for a in ("--set", item)] + list(options),
                     Path(tmp) / "o", ranks=ranks, tree=root)
     if not r.ok:
         raise RuntimeError(f"{scene} on {ranks} rank(s) in {root}: exit {r.exit}: {r.last_error}")
@@ -67,13 +72,15 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--scene", default=str(ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"))
     ap.add_argument("--against", default=None, help="a commit to run alternately with this tree")
+    ap.add_argument("--with", dest="with_options", default=None,
+                    help="PETSc options: this tree with them (now) against without (then)")
     ap.add_argument("--set", action="append", default=[], help="a scene key=value (--against)")
     ap.add_argument("--ranks", default="1,2", help="rank counts (--against)")
     ap.add_argument("--name", default=None, help="result file stem (--against; default "
                     "repeat_against_<scene>)")
     args = ap.parse_args(argv)
     args.scene = str(Path(args.scene).resolve())
-    if args.against:
+    if args.against or args.with_options:
         return against(args)
     from ngfpetsc.studies import two_process_capacity
     runs = []
@@ -126,24 +133,33 @@ def other_tree(commit: str):
         shutil.rmtree(root.parent, ignore_errors=True)
 
 
+@contextmanager
+def _this_tree():
+    yield ROOT
+
+
 def against(args):
-    """This tree and ``args.against`` alternately, 1 and 2 ranks (module docstring)."""
-    with other_tree(args.against) as then_root:
+    """This tree and ``args.against`` alternately, 1 and 2 ranks, or this tree with and
+    without ``args.with_options`` (module docstring)."""
+    options = tuple(args.with_options.split()) if args.with_options else ()
+    with (other_tree(args.against) if args.against else _this_tree()) as then_root:
         runs = []
         rank_list = [int(r) for r in args.ranks.split(",")]
         for k in range(args.repeats):
             for ranks in rank_list:
-                for label, root in (("now", ROOT), ("then", then_root)):
-                    r = dict(one_run(Path(args.scene), ranks, root, args.set), code=label)
+                for label, root, opts in (("now", ROOT, options), ("then", then_root, ())):
+                    r = dict(one_run(Path(args.scene), ranks, root, args.set, opts), code=label)
                     runs.append(r)
                     print(f"repeat {k + 1} ranks {ranks} {label}: {r['solve_s']:.2f} s, "
                           f"Newton {r['newton']}", flush=True)
     summary = {"scene": str(Path(args.scene).relative_to(ROOT)), "repeats": args.repeats,
-               "against": args.against, "sets": args.set}
+               "against": args.against, "with": args.with_options, "sets": args.set}
     sets = "".join(f" --set {x}" for x in args.set)
-    md = [f"`python runs/bench/repeat.py --against {args.against}{sets}`: `{summary['scene']}`, "
-          "the scene's preset (unless a --set changes it), this tree (now) and "
-          f"{args.against} (then) alternating, "
+    what = (f"--against {args.against}" if args.against else f"--with '{args.with_options}'")
+    pair = (f"this tree (now) and {args.against} (then)" if args.against else
+            f"this tree with `{args.with_options}` (now) and without (then)")
+    md = [f"`python runs/bench/repeat.py {what}{sets}`: `{summary['scene']}`, "
+          f"the scene's preset (unless a --set changes it), {pair} alternating, "
           f"{args.ranks} ranks, {args.repeats} times.", "",
           "| ranks | code | Newton | median solve s | range s | peak MB per rank | Q* |",
           "|---|---|---|---|---|---|---|"]
@@ -163,7 +179,7 @@ def against(args):
                   f"{summary[f'ranks_{ranks}']['median_ratio_now_over_then']:.3f}"
                   for ranks in rank_list]
     from ngfpetsc.output import write_json_and_markdown
-    name = args.name or f"repeat_against_{Path(args.scene).stem}"
+    name = args.name or f"repeat_{'against' if args.against else 'with'}_{Path(args.scene).stem}"
     write_json_and_markdown(RESULTS, name, {"summary": summary, "runs": runs},
                             "\n".join(md) + "\n")
     print("\n".join(md))
