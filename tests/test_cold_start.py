@@ -180,3 +180,31 @@ def test_a_replicated_first_stage_takes_the_one_rank_path_on_two_ranks(tmp_path,
         (one[0]["snes_its"], one[0]["pointwise_error"])
     assert abs(two[1]["snes_its"] - one[1]["snes_its"]) <= 1
     assert out["two"]["Q_star"] == pytest.approx(out["one"]["Q_star"], rel=1e-8)
+
+
+EXACT_COLD_START = ["-pc_gmg_direct_points", "20000", "-ngf_ptc_power", "3",
+                    "-ngf_ptc_max_growth", "4", "-ngf_guess_floor", "1e-24"]
+"""docs/usage.md's options for a cold start whose path does not depend on the rank count:
+the cold level factorised (exact Newton steps) and the SER-3 pseudo-time rule."""
+
+
+def test_exact_cold_start_options_give_one_path_on_any_rank_count(tmp_path):
+    """With the cold 1 d level factorised the pseudo-time path is a smooth function of the
+    start (docs/numerics.md, "Where the rank dependence is"): W = 142, H = 140, 23.7 deg takes
+    the same Newton steps on one rank, from a start perturbed by 1e-10 and on two ranks
+    (24 in each of six runs of cold_start_direct_ser3.md; the default's multigrid steps 28 to
+    31), within 1 for a threshold the path may sit next to."""
+    from conftest import read_summary, run_cli
+    counts = {}
+    for name, ranks, extra in (("one", None, []), ("perturbed", None,
+                                                   ["-ngf_start_perturbation", "1e-10"]),
+                               ("two", 2, [])):
+        r = run_cli(["run", str(ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"),
+                     "--out", str(tmp_path / name), "--no-plot", "-ngf_quiet",
+                     "--set", "geometry.spacing=1"] + EXACT_COLD_START + extra, ranks=ranks)
+        assert r.returncode == 0, r.stderr
+        first = read_summary(tmp_path / name)["solver"]["levels"][0]
+        assert [p["phase"] for p in first["phases"]] == ["ptc"]       # no fallback
+        counts[name] = first["snes_its"]
+    assert max(counts.values()) - min(counts.values()) <= 1, counts
+    assert max(counts.values()) <= 26, counts        # (against 28 to 31 with the default)
