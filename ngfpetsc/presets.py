@@ -39,13 +39,15 @@ _FIELDSPLIT = {
     "fieldsplit_v_ksp_type": "preonly",
     "fieldsplit_g_ksp_type": "preonly", "fieldsplit_g_pc_type": "python",
     "fieldsplit_g_pc_python_type": "ngfpetsc.amg.PyAMGPC",
-    # A Krylov solve stopped by ksp_max_it short of 1e-10 still gives the Newton step (FGMRES
-    # minimises ||J y - F||, so y descends on ||F||^2, and the merit search checks it): the
-    # iteration limit bounds the work of one step and never ends the phase. PETSc's default
-    # (1 failure) did: W = 142, H = 140, 1 d on one rank, whose second-order stage's first
-    # solve needs 250 to over 1000 iterations from build to build, then fell back to PTC
-    # (16 steps, 46.7 s against 5 and 23 s); with a limit of 8, W = 19, 0.5 d takes 15 Newton
-    # steps against 14 (docs/solvers.md).
+    # A Krylov solve stopped short of 1e-10 (at ksp_max_it, or by a breakdown or a failed
+    # preconditioner: PETSc counts every failure but a NaN, which still ends the phase) still
+    # gives the Newton step its iterate (FGMRES minimises ||J y - F||, so y descends on ||F||^2
+    # unless the solve failed outright), and the merit search and the domain check judge that
+    # step: the iteration limit bounds the work of one step and never ends the phase. PETSc's
+    # default (1 failure) did: W = 142, H = 140, 1 d on one rank, whose second-order stage's
+    # first solve needs 240 to more than 1000 iterations from build to build, then fell back
+    # to PTC (16 steps, 46.7 s against 5 steps and 28.4 s in a run below the limit); with a
+    # limit of 8, W = 19, 0.5 d takes 15 Newton steps against 14 (docs/solvers.md).
     "snes_max_linear_solve_fail": 1000000,
 }
 # Field split on (v, g): AMG on the velocity block, pyamg on the fluidity block. Friction walls

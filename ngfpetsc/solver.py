@@ -248,9 +248,10 @@ def _replicated_stage(comm, grid_points: int, cold: bool, last: bool, cfg) -> bo
     of on the ranks of ``comm`` together: a cold first stage that only starts later ones, of
     at most ``REPLICATED_POINTS`` points, on more than one rank. Its Newton path is then the
     one-rank path on any rank count: on the ranks together the cold 1 d level of W = 142,
-    H = 140 took 28 / 28 / 29 / 34 PTC steps on 1 / 2 / 3 / 4 ranks at 24 deg, the parallel
-    matrix products and factorisations rounding differently (docs/numerics.md, "Where the
-    4-rank scatter was"), and with it 28 on every rank count. Off by default: on this 2-core
+    H = 140 took 28 / 28 / 29 / 34 PTC steps on 1 / 2 / 3 / 4 ranks at 24 deg, the
+    multigrid's inexact steps differing with the partition (docs/numerics.md, "Where the
+    4-rank scatter was", "Where the rank dependence is"), and with it 28 on every rank
+    count. Off by default: on this 2-core
     machine two copies of the stage took 2.47 to 2.63 s where the two ranks together took
     1.13 to 1.95 s and one rank 1.74 to 2.61 s (W = 142, H = 140, 0.5 d, three alternating
     runs, one-off): the copies compete for the cores."""

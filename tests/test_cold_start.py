@@ -188,12 +188,14 @@ EXACT_COLD_START = ["-pc_gmg_direct_points", "20000", "-ngf_ptc_power", "3",
 the cold level factorised (exact Newton steps) and the SER-3 pseudo-time rule."""
 
 
-def test_exact_cold_start_options_give_one_path_on_any_rank_count(tmp_path):
-    """With the cold 1 d level factorised the pseudo-time path is a smooth function of the
-    start (docs/numerics.md, "Where the rank dependence is"): W = 142, H = 140, 23.7 deg takes
-    the same Newton steps on one rank, from a start perturbed by 1e-10 and on two ranks
-    (24 in each of six runs of cold_start_direct_ser3.md; the default's multigrid steps 28 to
-    31), within 1 for a threshold the path may sit next to."""
+def test_exact_cold_start_options_give_one_path_on_one_and_two_ranks(tmp_path):
+    """With the cold 1 d level factorised (exact Newton steps) and the SER-3 rule the
+    pseudo-time path is a smooth function of the start (docs/numerics.md, "Where the rank
+    dependence is", "Exact steps with the step rules measured before"): W = 142, H = 140,
+    23.7 deg takes the same Newton steps on one rank, from a start perturbed by 1e-10 and on
+    two ranks (24 in each of six runs of cold_start_direct_ser3.md, which also has 3 ranks;
+    the default's multigrid steps 28 to 31 there), within 1 for a threshold the path may sit
+    next to, and at most 26."""
     from conftest import read_summary, run_cli
     counts = {}
     for name, ranks, extra in (("one", None, []), ("perturbed", None,

@@ -57,4 +57,6 @@ def test_fieldsplit_krylov_limit_does_not_end_newton():
     sol, _ = solved(sc)
     phases = [ph["phase"] for level in sol.levels for ph in level["phases"]]
     assert phases == ["ptc", "newton"], phases        # no fallback
+    per_step = [k for level in sol.levels for k in level["ksp_per_step"]]
+    assert max(per_step) == 8 and per_step.count(8) >= 3, per_step     # the limit was hit
     assert sol.snes_its_total <= 14 + 2

@@ -66,7 +66,10 @@ def main(argv=None):
         if a.against:
             trees.append(("then", stack.enter_context(other_tree(a.against)), ()))
         for v in a.variant:
-            label, _, opts = v.partition(":")
+            label, colon, opts = v.partition(":")
+            if not colon or label.strip() in ("now", "then") or not opts.split():
+                ap.error(f"--variant {v!r}: expected 'label: options', a label other than "
+                         "now and then")
             trees.append((label.strip(), ROOT, tuple(
                 x for item in opts.split() for x in (("--set", item) if "=" in item else (item,)))))
         runs = []
@@ -79,7 +82,9 @@ def main(argv=None):
                           f"{r.get('phases')}", flush=True)
     case = f"W{a.W:g}_H{a.H:g}_theta{a.theta:g}"
     md = [f"`python runs/bench/cold_spread.py --theta {a.theta:g} --W {a.W:g} --H {a.H:g} --ranks "
-          f"{a.ranks}{' --against ' + a.against if a.against else ''}"
+          f"{a.ranks} --perturbations {a.perturbations}"
+          f"{' --against ' + a.against if a.against else ''}"
+          + (f" --name {a.name}" if a.name else "")
           + "".join(f" --variant '{v}'" for v in a.variant) + "`: the cold 1 d level, "
           f"start perturbations {', '.join(f'{e:+.0e}' for e in eps)}.", "",
           "| code | ranks | Newton of the 1 d level, per perturbation "

@@ -28,7 +28,8 @@ does the same within this tree: with those PETSc options (now) and without them 
 from __future__ import annotations
 
 import argparse
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
+import shlex
 import statistics
 import subprocess
 import tempfile
@@ -71,13 +72,15 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--scene", default=str(ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"))
-    ap.add_argument("--against", default=None, help="a commit to run alternately with this tree")
-    ap.add_argument("--with", dest="with_options", default=None,
-                    help="PETSc options: this tree with them (now) against without (then)")
-    ap.add_argument("--set", action="append", default=[], help="a scene key=value (--against)")
-    ap.add_argument("--ranks", default="1,2", help="rank counts (--against)")
-    ap.add_argument("--name", default=None, help="result file stem (--against; default "
-                    "repeat_against_<scene>)")
+    pair = ap.add_mutually_exclusive_group()
+    pair.add_argument("--against", default=None, help="a commit to run alternately with this tree")
+    pair.add_argument("--with", dest="with_options", default=None,
+                      help="PETSc options: this tree with them (now) against without (then)")
+    ap.add_argument("--set", action="append", default=[],
+                    help="a scene key=value (--against, --with)")
+    ap.add_argument("--ranks", default="1,2", help="rank counts (--against, --with)")
+    ap.add_argument("--name", default=None, help="result file stem (--against, --with; default "
+                    "repeat_against_<scene> or repeat_with_<scene>)")
     args = ap.parse_args(argv)
     args.scene = str(Path(args.scene).resolve())
     if args.against or args.with_options:
@@ -133,16 +136,11 @@ def other_tree(commit: str):
         shutil.rmtree(root.parent, ignore_errors=True)
 
 
-@contextmanager
-def _this_tree():
-    yield ROOT
-
-
 def against(args):
     """This tree and ``args.against`` alternately, 1 and 2 ranks, or this tree with and
     without ``args.with_options`` (module docstring)."""
-    options = tuple(args.with_options.split()) if args.with_options else ()
-    with (other_tree(args.against) if args.against else _this_tree()) as then_root:
+    options = tuple(shlex.split(args.with_options)) if args.with_options else ()
+    with (other_tree(args.against) if args.against else nullcontext(ROOT)) as then_root:
         runs = []
         rank_list = [int(r) for r in args.ranks.split(",")]
         for k in range(args.repeats):

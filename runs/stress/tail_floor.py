@@ -29,29 +29,55 @@ FLOOR = 1e-12
 
 
 def column_tail(sets: list[str]) -> dict:
-    """The span (e-folds) of the cold start's column g and its rows below FLOOR max g."""
-    from ngfpetsc.column import centre_drag_factor, column_profile
+    """The span (e-folds) of the g of the case's cold start and its rows below FLOOR max g:
+    the solver's own first stage (``sequencing.levels`` from 1 d, ``solver.depth_plan``) and
+    guess (``guess.initial_guess``, the scene's kind, floored at 0 instead of FLOOR), on the
+    centre line."""
+    from petsc4py import PETSc
+    from ngfpetsc import config
     from ngfpetsc.scene import load_scene
-    from ngfpetsc.wall_laws import kind_of
+    from ngfpetsc.guess import initial_guess
+    from ngfpetsc.sequencing import levels
+    from ngfpetsc.solver import depth_plan, scene_grid, start_scene
+    from ngfpetsc.strategy import Strategy
     sc = load_scene(matrix.BASE, sets)
-    geo, m = sc.geometry, sc.material
-    dz = max(1.0, geo.dz)
-    z = (np.arange(int(round(geo.H / dz))) + 0.5) * dz
-    walls = kind_of(sc.effects.walls)
-    f = centre_drag_factor(z, dz, geo.H, sc.theta, m, geo.W, sc.effects.mu_w) \
-        if walls.stick_slip else None
-    drag = walls.column_drag(sc.effects.mu_w, m.mu_s, geo.W, factor=1.0 if f is None else f)
-    _, g = column_profile(z, dz, geo.H, sc.theta, m, wall_drag=drag)
-    if not g.any():
-        _, g = column_profile(z, dz, geo.H, sc.theta, m)
-    pos = g[g > 0]
-    return {"span_efolds": round(math.log(g.max() / pos.min()), 1),
-            "rows_below_floor": int(np.sum(g < FLOOR * g.max())), "rows": len(z)}
+    geo, cfg = sc.geometry, config.read(sc.solver)
+    dx, dz = levels(geo.W, geo.H, geo.dx, geo.dz, coarsest=1.0)[0]
+    H = depth_plan(sc, dz, cfg.depth_continuation)[0]
+    grid = scene_grid(sc, H, dx, dz, comm=PETSc.COMM_SELF)
+    problem = Strategy(cfg).problem(start_scene(sc), grid)
+    X = initial_guess(problem, drag_factor=cfg.guess_drag, kind=cfg.initial_guess, floor=0.0)
+    lng = grid.gather(X)[..., 1]                       # (ell, ln g), the full width
+    g = np.exp(lng[:, lng.shape[1] // 2])              # the centre line
+    X.destroy()
+    return {"first_stage": [dx, dz, H], "span_efolds": round(math.log(g.max() / g.min()), 1),
+            "rows_below_floor": int(np.sum(g < FLOOR * g.max())), "rows": len(g)}
+
+
+def compare(group: list, base: str, other: str) -> str:
+    """How many cases of ``group`` take fewer, more, the same Newton steps in ``other`` than
+    in ``base``, counting a case that converges in one and fails in the other apart."""
+    fewer = more = same = 0
+    flips = []
+    for r in group:
+        ok_b, ok_o = r[f"converged_{base}"], r[f"converged_{other}"]
+        if ok_b != ok_o:
+            flips.append(f"{r['case']} {'converges' if ok_o else 'fails'}")
+        elif ok_b:
+            d = r[f"newton_{other}"] - r[f"newton_{base}"]
+            fewer, more, same = fewer + (d < 0), more + (d > 0), same + (d == 0)
+    failing = sum(1 for r in group if not r[f"converged_{base}"] and not r[f"converged_{other}"])
+    return (f"{fewer} fewer steps, {more} more, {same} the same"
+            + (f", {failing} failing in both" if failing else "")
+            + (f"; {', '.join(flips)}" if flips else ""))
 
 
 def main():
     runs = {name: {r["case"]: r for r in json.loads((RESULTS / name / "matrix.json").read_text())}
             for name in ("direct_cold_level", "direct_cold_level_ser3")}
+    missing = [c[0] for c in matrix.CASES if any(c[0] not in t for t in runs.values())]
+    if missing:
+        raise SystemExit(f"cases missing from a matrix result: {', '.join(missing)}")
     now = {r["case"]: r for r in json.loads((RESULTS / "matrix.json").read_text())}
     rows = []
     for label, sets, *_ in matrix.CASES:
@@ -63,25 +89,25 @@ def main():
             row[f"converged_{name}"] = table[label].get("converged")
         rows.append(row)
     mark = lambda n, ok: f"{n}{'' if ok else ' (failed)'}"  # noqa: E731
-    md = ["`python runs/stress/tail_floor.py`: the cold start's column on the first grid "
-          "level, before its floor (1e-12 of its maximum), and the Newton steps of each "
+    md = ["`python runs/stress/tail_floor.py`: the cold start's g on the first stage (its "
+          "grid and depth), before its floor (1e-12 of its maximum), and the Newton steps of each "
           "robustness-matrix case: the default, the cold level factorised "
           "(`direct_cold_level`), factorised with the SER-3 rule (`direct_cold_level_ser3`).",
-          "", "| case | span of g, e-folds | rows below the floor | default | factorised "
-          "| factorised, SER-3 |", "|---|---|---|---|---|---|"]
+          "", "| case | first stage (dx, dz, H) | span of g, e-folds | rows below the floor "
+          "| default | factorised | factorised, SER-3 |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         cells = [mark(r[f"newton_{k}"], r[f"converged_{k}"])
                  for k in ("default", "direct_cold_level", "direct_cold_level_ser3")]
-        md.append(f"| {r['case']} | {r['span_efolds']} | {r['rows_below_floor']} of {r['rows']} | "
+        md.append(f"| {r['case']} | {', '.join(f'{x:g}' for x in r['first_stage'])} | "
+                  f"{r['span_efolds']} | {r['rows_below_floor']} of {r['rows']} | "
                   + " | ".join(cells) + " |")
     for floored in (True, False):
         group = [r for r in rows if (r["rows_below_floor"] > 0) == floored]
-        d = [r["newton_direct_cold_level_ser3"] - r["newton_default"] for r in group
-             if r["newton_default"] is not None and r["newton_direct_cold_level_ser3"] is not None]
-        md.append("")
-        md.append(f"{'Tail reaches the floor' if floored else 'Tail above the floor'}: "
-                  f"{len(group)} cases; with the SER-3 rule {sum(x < 0 for x in d)} fewer steps, "
-                  f"{sum(x > 0 for x in d)} more, {sum(x == 0 for x in d)} the same.")
+        md += ["", f"{'Tail reaches the floor' if floored else 'Tail above the floor'}: "
+               f"{len(group)} cases."]
+        for base in ("default", "direct_cold_level"):
+            md.append(f"* the SER-3 rule (factorised) against {base.replace('_', ' ')}: "
+                      + compare(group, base, "direct_cold_level_ser3"))
     from ngfpetsc.output import write_json_and_markdown
     write_json_and_markdown(RESULTS, "tail_floor", rows, "\n".join(md) + "\n", indent=2)
     print("\n".join(md))
