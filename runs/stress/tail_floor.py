@@ -10,8 +10,9 @@ floor: the span of its g in e-folds and the number of rows below the floor (1e-1
 maximum, ``-ngf_guess_floor``). The SER-3 rule with the floor at 1e-24 is the remedy of the
 e-fold gap of a floored tail (docs/numerics.md, "The cold start"); the table sets each case's
 Newton steps in ``results/matrix.json`` (the default) against
-``results/direct_cold_level_ser3/matrix.json`` (the cold level factorised, the SER-3 rule)
-and ``results/direct_cold_level/matrix.json`` (factorised alone). Writes
+``results/direct_cold_level_ser3/matrix.json`` (the cold level factorised, the SER-3 rule),
+``results/direct_cold_level/matrix.json`` (factorised alone) and
+``results/ser3_now/matrix.json`` (the SER-3 rule with the default's multigrid). Writes
 ``runs/stress/results/tail_floor.{json,md}``.
 """
 from __future__ import annotations
@@ -74,7 +75,7 @@ def compare(group: list, base: str, other: str) -> str:
 
 def main():
     runs = {name: {r["case"]: r for r in json.loads((RESULTS / name / "matrix.json").read_text())}
-            for name in ("direct_cold_level", "direct_cold_level_ser3")}
+            for name in ("direct_cold_level", "direct_cold_level_ser3", "ser3_now")}
     missing = [c[0] for c in matrix.CASES if any(c[0] not in t for t in runs.values())]
     if missing:
         raise SystemExit(f"cases missing from a matrix result: {', '.join(missing)}")
@@ -92,12 +93,15 @@ def main():
     md = ["`python runs/stress/tail_floor.py`: the cold start's g on the first stage (its "
           "grid and depth), before its floor (1e-12 of its maximum), and the Newton steps of each "
           "robustness-matrix case: the default, the cold level factorised "
-          "(`direct_cold_level`), factorised with the SER-3 rule (`direct_cold_level_ser3`).",
+          "(`direct_cold_level`), factorised with the SER-3 rule (`direct_cold_level_ser3`), "
+          "the SER-3 rule with the multigrid's steps (`ser3_now`).",
           "", "| case | first stage (dx, dz, H) | span of g, e-folds | rows below the floor "
-          "| default | factorised | factorised, SER-3 |", "|---|---|---|---|---|---|---|"]
+          "| default | factorised | factorised, SER-3 | SER-3 |",
+          "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cells = [mark(r[f"newton_{k}"], r[f"converged_{k}"])
-                 for k in ("default", "direct_cold_level", "direct_cold_level_ser3")]
+                 for k in ("default", "direct_cold_level", "direct_cold_level_ser3",
+                           "ser3_now")]
         md.append(f"| {r['case']} | {', '.join(f'{x:g}' for x in r['first_stage'])} | "
                   f"{r['span_efolds']} | {r['rows_below_floor']} of {r['rows']} | "
                   + " | ".join(cells) + " |")
@@ -105,9 +109,14 @@ def main():
         group = [r for r in rows if (r["rows_below_floor"] > 0) == floored]
         md += ["", f"{'Tail reaches the floor' if floored else 'Tail above the floor'}: "
                f"{len(group)} cases."]
-        for base in ("default", "direct_cold_level"):
-            md.append(f"* the SER-3 rule (factorised) against {base.replace('_', ' ')}: "
-                      + compare(group, base, "direct_cold_level_ser3"))
+        for base, other, what in (
+                ("default", "direct_cold_level_ser3", "the SER-3 rule, factorised, against the "
+                 "default"),
+                ("direct_cold_level", "direct_cold_level_ser3", "the SER-3 rule, factorised, "
+                 "against factorised alone"),
+                ("default", "ser3_now", "the SER-3 rule with the multigrid's steps against the "
+                 "default")):
+            md.append(f"* {what}: " + compare(group, base, other))
     from ngfpetsc.output import write_json_and_markdown
     write_json_and_markdown(RESULTS, "tail_floor", rows, "\n".join(md) + "\n", indent=2)
     print("\n".join(md))
