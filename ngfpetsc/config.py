@@ -97,6 +97,10 @@ OPTIONS: tuple[Option, ...] = (
            shown_default="the centre's share, column.centre_drag_factor"),
     Option("guess_floor", float, "the column guess's g is floored at this fraction of its "
            "maximum (its creeping tail below)", 1e-12, bounds=(1e-200, 1.0)),
+    Option("deep_tail_rule", bool, "a cold start whose column guess's tail reaches that floor "
+           "takes the pseudo-time rule pseudo_transient.DEEP_TAIL_RULE (SER power 3, growth "
+           "capped at 4, the guess floored at 1e-24) instead of -ngf_ptc_power, "
+           "-ngf_ptc_max_growth and -ngf_guess_floor; 0: those everywhere", True),
     Option("start_perturbation", float, "multiply a cold start's state by 1 + this times a "
            "fixed pseudo-random number in [-1, 1] per unknown (a test of how the Newton path "
            "depends on roundoff)", 0.0, bounds=(-1e-2, 1e-2)),
@@ -139,6 +143,7 @@ class SolverConfig:
     initial_guess: str
     guess_drag: float | None
     guess_floor: float
+    deep_tail_rule: bool
     start_perturbation: float
     quiet: bool
     skip_size_check: bool

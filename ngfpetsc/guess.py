@@ -37,19 +37,8 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
     ``floor``: g is kept above this fraction of its maximum (``-ngf_guess_floor``).
     """
     sc, gr = problem.scene, problem.grid
-    m, walls = sc.material, kind_of(sc.effects.walls)
-    if walls.stick_slip and drag_factor is None:
-        drag_factor = centre_drag_factor(gr.z, gr.dz, gr.H, sc.theta, m, gr.W, sc.effects.mu_w)
-    drag = walls.column_drag(sc.effects.mu_w, m.mu_s, gr.W,
-                             factor=1.0 if drag_factor is None else drag_factor)
-    v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m, wall_drag=drag)
-    if not g1.any():    # the drag stops the whole column (just above yield): no drag instead
-        v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m)
-    if sc.effects.rheology == "local":      # static zones: the regularised law's creep at mu = 0
-        s_eps = smooth_excess(np.array(-m.mu_s), float(sc.effects.local_eps))[0]
-        creep = (np.sqrt(pressure(m.phi, sc.theta, gr.z)) * m.I_0 * s_eps
-                 / ((m.mu_s + s_eps) * m.mu_2))
-        g1 = np.maximum(g1, creep)
+    walls = kind_of(sc.effects.walls)
+    v1, g1 = _column(problem, drag_factor)
     # Floored (default 1e-12 max g): the column's own tail is no better a start on the wide
     # channels, whose wall column needs a shallower flow instead (docs/numerics.md, "The cold
     # start": no floor 31 / 37 / 41 Newton steps on W = 142, floored 39 / 28 / 28).
@@ -69,6 +58,39 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
     v = v1[ys:ys + ym, None] * shape[None, :]
     a[..., V], a[..., G] = state_from_fields(v, g1[ys:ys + ym, None] + 0.0 * v)
     return make_feasible(problem, X)
+
+
+def _column(problem: HeapFlowProblem, drag_factor: float | None):
+    """(v, g) of the column guess on the problem's z grid, before the floor
+    (:func:`initial_guess`'s column, its wall drag and the local law's creep)."""
+    sc, gr = problem.scene, problem.grid
+    m, walls = sc.material, kind_of(sc.effects.walls)
+    if walls.stick_slip and drag_factor is None:
+        drag_factor = centre_drag_factor(gr.z, gr.dz, gr.H, sc.theta, m, gr.W, sc.effects.mu_w)
+    drag = walls.column_drag(sc.effects.mu_w, m.mu_s, gr.W,
+                             factor=1.0 if drag_factor is None else drag_factor)
+    v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m, wall_drag=drag)
+    if not g1.any():    # the drag stops the whole column (just above yield): no drag instead
+        v1, g1 = column_profile(gr.z, gr.dz, gr.H, sc.theta, m)
+    if sc.effects.rheology == "local":      # static zones: the regularised law's creep at mu = 0
+        s_eps = smooth_excess(np.array(-m.mu_s), float(sc.effects.local_eps))[0]
+        creep = (np.sqrt(pressure(m.phi, sc.theta, gr.z)) * m.I_0 * s_eps
+                 / ((m.mu_s + s_eps) * m.mu_2))
+        g1 = np.maximum(g1, creep)
+    return v1, g1
+
+
+def tail_reaches_floor(problem: HeapFlowProblem, drag_factor: float | None = None,
+                       kind: str | None = None, floor: float = 1e-12) -> bool:
+    """Whether the column guess's creeping tail falls below ``floor`` times its largest g
+    somewhere, so that :func:`initial_guess` cuts it there (a uniform guess has no tail). Where
+    it does, the cold start must close the gap between the floored tail and the solution's,
+    at most one e-fold per pseudo-time step (docs/numerics.md, "The gap the cold start must
+    close"), and ``strategy.DEEP_TAIL_RULE`` applies."""
+    if (kind or "column") == "uniform":
+        return False
+    g1 = _column(problem, drag_factor)[1]
+    return bool(g1.size) and bool(np.any(g1 < floor * float(g1.max())))
 
 
 def perturb(grid, X: PETSc.Vec, rel: float) -> PETSc.Vec:

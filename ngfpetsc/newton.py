@@ -40,7 +40,7 @@ from .multigrid import COARSE_FACTOR_PREFIX, factorise_instead
 from .options import BASE, OptionsScope, dmda_coarsening_ok, preset
 from .presets import reduced_space_ok
 from .problem import HeapFlowProblem
-from .pseudo_transient import SER, shifted_jacobian
+from .pseudo_transient import DEEP_TAIL_RULE, SER, shifted_jacobian
 from .solution import Solution, SolveLog, reason_name
 
 STALL_STEP = 1e-3
@@ -110,7 +110,8 @@ class Run:
     coarser grid's solution interpolated to this one (``Strategy.solve_level`` then runs
     ``Strategy._interpolated_start``); ``ptc_rows``: the rows with PTC's pseudo-time term
     (``pseudo_transient.SER.rows``); ``column_start``: the start is the column guess on
-    friction walls (``Strategy.globalized`` then begins with PTC)."""
+    friction walls (``Strategy.globalized`` then begins with PTC); ``deep_tail``: that guess's
+    tail reaches its floor, and the PTC phases take ``pseudo_transient.DEEP_TAIL_RULE``."""
     phase: str = "newton"
     max_it: int | None = None
     dtau0: float | None = None
@@ -121,6 +122,7 @@ class Run:
     interpolated: bool = False
     ptc_rows: str = "all"
     column_start: bool = False
+    deep_tail: bool = False
 
 
 def newton(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, verbose: bool,
@@ -197,8 +199,11 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
         if dtau0 is None:
             dtau0 = config.ptc_dtau0 if config.ptc_dtau0 is not None else \
                 (LOCAL_PTC_DTAU0 if problem.eliminate_g else PTC_DTAU0)
-        ptc = SER(dtau=dtau0, power=config.ptc_power, rows=run.ptc_rows,
-                  max_growth=math.inf if config.ptc_max_growth is None else config.ptc_max_growth)
+        power, growth = config.ptc_power, config.ptc_max_growth
+        if run.deep_tail:
+            power, growth = DEEP_TAIL_RULE["power"], DEEP_TAIL_RULE["max_growth"]
+        ptc = SER(dtau=dtau0, power=power, rows=run.ptc_rows,
+                  max_growth=math.inf if growth is None else growth)
     step = MeritLineSearch(problem, merit=run.phase == "newton" and config.linesearch != "none",
                            accept_plain=run.accept_plain and config.linesearch != "scaled",
                            monitor=config.precheck_monitor,
@@ -247,6 +252,8 @@ def _phase_record(problem: HeapFlowProblem, run: Run, its: int, code: int, wall:
            "wall_time_s": round(wall, 4)}
     if run.phase == "ptc":
         rec["ptc_rows"] = run.ptc_rows
+        if run.deep_tail:
+            rec["ptc_rule"] = "deep_tail"
     if problem.uses_vi:
         rec["walls"] = "snesvi"
     return rec

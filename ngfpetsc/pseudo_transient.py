@@ -28,10 +28,11 @@ with D = 1 / (row sizes), so it turns into Newton's method (dtau -> infinity, qu
 convergence) as the residual falls. p = 2 (``-ngf_ptc_power``), G uncapped by default
 (``-ngf_ptc_max_growth``). p = 3 with G = 4 and the guess's tail floored at 1e-24 took the cold
 W = 142, H = 140 level from 39 / 28-31 / 28-31 to 20 / 23-26 / 25-26 Newton steps (21.7 /
-23.7 / 24 deg, six runs each), but doubled two cold starts of the robustness matrix, so it
-is not the default (docs/numerics.md, "The cold start"; p = 3 uncapped failed its PTC on
-W = 200, H = 60). The residual is not changed, only the Jacobian, so PTC converges to the
-same discrete solution as Newton. ||D F|| is the row-scaled norm of
+23.7 / 24 deg, six runs each), but doubled two cold starts of the robustness matrix, whose
+guesses have no floored tail: it is the rule of the cold starts whose guess's tail reaches
+its floor alone (:data:`DEEP_TAIL_RULE`; docs/numerics.md, "The cold start"; p = 3 uncapped
+failed its PTC on W = 200, H = 60). The residual is not changed, only the Jacobian, so PTC
+converges to the same discrete solution as Newton. ||D F|| is the row-scaled norm of
 ``HeapFlowProblem.pointwise_error``: the plain 2-norm would ignore the creeping tail.
 
 >>> ser = SER(dtau=1.0, power=2.0)
@@ -51,6 +52,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+
+DEEP_TAIL_RULE = {"power": 3.0, "max_growth": 4.0, "guess_floor": 1e-24}
+"""The pseudo-time rule of a cold start whose column guess's creeping tail reaches its floor
+(``guess.tail_reaches_floor``, ``-ngf_deep_tail_rule``): SER with p = 3, its growth per step
+capped at 4, from the guess floored at 1e-24 instead of ``-ngf_guess_floor``. The floored
+tail lies 20 to 32 e-folds above the solution's at the wall's floor node, which the default
+rule closes at about one e-fold per step; measured together (runs/stress/tail_floor.py,
+docs/numerics.md, "Where the SER-3 rule helps"): on the 9 cases of the robustness matrix whose
+start reaches the floor 8 fewer Newton steps and none more, on the 26 others 7 more, so it is
+not the rule everywhere. Measured from the centre-drag column alone: not with
+``-ngf_guess_drag``, nor for the retried guesses of a failed start."""
 
 
 @dataclass

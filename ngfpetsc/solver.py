@@ -40,11 +40,12 @@ from . import config, interrupt, parallel, restart
 from .column import column_profile, flowing_depth, require_steady_flow
 from .config import OptionError  # noqa: F401  (re-exported: raised by a refused -snes_type)
 from .grid import Grid, create_grid, half_width
-from .guess import initial_guess, make_feasible, perturb
+from .guess import initial_guess, make_feasible, perturb, tail_reaches_floor
 from .multigrid import COARSE_FACTOR_PREFIX
 from .newton import MUMPS_WORKSPACE_RETRIES, Run
 from .options import ROLE_PREFIXES
 from .problem import HeapFlowProblem, stepping_stone_changes
+from .pseudo_transient import DEEP_TAIL_RULE
 from .restart import SavedRun
 from .scene import Scene, SceneError
 from .sequencing import FIRST_DEPTH, depth_steps, extend_depth, levels, prolong
@@ -348,7 +349,16 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         if replicated:      # the stage on every rank's own copy; ``target`` takes its result
             target, grid = grid, scene_grid(scene, H, dx, dz, PETSc.COMM_SELF, mms=mms)
         problem = strategy.problem(sc, grid, mms=mms)
-        X = _stage_start(problem, prev, X0, mms, strategy.config)
+        cfg = strategy.config
+        column_start = prev is None and X0 is None and mms is None \
+            and kind_of(sc.effects.walls).stick_slip
+        # (the rule was measured from the centre-drag column: not with -ngf_guess_drag, nor
+        # for the retries' guesses, Strategy._retry_guesses)
+        deep_tail = column_start and cfg.deep_tail_rule and not problem.eliminate_g \
+            and cfg.guess_drag is None \
+            and tail_reaches_floor(problem, None, cfg.initial_guess, cfg.guess_floor)
+        X = _stage_start(problem, prev, X0, mms, cfg,
+                         floor=DEEP_TAIL_RULE["guess_floor"] if deep_tail else cfg.guess_floor)
         if prev is not None and prev.problem is not None:
             prev.problem.release_assembly()     # the coarser stage is done with assembling
         if verbose and len(stages) > 1:
@@ -359,9 +369,7 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         run = Run(prefix=ROLE_PREFIXES["scene" if on_scene_grid else "coarse"],
                   accept_plain=prev is None or LINESEARCH_PLAIN_ON_REFINED,
                   pointwise_rtol=None if last else intermediate_rtol(strategy.config),
-                  interpolated=interpolated,
-                  column_start=prev is None and X0 is None and mms is None
-                  and kind_of(sc.effects.walls).stick_slip)
+                  interpolated=interpolated, column_start=column_start, deep_tail=deep_tail)
         allow = k == 0 and mms is None
         if own:
             sol, own = _direct_second_order(scene, sc, problem, X, run, strategy, verbose,
@@ -450,10 +458,10 @@ def _finish_second_order(scene: Scene, prev: Solution, strategy: Strategy, verbo
     return sol, stage_record(sol, prev.grid.H, [g.dx, g.dz], **own_scheme(scene))
 
 
-def _stage_start(problem, prev: Solution | None, X0, mms, cfg) -> PETSc.Vec:
+def _stage_start(problem, prev: Solution | None, X0, mms, cfg, floor: float) -> PETSc.Vec:
     """The start of a stage: the previous stage's solution extended in depth or interpolated
     to this grid, a given start, the manufactured solution's guess, or the column guess
-    (``-ngf_guess_drag``, ``-ngf_guess_floor``, ``-ngf_start_perturbation``)."""
+    (``-ngf_guess_drag``, its tail floored at ``floor``, ``-ngf_start_perturbation``)."""
     grid = problem.grid
     start = None if prev is None else prev.start_state
     if prev is not None and prev.grid.H < grid.H:
@@ -465,8 +473,7 @@ def _stage_start(problem, prev: Solution | None, X0, mms, cfg) -> PETSc.Vec:
     if mms is not None:
         from .mms import initial_guess as mms_guess
         return mms_guess(mms, grid)
-    X = initial_guess(problem, drag_factor=cfg.guess_drag, floor=cfg.guess_floor,
-                      kind=cfg.initial_guess)
+    X = initial_guess(problem, drag_factor=cfg.guess_drag, floor=floor, kind=cfg.initial_guess)
     return perturb(problem.grid, X, cfg.start_perturbation)
 
 

@@ -234,7 +234,10 @@ class Strategy:
                                 f"with {factor:g} of the wall drag")
             Xr = initial_guess(problem, drag_factor=factor, kind="column",
                                floor=self.config.guess_floor)
-            retry = self.globalized(problem, Xr, verbose, run)
+            # the default pseudo-time rule: DEEP_TAIL_RULE was measured from the centre-drag
+            # column (W = 142, H = 140, 21.7 deg from the full-drag one with it: 2598 Newton
+            # steps, the theta continuation; 52 without)
+            retry = self.globalized(problem, Xr, verbose, replace(run, deep_tail=False))
             for phase in retry.phases:
                 phase["guess_drag"] = factor
             sol = _absorb(retry, sol)

@@ -50,6 +50,43 @@ def test_a_stage_record_names_its_phases(cold_pair):
     assert f"ptc {phases[-1]['its']}" in stage_summary([stage])
 
 
+def test_the_deep_tail_rule_applies_where_the_guess_tail_reaches_its_floor():
+    """``guess.tail_reaches_floor``: the column guess of W = 142, H = 140 at 1 d falls below
+    1e-12 of its largest g (its tail spans 31 e-folds at 24 deg, runs/stress/tail_floor.md),
+    the paper's W = 19, H = 20 column does not (4 e-folds), a uniform guess has no tail."""
+    from ngfpetsc import config
+    from ngfpetsc.guess import tail_reaches_floor
+    from ngfpetsc.solver import scene_grid
+    from ngfpetsc.strategy import Strategy
+    strategy = Strategy(config.read({}))
+    wide = scene(W=142.0, H=140.0, spacing=1.0, theta=23.7)
+    narrow = scene(W=19.0, H=20.0, spacing=1.0, theta=28.0)
+    p_wide, p_narrow = (strategy.problem(sc, scene_grid(sc, sc.geometry.H, 1.0, 1.0))
+                        for sc in (wide, narrow))
+    assert tail_reaches_floor(p_wide)
+    assert not tail_reaches_floor(p_wide, kind="uniform")
+    assert not tail_reaches_floor(p_narrow)
+    assert tail_reaches_floor(p_narrow, floor=1e-1)          # (4 e-folds span more than 1e-1)
+
+
+def test_the_deep_tail_rule_shortens_the_wide_cold_start(cold_pair):
+    """The W = 142, H = 140, 23.7 deg cold 1 d level takes the deep-tail rule (its record
+    says so) and fewer PTC steps than with ``-ngf_deep_tail_rule 0`` (25 against 28 here;
+    runs/bench/results/cold_start.md has both)."""
+    stage = cold_pair[0].levels[0]
+    assert [p.get("ptc_rule") for p in stage["phases"]] == ["deep_tail"]
+    opts = PETSc.Options()
+    opts.setValue("ngf_deep_tail_rule", "0")
+    try:
+        without = _cold_first_level(0.0)
+    finally:
+        opts.delValue("ngf_deep_tail_rule")
+    assert "ptc_rule" not in without.levels[0]["phases"][-1]
+    assert stage["snes_its"] < without.levels[0]["snes_its"], \
+        (stage["snes_its"], without.levels[0]["snes_its"])
+    assert without.flow_rate() == pytest.approx(cold_pair[0].flow_rate(), rel=1e-8)
+
+
 def test_the_start_perturbation_is_relative_bounded_and_fixed():
     from ngfpetsc.grid import create_grid
     from ngfpetsc.guess import perturb
@@ -182,16 +219,17 @@ def test_a_replicated_first_stage_takes_the_one_rank_path_on_two_ranks(tmp_path,
     assert out["two"]["Q_star"] == pytest.approx(out["one"]["Q_star"], rel=1e-8)
 
 
-EXACT_COLD_START = ["-pc_gmg_direct_points", "20000", "-ngf_ptc_power", "3",
-                    "-ngf_ptc_max_growth", "4", "-ngf_guess_floor", "1e-24"]
-"""docs/usage.md's options for a cold start whose path does not depend on the rank count:
-the cold level factorised (exact Newton steps) and the SER-3 pseudo-time rule."""
+EXACT_COLD_START = ["-pc_gmg_direct_points", "20000"]
+"""docs/usage.md's option for a cold start whose path does not depend on the rank count: the
+cold level factorised (exact Newton steps); W = 142, H = 140 takes the deep-tail rule
+(``pseudo_transient.DEEP_TAIL_RULE``, the SER-3 rule) by default."""
 
 
 def test_exact_cold_start_options_give_one_path_on_one_and_two_ranks(tmp_path):
-    """With the cold 1 d level factorised (exact Newton steps) and the SER-3 rule the
-    pseudo-time path is a smooth function of the start (docs/numerics.md, "Where the rank
-    dependence is", "Exact steps with the step rules measured before"): W = 142, H = 140,
+    """With the cold 1 d level factorised (exact Newton steps) and the deep-tail rule (the
+    SER-3 rule) the pseudo-time path is a smooth function of the start (docs/numerics.md,
+    "Where the rank dependence is", "Exact steps with the step rules measured before"):
+    W = 142, H = 140,
     23.7 deg takes the same Newton steps on one rank, from a start perturbed by 1e-10 and on
     two ranks (24 in each of six runs of cold_start_direct_ser3.md, which also has 3 ranks;
     the default's multigrid steps 28 to 31 there), within 1 for a threshold the path may sit

@@ -9,7 +9,8 @@ dz = max(1 d, the scene's dz)) is built as ``guess.initial_guess`` builds it, be
 floor: the span of its g in e-folds and the number of rows below the floor (1e-12 of its
 maximum, ``-ngf_guess_floor``). The SER-3 rule with the floor at 1e-24 is the remedy of the
 e-fold gap of a floored tail (docs/numerics.md, "The cold start"); the table sets each case's
-Newton steps in ``results/matrix.json`` (the default) against
+Newton steps in ``results/before_deep_tail/matrix.json`` (the default before the deep-tail
+rule, ``pseudo_transient.DEEP_TAIL_RULE``, which this study led to) against
 ``results/direct_cold_level_ser3/matrix.json`` (the cold level factorised, the SER-3 rule),
 ``results/direct_cold_level/matrix.json`` (factorised alone) and
 ``results/ser3_now/matrix.json`` (the SER-3 rule with the default's multigrid). Writes
@@ -79,7 +80,8 @@ def main():
     missing = [c[0] for c in matrix.CASES if any(c[0] not in t for t in runs.values())]
     if missing:
         raise SystemExit(f"cases missing from a matrix result: {', '.join(missing)}")
-    now = {r["case"]: r for r in json.loads((RESULTS / "matrix.json").read_text())}
+    now = {r["case"]: r for r in
+           json.loads((RESULTS / "before_deep_tail" / "matrix.json").read_text())}
     rows = []
     for label, sets, *_ in matrix.CASES:
         row = {"case": label, **column_tail(sets),
@@ -92,7 +94,8 @@ def main():
     mark = lambda n, ok: f"{n}{'' if ok else ' (failed)'}"  # noqa: E731
     md = ["`python runs/stress/tail_floor.py`: the cold start's g on the first stage (its "
           "grid and depth), before its floor (1e-12 of its maximum), and the Newton steps of each "
-          "robustness-matrix case: the default, the cold level factorised "
+          "robustness-matrix case: the default before the deep-tail rule "
+          "(`before_deep_tail`), the cold level factorised "
           "(`direct_cold_level`), factorised with the SER-3 rule (`direct_cold_level_ser3`), "
           "the SER-3 rule with the multigrid's steps (`ser3_now`).",
           "", "| case | first stage (dx, dz, H) | span of g, e-folds | rows below the floor "
