@@ -97,10 +97,13 @@ OPTIONS: tuple[Option, ...] = (
            shown_default="the centre's share, column.centre_drag_factor"),
     Option("guess_floor", float, "the column guess's g is floored at this fraction of its "
            "maximum (its creeping tail below)", 1e-12, bounds=(1e-200, 1.0)),
-    Option("deep_tail_rule", bool, "a cold start whose column guess's tail reaches that floor "
-           "takes the pseudo-time rule pseudo_transient.DEEP_TAIL_RULE (SER power 3, growth "
-           "capped at 4, the guess floored at 1e-24) instead of -ngf_ptc_power, "
-           "-ngf_ptc_max_growth and -ngf_guess_floor; 0: those everywhere", True),
+    Option("deep_tail_rule", bool, "a cold start from the centre-drag column guess on "
+           "friction walls (non-local law) whose tail reaches the guess's floor takes the "
+           "pseudo-time rule pseudo_transient.DEEP_TAIL_RULE (SER power 3, growth capped at 4, "
+           "the guess floored at 1e-24); 0: the options above everywhere (the default when "
+           "-ngf_ptc_power, -ngf_ptc_max_growth or -ngf_guess_floor is given)", True,
+           shown_default="1 unless -ngf_ptc_power, -ngf_ptc_max_growth or -ngf_guess_floor is "
+           "given"),
     Option("start_perturbation", float, "multiply a cold start's state by 1 + this times a "
            "fixed pseudo-random number in [-1, 1] per unknown (a test of how the Newton path "
            "depends on roundoff)", 0.0, bounds=(-1e-2, 1e-2)),
@@ -111,6 +114,9 @@ OPTIONS: tuple[Option, ...] = (
            "read (a misspelling, or an option of a path this run did not take)", False),
 )
 BY_NAME = {o.name: o for o in OPTIONS}
+DEEP_TAIL_OPTIONS = ("ptc_power", "ptc_max_growth", "guess_floor")
+"""The options whose values ``-ngf_deep_tail_rule`` replaces where it applies: given on the
+command line, they switch it off unless it is given too."""
 
 
 @dataclass(frozen=True)
@@ -189,6 +195,10 @@ def read(scene_solver: dict | None = None) -> SolverConfig:
                                   f"[{'-inf' if low is None else f'{low:g}'}, "
                                   f"{'inf' if high is None else f'{high:g}'}]")
         values[o.name] = o.kind(value) if value is not None else None
+    # a pseudo-time rule given on the command line is measured as given (user options win)
+    if not opts.hasName("ngf_deep_tail_rule") and any(
+            opts.hasName("ngf_" + name) for name in DEEP_TAIL_OPTIONS):
+        values["deep_tail_rule"] = False
     return SolverConfig(**values)
 
 

@@ -39,9 +39,10 @@ def initial_guess(problem: HeapFlowProblem, drag_factor: float | None = None,
     sc, gr = problem.scene, problem.grid
     walls = kind_of(sc.effects.walls)
     v1, g1 = _column(problem, drag_factor)
-    # Floored (default 1e-12 max g): the column's own tail is no better a start on the wide
-    # channels, whose wall column needs a shallower flow instead (docs/numerics.md, "The cold
-    # start": no floor 31 / 37 / 41 Newton steps on W = 142, floored 39 / 28 / 28).
+    # Floored (default 1e-12 max g; 1e-24 under the deep-tail rule, solver._run_stages): the
+    # column's own tail is no better a start on the wide channels, whose wall column needs a
+    # shallower flow instead (docs/numerics.md, "The cold start": no floor 31 / 37 / 41 Newton
+    # steps on W = 142, floored at 1e-12 39 / 28 / 28, with the default pseudo-time rule).
     g1 = np.maximum(g1, max(floor * float(g1.max()), G_FLOOR))  # inside the domain
     X = gr.da.createGlobalVec()
     (xs, ys), (xm, ym) = gr.da.getCorners()
@@ -86,7 +87,7 @@ def tail_reaches_floor(problem: HeapFlowProblem, drag_factor: float | None = Non
     somewhere, so that :func:`initial_guess` cuts it there (a uniform guess has no tail). Where
     it does, the cold start must close the gap between the floored tail and the solution's,
     at most one e-fold per pseudo-time step (docs/numerics.md, "The gap the cold start must
-    close"), and ``strategy.DEEP_TAIL_RULE`` applies."""
+    close"), and ``pseudo_transient.DEEP_TAIL_RULE`` applies."""
     if (kind or "column") == "uniform":
         return False
     g1 = _column(problem, drag_factor)[1]

@@ -52,7 +52,7 @@ def test_a_stage_record_names_its_phases(cold_pair):
 
 def test_the_deep_tail_rule_applies_where_the_guess_tail_reaches_its_floor():
     """``guess.tail_reaches_floor``: the column guess of W = 142, H = 140 at 1 d falls below
-    1e-12 of its largest g (its tail spans 31 e-folds at 24 deg, runs/stress/tail_floor.md),
+    1e-12 of its largest g (its tail spans 31 e-folds at 24 deg in runs/stress/tail_floor.md),
     the paper's W = 19, H = 20 column does not (4 e-folds), a uniform guess has no tail."""
     from ngfpetsc import config
     from ngfpetsc.guess import tail_reaches_floor
@@ -72,7 +72,7 @@ def test_the_deep_tail_rule_applies_where_the_guess_tail_reaches_its_floor():
 def test_the_deep_tail_rule_shortens_the_wide_cold_start(cold_pair):
     """The W = 142, H = 140, 23.7 deg cold 1 d level takes the deep-tail rule (its record
     says so) and fewer PTC steps than with ``-ngf_deep_tail_rule 0`` (25 against 28 here;
-    runs/bench/results/cold_start.md has both)."""
+    22 to 26 in runs/bench/results/cold_start.md, 28 to 31 before the rule)."""
     stage = cold_pair[0].levels[0]
     assert [p.get("ptc_rule") for p in stage["phases"]] == ["deep_tail"]
     opts = PETSc.Options()
@@ -232,8 +232,8 @@ def test_exact_cold_start_options_give_one_path_on_one_and_two_ranks(tmp_path):
     W = 142, H = 140,
     23.7 deg takes the same Newton steps on one rank, from a start perturbed by 1e-10 and on
     two ranks (24 in each of six runs of cold_start_direct_ser3.md, which also has 3 ranks;
-    the default's multigrid steps 28 to 31 there), within 1 for a threshold the path may sit
-    next to, and at most 26."""
+    the default's multigrid steps 22 to 26 in cold_start.md), within 1 for a threshold the
+    path may sit next to, and at most 26."""
     from conftest import read_summary, run_cli
     counts = {}
     for name, ranks, extra in (("one", None, []), ("perturbed", None,
@@ -247,4 +247,4 @@ def test_exact_cold_start_options_give_one_path_on_one_and_two_ranks(tmp_path):
         assert [p["phase"] for p in first["phases"]] == ["ptc"]       # no fallback
         counts[name] = first["snes_its"]
     assert max(counts.values()) - min(counts.values()) <= 1, counts
-    assert max(counts.values()) <= 26, counts        # (against 28 to 31 with the default)
+    assert max(counts.values()) <= 26, counts        # (28 to 31 before the deep-tail rule)

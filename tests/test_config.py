@@ -19,6 +19,23 @@ def test_precedence_code_then_scene_then_command_line():
     assert config.read({}).ptc_max_growth is None and config.read({}).guess_floor == 1e-12
 
 
+@pytest.mark.parametrize("name", config.DEEP_TAIL_OPTIONS)
+def test_a_pseudo_time_rule_given_switches_the_deep_tail_rule_off(name):
+    """The deep-tail rule replaces -ngf_ptc_power, -ngf_ptc_max_growth and -ngf_guess_floor
+    where it applies; one of them given means a rule to measure as given (the rule off),
+    unless -ngf_deep_tail_rule is given as well."""
+    opts = PETSc.Options()
+    assert config.read({}).deep_tail_rule
+    opts.setValue("ngf_" + name, {"guess_floor": "1e-16"}.get(name, "3"))
+    try:
+        assert not config.read({}).deep_tail_rule
+        opts.setValue("ngf_deep_tail_rule", "1")
+        assert config.read({}).deep_tail_rule
+    finally:
+        opts.delValue("ngf_" + name)
+        opts.delValue("ngf_deep_tail_rule")
+
+
 def test_a_value_outside_the_choices_names_the_option():
     opts = PETSc.Options()
     opts.setValue("ngf_linesearch", "armijo")
