@@ -14,6 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
+from .pseudo_transient import DEEP_TAIL_RULE
+
 
 class OptionError(ValueError):
     """A PETSc option with a value ngfpetsc cannot use (the message names it)."""
@@ -114,9 +116,10 @@ OPTIONS: tuple[Option, ...] = (
            "read (a misspelling, or an option of a path this run did not take)", False),
 )
 BY_NAME = {o.name: o for o in OPTIONS}
-DEEP_TAIL_OPTIONS = ("ptc_power", "ptc_max_growth", "guess_floor")
-"""The options whose values ``-ngf_deep_tail_rule`` replaces where it applies: given on the
-command line, they switch it off unless it is given too."""
+DEEP_TAIL_OPTIONS = tuple(DEEP_TAIL_RULE)
+"""The options whose values ``-ngf_deep_tail_rule`` replaces where it applies
+(``pseudo_transient.DEEP_TAIL_RULE``'s keys): given on the command line, they switch it off
+unless it is given too."""
 
 
 @dataclass(frozen=True)

@@ -201,7 +201,7 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
                 (LOCAL_PTC_DTAU0 if problem.eliminate_g else PTC_DTAU0)
         power, growth = config.ptc_power, config.ptc_max_growth
         if run.deep_tail:
-            power, growth = DEEP_TAIL_RULE["power"], DEEP_TAIL_RULE["max_growth"]
+            power, growth = DEEP_TAIL_RULE["ptc_power"], DEEP_TAIL_RULE["ptc_max_growth"]
         ptc = SER(dtau=dtau0, power=power, rows=run.ptc_rows,
                   max_growth=math.inf if growth is None else growth)
     step = MeritLineSearch(problem, merit=run.phase == "newton" and config.linesearch != "none",

@@ -54,10 +54,12 @@ import math
 from dataclasses import dataclass
 
 
-DEEP_TAIL_RULE = {"power": 3.0, "max_growth": 4.0, "guess_floor": 1e-24}
+DEEP_TAIL_RULE = {"ptc_power": 3.0, "ptc_max_growth": 4.0, "guess_floor": 1e-24}
 """The pseudo-time rule of a cold start whose column guess's creeping tail reaches its floor
 (``guess.tail_reaches_floor``, ``-ngf_deep_tail_rule``): SER with p = 3, its growth per step
-capped at 4, from the guess floored at 1e-24 instead of ``-ngf_guess_floor``. The floored
+capped at 4, from the guess floored at 1e-24, in place of the solver configuration's fields
+(``config.SolverConfig``) of the same names, ``-ngf_ptc_power``, ``-ngf_ptc_max_growth`` and
+``-ngf_guess_floor`` (given, they switch the rule off: ``config.read``). The floored
 tail lies 20 to 32 e-folds above the solution's at the wall's floor node, which the default
 rule closes at about one e-fold per step; measured together (runs/stress/tail_floor.py,
 docs/numerics.md, "Where the SER-3 rule helps"): on the 9 cases of the robustness matrix whose

@@ -352,11 +352,7 @@ def _run_stages(scene: Scene, stages: list, prev: Solution | None, X0, mms, comm
         cfg = strategy.config
         column_start = prev is None and X0 is None and mms is None \
             and kind_of(sc.effects.walls).stick_slip
-        # (the rule was measured from the centre-drag column: not with -ngf_guess_drag, nor
-        # for the retries' guesses, Strategy._retry_guesses)
-        deep_tail = column_start and cfg.deep_tail_rule and not problem.eliminate_g \
-            and cfg.guess_drag is None \
-            and tail_reaches_floor(problem, None, cfg.initial_guess, cfg.guess_floor)
+        deep_tail = column_start and _deep_tail(problem, cfg)
         X = _stage_start(problem, prev, X0, mms, cfg,
                          floor=DEEP_TAIL_RULE["guess_floor"] if deep_tail else cfg.guess_floor)
         if prev is not None and prev.problem is not None:
@@ -456,6 +452,15 @@ def _finish_second_order(scene: Scene, prev: Solution, strategy: Strategy, verbo
     sol = replace(sol, nodal_X=prev.X, reason=sol.reason if sol.converged else sol.reason
                   + " (in the last stage: the second-order scheme from the nodal solution)")
     return sol, stage_record(sol, prev.grid.H, [g.dx, g.dz], **own_scheme(scene))
+
+
+def _deep_tail(problem: HeapFlowProblem, cfg) -> bool:
+    """Whether a cold start from the column guess takes ``pseudo_transient.DEEP_TAIL_RULE``:
+    with ``-ngf_deep_tail_rule``, the non-local law and the centre-drag column (the rule was
+    measured from it: not with ``-ngf_guess_drag``, nor for the retries' guesses,
+    ``Strategy._retry_guesses``), where that column's tail reaches its floor."""
+    return cfg.deep_tail_rule and not problem.eliminate_g and cfg.guess_drag is None \
+        and tail_reaches_floor(problem, None, cfg.initial_guess, cfg.guess_floor)
 
 
 def _stage_start(problem, prev: Solution | None, X0, mms, cfg, floor: float) -> PETSc.Vec:
