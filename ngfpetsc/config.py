@@ -52,6 +52,15 @@ OPTIONS: tuple[Option, ...] = (
     Option("ptc_power", float, "SER exponent: dtau grows like (residual ratio)^power", 2.0),
     Option("ptc_max_growth", float, "largest factor by which SER lengthens dtau in one step",
            None, bounds=(1.0, None), shown_default="none: uncapped"),
+    Option("ptc_late_dtau", float, "from this dtau on, SER's growth per step is capped at "
+           "-ngf_ptc_late_max_growth instead", None, bounds=(0.0, None),
+           shown_default="none: never"),
+    Option("ptc_late_max_growth", float, "SER's cap from -ngf_ptc_late_dtau on", None,
+           bounds=(1.0, None), shown_default="none: uncapped"),
+    Option("ptc_linear_step_dtau", float, "from this dtau on, a pseudo-transient phase moves "
+           "the nodes where its step lowers ln g linearly in (v, g), as -ngf_fluidity_step "
+           "linear does in Newton phases", None, bounds=(0.0, None),
+           shown_default="none: never"),
     Option("warm_ptc_dtau0", float,
            "first pseudo-time step of a warm start (sweeps, flow-rate control) from pointwise "
            "error 1e-2 or more; a closer start's is longer in proportion", 1000.0),
@@ -60,7 +69,8 @@ OPTIONS: tuple[Option, ...] = (
            choices=("merit", "scaled", "none")),
     Option("fluidity_step", str, "how a Newton phase's step moves a node where it lowers ln g: "
            "linearly in (v, g), the step of the physical fields (linear), or in (ell, ln g) like "
-           "every other node (log); pseudo-transient phases always step in (ell, ln g)",
+           "every other node (log); pseudo-transient phases step in (ell, ln g) (but see "
+           "-ngf_ptc_linear_step_dtau)",
            "linear", choices=("linear", "log")),
     Option("final_step_safety", float, "a Newton step from a pointwise error e within "
            "reach of its stage's tolerance tol (newton.FINAL_STEP_WINDOW) takes its Krylov "
@@ -102,10 +112,12 @@ OPTIONS: tuple[Option, ...] = (
     Option("deep_tail_rule", bool, "a cold start from the centre-drag column guess on "
            "friction walls (non-local law) whose tail reaches the guess's floor takes the "
            "pseudo-time rule pseudo_transient.DEEP_TAIL_RULE (SER power 3, growth capped at 4, "
-           "the guess floored at 1e-24); 0: the options above everywhere (the default when "
-           "-ngf_ptc_power, -ngf_ptc_max_growth or -ngf_guess_floor is given)", True,
-           shown_default="1 unless -ngf_ptc_power, -ngf_ptc_max_growth or -ngf_guess_floor is "
-           "given"),
+           "at 16 from dtau 300, the linear fluidity step from dtau 3000, the guess floored at "
+           "1e-24); 0: the options above everywhere (the default when one of the options it "
+           "replaces is given)", True,
+           shown_default="1 unless one of -ngf_ptc_power, -ngf_ptc_max_growth, "
+           "-ngf_ptc_late_dtau, -ngf_ptc_late_max_growth, -ngf_ptc_linear_step_dtau, "
+           "-ngf_guess_floor is given"),
     Option("start_perturbation", float, "multiply a cold start's state by 1 + this times a "
            "fixed pseudo-random number in [-1, 1] per unknown (a test of how the Newton path "
            "depends on roundoff)", 0.0, bounds=(-1e-2, 1e-2)),
@@ -136,6 +148,9 @@ class SolverConfig:
     ptc_dtau0: float | None
     ptc_power: float
     ptc_max_growth: float | None
+    ptc_late_dtau: float | None
+    ptc_late_max_growth: float | None
+    ptc_linear_step_dtau: float | None
     warm_ptc_dtau0: float
     linesearch: str
     fluidity_step: str

@@ -16,6 +16,7 @@ from petsc4py import PETSc
 
 from . import parallel
 from .problem import _EVENTS, HeapFlowProblem
+from .pseudo_transient import SER
 from .grid import G, V, fluidity_falls_linearly
 from .wall_friction import held_active
 
@@ -30,7 +31,11 @@ class MeritLineSearch:
     """Step control of one Newton phase (see the module docstring and :meth:`precheck`)."""
 
     def __init__(self, problem: HeapFlowProblem, merit: bool = True, accept_plain: bool = True,
-                 monitor: bool = False, fluidity_step: str = "log"):
+                 monitor: bool = False, fluidity_step: str = "log",
+                 pseudo_time: SER | None = None, linear_step_dtau: float | None = None):
+        """``pseudo_time``, ``linear_step_dtau``: a PTC phase's controller, and the dtau from
+        which its steps move the fluidity linearly (``-ngf_ptc_linear_step_dtau``; None:
+        never)."""
         self.problem = problem
         self.merit = merit
         self.accept_plain = accept_plain
@@ -38,7 +43,18 @@ class MeritLineSearch:
         if fluidity_step not in ("log", "linear"):
             raise ValueError(f"fluidity_step: {fluidity_step!r} is not 'log' or 'linear'")
         self.fluidity_step = fluidity_step
+        self.pseudo_time, self.linear_step_dtau = pseudo_time, linear_step_dtau
         self.last_step = 1.0           # the step length the last pre-check chose
+
+    @property
+    def linear(self) -> bool:
+        """Whether this step moves the nodes where it lowers ln g linearly in (v, g):
+        ``fluidity_step = "linear"``, or a PTC phase's dtau at ``linear_step_dtau`` or above
+        (its Jacobian's shift is that of the current dtau)."""
+        if self.fluidity_step == "linear":
+            return True
+        return (self.pseudo_time is not None and self.linear_step_dtau is not None
+                and self.pseudo_time.dtau >= self.linear_step_dtau)
 
     @property
     def _moved(self) -> bool:
@@ -46,7 +62,7 @@ class MeritLineSearch:
         Y = X - (the chosen point). SNES's own evaluation at X - Y then differs from the trial
         point's in the last bits and costs a residual more per step (0.06 s of all residuals
         at W = 142, 0.5 d)."""
-        return self.problem.eliminate_g or self.fluidity_step == "linear"
+        return self.problem.eliminate_g or self.linear
 
     def precheck(self, X, Y):
         """The step length of each Newton step (SNES then takes X - Y with the basic line search).
@@ -67,7 +83,8 @@ class MeritLineSearch:
         4. Local law (``eliminate_g``): every trial point has its g put on the root of its row
            (``HeapFlowProblem.eliminate_fluidity``), and Y is replaced by X - (the chosen trial
            point).
-        5. ``fluidity_step = "linear"`` (Newton phases, ``-ngf_fluidity_step``): every trial
+        5. ``linear`` (Newton phases, ``-ngf_fluidity_step``; PTC phases from dtau =
+           ``linear_step_dtau`` on, ``-ngf_ptc_linear_step_dtau``): every trial
            point moves the nodes where the step lowers ln g linearly in (v, g)
            (``grid.fluidity_falls_linearly``), the path tangent to the Newton step at alpha = 0
            (so the Armijo condition keeps its meaning), and Y becomes X - (the chosen point).
@@ -170,12 +187,12 @@ class MeritLineSearch:
             a[:, wall, 0] = np.maximum(a[:, wall, 0], 0.0)
 
     def _trial(self, T: PETSc.Vec, X: PETSc.Vec, Y: PETSc.Vec, a: float):
-        """T = X - a Y (with ``fluidity_step = "linear"`` moved linearly in (v, g) where it
+        """T = X - a Y (with :attr:`linear` moved linearly in (v, g) where it
         lowers ln g, ``grid.fluidity_falls_linearly``), projected onto the wall bounds (VI)
         and, for the local law, with every g on the root of its row
         (``HeapFlowProblem.eliminate_fluidity``)."""
         pb = self.problem
-        if self.fluidity_step == "linear":
+        if self.linear:
             x = X.getArray(readonly=True).reshape(-1, 2)
             y = Y.getArray(readonly=True).reshape(-1, 2)
             t = T.getArray().reshape(-1, 2)

@@ -27,6 +27,10 @@ reachable, e.g. ``-gmg_mg_levels_ksp_max_it 2`` or ``-gmg_pc_mg_cycle_type w``. 
 
 * ``-pc_gmg_coarse_points <1500>``: coarsen until a level has at most this many points (a grid
   no larger than that is factorised by the coarse solver alone).
+* ``-pc_gmg_residual_check <0>``: the Krylov stop's check (:class:`ScaledResidualCheck`,
+  installed by the solver on a left-preconditioned KSP): a solve that the preconditioned norm
+  calls converged goes on while its row-scaled true residual is above this fraction of its
+  start and still falling; 0: off (the default, see the class).
 
 The solver itself runs the ``lu`` preset instead of this one on grids of at most
 ``-pc_gmg_direct_points`` (default 5000) points (:func:`factorise_instead`).
@@ -37,6 +41,8 @@ are not on the grid (and under SNESVI the SNES has no DM).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import scipy.sparse as sp
 from petsc4py import PETSc
@@ -44,6 +50,8 @@ from petsc4py import PETSc
 from .presets import MUMPS_ORDERING
 
 COARSE_POINTS = 1500
+RESIDUAL_CHECK = 0.0
+"""Default of ``-pc_gmg_residual_check`` (:class:`ScaledResidualCheck`): off."""
 DIRECT_POINTS = 5000
 """Grids of at most this many points are solved with the lu preset (:func:`factorise_instead`)."""
 
@@ -358,6 +366,84 @@ class GalerkinMG:
         for obj in (self.inner, self.As, self.work, self.d):
             if obj is not None:
                 obj.destroy()
+
+
+class ScaledResidualCheck:
+    """KSP convergence test of a left-preconditioned Krylov solve with :class:`GalerkinMG`:
+    PETSc's default test on the preconditioned residual norm (rtol, atol, dtol), with one check
+    before it stops.
+
+    Left-preconditioned GMRES measures ||M^-1 (b - A x)||, and an ILU(0) smoother with a small
+    pivot (the row-scaled cold start of W = 142, H = 140, 1 d, the 9th PTC step: on 3 ranks
+    ||M^-1 b|| was 3.9e7 against 4e2 to 8e2 at the steps around it, on one rank 2.3e4) makes
+    that norm one spike: one iteration removes it, the test reports CONVERGED_RTOL, and the
+    true residual has not moved (||r|| / ||b|| = 1.000003; the Newton step was a null step).
+    So where the default test would stop, the row-scaled true residual ||D (b - A x)|| (D the
+    preconditioner's row scaling, ``GalerkinMG.d``) is computed (``KSPBuildResidual``: one
+    product more), and the solve goes on while it exceeds ``bound`` times ||D b|| and fell by
+    more than 10 % since the last check (so a solve that cannot get there stops, as it would
+    have). With 0.5 the W = 142, 23.7 deg cold level took 20 instead of 21 steps on 3 ranks
+    and the robustness matrix's cases the same steps or fewer, but the warm start of W = 142,
+    1 d from 30 to 29.5 deg failed its PTC (100 Newton steps with the cold fallback, 17
+    without the check; also with 0.9 and 0.99: the null steps the check removes were what
+    held that warm PTC back). So it is off by default (docs/numerics.md, "The cold start")."""
+
+    def __init__(self, bound: float):
+        self.bound = bound
+        self.start = self.scaled_rhs = self.last = None
+        self.work = self.residual = None   # (no reference to the KSP or its PC is kept)
+
+    def _scaled_norm(self, v: PETSc.Vec, d: PETSc.Vec) -> float:
+        self.work.pointwiseMult(v, d)
+        return self.work.norm()
+
+    def __call__(self, ksp: PETSc.KSP, its: int, rnorm: float):
+        R = PETSc.KSP.ConvergedReason
+        rtol, atol, dtol, _ = ksp.getTolerances()
+        context = ksp.getPC().getPythonContext()
+        d = None if context.direct else context.d
+        if its == 0:
+            self.start, self.last, self.scaled_rhs = rnorm, None, None
+            if d is not None:
+                if self.work is None:
+                    self.work, self.residual = ksp.getRhs().duplicate(), ksp.getRhs().duplicate()
+                self.scaled_rhs = self._scaled_norm(ksp.getRhs(), d)
+            return R.ITERATING
+        if not math.isfinite(rnorm):
+            return R.DIVERGED_NANORINF
+        if rnorm <= max(rtol * self.start, atol):
+            if self.scaled_rhs:
+                ratio = self._scaled_norm(ksp.buildResidual(self.residual), d) / self.scaled_rhs
+                falling = self.last is None or ratio < 0.9 * self.last
+                self.last = ratio
+                if ratio > self.bound and falling:
+                    return R.ITERATING
+            return R.CONVERGED_ATOL if rnorm <= atol else R.CONVERGED_RTOL
+        if rnorm > dtol * self.start:
+            return R.DIVERGED_DTOL
+        return R.ITERATING
+
+
+def install_residual_check(ksp: PETSc.KSP) -> ScaledResidualCheck | None:
+    """Give ``ksp`` the :class:`ScaledResidualCheck` if its preconditioner is
+    :class:`GalerkinMG`, it preconditions from the left, the check is on
+    (``-pc_gmg_residual_check``) and no convergence test was chosen
+    (``-ksp_convergence_test``). Returns the check (None: not installed)."""
+    pc = ksp.getPC()
+    if pc.getType() != PETSc.PC.Type.PYTHON or ksp.getPCSide() != PETSc.PC.Side.LEFT:
+        return None
+    context = pc.getPythonContext()
+    if not isinstance(context, GalerkinMG):
+        return None
+    if PETSc.Options(ksp.getOptionsPrefix()).hasName("ksp_convergence_test"):
+        return None
+    bound = PETSc.Options(pc.getOptionsPrefix()).getReal("pc_gmg_residual_check",
+                                                          RESIDUAL_CHECK)
+    if bound <= 0.0:
+        return None
+    check = ScaledResidualCheck(bound)
+    ksp.setConvergenceTest(check)
+    return check
 
 
 def factorise_instead(da: PETSc.DMDA, scene_options: dict | None = None,

@@ -36,7 +36,7 @@ from . import interrupt, parallel
 from .config import OptionError, SolverConfig
 from .grid import Grid
 from .linesearch import MeritLineSearch
-from .multigrid import COARSE_FACTOR_PREFIX, factorise_instead
+from .multigrid import COARSE_FACTOR_PREFIX, factorise_instead, install_residual_check
 from .options import BASE, OptionsScope, dmda_coarsening_ok, preset
 from .presets import reduced_space_ok
 from .problem import HeapFlowProblem
@@ -199,15 +199,19 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
         if dtau0 is None:
             dtau0 = config.ptc_dtau0 if config.ptc_dtau0 is not None else \
                 (LOCAL_PTC_DTAU0 if problem.eliminate_g else PTC_DTAU0)
-        power, growth = config.ptc_power, config.ptc_max_growth
+        rule = {name: getattr(config, name) for name in DEEP_TAIL_RULE}
         if run.deep_tail:
-            power, growth = DEEP_TAIL_RULE["ptc_power"], DEEP_TAIL_RULE["ptc_max_growth"]
-        ptc = SER(dtau=dtau0, power=power, rows=run.ptc_rows,
-                  max_growth=math.inf if growth is None else growth)
+            rule.update(DEEP_TAIL_RULE)
+        ptc = SER(dtau=dtau0, power=rule["ptc_power"], rows=run.ptc_rows,
+                  max_growth=_unbounded(rule["ptc_max_growth"]),
+                  late_dtau=_unbounded(rule["ptc_late_dtau"]),
+                  late_max_growth=_unbounded(rule["ptc_late_max_growth"]))
     step = MeritLineSearch(problem, merit=run.phase == "newton" and config.linesearch != "none",
                            accept_plain=run.accept_plain and config.linesearch != "scaled",
                            monitor=config.precheck_monitor,
-                           fluidity_step=config.fluidity_step if run.phase == "newton" else "log")
+                           fluidity_step=config.fluidity_step if run.phase == "newton" else "log",
+                           pseudo_time=ptc,
+                           linear_step_dtau=rule["ptc_linear_step_dtau"] if ptc else None)
     label = run.label
     with OptionsScope(defaults, linear_solver_options(problem, run.prefix), extra or {},
                       sc.solver["options"], prefix=run.prefix) as scope:
@@ -243,6 +247,11 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
         for obj in (snes, F, J):
             obj.destroy()
     return sol
+
+
+def _unbounded(value: float | None) -> float:
+    """An optional bound of the configuration as a number (None: no bound)."""
+    return math.inf if value is None else value
 
 
 def _phase_record(problem: HeapFlowProblem, run: Run, its: int, code: int, wall: float) -> dict:
@@ -295,6 +304,7 @@ def _make_snes(problem: HeapFlowProblem, step: MeritLineSearch, ptc: SER | None,
             f"{snes.getType()} would drop the wall bound v >= 0. Leave -snes_type out, or "
             "use solver.complementarity = 'semismooth'")
     snes.setLineSearchPreCheck(step.precheck)
+    install_residual_check(snes.getKSP())
     return snes, F, J
 
 

@@ -47,6 +47,9 @@ converges to the same discrete solution as Newton. ||D F|| is the row-scaled nor
 >>> capped = SER(dtau=1.0, power=3.0, max_growth=4.0)
 >>> capped.update(4.0), capped.update(2.0), capped.update(1.6)   # 2^3 = 8 capped at 4; 1.25^3
 (1.0, 4.0, 7.8125)
+>>> late = SER(dtau=1.0, power=3.0, max_growth=4.0, late_dtau=4.0, late_max_growth=16.0)
+>>> late.update(8.0), late.update(4.0), late.update(1.0)   # 8 capped at 4; then 4^3 at 16
+(1.0, 4.0, 64.0)
 """
 from __future__ import annotations
 
@@ -54,18 +57,25 @@ import math
 from dataclasses import dataclass
 
 
-DEEP_TAIL_RULE = {"ptc_power": 3.0, "ptc_max_growth": 4.0, "guess_floor": 1e-24}
+DEEP_TAIL_RULE = {"ptc_power": 3.0, "ptc_max_growth": 4.0, "ptc_late_dtau": 300.0,
+                  "ptc_late_max_growth": 16.0, "ptc_linear_step_dtau": 3000.0,
+                  "guess_floor": 1e-24}
 """The pseudo-time rule of a cold start whose column guess's creeping tail reaches its floor
-(``guess.tail_reaches_floor``, ``-ngf_deep_tail_rule``): SER with p = 3, its growth per step
-capped at 4, from the guess floored at 1e-24, in place of the solver configuration's fields
-(``config.SolverConfig``) of the same names, ``-ngf_ptc_power``, ``-ngf_ptc_max_growth`` and
-``-ngf_guess_floor`` (given, they switch the rule off: ``config.read``). The floored
-tail lies 20 to 32 e-folds above the solution's at the wall's floor node, which the default
-rule closes at about one e-fold per step; measured together (runs/stress/tail_floor.py,
-docs/numerics.md, "Where the SER-3 rule helps"): on the 9 cases of the robustness matrix whose
-start reaches the floor 8 fewer Newton steps and none more, on the 26 others 7 more, so it is
-not the rule everywhere. Measured from the centre-drag column alone: not with
-``-ngf_guess_drag``, nor for the retried guesses of a failed start."""
+(``guess.tail_reaches_floor``, ``-ngf_deep_tail_rule``), in place of the solver
+configuration's fields (``config.SolverConfig``) of the same names (``-ngf_<key>``; given,
+they switch the rule off: ``config.read``): SER with p = 3, its growth per step capped at 4
+while dtau < 300 and at 16 from there, the linear fluidity step (``grid.fluidity_falls_linearly``)
+from dtau = 3000 on, from the guess floored at 1e-24. The floored tail lies 20 to 32 e-folds
+above the solution's at the wall's floor node, which the default rule closes at about one
+e-fold per step. Measured together (runs/stress/tail_floor.py, runs/bench/cold_start.py,
+docs/numerics.md, "The cold start"): SER-3 capped at 4 alone took 8 of the 9 robustness-matrix
+cases whose start reaches the floor to fewer Newton steps and none to more, and 7 of the 26
+others to more, so it is not the rule everywhere; the late cap and the late linear step took
+W = 142, H = 140 at 1 d from 20 / 22-26 / 25-26 to 19 / 19-20 / 20 steps (21.7 / 23.7 /
+24 deg, 1 to 3 ranks and perturbed starts), where a cap of 16 from the first step cost the
+deep W = 19 cases a step and the linear step from dtau = 300 failed PTC on 2 and 3 ranks.
+Measured from the centre-drag column alone: not with ``-ngf_guess_drag``, nor for the
+retried guesses of a failed start."""
 
 
 @dataclass
@@ -82,6 +92,9 @@ class SER:
     max_dtau: float = 1e14
     max_growth: float = math.inf
     """The largest factor by which one step lengthens dtau."""
+    late_dtau: float = math.inf
+    late_max_growth: float = math.inf
+    """From dtau >= ``late_dtau`` on, the largest factor is ``late_max_growth`` instead."""
     last: float | None = None
     rows: str = "all"
     """Rows with the pseudo-time term: "all", or "fluidity" (the g rows only)."""
@@ -90,7 +103,8 @@ class SER:
         """Record the scaled residual norm of the new iterate; returns the next dtau."""
         if self.last is not None and norm > 0:
             ratio = self.last / norm
-            growth = min(ratio ** self.power, self.max_growth) if ratio > 1.0 else ratio
+            cap = self.late_max_growth if self.dtau >= self.late_dtau else self.max_growth
+            growth = min(ratio ** self.power, cap) if ratio > 1.0 else ratio
             self.dtau = min(self.dtau * growth, self.max_dtau)
         self.last = norm
         return self.dtau

@@ -71,10 +71,14 @@ def test_the_deep_tail_rule_applies_where_the_guess_tail_reaches_its_floor():
 
 def test_the_deep_tail_rule_shortens_the_wide_cold_start(cold_pair):
     """The W = 142, H = 140, 23.7 deg cold 1 d level takes the deep-tail rule (its record
-    says so) and fewer PTC steps than with ``-ngf_deep_tail_rule 0`` (25 against 28 here;
-    22 to 26 in runs/bench/results/cold_start.md, 28 to 31 before the rule)."""
+    says so), at most the cold-start issue's 20 Newton steps from both starts (20 and 20
+    here; 19 to 20 on 1 to 3 ranks in runs/bench/results/cold_start.md; 25 with the rule of
+    the round before, SER-3 capped at 4 throughout without the late linear step), and fewer
+    than with ``-ngf_deep_tail_rule 0`` (28)."""
     stage = cold_pair[0].levels[0]
     assert [p.get("ptc_rule") for p in stage["phases"]] == ["deep_tail"]
+    assert max(sol.levels[0]["snes_its"] for sol in cold_pair) <= 20, \
+        [sol.levels[0]["snes_its"] for sol in cold_pair]
     opts = PETSc.Options()
     opts.setValue("ngf_deep_tail_rule", "0")
     try:
@@ -248,3 +252,23 @@ def test_exact_cold_start_options_give_one_path_on_one_and_two_ranks(tmp_path):
         counts[name] = first["snes_its"]
     assert max(counts.values()) - min(counts.values()) <= 1, counts
     assert max(counts.values()) <= 26, counts        # (28 to 31 before the deep-tail rule)
+
+
+def test_a_pseudo_transient_phase_takes_the_linear_fluidity_step_from_its_dtau():
+    """``-ngf_ptc_linear_step_dtau`` (the deep-tail rule's 3000): a PTC phase's trial points
+    move the falling fluidity linearly in (v, g) once dtau reaches it, in (ell, ln g) before;
+    a Newton phase's follow ``-ngf_fluidity_step``."""
+    from ngfpetsc import config
+    from ngfpetsc.linesearch import MeritLineSearch
+    from ngfpetsc.pseudo_transient import SER
+    from ngfpetsc.solver import scene_grid
+    from ngfpetsc.strategy import Strategy
+    sc = scene(W=19.0, H=20.0, spacing=1.0, theta=28.0)
+    problem = Strategy(config.read({})).problem(sc, scene_grid(sc, 20.0, 1.0, 1.0))
+    ptc = SER(dtau=10.0)
+    step = MeritLineSearch(problem, merit=False, pseudo_time=ptc, linear_step_dtau=3000.0)
+    assert not step.linear
+    ptc.dtau = 3000.0
+    assert step.linear
+    assert not MeritLineSearch(problem, pseudo_time=ptc).linear      # not asked for
+    assert MeritLineSearch(problem, fluidity_step="linear").linear

@@ -274,3 +274,75 @@ def test_the_coarsest_factorisation_is_whole_on_every_rank(tmp_path):
                        text=True, env=cli_env(), timeout=120)
     assert r.returncode == 0, r.stderr
     assert "replicated ok" in r.stdout, r.stdout
+
+
+class _SpikyPC:
+    """A Python PC with one huge eigenvalue, M^-1 = diag(1, ..., 1, 1e8), and the attributes
+    ``ScaledResidualCheck`` reads of a ``GalerkinMG`` (its row scaling ``d``, ``direct``)."""
+
+    def __init__(self, n):
+        self.direct = False
+        self.d = PETSc.Vec().createSeq(n)
+        self.d.set(1.0)
+
+    def apply(self, pc, x, y):
+        x.copy(y)
+        y.getArray()[-1] *= 1e8
+
+
+def _spiky_solve(check: bool) -> float:
+    """||b - A x|| / ||b|| after left-preconditioned GMRES to 1e-4 on A = I, b = 1."""
+    from ngfpetsc.multigrid import ScaledResidualCheck
+    n = 10
+    A = PETSc.Mat().createAIJ((n, n), nnz=1, comm=PETSc.COMM_SELF)
+    for i in range(n):
+        A.setValue(i, i, 1.0)
+    A.assemble()
+    ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+    ksp.setOperators(A)
+    ksp.setType("gmres")
+    ksp.setTolerances(rtol=1e-4)
+    pc = ksp.getPC()
+    pc.setType("python")
+    pc.setPythonContext(_SpikyPC(n))
+    if check:
+        ksp.setConvergenceTest(ScaledResidualCheck(0.5))
+    b, x = A.createVecs()
+    b.set(1.0)
+    ksp.solve(b, x)
+    r = b.duplicate()
+    A.mult(x, r)
+    r.aypx(-1.0, b)
+    return r.norm() / b.norm()
+
+
+def test_the_krylov_stop_is_checked_on_the_true_scaled_residual():
+    # M^-1 b is one spike: one GMRES iteration removes it and the preconditioned norm falls by
+    # 3e-8, while 9 of the 10 residual entries have not moved (PETSc's own test stops there);
+    # ScaledResidualCheck sees the row-scaled true residual at 0.95 of its start and goes on
+    # to the exact solution (two distinct eigenvalues: two iterations)
+    assert _spiky_solve(check=False) > 0.9
+    assert _spiky_solve(check=True) < 1e-8
+
+
+def test_the_residual_check_is_installed_on_the_multigrid_preset_when_asked():
+    from ngfpetsc.multigrid import ScaledResidualCheck, install_residual_check
+
+    def ksp_with(pc_type, options=None):
+        ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+        pc = ksp.getPC()
+        with petsc_options(options or {}):
+            if pc_type == "gmg":
+                pc.setType("python")
+                pc.setPythonType("ngfpetsc.multigrid.GalerkinMG")
+            else:
+                pc.setType(pc_type)
+            ksp.setFromOptions()
+            return install_residual_check(ksp)
+
+    on = {"pc_gmg_residual_check": "0.5"}
+    assert isinstance(ksp_with("gmg", on), ScaledResidualCheck)
+    assert ksp_with("gmg") is None                                  # off by default
+    assert ksp_with("gmg", dict(on, ksp_convergence_test="skip")) is None
+    assert ksp_with("gmg", dict(on, ksp_pc_side="right")) is None
+    assert ksp_with("ilu", on) is None

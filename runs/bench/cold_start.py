@@ -4,6 +4,8 @@
     python runs/bench/cold_start.py --quick    # the default configuration only
     python runs/bench/cold_start.py --options '-ngf_ptc_power 3 -ngf_ptc_max_growth 4
         -ngf_guess_floor 1e-24' --variants rule --name cold_start_ser3   # a rule measured
+    python runs/bench/cold_start.py --variants late --name cold_start_late_parts
+        # the deep-tail rule's late parts (LATE_RULE as --options unless given)
 
 Every case is the cold 1 d level of a wide channel, solved alone (``geometry.spacing = 1``, so
 the level is the whole nodal solve; its cell-mean stage that follows is not counted) in a
@@ -14,7 +16,9 @@ most 20 steps, counts within 3 of each other). The variants section measures the
 guess's wall drag (``-ngf_guess_drag``; the default is the centre-drag share of
 ``column.centre_drag_factor``), its tail floor (``-ngf_guess_floor``) and PTC from the first
 step (``--variants start``, the default), or the parts of a pseudo-time step rule given with
-``--options`` (``--variants rule``), on the same cases, one rank. ``--options`` go to every run
+``--options`` (``--variants rule``), or the late parts of the deep-tail rule (``--variants
+late``, with the rule itself as the default ``--options``: then on every case, also those whose
+guess does not reach the floor), on the same cases, one rank. ``--options`` go to every run
 (a variant's own options after them: the later one wins). Writes
 ``runs/bench/results/<name>.{json,md}`` (``--name``, default ``cold_start``).
 """
@@ -61,7 +65,20 @@ VARIANTS = {  # (label, options), one rank
         ("power 2 (capped at 4)", ["-ngf_ptc_power", "2"]),
         ("floor 1e-12", ["-ngf_guess_floor", "1e-12"]),
     ],
+    # with --options "$LATE_RULE" (the deep-tail rule of pseudo_transient.DEEP_TAIL_RULE as
+    # options, so on every case): each late part taken back or moved, and the Krylov check
+    "late": [
+        ("cap 4 throughout", ["-ngf_ptc_late_dtau", "1e300"]),
+        ("cap 16 from the first step", ["-ngf_ptc_max_growth", "16"]),
+        ("no linear step", ["-ngf_ptc_linear_step_dtau", "1e300"]),
+        ("linear step from dtau 300", ["-ngf_ptc_linear_step_dtau", "300"]),
+        ("linear step from dtau 1e4", ["-ngf_ptc_linear_step_dtau", "1e4"]),
+        ("Krylov residual check 0.5", ["-pc_gmg_residual_check", "0.5"]),
+    ],
 }
+LATE_RULE = ("-ngf_ptc_power 3 -ngf_ptc_max_growth 4 -ngf_ptc_late_dtau 300 "
+             "-ngf_ptc_late_max_growth 16 -ngf_ptc_linear_step_dtau 3000 -ngf_guess_floor 1e-24")
+"""pseudo_transient.DEEP_TAIL_RULE as options (for ``--variants late``)."""
 TIMEOUT = 300.0
 
 
@@ -120,6 +137,8 @@ def main():
     args = ap.parse_args()
     if args.variants == "rule" and not args.options:
         ap.error("--variants rule takes a rule back part by part: give the rule with --options")
+    if args.variants == "late" and not args.options:
+        args.options = LATE_RULE
     base = args.options.split()
     variants = VARIANTS[args.variants]
     rows = []
@@ -142,7 +161,8 @@ def main():
     md += table(rows, [r[0] for r in RUNS])
     if not args.quick:
         md += ["", "## Variants of the start (1 rank)" if args.variants == "start" else
-               "## The rule taken back part by part (1 rank)", ""]
+               "## The rule taken back part by part (1 rank)" if args.variants == "rule" else
+               "## The deep-tail rule's late parts taken back or moved (1 rank)", ""]
         md += table(rows, [v[0] for v in variants])
     from ngfpetsc.output import write_json_and_markdown
     write_json_and_markdown(RESULTS, args.name, rows, "\n".join(md) + "\n")
