@@ -53,7 +53,7 @@ OPTIONS: tuple[Option, ...] = (
     Option("ptc_max_growth", float, "largest factor by which SER lengthens dtau in one step",
            None, bounds=(1.0, None), shown_default="none: uncapped"),
     Option("ptc_late_dtau", float, "from this dtau on, SER's growth per step is capped at "
-           "-ngf_ptc_late_max_growth instead", None, bounds=(0.0, None),
+           "-ngf_ptc_late_max_growth instead (uncapped without it)", None, bounds=(0.0, None),
            shown_default="none: never"),
     Option("ptc_late_max_growth", float, "SER's cap from -ngf_ptc_late_dtau on", None,
            bounds=(1.0, None), shown_default="none: uncapped"),

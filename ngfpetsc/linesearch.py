@@ -32,10 +32,9 @@ class MeritLineSearch:
 
     def __init__(self, problem: HeapFlowProblem, merit: bool = True, accept_plain: bool = True,
                  monitor: bool = False, fluidity_step: str = "log",
-                 pseudo_time: SER | None = None, linear_step_dtau: float | None = None):
-        """``pseudo_time``, ``linear_step_dtau``: a PTC phase's controller, and the dtau from
-        which its steps move the fluidity linearly (``-ngf_ptc_linear_step_dtau``; None:
-        never)."""
+                 pseudo_time: SER | None = None):
+        """``pseudo_time``: a PTC phase's controller, which says when its steps move the
+        fluidity linearly (``SER.linear_step``, ``-ngf_ptc_linear_step_dtau``)."""
         self.problem = problem
         self.merit = merit
         self.accept_plain = accept_plain
@@ -43,18 +42,17 @@ class MeritLineSearch:
         if fluidity_step not in ("log", "linear"):
             raise ValueError(f"fluidity_step: {fluidity_step!r} is not 'log' or 'linear'")
         self.fluidity_step = fluidity_step
-        self.pseudo_time, self.linear_step_dtau = pseudo_time, linear_step_dtau
+        self.pseudo_time = pseudo_time
         self.last_step = 1.0           # the step length the last pre-check chose
 
     @property
     def linear(self) -> bool:
         """Whether this step moves the nodes where it lowers ln g linearly in (v, g):
-        ``fluidity_step = "linear"``, or a PTC phase's dtau at ``linear_step_dtau`` or above
-        (its Jacobian's shift is that of the current dtau)."""
+        ``fluidity_step = "linear"``, or a PTC phase whose controller says so (its dtau, that
+        of the step's Jacobian, changes only between steps)."""
         if self.fluidity_step == "linear":
             return True
-        return (self.pseudo_time is not None and self.linear_step_dtau is not None
-                and self.pseudo_time.dtau >= self.linear_step_dtau)
+        return self.pseudo_time is not None and self.pseudo_time.linear_step
 
     @property
     def _moved(self) -> bool:
@@ -84,7 +82,7 @@ class MeritLineSearch:
            (``HeapFlowProblem.eliminate_fluidity``), and Y is replaced by X - (the chosen trial
            point).
         5. ``linear`` (Newton phases, ``-ngf_fluidity_step``; PTC phases from dtau =
-           ``linear_step_dtau`` on, ``-ngf_ptc_linear_step_dtau``): every trial
+           ``-ngf_ptc_linear_step_dtau`` on): every trial
            point moves the nodes where the step lowers ln g linearly in (v, g)
            (``grid.fluidity_falls_linearly``), the path tangent to the Newton step at alpha = 0
            (so the Armijo condition keeps its meaning), and Y becomes X - (the chosen point).

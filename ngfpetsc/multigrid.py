@@ -369,9 +369,10 @@ class GalerkinMG:
 
 
 class ScaledResidualCheck:
-    """KSP convergence test of a left-preconditioned Krylov solve with :class:`GalerkinMG`:
-    PETSc's default test on the preconditioned residual norm (rtol, atol, dtol), with one check
-    before it stops.
+    """KSP convergence test of a left-preconditioned Krylov solve with :class:`GalerkinMG` from
+    a zero initial guess (the SNES's): PETSc's default test on the preconditioned residual norm
+    (rtol, atol, dtol, NaN; not its options for other initial norms), with one check before it
+    stops.
 
     Left-preconditioned GMRES measures ||M^-1 (b - A x)||, and an ILU(0) smoother with a small
     pivot (the row-scaled cold start of W = 142, H = 140, 1 d, the 9th PTC step: on 3 ranks
@@ -418,8 +419,8 @@ class ScaledResidualCheck:
                 self.last = ratio
                 if ratio > self.bound and falling:
                     return R.ITERATING
-            return R.CONVERGED_ATOL if rnorm <= atol else R.CONVERGED_RTOL
-        if rnorm > dtol * self.start:
+            return R.CONVERGED_ATOL if rnorm < atol else R.CONVERGED_RTOL
+        if rnorm >= dtol * self.start:
             return R.DIVERGED_DTOL
         return R.ITERATING
 

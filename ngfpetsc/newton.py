@@ -193,25 +193,12 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
     sc, gr = problem.scene, problem.grid
     defaults = dict(BASE, snes_type="vinewtonrsls" if problem.uses_vi else "newtonls",
                     snes_max_it=config.max_it if run.max_it is None else run.max_it)
-    ptc = None
-    if run.phase == "ptc":
-        dtau0 = run.dtau0
-        if dtau0 is None:
-            dtau0 = config.ptc_dtau0 if config.ptc_dtau0 is not None else \
-                (LOCAL_PTC_DTAU0 if problem.eliminate_g else PTC_DTAU0)
-        rule = {name: getattr(config, name) for name in DEEP_TAIL_RULE}
-        if run.deep_tail:
-            rule.update(DEEP_TAIL_RULE)
-        ptc = SER(dtau=dtau0, power=rule["ptc_power"], rows=run.ptc_rows,
-                  max_growth=_unbounded(rule["ptc_max_growth"]),
-                  late_dtau=_unbounded(rule["ptc_late_dtau"]),
-                  late_max_growth=_unbounded(rule["ptc_late_max_growth"]))
+    ptc = _pseudo_time(problem, config, run) if run.phase == "ptc" else None
     step = MeritLineSearch(problem, merit=run.phase == "newton" and config.linesearch != "none",
                            accept_plain=run.accept_plain and config.linesearch != "scaled",
                            monitor=config.precheck_monitor,
                            fluidity_step=config.fluidity_step if run.phase == "newton" else "log",
-                           pseudo_time=ptc,
-                           linear_step_dtau=rule["ptc_linear_step_dtau"] if ptc else None)
+                           pseudo_time=ptc)
     label = run.label
     with OptionsScope(defaults, linear_solver_options(problem, run.prefix), extra or {},
                       sc.solver["options"], prefix=run.prefix) as scope:
@@ -233,7 +220,7 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
         log = SolveLog(snes_its=snes.getIterationNumber(),
                        ksp_its=snes.getLinearSolveIterations(), wall_time_s=wall,
                        history=history,
-                       phases=[_phase_record(problem, run, snes.getIterationNumber(), code,
+                       phases=[_phase_record(problem, run, ptc, snes.getIterationNumber(), code,
                                              wall)])
         sol = Solution(scene=sc, grid=gr, X=X, problem=problem, converged=code > 0,
                        reason=reason_name(code),
@@ -249,20 +236,36 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
     return sol
 
 
-def _unbounded(value: float | None) -> float:
-    """An optional bound of the configuration as a number (None: no bound)."""
-    return math.inf if value is None else value
+def _pseudo_time(problem: HeapFlowProblem, config: SolverConfig, run: Run) -> SER:
+    """The SER controller of a PTC phase: the configuration's rule, or
+    ``pseudo_transient.DEEP_TAIL_RULE`` for a deep-tail start (``Run.deep_tail``)."""
+    dtau0 = run.dtau0
+    if dtau0 is None:
+        dtau0 = config.ptc_dtau0 if config.ptc_dtau0 is not None else \
+            (LOCAL_PTC_DTAU0 if problem.eliminate_g else PTC_DTAU0)
+    rule = {name: getattr(config, name) for name in DEEP_TAIL_RULE}
+    if run.deep_tail:
+        rule.update(DEEP_TAIL_RULE)
+    bound = {name: math.inf if value is None else value for name, value in rule.items()}
+    return SER(dtau=dtau0, power=rule["ptc_power"], rows=run.ptc_rows,
+               max_growth=bound["ptc_max_growth"], late_dtau=bound["ptc_late_dtau"],
+               late_max_growth=bound["ptc_late_max_growth"],
+               linear_step_dtau=bound["ptc_linear_step_dtau"])
 
 
-def _phase_record(problem: HeapFlowProblem, run: Run, its: int, code: int, wall: float) -> dict:
+def _phase_record(problem: HeapFlowProblem, run: Run, ptc: SER | None, its: int, code: int,
+                  wall: float) -> dict:
     """One entry of ``Solution.phases``: what ran (Newton or PTC, on which rows, with SNESVI's
-    wall bounds or the semismooth rows), its iterations, outcome and time."""
+    wall bounds or the semismooth rows, from which step a PTC phase moved the fluidity
+    linearly), its iterations, outcome and time."""
     rec = {"phase": run.phase, "its": its, "converged": code > 0, "reason": reason_name(code),
            "wall_time_s": round(wall, 4)}
-    if run.phase == "ptc":
+    if ptc is not None:
         rec["ptc_rows"] = run.ptc_rows
         if run.deep_tail:
             rec["ptc_rule"] = "deep_tail"
+        if ptc.linear_from is not None and ptc.linear_from < its:
+            rec["linear_step_from"] = ptc.linear_from + 1     # (steps counted from 1)
     if problem.uses_vi:
         rec["walls"] = "snesvi"
     return rec

@@ -47,9 +47,12 @@ converges to the same discrete solution as Newton. ||D F|| is the row-scaled nor
 >>> capped = SER(dtau=1.0, power=3.0, max_growth=4.0)
 >>> capped.update(4.0), capped.update(2.0), capped.update(1.6)   # 2^3 = 8 capped at 4; 1.25^3
 (1.0, 4.0, 7.8125)
->>> late = SER(dtau=1.0, power=3.0, max_growth=4.0, late_dtau=4.0, late_max_growth=16.0)
->>> late.update(8.0), late.update(4.0), late.update(1.0)   # 8 capped at 4; then 4^3 at 16
+>>> late = SER(dtau=1.0, power=3.0, max_growth=4.0, late_dtau=4.0, late_max_growth=16.0,
+...            linear_step_dtau=64.0)
+>>> late.update(8.0), late.update(4.0), late.update(1.0)   # 2^3 = 8 capped at 4; 4^3 = 64
 (1.0, 4.0, 64.0)
+>>> late.linear_step, late.linear_from       # dtau reached 64 after 2 steps: the 3rd is linear
+(True, 2)
 """
 from __future__ import annotations
 
@@ -71,11 +74,11 @@ e-fold per step. Measured together (runs/stress/tail_floor.py, runs/bench/cold_s
 docs/numerics.md, "The cold start"): SER-3 capped at 4 alone took 8 of the 9 robustness-matrix
 cases whose start reaches the floor to fewer Newton steps and none to more, and 7 of the 26
 others to more, so it is not the rule everywhere; the late cap and the late linear step took
-W = 142, H = 140 at 1 d from 20 / 22-26 / 25-26 to 19 / 19-20 / 20 steps (21.7 / 23.7 /
-24 deg, 1 to 3 ranks and perturbed starts), where a cap of 16 from the first step cost the
-deep W = 19 cases a step and the linear step from dtau = 300 failed PTC on 2 and 3 ranks.
-Measured from the centre-drag column alone: not with ``-ngf_guess_drag``, nor for the
-retried guesses of a failed start."""
+W = 142, H = 140 at 1 d from 20 / 22-26 / 25-26 to 19 / 19-21 / 20 steps (21.7 / 23.7 /
+24 deg, 1 to 3 ranks and perturbed starts), where a cap of 16 from the first step cost
+W = 19, H = 80 two steps (8 against 6) and the linear step from dtau = 300 failed PTC at
+24 deg (also on 2 and 3 ranks at 23.7 deg, one-off). Measured from the centre-drag column
+alone: not with ``-ngf_guess_drag``, nor for the retried guesses of a failed start."""
 
 
 @dataclass
@@ -93,8 +96,17 @@ class SER:
     max_growth: float = math.inf
     """The largest factor by which one step lengthens dtau."""
     late_dtau: float = math.inf
+    """From this dtau on, one step's largest factor is ``late_max_growth`` instead."""
     late_max_growth: float = math.inf
-    """From dtau >= ``late_dtau`` on, the largest factor is ``late_max_growth`` instead."""
+    """The largest factor from ``late_dtau`` on (inf: uncapped from there)."""
+    linear_step_dtau: float = math.inf
+    """From this dtau on, the phase's steps move the fluidity linearly in (v, g)
+    (:attr:`linear_step`, read by ``linesearch.MeritLineSearch``)."""
+    updates: int = 0
+    """Steps recorded so far (calls of :meth:`update` after the first norm)."""
+    linear_from: int | None = None
+    """Steps taken when dtau first reached ``linear_step_dtau``: every later step moves the
+    fluidity linearly (None: not yet)."""
     last: float | None = None
     rows: str = "all"
     """Rows with the pseudo-time term: "all", or "fluidity" (the g rows only)."""
@@ -106,8 +118,16 @@ class SER:
             cap = self.late_max_growth if self.dtau >= self.late_dtau else self.max_growth
             growth = min(ratio ** self.power, cap) if ratio > 1.0 else ratio
             self.dtau = min(self.dtau * growth, self.max_dtau)
+            self.updates += 1
         self.last = norm
+        if self.linear_from is None and self.linear_step:
+            self.linear_from = self.updates
         return self.dtau
+
+    @property
+    def linear_step(self) -> bool:
+        """Whether the next step moves the fluidity linearly (dtau >= ``linear_step_dtau``)."""
+        return self.dtau >= self.linear_step_dtau
 
     @property
     def shift(self) -> float:

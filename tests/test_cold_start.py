@@ -71,12 +71,15 @@ def test_the_deep_tail_rule_applies_where_the_guess_tail_reaches_its_floor():
 
 def test_the_deep_tail_rule_shortens_the_wide_cold_start(cold_pair):
     """The W = 142, H = 140, 23.7 deg cold 1 d level takes the deep-tail rule (its record
-    says so), at most the cold-start issue's 20 Newton steps from both starts (20 and 20
-    here; 19 to 20 on 1 to 3 ranks in runs/bench/results/cold_start.md; 25 with the rule of
-    the round before, SER-3 capped at 4 throughout without the late linear step), and fewer
-    than with ``-ngf_deep_tail_rule 0`` (28)."""
+    says so, and from which step its late linear fluidity step ran), at most the cold-start
+    issue's 20 Newton steps from both starts (20 and 20 here; 19 to 21 on 1 to 3 ranks in
+    runs/bench/results/cold_start.md, 21 on 3; 25 with the rule of the round before, SER-3
+    capped at 4 throughout without the late linear step), and fewer than with
+    ``-ngf_deep_tail_rule 0`` (28)."""
     stage = cold_pair[0].levels[0]
     assert [p.get("ptc_rule") for p in stage["phases"]] == ["deep_tail"]
+    ptc = stage["phases"][0]
+    assert 1 < ptc["linear_step_from"] <= ptc["its"], ptc          # the wiring of the rule
     assert max(sol.levels[0]["snes_its"] for sol in cold_pair) <= 20, \
         [sol.levels[0]["snes_its"] for sol in cold_pair]
     opts = PETSc.Options()
@@ -86,6 +89,7 @@ def test_the_deep_tail_rule_shortens_the_wide_cold_start(cold_pair):
     finally:
         opts.delValue("ngf_deep_tail_rule")
     assert "ptc_rule" not in without.levels[0]["phases"][-1]
+    assert "linear_step_from" not in without.levels[0]["phases"][-1]
     assert stage["snes_its"] < without.levels[0]["snes_its"], \
         (stage["snes_its"], without.levels[0]["snes_its"])
     assert without.flow_rate() == pytest.approx(cold_pair[0].flow_rate(), rel=1e-8)
@@ -226,18 +230,18 @@ def test_a_replicated_first_stage_takes_the_one_rank_path_on_two_ranks(tmp_path,
 EXACT_COLD_START = ["-pc_gmg_direct_points", "20000"]
 """docs/usage.md's option for a cold start whose path does not depend on the rank count: the
 cold level factorised (exact Newton steps); W = 142, H = 140 takes the deep-tail rule
-(``pseudo_transient.DEEP_TAIL_RULE``, the SER-3 rule) by default."""
+(``pseudo_transient.DEEP_TAIL_RULE``) by default."""
 
 
 def test_exact_cold_start_options_give_one_path_on_one_and_two_ranks(tmp_path):
-    """With the cold 1 d level factorised (exact Newton steps) and the deep-tail rule (the
-    SER-3 rule) the pseudo-time path is a smooth function of the start (docs/numerics.md,
-    "Where the rank dependence is", "Exact steps with the step rules measured before"):
-    W = 142, H = 140,
+    """With the cold 1 d level factorised (exact Newton steps) and the deep-tail rule the
+    pseudo-time path is a smooth function of the start (docs/numerics.md, "Where the rank
+    dependence is", "Exact steps with the step rules measured before"): W = 142, H = 140,
     23.7 deg takes the same Newton steps on one rank, from a start perturbed by 1e-10 and on
-    two ranks (24 in each of six runs of cold_start_direct_ser3.md, which also has 3 ranks;
-    the default's multigrid steps 22 to 26 in cold_start.md), within 1 for a threshold the
-    path may sit next to, and at most 26."""
+    two ranks (20 in each of six runs of cold_start_direct_late.md, which also has 3 ranks;
+    24 with the rule of the round before, cold_start_direct_ser3.md; the default's multigrid
+    steps 19 to 21 in cold_start.md), within 1 for a threshold the path may sit next to, and
+    at most 26."""
     from conftest import read_summary, run_cli
     counts = {}
     for name, ranks, extra in (("one", None, []), ("perturbed", None,
@@ -255,9 +259,10 @@ def test_exact_cold_start_options_give_one_path_on_one_and_two_ranks(tmp_path):
 
 
 def test_a_pseudo_transient_phase_takes_the_linear_fluidity_step_from_its_dtau():
-    """``-ngf_ptc_linear_step_dtau`` (the deep-tail rule's 3000): a PTC phase's trial points
-    move the falling fluidity linearly in (v, g) once dtau reaches it, in (ell, ln g) before;
-    a Newton phase's follow ``-ngf_fluidity_step``."""
+    """``-ngf_ptc_linear_step_dtau`` (the deep-tail rule's 3000): a PTC phase's step control
+    moves the falling fluidity linearly in (v, g) once its controller's dtau reaches it, in
+    (ell, ln g) before; a Newton phase's follows ``-ngf_fluidity_step``. (The wiring through a
+    solve: the phase record's ``linear_step_from``, tested above.)"""
     from ngfpetsc import config
     from ngfpetsc.linesearch import MeritLineSearch
     from ngfpetsc.pseudo_transient import SER
@@ -265,10 +270,10 @@ def test_a_pseudo_transient_phase_takes_the_linear_fluidity_step_from_its_dtau()
     from ngfpetsc.strategy import Strategy
     sc = scene(W=19.0, H=20.0, spacing=1.0, theta=28.0)
     problem = Strategy(config.read({})).problem(sc, scene_grid(sc, 20.0, 1.0, 1.0))
-    ptc = SER(dtau=10.0)
-    step = MeritLineSearch(problem, merit=False, pseudo_time=ptc, linear_step_dtau=3000.0)
-    assert not step.linear
+    ptc = SER(dtau=10.0, linear_step_dtau=3000.0)
+    step = MeritLineSearch(problem, merit=False, pseudo_time=ptc)
+    assert not step.linear and not step._moved
     ptc.dtau = 3000.0
-    assert step.linear
-    assert not MeritLineSearch(problem, pseudo_time=ptc).linear      # not asked for
+    assert step.linear and step._moved
+    assert not MeritLineSearch(problem, pseudo_time=SER(dtau=1e6)).linear     # not asked for
     assert MeritLineSearch(problem, fluidity_step="linear").linear

@@ -277,26 +277,27 @@ def test_the_coarsest_factorisation_is_whole_on_every_rank(tmp_path):
 
 
 class _SpikyPC:
-    """A Python PC with one huge eigenvalue, M^-1 = diag(1, ..., 1, 1e8), and the attributes
-    ``ScaledResidualCheck`` reads of a ``GalerkinMG`` (its row scaling ``d``, ``direct``)."""
+    """A Python PC M^-1 = diag(1, ..., 1, spike), and the attributes ``ScaledResidualCheck``
+    reads of a ``GalerkinMG`` (its row scaling ``d``, ``direct``)."""
 
-    def __init__(self, n):
+    def __init__(self, n, spike):
         self.direct = False
         self.d = PETSc.Vec().createSeq(n)
         self.d.set(1.0)
+        self.diag = np.append(np.ones(n - 1), spike)
 
     def apply(self, pc, x, y):
-        x.copy(y)
-        y.getArray()[-1] *= 1e8
+        y.getArray()[:] = self.diag * x.getArray(readonly=True)
 
 
-def _spiky_solve(check: bool) -> float:
-    """||b - A x|| / ||b|| after left-preconditioned GMRES to 1e-4 on A = I, b = 1."""
+def _spiky_solve(check: bool, spike: float = 1e8, diagonal=None):
+    """(||b - A x|| / ||b||, iterations, x) after left-preconditioned GMRES to 1e-4 on
+    A = I (or ``diag(diagonal)``), b = 1."""
     from ngfpetsc.multigrid import ScaledResidualCheck
     n = 10
     A = PETSc.Mat().createAIJ((n, n), nnz=1, comm=PETSc.COMM_SELF)
     for i in range(n):
-        A.setValue(i, i, 1.0)
+        A.setValue(i, i, 1.0 if diagonal is None else diagonal[i])
     A.assemble()
     ksp = PETSc.KSP().create(PETSc.COMM_SELF)
     ksp.setOperators(A)
@@ -304,7 +305,7 @@ def _spiky_solve(check: bool) -> float:
     ksp.setTolerances(rtol=1e-4)
     pc = ksp.getPC()
     pc.setType("python")
-    pc.setPythonContext(_SpikyPC(n))
+    pc.setPythonContext(_SpikyPC(n, spike))
     if check:
         ksp.setConvergenceTest(ScaledResidualCheck(0.5))
     b, x = A.createVecs()
@@ -313,7 +314,7 @@ def _spiky_solve(check: bool) -> float:
     r = b.duplicate()
     A.mult(x, r)
     r.aypx(-1.0, b)
-    return r.norm() / b.norm()
+    return r.norm() / b.norm(), ksp.getIterationNumber(), x.getArray().copy()
 
 
 def test_the_krylov_stop_is_checked_on_the_true_scaled_residual():
@@ -321,8 +322,18 @@ def test_the_krylov_stop_is_checked_on_the_true_scaled_residual():
     # 3e-8, while 9 of the 10 residual entries have not moved (PETSc's own test stops there);
     # ScaledResidualCheck sees the row-scaled true residual at 0.95 of its start and goes on
     # to the exact solution (two distinct eigenvalues: two iterations)
-    assert _spiky_solve(check=False) > 0.9
-    assert _spiky_solve(check=True) < 1e-8
+    assert _spiky_solve(check=False)[0] > 0.9
+    assert _spiky_solve(check=True)[0] < 1e-8
+
+
+def test_the_residual_check_stops_where_petsc_does_when_the_norms_agree():
+    # no spike (M^-1 = I, A = diag of ten values from 1 to 1 / 3: several iterations): PETSc's
+    # default test and the check stop at the same iteration with the same iterate
+    diagonal = 1.0 / np.linspace(1.0, 3.0, 10)
+    plain = _spiky_solve(check=False, spike=1.0, diagonal=diagonal)
+    checked = _spiky_solve(check=True, spike=1.0, diagonal=diagonal)
+    assert plain[1] == checked[1] > 1
+    assert np.array_equal(plain[2], checked[2])
 
 
 def test_the_residual_check_is_installed_on_the_multigrid_preset_when_asked():

@@ -29,6 +29,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from ngfpetsc.pseudo_transient import DEEP_TAIL_RULE
+
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "runs" / "bench" / "results"
 SCENE = ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"
@@ -76,8 +78,7 @@ VARIANTS = {  # (label, options), one rank
         ("Krylov residual check 0.5", ["-pc_gmg_residual_check", "0.5"]),
     ],
 }
-LATE_RULE = ("-ngf_ptc_power 3 -ngf_ptc_max_growth 4 -ngf_ptc_late_dtau 300 "
-             "-ngf_ptc_late_max_growth 16 -ngf_ptc_linear_step_dtau 3000 -ngf_guess_floor 1e-24")
+LATE_RULE = " ".join(f"-ngf_{name} {value:g}" for name, value in DEEP_TAIL_RULE.items())
 """pseudo_transient.DEEP_TAIL_RULE as options (for ``--variants late``)."""
 TIMEOUT = 300.0
 
