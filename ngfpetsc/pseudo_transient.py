@@ -105,8 +105,9 @@ class SER:
     updates: int = 0
     """Steps recorded so far (calls of :meth:`update` after the first norm)."""
     linear_from: int | None = None
-    """Steps taken when dtau first reached ``linear_step_dtau``: every later step moves the
-    fluidity linearly (None: not yet)."""
+    """Steps taken when dtau first reached ``linear_step_dtau``, so the next step was the first
+    to move the fluidity linearly (None: not yet; a later fall of dtau below the threshold
+    switches the linear step off again)."""
     last: float | None = None
     rows: str = "all"
     """Rows with the pseudo-time term: "all", or "fluidity" (the g rows only)."""
