@@ -246,11 +246,11 @@ def _pseudo_time(problem: HeapFlowProblem, config: SolverConfig, run: Run) -> SE
     rule = {name: getattr(config, name) for name in DEEP_TAIL_RULE}
     if run.deep_tail:
         rule.update(DEEP_TAIL_RULE)
-    bound = {name: math.inf if value is None else value for name, value in rule.items()}
+    rule = {name: math.inf if value is None else value for name, value in rule.items()}
     return SER(dtau=dtau0, power=rule["ptc_power"], rows=run.ptc_rows,
-               max_growth=bound["ptc_max_growth"], late_dtau=bound["ptc_late_dtau"],
-               late_max_growth=bound["ptc_late_max_growth"],
-               linear_step_dtau=bound["ptc_linear_step_dtau"])
+               max_growth=rule["ptc_max_growth"], late_dtau=rule["ptc_late_dtau"],
+               late_max_growth=rule["ptc_late_max_growth"],
+               linear_step_dtau=rule["ptc_linear_step_dtau"])
 
 
 def _phase_record(problem: HeapFlowProblem, run: Run, ptc: SER | None, its: int, code: int,
