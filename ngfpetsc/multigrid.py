@@ -30,7 +30,8 @@ reachable, e.g. ``-gmg_mg_levels_ksp_max_it 2`` or ``-gmg_pc_mg_cycle_type w``. 
 * ``-pc_gmg_residual_check <0>``: the Krylov stop's check (:class:`ScaledResidualCheck`,
   installed by the solver on a left-preconditioned KSP): a solve that the preconditioned norm
   calls converged goes on while its row-scaled true residual is above this fraction of its
-  start and still falling; 0: off (the default, see the class).
+  start and still falling; 0: off (the default, see the class), 0.5 in the PTC phases of a
+  deep-tail cold start (:data:`DEEP_TAIL_RESIDUAL_CHECK`).
 
 The solver itself runs the ``lu`` preset instead of this one on grids of at most
 ``-pc_gmg_direct_points`` (default 5000) points (:func:`factorise_instead`).
@@ -51,7 +52,14 @@ from .presets import MUMPS_ORDERING
 
 COARSE_POINTS = 1500
 RESIDUAL_CHECK = 0.0
-"""Default of ``-pc_gmg_residual_check`` (:class:`ScaledResidualCheck`): off."""
+"""Default of ``-pc_gmg_residual_check`` (:class:`ScaledResidualCheck`): off, but in the PTC
+phases of a deep-tail cold start (:data:`DEEP_TAIL_RESIDUAL_CHECK`)."""
+DEEP_TAIL_RESIDUAL_CHECK = 0.5
+"""``-pc_gmg_residual_check`` in the PTC phases of a cold start under
+``pseudo_transient.DEEP_TAIL_RULE`` (``newton.Run.deep_tail``; the options given win): there
+the floored tail's rows gave the ILU(0) smoother the pivot behind a false Krylov stop (W = 142,
+H = 140, 23.7 deg on 3 ranks: 21 Newton steps with it, 20 without), and no warm start runs
+there (the check made one fail: :class:`ScaledResidualCheck`)."""
 DIRECT_POINTS = 5000
 """Grids of at most this many points are solved with the lu preset (:func:`factorise_instead`)."""
 
@@ -387,7 +395,9 @@ class ScaledResidualCheck:
     and the robustness matrix's cases the same steps or fewer, but the warm start of W = 142,
     1 d from 30 to 29.5 deg failed its PTC (100 Newton steps with the cold fallback, 17
     without the check; also with 0.9 and 0.99: the null steps the check removes were what
-    held that warm PTC back). So it is off by default (docs/numerics.md, "The cold start")."""
+    held that warm PTC back). So it is off by default and on only where the spike was found,
+    the PTC phases of a deep-tail cold start (:data:`DEEP_TAIL_RESIDUAL_CHECK`; docs/numerics.md,
+    "The false Krylov stop")."""
 
     def __init__(self, bound: float):
         self.bound = bound

@@ -36,7 +36,8 @@ from . import interrupt, parallel
 from .config import OptionError, SolverConfig
 from .grid import Grid
 from .linesearch import MeritLineSearch
-from .multigrid import COARSE_FACTOR_PREFIX, factorise_instead, install_residual_check
+from .multigrid import (COARSE_FACTOR_PREFIX, DEEP_TAIL_RESIDUAL_CHECK, ScaledResidualCheck,
+                        factorise_instead, install_residual_check)
 from .options import BASE, OptionsScope, dmda_coarsening_ok, preset
 from .presets import reduced_space_ok
 from .problem import HeapFlowProblem
@@ -200,11 +201,14 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
                            fluidity_step=config.fluidity_step if run.phase == "newton" else "log",
                            pseudo_time=ptc)
     label = run.label
-    with OptionsScope(defaults, linear_solver_options(problem, run.prefix), extra or {},
+    # (the Krylov stop's check where its spike was found: multigrid.DEEP_TAIL_RESIDUAL_CHECK)
+    check = {"pc_gmg_residual_check": DEEP_TAIL_RESIDUAL_CHECK} if ptc and run.deep_tail else {}
+    with OptionsScope(defaults, linear_solver_options(problem, run.prefix), check, extra or {},
                       sc.solver["options"], prefix=run.prefix) as scope:
         # (the phase's time includes its matrix: the pattern's is built from an assembly)
         t0 = time.perf_counter()
         snes, F, J = _make_snes(problem, step, ptc, X, run.prefix)
+        check = install_residual_check(snes.getKSP())
         tol = config.pointwise_rtol if run.pointwise_rtol is None else run.pointwise_rtol
         test = ConvergenceTest(problem, step, tol, snes.getTolerances()[3],
                                ptc, label + ("[ptc] " if ptc else ""), verbose,
@@ -220,8 +224,8 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
         log = SolveLog(snes_its=snes.getIterationNumber(),
                        ksp_its=snes.getLinearSolveIterations(), wall_time_s=wall,
                        history=history,
-                       phases=[_phase_record(problem, run, ptc, snes.getIterationNumber(), code,
-                                             wall)])
+                       phases=[_phase_record(problem, run, ptc, check,
+                                             snes.getIterationNumber(), code, wall)])
         sol = Solution(scene=sc, grid=gr, X=X, problem=problem, converged=code > 0,
                        reason=reason_name(code),
                        pointwise_error=history[-1]["pointwise"] if history else math.inf,
@@ -253,13 +257,15 @@ def _pseudo_time(problem: HeapFlowProblem, config: SolverConfig, run: Run) -> SE
                linear_step_dtau=rule["ptc_linear_step_dtau"])
 
 
-def _phase_record(problem: HeapFlowProblem, run: Run, ptc: SER | None, its: int, code: int,
-                  wall: float) -> dict:
+def _phase_record(problem: HeapFlowProblem, run: Run, ptc: SER | None,
+                  check: ScaledResidualCheck | None, its: int, code: int, wall: float) -> dict:
     """One entry of ``Solution.phases``: what ran (Newton or PTC, on which rows, with SNESVI's
     wall bounds or the semismooth rows, from which step a PTC phase moved the fluidity
-    linearly), its iterations, outcome and time."""
+    linearly, the Krylov stop's check if installed), its iterations, outcome and time."""
     rec = {"phase": run.phase, "its": its, "converged": code > 0, "reason": reason_name(code),
            "wall_time_s": round(wall, 4)}
+    if check is not None:
+        rec["residual_check"] = check.bound
     if ptc is not None:
         rec["ptc_rows"] = run.ptc_rows
         if run.deep_tail:
@@ -307,7 +313,6 @@ def _make_snes(problem: HeapFlowProblem, step: MeritLineSearch, ptc: SER | None,
             f"{snes.getType()} would drop the wall bound v >= 0. Leave -snes_type out, or "
             "use solver.complementarity = 'semismooth'")
     snes.setLineSearchPreCheck(step.precheck)
-    install_residual_check(snes.getKSP())
     return snes, F, J
 
 

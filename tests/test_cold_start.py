@@ -80,6 +80,7 @@ def test_the_deep_tail_rule_shortens_the_wide_cold_start(cold_pair):
     assert [p.get("ptc_rule") for p in stage["phases"]] == ["deep_tail"]
     ptc = stage["phases"][0]
     assert 1 < ptc["linear_step_from"] <= ptc["its"], ptc          # the wiring of the rule
+    assert ptc["residual_check"] == 0.5, ptc        # multigrid.DEEP_TAIL_RESIDUAL_CHECK
     assert max(sol.levels[0]["snes_its"] for sol in cold_pair) <= 20, \
         [sol.levels[0]["snes_its"] for sol in cold_pair]
     opts = PETSc.Options()
@@ -173,6 +174,8 @@ def test_a_warm_start_continues_from_the_nodal_solution():
                 X0=first.start_state, verbose=False)
     assert sol.converged, sol.reason
     assert all(lv.get("warm_start") for lv in sol.levels[:-1]), sol.levels   # no cold fallback
+    # (the Krylov stop's check, which made this warm start fail, is the deep-tail start's only)
+    assert not any("residual_check" in p for lv in sol.levels for p in lv["phases"])
 
 
 def test_a_warm_start_closer_than_the_reference_error_takes_a_longer_first_step(monkeypatch):
@@ -256,6 +259,23 @@ def test_exact_cold_start_options_give_one_path_on_one_and_two_ranks(tmp_path):
         counts[name] = first["snes_its"]
     assert max(counts.values()) - min(counts.values()) <= 1, counts
     assert max(counts.values()) <= 26, counts        # (28 to 31 before the deep-tail rule)
+
+
+def test_the_wide_cold_start_on_three_ranks_has_no_false_krylov_stop(tmp_path):
+    """On 3 ranks the W = 142, H = 140, 23.7 deg cold 1 d level met a false Krylov stop: an
+    ILU(0) spike of the preconditioned residual ended GMRES after one iteration with the true
+    residual unmoved (docs/numerics.md, "The false Krylov stop"), and the level took 21 Newton
+    steps (runs/bench/results/cold_start.md of the round before). The deep-tail start's PTC
+    checks the stop on the row-scaled true residual (``multigrid.DEEP_TAIL_RESIDUAL_CHECK``):
+    the issue's at most 20 steps, in one PTC phase."""
+    from conftest import read_summary, run_cli
+    r = run_cli(["run", str(ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"),
+                 "--out", str(tmp_path), "--no-plot", "-ngf_quiet",
+                 "--set", "geometry.spacing=1"], ranks=3)
+    assert r.returncode == 0, r.stderr
+    first = read_summary(tmp_path)["solver"]["levels"][0]
+    assert [(p["phase"], p.get("residual_check")) for p in first["phases"]] == [("ptc", 0.5)]
+    assert first["snes_its"] <= 20, first
 
 
 def test_a_pseudo_transient_phase_takes_the_linear_fluidity_step_from_its_dtau():
