@@ -2,7 +2,8 @@
 alternating.
 
     python runs/bench/repeat.py [--repeats 4] [--scene runs/paper/fig3_w142_theta23.7.toml]
-        # -> runs/bench/results/repeat.{json,md}   (about 2 min for W = 142, 0.5 d)
+        [--set key=value ...] [--name STEM]
+        # -> runs/bench/results/repeat.{json,md} (or STEM.*; about 2 min for W = 142, 0.5 d)
 
 Each run is its own ``python -m ngfpetsc run`` process (``ngfpetsc.studies.run_cli``, under
 ``mpiexec`` on 2 ranks; the default preset),
@@ -54,7 +55,8 @@ def one_run(scene: Path, ranks: int, root: Path = ROOT, sets=(), options=()) -> 
     return {"ranks": ranks, "newton": sum(lv["snes_its"] for lv in levels),
             "stages": [[lv["spacing"][0], lv["snes_its"], round(lv["wall_time_s"], 2)]
                        for lv in levels],
-            "solve_s": round(sum(lv["wall_time_s"] for lv in levels), 2), "Q_star": s["Q_star"],
+            # (the whole solve, as bench.py's solve_s; before, the sum of the stages' times)
+            "solve_s": round(s["solver"]["wall_time_s"], 2), "Q_star": s["Q_star"],
             "peak_rss_mb_per_rank": s["solver"].get("peak_rss_mb_per_rank")}
 
 
@@ -77,10 +79,10 @@ def main(argv=None):
     pair.add_argument("--with", dest="with_options", default=None,
                       help="PETSc options: this tree with them (now) against without (then)")
     ap.add_argument("--set", action="append", default=[],
-                    help="a scene key=value (--against, --with)")
+                    help="a scene key=value")
     ap.add_argument("--ranks", default="1,2", help="rank counts (--against, --with)")
-    ap.add_argument("--name", default=None, help="result file stem (--against, --with; default "
-                    "repeat_against_<scene> or repeat_with_<scene>)")
+    ap.add_argument("--name", default=None, help="result file stem (default repeat, with "
+                    "--against or --with repeat_against_<scene> or repeat_with_<scene>)")
     args = ap.parse_args(argv)
     args.scene = str(Path(args.scene).resolve())
     if args.against or args.with_options:
@@ -90,20 +92,23 @@ def main(argv=None):
     for k in range(args.repeats):
         capacity = two_process_capacity()
         for ranks in (1, 2):
-            r = dict(one_run(Path(args.scene), ranks), two_process_capacity=capacity)
+            r = dict(one_run(Path(args.scene), ranks, sets=args.set),
+                     two_process_capacity=capacity)
             runs.append(r)
             print(f"repeat {k + 1} ranks {ranks}: {r['solve_s']:.2f} s, Newton {r['newton']}, "
                   f"stages {r['stages']}", flush=True)
     t1 = [r["solve_s"] for r in runs if r["ranks"] == 1]
     t2 = [r["solve_s"] for r in runs if r["ranks"] == 2]
-    summary = {"scene": str(Path(args.scene).relative_to(ROOT)), "repeats": args.repeats,
+    summary = {"scene": str(Path(args.scene).relative_to(ROOT)), "sets": args.set,
+               "repeats": args.repeats,
                "median_1": statistics.median(t1), "range_1": [min(t1), max(t1)],
                "median_2": statistics.median(t2), "range_2": [min(t2), max(t2)],
                "median_speedup": round(statistics.median(a / b for a, b in zip(t1, t2)), 2),
                "median_two_process_capacity": _median_known(
                    r["two_process_capacity"] for r in runs)}
-    md = [f"`python runs/bench/repeat.py`: `{summary['scene']}`, default preset, 1 and 2 ranks "
-          f"alternating, {args.repeats} times. Capacity: the machine's two-process capacity "
+    sets = "".join(f" --set {x}" for x in args.set)
+    md = [f"`python runs/bench/repeat.py{sets}`: `{summary['scene']}`, default preset, 1 and 2 "
+          f"ranks alternating, {args.repeats} times. Capacity: the machine's two-process capacity "
           "probed before the pair (2.0: a whole core for the second process).", "",
           "| run | ranks | Newton | stages (spacing, Newton, s) | solve s | capacity |",
           "|---|---|---|---|---|---|"]
@@ -116,7 +121,7 @@ def main(argv=None):
            f"to {max(t2):.2f}); median speed-up of the pairs {summary['median_speedup']:.2f}x; "
            f"median two-process capacity {_fmt(summary['median_two_process_capacity'])}."]
     from ngfpetsc.output import write_json_and_markdown
-    write_json_and_markdown(RESULTS, "repeat", {"summary": summary, "runs": runs},
+    write_json_and_markdown(RESULTS, args.name or "repeat", {"summary": summary, "runs": runs},
                             "\n".join(md) + "\n")
     print("\n".join(md))
 
