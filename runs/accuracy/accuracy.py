@@ -170,7 +170,8 @@ def answer(rows: list[dict]) -> str:
         for key in ("err_Q_star_richardson", "err_v_wall_tail"):
             ok = [r for r in rows if r.get(key) is not None and r[key] <= tol]
             best = min(ok, key=lambda r: r["solve_s"]) if ok else None
-            cells.append(f"{best['spacing']:.3g}, {best['solve_s']:.1f} s" if best else "not reached")
+            cells.append(f"{best['spacing']:.3g}, {best['solve_s']:.1f} s" if best
+                         else "not reached")
         lines.append(f"| {tol:.0e} | {cells[0]} | {cells[1]} |")
     return "\n".join(lines) + "\n"
 
