@@ -257,8 +257,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             status = _run(scene, scene_path, out_dir, no_plot, rank, fail)
     except KeyboardInterrupt:
-        return fail(130, "interrupted (Ctrl-C): the unfinished solve wrote nothing; files "
-                         "already written are complete")
+        return fail(interrupt.exit_status(), f"interrupted ({interrupt.description()}): the "
+                    "unfinished solve wrote nothing; files already written are complete")
     return _unused_options_status(status, cfg.allow_unused, fail)
 
 

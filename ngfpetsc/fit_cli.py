@@ -1,7 +1,7 @@
 """``ngfpetsc fit SCENE.toml``: read the [fit] table and its data, run the fit, write
 fit.json and fit.png, print the outcome. Exit status: 0 converged; 2 bad input (one line
 naming the key, file or column); 3 the fit failed (a forward solve, or TAO did not converge),
-the best point so far written; 130 Ctrl-C, the best point so far written."""
+the best point so far written; 130 Ctrl-C (143 SIGTERM), the best point so far written."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,6 +10,7 @@ from pathlib import Path
 def run_fit_command(scene, scene_path: str, out_dir: Path, no_plot: bool, fail) -> int:
     from petsc4py import PETSc
 
+    from . import interrupt
     from .fit import FitInterrupted, run_fit, setup_from_scene
     from .fit_output import write_fit
     from .scene import SceneError
@@ -41,9 +42,10 @@ def run_fit_command(scene, scene_path: str, out_dir: Path, no_plot: bool, fail) 
         for k, v, e in zip(setup.keys, res.p,
                            res.stderr if res.stderr is not None else [None] * len(setup.keys)))
     if interrupted:
-        return fail(130, f"interrupted (Ctrl-C) after {res.forward_solves} forward solves; "
-                         f"the best point so far ({line}, misfit {res.misfit:.4g}) is in "
-                         f"{out_dir / 'fit.json'}")
+        return fail(interrupt.exit_status(),
+                    f"interrupted ({interrupt.description()}) after {res.forward_solves} "
+                    f"forward solves; the best point so far ({line}, misfit {res.misfit:.4g}) "
+                    f"is in {out_dir / 'fit.json'}")
     if res.failure:
         return fail(3, f"the fit stopped: {res.failure}; the best point so far ({line}, misfit "
                        f"{res.misfit:.4g}) is in {out_dir / 'fit.json'}")

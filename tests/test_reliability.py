@@ -13,9 +13,11 @@ WIDE = ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"
 MARKER_DEADLINE = 300.0    # s: a run that has not shown its marker by then is hung
 
 
-def start_until(scene, out, marker: str) -> subprocess.Popen:
-    """Start ``ngfpetsc run scene`` at 1 d and return once its output shows ``marker`` (the
-    run is killed and the test fails if it does not within ``MARKER_DEADLINE``).
+def start_until(scene, out, marker: str, ranks: int | None = None,
+                spacing: float = 1.0) -> subprocess.Popen:
+    """Start ``ngfpetsc run scene`` at ``spacing`` (under ``mpiexec -n ranks`` if given) and
+    return once its output shows ``marker`` (the run is killed and the test fails if it does
+    not within ``MARKER_DEADLINE``).
 
     The lines are read by a thread into a queue: ``select`` on the pipe with a buffered
     ``readline`` (the earlier version) misses lines already in the reader's buffer, so the
@@ -24,8 +26,16 @@ def start_until(scene, out, marker: str) -> subprocess.Popen:
     intermittent exit 0 of the Ctrl-C sweep test). :func:`finish` waits for the run."""
     import queue
     import threading
-    p = subprocess.Popen([sys.executable, "-m", "ngfpetsc", "run", str(scene), "--out", str(out),
-                          "--set", "geometry.spacing=1", "--no-plot"],
+    launcher = []
+    if ranks is not None:
+        import shutil
+        import pytest
+        if shutil.which("mpiexec") is None:
+            pytest.skip("mpiexec not available")
+        launcher = ["mpiexec", "-n", str(ranks)]
+    p = subprocess.Popen(launcher + [sys.executable, "-m", "ngfpetsc", "run", str(scene),
+                                     "--out", str(out), "--set", f"geometry.spacing={spacing}",
+                                     "--no-plot"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          env=cli_env(), cwd=ROOT)
     p.lines, arrived = [], queue.Queue()
@@ -76,6 +86,35 @@ def test_ctrl_c_stops_a_solve_quickly_and_writes_nothing(tmp_path):
     after = sum(1 for line in rest.splitlines() if re.search(r"newton +\d+ ", line))
     assert after <= 5, rest
     assert "interrupted (Ctrl-C)" in err and "Traceback" not in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_sigterm_stops_a_solve_as_ctrl_c_does(tmp_path):
+    """A batch system ends a job with SIGTERM, and so does Open MPI's mpiexec on Ctrl-C:
+    without a handler the run died at once without a word. It stops as on Ctrl-C, at the next
+    Newton step, with the exit status a shell gives a process killed by it (143)."""
+    out = tmp_path / "o"
+    p = start_until(WIDE, out, "newton   3")
+    p.send_signal(signal.SIGTERM)
+    rest, err = finish(p)
+    assert p.returncode == 143, err
+    after = sum(1 for line in rest.splitlines() if re.search(r"newton +\d+ ", line))
+    assert after <= 5, rest
+    assert "interrupted (SIGTERM" in err and "Traceback" not in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_ctrl_c_to_mpiexec_stops_every_rank_with_the_message(tmp_path):
+    """Ctrl-C to ``mpiexec -n 2``: the ranks stop together at a Newton step and say so, writing
+    nothing. (Open MPI's launcher sends the ranks SIGTERM about 2 s after the Ctrl-C; before the
+    SIGTERM handler they died without a message, exit 1. So the run is W = 142 at 0.25 d,
+    about 5 s, and the signal comes in its cold 1 d level.)"""
+    out = tmp_path / "o"
+    p = start_until(WIDE, out, "newton   3", ranks=2, spacing=0.25)
+    p.send_signal(signal.SIGINT)
+    rest, err = finish(p)
+    assert p.returncode != 0, err
+    assert "ngfpetsc: error: interrupted (" in err and "Traceback" not in err, err
     assert not out.exists() or not any(out.iterdir())
 
 
