@@ -230,9 +230,9 @@ def main(argv: list[str] | None = None) -> int:
 
     from . import config, interrupt
 
-    interrupt.install()
-    config.mark_used()
     rank = PETSc.COMM_WORLD.getRank()
+    interrupt.install(announce=rank == 0)
+    config.mark_used()
     if PETSc.Options().hasName("-help"):
         PETSc.Sys.Print(USAGE + "\n" + config.help_text() + "\n")
         if scene is None:

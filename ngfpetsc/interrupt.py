@@ -6,34 +6,46 @@ KeyboardInterrupt never reached the caller (a W = 142 solve ran on through Ctrl-
 :func:`install` makes SIGINT only set a flag; the solvers' convergence tests and TS monitors
 stop the iteration when :func:`requested` (on any rank), and :func:`check`, called after each
 ``solve``, raises KeyboardInterrupt in ordinary Python, where it unwinds every retry and loop.
-A second signal raises at once.
+A second Ctrl-C raises at once.
 
-SIGTERM does the same: Open MPI's ``mpiexec`` answers Ctrl-C by sending SIGTERM to every rank
-(and SIGKILL a few seconds later), and a batch system ends a job with it; without a handler the
-ranks died at once without a word.
+SIGTERM sets the same flag: a batch system ends a job with it, and Open MPI's ``mpiexec``
+answers Ctrl-C (which reaches the launcher alone: it puts the ranks in process groups of their
+own) by sending the ranks SIGTERM about 2 s later and SIGKILL 1 s after that
+(``odls_base_sigkill_timeout``). Without a handler the ranks died at once without a word; now
+they stop at their next Newton step if it comes within that second, and the first signal is
+announced at once either way (rank 0, on standard error), so a run killed in a longer step
+still says why. A second SIGTERM does not escalate: what follows it is the launcher's SIGKILL.
 """
 from __future__ import annotations
 
 import signal
+import sys
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
-_state = {"requested": False, "installed": False, "signal": None}
+_state = {"requested": False, "installed": False, "signal": None, "announce": False}
 
 
 def _handler(signum, frame):
-    if _state["requested"]:                 # the second signal: no more waiting
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        raise KeyboardInterrupt
+    if _state["requested"]:
+        if signum == signal.SIGINT:             # the second Ctrl-C: no more waiting
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+            raise KeyboardInterrupt
+        return
     _state["requested"] = True
     _state["signal"] = signum
+    if _state["announce"]:
+        again = "; Ctrl-C again stops at once" if signum == signal.SIGINT else ""
+        print(f"ngfpetsc: {description()} received: stopping at the next Newton iteration or "
+              f"time step{again}", file=sys.stderr, flush=True)
 
 
-def install() -> None:
-    """Route SIGINT and SIGTERM to the flag (call once, after PETSc is initialised)."""
+def install(announce: bool = True) -> None:
+    """Route SIGINT and SIGTERM to the flag (call once, after PETSc is initialised);
+    ``announce``: say so on standard error when the first one arrives (rank 0's)."""
     for signum in SIGNALS:
         signal.signal(signum, _handler)
     _state["installed"] = True
+    _state["announce"] = announce
 
 
 def exit_status() -> int:
@@ -43,11 +55,11 @@ def exit_status() -> int:
 
 
 def description() -> str:
-    """What stopped the run, for its last message: "Ctrl-C" (SIGINT, also when nothing was
-    received on this rank: another rank's signal stops it too) or SIGTERM (Open MPI's
-    ``mpiexec`` passes Ctrl-C on as SIGTERM, about 2 s later)."""
+    """What stopped the run, for its messages: "Ctrl-C" (SIGINT, also when nothing was
+    received on this rank: another rank's signal stops it too) or SIGTERM (a batch system's,
+    or Open MPI's ``mpiexec`` passing a Ctrl-C on)."""
     if _state["signal"] == signal.SIGTERM:
-        return "SIGTERM: a batch system's, or mpiexec's on Ctrl-C"
+        return "SIGTERM, a batch system's or mpiexec's on Ctrl-C"
     return "Ctrl-C"
 
 

@@ -218,13 +218,24 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
     mine = parallel.blocks(n, groups)[color]
     records = [fingerprint(sc) for sc in points]
     t0 = time.perf_counter()
+    interrupted = False
     try:
-        computed = _run_points(scene, points, records, mine, done, out_dir, plot, comm,
-                               label=f"[group {color + 1}/{groups}] " if groups > 1 else "")
+        try:
+            computed = _run_points(scene, points, records, mine, done, out_dir, plot, comm,
+                                   label=f"[group {color + 1}/{groups}] " if groups > 1 else "")
+        except KeyboardInterrupt:
+            # (every group meets the others below: a group that finished its points waits
+            # there, and would wait for ever for one that skipped it)
+            computed, interrupted = 0, True
         counts = world.allreduce(computed, op=MPI.SUM)
+        interrupted = world.allreduce(interrupted, op=MPI.LOR)
     finally:
         if world.Get_rank() == 0:      # also after Ctrl-C: every finished point is in the table
             rows = _write_table(out_dir, key, records)
+    if interrupted:
+        if sub is not None:
+            sub.Free()
+        raise KeyboardInterrupt
     rows = world.bcast(rows if world.Get_rank() == 0 else None, root=0)
     if sub is not None:
         sub.Free()

@@ -105,16 +105,19 @@ def test_sigterm_stops_a_solve_as_ctrl_c_does(tmp_path):
 
 
 def test_ctrl_c_to_mpiexec_stops_every_rank_with_the_message(tmp_path):
-    """Ctrl-C to ``mpiexec -n 2``: the ranks stop together at a Newton step and say so, writing
-    nothing. (Open MPI's launcher sends the ranks SIGTERM about 2 s after the Ctrl-C; before the
-    SIGTERM handler they died without a message, exit 1. So the run is W = 142 at 0.25 d,
-    about 5 s, and the signal comes in its cold 1 d level.)"""
+    """Ctrl-C to ``mpiexec -n 2`` reaches the launcher alone (Open MPI puts the ranks in
+    process groups of their own); about 2 s later it sends the ranks SIGTERM and 1 s after
+    that SIGKILL (``odls_base_sigkill_timeout``). Rank 0 says at once why the run stops (before
+    the SIGTERM handler the ranks died without a word, exit 1), nothing is written, and no
+    traceback. (Whether the stop's own last line comes before the SIGKILL depends on the
+    length of a Newton step against Open MPI's second: docs/usage.md, exit status 143.)"""
     out = tmp_path / "o"
     p = start_until(WIDE, out, "newton   3", ranks=2, spacing=0.25)
     p.send_signal(signal.SIGINT)
     rest, err = finish(p)
     assert p.returncode != 0, err
-    assert "ngfpetsc: error: interrupted (" in err and "Traceback" not in err, err
+    assert "SIGTERM, a batch system's or mpiexec's on Ctrl-C received: stopping" in err, err
+    assert "Traceback" not in err, err
     assert not out.exists() or not any(out.iterdir())
 
 

@@ -198,8 +198,10 @@ def test_ranks_per_point_must_divide_the_ranks(tmp_path):
 
 
 def test_ctrl_c_in_a_grouped_sweep_keeps_the_finished_points(tmp_path):
-    """Ctrl-C under mpiexec ends the job (OpenMPI stops every rank); what a group finished
-    stays: its point directory and row, and, for rank 0's group, the table."""
+    """Ctrl-C under mpiexec ends the job: Open MPI sends the ranks SIGTERM, the group still
+    solving stops at its next Newton step, the group that had finished (waiting for the other)
+    learns of it, and rank 0 says so (before, it waited until the launcher's SIGKILL, without
+    a message). What a group finished stays: its point directory and row, and the table."""
     import shutil
     import signal
     import subprocess
@@ -212,9 +214,10 @@ def test_ctrl_c_in_a_grouped_sweep_keeps_the_finished_points(tmp_path):
     if shutil.which("mpiexec") is None:
         pytest.skip("mpiexec not available")
     scene = tmp_path / "sweep.toml"
-    # group 1 solves a 20 d layer (about a second), group 2 the 140 d one (several seconds)
+    # group 1 solves a 20 d layer (about a second), group 2 a 300 d one (57 Newton steps,
+    # about 5 s): Open MPI's SIGTERM, about 2 s after the Ctrl-C, comes while group 2 solves
     scene.write_text((ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml").read_text()
-                     .replace("[output]", "[sweep]\nkey = \"geometry.H\"\nvalues = [20.0, 140.0]\n"
+                     .replace("[output]", "[sweep]\nkey = \"geometry.H\"\nvalues = [20.0, 300.0]\n"
                               "ranks_per_point = 1\n\n[output]"))
     out = tmp_path / "sw"
     p = subprocess.Popen(["mpiexec", "-n", "2", sys.executable, "-m", "ngfpetsc", "run",
@@ -226,11 +229,12 @@ def test_ctrl_c_in_a_grouped_sweep_keeps_the_finished_points(tmp_path):
         if "[group 1/2] sweep point 1/2: theta" in line or time.monotonic() > deadline:
             break
     p.send_signal(signal.SIGINT)
-    p.communicate(timeout=120)
+    rest, _ = p.communicate(timeout=120)
     assert p.returncode != 0
+    assert "ngfpetsc: error: interrupted (" in rest and "Traceback" not in rest, rest
     table = json.loads((out / "sweep.json").read_text())
     assert table["rows"][0]["value"] == 20.0 and table["rows"][0]["converged"]
-    for row in table["rows"]:               # (the 140 d point too, had it finished first)
+    for row in table["rows"]:               # (the 300 d point too, had it finished first)
         assert (out / "points" / f"{row['point']:03d}" / "row.json").exists()
     # a rerun computes only what is missing
     r = run_cli(["run", str(scene), "--out", str(out), "--set", "geometry.spacing=1",

@@ -261,11 +261,14 @@ def main():
 
 
 if __name__ == "__main__":
+    from mpi4py import MPI
+
     from ngfpetsc import interrupt
-    interrupt.install()     # Ctrl-C stops at the next Newton step (the files written stay whole)
+    # Ctrl-C stops at the next Newton step (the files written stay whole)
+    interrupt.install(announce=MPI.COMM_WORLD.Get_rank() == 0)
     try:
         main()
     except KeyboardInterrupt:
-        print("figures: interrupted (Ctrl-C); the figures and caches written so far are complete",
-              file=sys.stderr)
-        sys.exit(130)
+        print(f"figures: interrupted ({interrupt.description()}); the figures and caches "
+              "written so far are complete", file=sys.stderr)
+        sys.exit(interrupt.exit_status())

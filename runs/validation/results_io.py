@@ -28,10 +28,11 @@ def on_first_rank() -> bool:
 
 
 def run(main) -> None:
-    """Run a study's ``main`` with the Ctrl-C handler installed (exit 130 when interrupted)."""
+    """Run a study's ``main`` with the Ctrl-C (and SIGTERM) handler installed (exit 130, or
+    143 for SIGTERM, when interrupted)."""
     from ngfpetsc import interrupt
     interrupt.install()
     try:
         main()
     except KeyboardInterrupt:
-        sys.exit(130)
+        sys.exit(interrupt.exit_status())
