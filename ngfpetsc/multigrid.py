@@ -58,7 +58,7 @@ DEEP_TAIL_RESIDUAL_CHECK = 0.5
 """``-pc_gmg_residual_check`` in the PTC phases of a cold start under
 ``pseudo_transient.DEEP_TAIL_RULE`` (``newton.Run.deep_tail``; the options given win): there
 the floored tail's rows gave the ILU(0) smoother the pivot behind a false Krylov stop (W = 142,
-H = 140, 23.7 deg on 3 ranks: 21 Newton steps with it, 20 without), and no warm start runs
+H = 140, 23.7 deg on 3 ranks: 21 Newton steps without the check, 20 with it), and no warm start runs
 there (the check made one fail: :class:`ScaledResidualCheck`)."""
 DIRECT_POINTS = 5000
 """Grids of at most this many points are solved with the lu preset (:func:`factorise_instead`)."""

@@ -202,8 +202,9 @@ def _solve_once(problem: HeapFlowProblem, X: PETSc.Vec, config: SolverConfig, ve
                            pseudo_time=ptc)
     label = run.label
     # (the Krylov stop's check where its spike was found: multigrid.DEEP_TAIL_RESIDUAL_CHECK)
-    check = {"pc_gmg_residual_check": DEEP_TAIL_RESIDUAL_CHECK} if ptc and run.deep_tail else {}
-    with OptionsScope(defaults, linear_solver_options(problem, run.prefix), check, extra or {},
+    stop_check = ({"pc_gmg_residual_check": DEEP_TAIL_RESIDUAL_CHECK} if ptc and run.deep_tail
+                  else {})
+    with OptionsScope(defaults, linear_solver_options(problem, run.prefix), stop_check, extra or {},
                       sc.solver["options"], prefix=run.prefix) as scope:
         # (the phase's time includes its matrix: the pattern's is built from an assembly)
         t0 = time.perf_counter()

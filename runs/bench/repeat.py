@@ -107,9 +107,10 @@ def main(argv=None):
                "median_two_process_capacity": _median_known(
                    r["two_process_capacity"] for r in runs)}
     sets = "".join(f" --set {x}" for x in args.set)
-    md = [f"`python runs/bench/repeat.py{sets}`: `{summary['scene']}`, default preset, 1 and 2 "
-          f"ranks alternating, {args.repeats} times. Capacity: the machine's two-process capacity "
-          "probed before the pair (2.0: a whole core for the second process).", "",
+    md = [f"`python runs/bench/repeat.py{sets}`: `{summary['scene']}`, the scene's preset "
+          f"(unless a --set changes it), 1 and 2 ranks alternating, {args.repeats} times. "
+          "Capacity: the machine's two-process capacity probed before the pair (2.0: a whole "
+          "core for the second process).", "",
           "| run | ranks | Newton | stages (spacing, Newton, s) | solve s | capacity |",
           "|---|---|---|---|---|---|"]
     md += [f"| {i // 2 + 1} | {r['ranks']} | {r['newton']} | "
