@@ -81,6 +81,9 @@ VARIANTS = {  # (label, options), one rank
 LATE_RULE = " ".join(f"-ngf_{name} {value:g}" for name, value in DEEP_TAIL_RULE.items())
 """pseudo_transient.DEEP_TAIL_RULE as options (for ``--variants late``)."""
 TIMEOUT = 300.0
+PHASE_KEYS = ("phase", "its", "converged", "wall_time_s", "walls", "ptc_rule",
+              "linear_step_from", "residual_check")
+"""The keys of a phase record (``newton._phase_record``) kept in cold_start.json."""
 
 
 def solve_first_level(W: float, H: float, theta: float, ranks: int, extra: list) -> dict:
@@ -100,8 +103,7 @@ def solve_first_level(W: float, H: float, theta: float, ranks: int, extra: list)
         first = sv["levels"][0]
         row.update(converged=first["converged"], newton=first["snes_its"],
                    seconds=round(first["wall_time_s"], 2),
-                   phases=[{k: p[k] for k in ("phase", "its", "converged", "wall_time_s")
-                            if k in p} | ({"walls": p["walls"]} if "walls" in p else {})
+                   phases=[{k: p[k] for k in PHASE_KEYS if k in p}
                            for p in first.get("phases", [])])
     except (KeyError, IndexError):      # no summary.json, an incomplete one, no level
         row.update(converged=False, reason=(err or "?").strip().splitlines()[-1:])
