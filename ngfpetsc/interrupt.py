@@ -10,11 +10,12 @@ A second Ctrl-C raises at once.
 
 SIGTERM sets the same flag: a batch system ends a job with it, and Open MPI's ``mpiexec``
 answers Ctrl-C (which reaches the launcher alone: it puts the ranks in process groups of their
-own) by sending the ranks SIGTERM about 2 s later and SIGKILL 1 s after that
-(``odls_base_sigkill_timeout``). Without a handler the ranks died at once without a word; now
-they stop at their next Newton step if it comes within that second, and the first signal is
-announced at once either way (rank 0, on standard error), so a run killed in a longer step
-still says why. A second SIGTERM does not escalate: what follows it is the launcher's SIGKILL.
+own) by sending the ranks SIGCONT at once, SIGTERM 1 s later and SIGKILL 1 s after that
+(``odls_base_sigkill_timeout``, 1 s by default; measured). Without a handler the ranks died at
+once without a word; now they stop at their next Newton step if it comes within that second,
+and the first signal is announced at once either way (rank 0, on standard error), so a run
+killed in a longer step still says why. A second SIGTERM does not escalate: what follows it
+is the launcher's SIGKILL.
 """
 from __future__ import annotations
 
@@ -57,7 +58,7 @@ def exit_status() -> int:
 def description() -> str:
     """What stopped the run, for its messages: "Ctrl-C" (SIGINT, also when nothing was
     received on this rank: another rank's signal stops it too) or SIGTERM (a batch system's,
-    or Open MPI's ``mpiexec`` passing a Ctrl-C on)."""
+    or Open MPI's ``mpiexec`` passing a Ctrl-C on, 1 s later)."""
     if _state["signal"] == signal.SIGTERM:
         return "SIGTERM, a batch system's or mpiexec's on Ctrl-C"
     return "Ctrl-C"

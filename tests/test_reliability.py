@@ -106,7 +106,7 @@ def test_sigterm_stops_a_solve_as_ctrl_c_does(tmp_path):
 
 def test_ctrl_c_to_mpiexec_stops_every_rank_with_the_message(tmp_path):
     """Ctrl-C to ``mpiexec -n 2`` reaches the launcher alone (Open MPI puts the ranks in
-    process groups of their own); about 2 s later it sends the ranks SIGTERM and 1 s after
+    process groups of their own); 1 s later it sends the ranks SIGTERM and 1 s after
     that SIGKILL (``odls_base_sigkill_timeout``). Rank 0 says at once why the run stops (before
     the SIGTERM handler the ranks died without a word, exit 1), nothing is written, and no
     traceback. (Whether the stop's own last line comes before the SIGKILL depends on the

@@ -215,7 +215,7 @@ def test_ctrl_c_in_a_grouped_sweep_keeps_the_finished_points(tmp_path):
         pytest.skip("mpiexec not available")
     scene = tmp_path / "sweep.toml"
     # group 1 solves a 20 d layer (about a second), group 2 a 300 d one (57 Newton steps,
-    # about 5 s): Open MPI's SIGTERM, about 2 s after the Ctrl-C, comes while group 2 solves
+    # about 5 s): Open MPI's SIGTERM, 1 s after the Ctrl-C, comes while group 2 solves
     scene.write_text((ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml").read_text()
                      .replace("[output]", "[sweep]\nkey = \"geometry.H\"\nvalues = [20.0, 300.0]\n"
                               "ranks_per_point = 1\n\n[output]"))
