@@ -1,0 +1,127 @@
+"""Where two ranks gain least: PETSc's event times of one solve on 1 and 2 ranks, side by side.
+
+    python runs/bench/rank_scaling.py [--repeats 3] [--set geometry.spacing=1]
+        # -> runs/bench/results/rank_scaling.{json,md}   (about 1 min)
+
+Runs ``runs/paper/fig3_w142_theta23.7.toml`` (default: at 1 d, the cold level whose 2-rank
+gain decides the cold-start issue's target 2, and its second-order stage) with ``-log_view``
+and ``-gmg_pc_mg_log`` (the multigrid's per-level events), on 1 and 2 ranks alternately,
+``--repeats`` times, one process at a time, each pair after a probe of the machine's
+two-process capacity (``ngfpetsc.studies.two_process_capacity``). Reported per event of
+PETSc's log stages "Main Stage" and "MG Apply": the calls and the median over the repeats of
+the slowest rank's time on each rank count, and the gain t_1 / t_2. An event that does not
+gain is work every rank does whole (the multigrid's coarsest level, ``multigrid.ReplicatedLU``)
+or a per-call cost.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import statistics
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "runs" / "bench" / "results"
+SCENE = ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"
+EVENTS = {   # stage: the events reported, in this order
+    "Main Stage": ("SNESSolve", "SNESJacobianEval", "SNESFunctionEval", "SNESLineSearch",
+                   "KSPSolve", "PCSetUp", "PCApply", "MatPtAPNumeric", "MatLUFactorNum",
+                   "MatMult"),
+    "MG Apply": ("MGSmooth Level 0", "MGSmooth Level 1", "MGSmooth Level 2", "MGSmooth Level 3",
+                 "MGResid Level 1", "MGResid Level 2", "MGInterp Level 1", "MGInterp Level 2",
+                 "MatSolve", "MatMult"),
+}
+EVENT_LINE = re.compile(r"^(?P<name>[A-Za-z][\w ]*?)\s+(?P<calls>\d+)\s+[\d.]+\s+"
+                        r"(?P<time>\d\.\d+e[+-]\d+)\s")
+
+
+def log_stages(text: str) -> dict:
+    """{stage name: {event: (calls, max time s)}} from the first event table of a -log_view."""
+    stages, current = {}, None
+    for line in text.splitlines():
+        head = re.match(r"^--- Event Stage \d+: (.*)$", line)
+        if head:
+            if head.group(1) in stages:       # the object-creation table that follows
+                break
+            current = stages.setdefault(head.group(1), {})
+            continue
+        m = EVENT_LINE.match(line)
+        if current is not None and m and m.group("name") not in current:
+            current[m.group("name")] = (int(m.group("calls")), float(m.group("time")))
+    return stages
+
+
+def one_run(ranks: int, sets: list) -> dict:
+    from ngfpetsc.studies import run_cli
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "log_view.txt"
+        r = run_cli(["run", SCENE, "--no-plot", "-ngf_quiet", "-gmg_pc_mg_log",
+                     "-log_view", f":{log}"] + [a for s in sets for a in ("--set", s)],
+                    Path(tmp) / "o", ranks=ranks)
+        if not r.ok:
+            raise RuntimeError(f"{ranks} rank(s): exit {r.exit}: {r.last_error}")
+        levels = r.summary["solver"]["levels"]
+        return {"ranks": ranks, "newton": [lv["snes_its"] for lv in levels],
+                "events": log_stages(log.read_text())}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--set", action="append", default=None,
+                    help="a scene key=value (default: geometry.spacing=1)")
+    args = ap.parse_args(argv)
+    sets = args.set if args.set is not None else ["geometry.spacing=1"]
+    from ngfpetsc.output import write_json_and_markdown
+    from ngfpetsc.studies import two_process_capacity
+    runs = []
+    for k in range(args.repeats):
+        capacity = two_process_capacity()
+        for ranks in (1, 2):
+            r = dict(one_run(ranks, sets), capacity=capacity)
+            runs.append(r)
+            print(f"run {k + 1}, {ranks} rank(s): Newton {r['newton']}, SNESSolve "
+                  f"{r['events']['Main Stage']['SNESSolve'][1]:.3f} s", flush=True)
+    rows = []
+    for stage, names in EVENTS.items():
+        for name in names:
+            per = {}
+            for ranks in (1, 2):
+                seen = [r["events"].get(stage, {}).get(name) for r in runs if r["ranks"] == ranks]
+                seen = [s for s in seen if s is not None]
+                if seen:
+                    per[ranks] = (seen[0][0], statistics.median(s[1] for s in seen))
+            if per:
+                gain = (round(per[1][1] / per[2][1], 2) if 1 in per and 2 in per and per[2][1]
+                        else None)
+                rows.append({"stage": stage, "event": name, "calls_1": per.get(1, (None,))[0],
+                             "s_1": per.get(1, (None, None))[1],
+                             "calls_2": per.get(2, (None,))[0],
+                             "s_2": per.get(2, (None, None))[1], "gain": gain})
+    capacities = [r["capacity"] for r in runs if r["ranks"] == 1 and r["capacity"] is not None]
+    summary = {"scene": str(SCENE.relative_to(ROOT)), "sets": sets, "repeats": args.repeats,
+               "newton": {str(r["ranks"]): r["newton"] for r in runs},
+               "median_capacity": round(statistics.median(capacities), 2) if capacities else None}
+
+    def cell(x, fmt):
+        return "" if x is None else format(x, fmt)
+    md = [f"`python runs/bench/rank_scaling.py --repeats {args.repeats}"
+          + "".join(f" --set {s}" for s in sets) + f"`: `{summary['scene']}`, the default "
+          "preset, 1 and 2 ranks alternating, one process at a time; each time the median over "
+          "the repeats of the slowest rank's time (PETSc's `-log_view`, the multigrid's levels "
+          "by `-gmg_pc_mg_log`; level 0 is the coarsest). Newton steps per stage: "
+          + "; ".join(f"{k} rank(s) {v}" for k, v in summary["newton"].items())
+          + f"; median two-process capacity {cell(summary['median_capacity'], '.2f')}.", "",
+          "| stage | event | calls, 1 rank | s, 1 rank | calls, 2 ranks | s, 2 ranks | gain |",
+          "|---|---|---|---|---|---|---|"]
+    md += [f"| {r['stage']} | {r['event']} | {cell(r['calls_1'], 'd')} | {cell(r['s_1'], '.3f')} "
+           f"| {cell(r['calls_2'], 'd')} | {cell(r['s_2'], '.3f')} | {cell(r['gain'], '.2f')} |"
+           for r in rows]
+    write_json_and_markdown(RESULTS, "rank_scaling", {"summary": summary, "rows": rows,
+                                                      "runs": runs}, "\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()
