@@ -5,6 +5,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from conftest import ROOT, cli_env, run_cli
 
 WIDE = ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"
@@ -29,7 +31,6 @@ def start_until(scene, out, marker: str, ranks: int | None = None,
     launcher = []
     if ranks is not None:
         import shutil
-        import pytest
         if shutil.which("mpiexec") is None:
             pytest.skip("mpiexec not available")
         launcher = ["mpiexec", "-n", str(ranks)]
@@ -72,35 +73,26 @@ def finish(p: subprocess.Popen, timeout: float = 120) -> tuple[str, str]:
     return "".join(p.lines[p.marker_line:]), err
 
 
-def test_ctrl_c_stops_a_solve_quickly_and_writes_nothing(tmp_path):
-    """Issue: SIGINT to a running W = 142 solve was ignored through many Newton steps.
+@pytest.mark.parametrize("signum, status, name", [(signal.SIGINT, 130, "Ctrl-C"),
+                                                   (signal.SIGTERM, 143, "SIGTERM")],
+                         ids=["ctrl_c", "sigterm"])
+def test_ctrl_c_or_sigterm_stops_a_solve_quickly_and_writes_nothing(tmp_path, signum, status,
+                                                                    name):
+    """Issue: SIGINT to a running W = 142 solve was ignored through many Newton steps; SIGTERM
+    (a batch system's end of a job, Open MPI's mpiexec's on Ctrl-C) killed it without a word.
 
     Asserted by what the run does after the signal, not by a wall-clock time: it ends with
-    exit 130 within a few Newton lines (the interrupt is checked at every Newton step; lines
-    already in the pipe's buffer may still arrive), long before the rest of the solve."""
+    exit 130 (143 for SIGTERM, as a shell reports a process killed by it) within a few Newton
+    lines (the interrupt is checked at every Newton step; lines already in the pipe's buffer
+    may still arrive), long before the rest of the solve, and says why."""
     out = tmp_path / "o"
     p = start_until(WIDE, out, "newton   3")       # Newton is running
-    p.send_signal(signal.SIGINT)
+    p.send_signal(signum)
     rest, err = finish(p)
-    assert p.returncode == 130, err
+    assert p.returncode == status, err
     after = sum(1 for line in rest.splitlines() if re.search(r"newton +\d+ ", line))
     assert after <= 5, rest
-    assert "interrupted (Ctrl-C)" in err and "Traceback" not in err
-    assert not out.exists() or not any(out.iterdir())
-
-
-def test_sigterm_stops_a_solve_as_ctrl_c_does(tmp_path):
-    """A batch system ends a job with SIGTERM, and so does Open MPI's mpiexec on Ctrl-C:
-    without a handler the run died at once without a word. It stops as on Ctrl-C, at the next
-    Newton step, with the exit status a shell gives a process killed by it (143)."""
-    out = tmp_path / "o"
-    p = start_until(WIDE, out, "newton   3")
-    p.send_signal(signal.SIGTERM)
-    rest, err = finish(p)
-    assert p.returncode == 143, err
-    after = sum(1 for line in rest.splitlines() if re.search(r"newton +\d+ ", line))
-    assert after <= 5, rest
-    assert "interrupted (SIGTERM" in err and "Traceback" not in err
+    assert f"interrupted ({name}" in err and "Traceback" not in err
     assert not out.exists() or not any(out.iterdir())
 
 
