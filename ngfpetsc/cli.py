@@ -259,6 +259,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return fail(interrupt.exit_status(), f"interrupted ({interrupt.description()}): the "
                     "unfinished solve wrote nothing; files already written are complete")
+    if status == 0 and interrupt.requested():      # (after the last check: on this rank)
+        return fail(interrupt.exit_status(), f"interrupted ({interrupt.description()}) after "
+                    "the last solve: every file of this run is written and complete")
     return _unused_options_status(status, cfg.allow_unused, fail)
 
 

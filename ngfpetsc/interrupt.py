@@ -13,14 +13,15 @@ answers Ctrl-C (which reaches the launcher alone: it puts the ranks in process g
 own) by sending the ranks SIGCONT at once, SIGTERM 1 s later and SIGKILL 1 s after that
 (``odls_base_sigkill_timeout``, 1 s by default; measured). Without a handler the ranks died at
 once without a word; now they stop at their next Newton step if it comes within that second,
-and the first signal is announced at once either way (rank 0, on standard error), so a run
-killed in a longer step still says why. A second SIGTERM does not escalate: what follows it
-is the launcher's SIGKILL.
+and the first signal is announced either way (rank 0, on standard error, at its next Python
+step: a residual, a Jacobian or a preconditioner application, which come many times within
+a Newton step), so a run killed in a longer step still says why. A second SIGTERM does not
+escalate: what follows it is the launcher's SIGKILL.
 """
 from __future__ import annotations
 
+import os
 import signal
-import sys
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _state = {"requested": False, "installed": False, "signal": None, "announce": False}
@@ -36,13 +37,18 @@ def _handler(signum, frame):
     _state["signal"] = signum
     if _state["announce"]:
         again = "; Ctrl-C again stops at once" if signum == signal.SIGINT else ""
-        print(f"ngfpetsc: {description()} received: stopping at the next Newton iteration or "
-              f"time step{again}", file=sys.stderr, flush=True)
+        message = (f"ngfpetsc: {description()} received: stopping at the next Newton iteration "
+                   f"or time step{again}\n")
+        try:       # (not print: the handler may run while the main thread is inside a write
+            os.write(2, message.encode())    # to the buffered stderr, or with a closed pipe)
+        except OSError:
+            pass
 
 
-def install(announce: bool = True) -> None:
+def install(announce: bool = False) -> None:
     """Route SIGINT and SIGTERM to the flag (call once, after PETSc is initialised);
-    ``announce``: say so on standard error when the first one arrives (rank 0's)."""
+    ``announce``: say so on standard error when the first one arrives (give it to rank 0
+    only)."""
     for signum in SIGNALS:
         signal.signal(signum, _handler)
     _state["installed"] = True

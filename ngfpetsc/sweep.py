@@ -200,7 +200,9 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
     points in order, each point warm-started from the one before it in the block (so the
     first point of every block starts cold). Each group's first rank writes its points'
     directories (``points/<k>/`` with ``row.json``, the point's table row); the world's rank 0
-    writes the table from the rows on disk after each of its own points and at the end."""
+    writes the table from the rows on disk after each of its own points and at the end. The
+    groups meet at the end also after Ctrl-C or an error in one of them: then every rank
+    raises KeyboardInterrupt, or a RuntimeError naming the group and its error."""
     from mpi4py import MPI
     key = scene.data["sweep"]["key"]
     points = point_scenes(scene)
@@ -218,24 +220,31 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
     mine = parallel.blocks(n, groups)[color]
     records = [fingerprint(sc) for sc in points]
     t0 = time.perf_counter()
-    interrupted = False
+    interrupted, error, raised = False, None, None
     try:
+        # (every group meets the others below, also after Ctrl-C or an error: a group that
+        # finished its points waits there, and would wait for ever for one that skipped it)
         try:
             computed = _run_points(scene, points, records, mine, done, out_dir, plot, comm,
                                    label=f"[group {color + 1}/{groups}] " if groups > 1 else "")
         except KeyboardInterrupt:
-            # (every group meets the others below: a group that finished its points waits
-            # there, and would wait for ever for one that skipped it)
             computed, interrupted = 0, True
+        except Exception as exc:
+            computed, raised = 0, exc
+            error = f"group {color + 1}/{groups}: {type(exc).__name__}: {exc}"
         counts = world.allreduce(computed, op=MPI.SUM)
-        interrupted = world.allreduce(interrupted, op=MPI.LOR)
+        stops = world.allgather((interrupted, error))
     finally:
         if world.Get_rank() == 0:      # also after Ctrl-C: every finished point is in the table
             rows = _write_table(out_dir, key, records)
-    if interrupted:
+    if any(i or e for i, e in stops):
         if sub is not None:
             sub.Free()
-        raise KeyboardInterrupt
+        if any(i for i, _ in stops):
+            raise KeyboardInterrupt
+        if raised is not None and world.Get_size() == 1:
+            raise raised
+        raise RuntimeError("sweep: " + "; ".join(e for _, e in stops if e))
     rows = world.bcast(rows if world.Get_rank() == 0 else None, root=0)
     if sub is not None:
         sub.Free()

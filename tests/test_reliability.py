@@ -96,13 +96,14 @@ def test_ctrl_c_or_sigterm_stops_a_solve_quickly_and_writes_nothing(tmp_path, si
     assert not out.exists() or not any(out.iterdir())
 
 
-def test_ctrl_c_to_mpiexec_stops_every_rank_with_the_message(tmp_path):
+def test_ctrl_c_to_mpiexec_is_announced_and_writes_nothing(tmp_path):
     """Ctrl-C to ``mpiexec -n 2`` reaches the launcher alone (Open MPI puts the ranks in
     process groups of their own); 1 s later it sends the ranks SIGTERM and 1 s after
-    that SIGKILL (``odls_base_sigkill_timeout``). Rank 0 says at once why the run stops (before
-    the SIGTERM handler the ranks died without a word, exit 1), nothing is written, and no
+    that SIGKILL (``odls_base_sigkill_timeout``). Rank 0 says why the run stops (before the
+    SIGTERM handler the ranks died without a word, exit 1), nothing is written, and no
     traceback. (Whether the stop's own last line comes before the SIGKILL depends on the
-    length of a Newton step against Open MPI's second: docs/usage.md, exit status 143.)"""
+    length of a Newton step against Open MPI's second, so it is not asserted: docs/usage.md,
+    exit status 143.)"""
     out = tmp_path / "o"
     p = start_until(WIDE, out, "newton   3", ranks=2, spacing=0.25)
     p.send_signal(signal.SIGINT)
@@ -111,6 +112,66 @@ def test_ctrl_c_to_mpiexec_stops_every_rank_with_the_message(tmp_path):
     assert "SIGTERM, a batch system's or mpiexec's on Ctrl-C received: stopping" in err, err
     assert "Traceback" not in err, err
     assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.fixture
+def fresh_interrupt(monkeypatch):
+    """``ngfpetsc.interrupt`` as before any signal, its handlers put back afterwards."""
+    from ngfpetsc import interrupt
+    monkeypatch.setattr(interrupt, "_state", {"requested": False, "installed": False,
+                                              "signal": None, "announce": False})
+    handlers = {s: signal.getsignal(s) for s in interrupt.SIGNALS}
+    yield interrupt
+    for s, h in handlers.items():
+        signal.signal(s, h)
+
+
+def test_the_first_signal_is_announced_and_only_a_second_ctrl_c_escalates(fresh_interrupt,
+                                                                        capfd):
+    """The handler itself: the first signal sets the flag and is announced once (where asked);
+    a second SIGTERM does not escalate (a launcher's SIGKILL follows it anyway), a second
+    Ctrl-C raises at once."""
+    interrupt = fresh_interrupt
+    interrupt._state["announce"] = True
+    interrupt._handler(signal.SIGTERM, None)
+    assert interrupt.requested() and interrupt.exit_status() == 143
+    interrupt._handler(signal.SIGTERM, None)
+    err = capfd.readouterr().err
+    assert err.count("received: stopping at the next Newton iteration") == 1, err
+    assert "SIGTERM" in err and "again" not in err
+    with pytest.raises(KeyboardInterrupt):
+        interrupt._handler(signal.SIGINT, None)
+
+
+def test_a_ctrl_c_is_announced_on_the_announcing_rank_only(fresh_interrupt, capfd):
+    interrupt = fresh_interrupt
+    interrupt._handler(signal.SIGINT, None)                 # announce=False: another rank
+    assert interrupt.requested() and interrupt.exit_status() == 130
+    assert capfd.readouterr().err == ""
+    interrupt._state.update(requested=False, announce=True)
+    interrupt._handler(signal.SIGINT, None)
+    assert "Ctrl-C received: stopping" in capfd.readouterr().err
+
+
+def test_a_signal_after_the_last_solve_still_ends_the_run_as_interrupted(tmp_path, monkeypatch,
+                                                                          fresh_interrupt,
+                                                                          capsys):
+    """A signal that comes after the last Newton step's check (while the results are written)
+    ended the run with exit 0 after its announcement; it ends with the signal's status and
+    says the files are complete."""
+    from conftest import SMALL_SCENE
+    from ngfpetsc import cli
+    interrupt = fresh_interrupt
+
+    def finished_then_signalled(*args):
+        interrupt._handler(signal.SIGTERM, None)
+        return 0
+    monkeypatch.setattr(cli, "_run", finished_then_signalled)
+    scene = tmp_path / "small.toml"
+    scene.write_text(SMALL_SCENE)
+    status = cli.main(["run", str(scene), "--out", str(tmp_path / "o"), "--no-plot"])
+    assert status == 143
+    assert "after the last solve: every file of this run is written" in capsys.readouterr().err
 
 
 def test_a_run_that_cannot_fit_is_refused_before_anything_is_built(tmp_path):

@@ -25,6 +25,8 @@ guess does not reach the floor), on the same cases, one rank. ``--options`` go t
 from __future__ import annotations
 
 import argparse
+import shlex
+import sys
 import shutil
 import tempfile
 from pathlib import Path
@@ -138,6 +140,7 @@ def main():
     ap.add_argument("--variants", choices=sorted(VARIANTS), default="start")
     ap.add_argument("--name", default="cold_start", help="stem of the result files")
     args = ap.parse_args()
+    command = shlex.join(["python", "runs/bench/cold_start.py"] + sys.argv[1:])
     if args.variants == "rule" and not args.options:
         ap.error("--variants rule takes a rule back part by part: give the rule with --options")
     if args.variants == "late" and not args.options:
@@ -156,7 +159,7 @@ def main():
               f"{row.get('newton', '-')} Newton ({phases_text(row)}), "
               f"{row.get('seconds', float('nan')):.2f} s", flush=True)
     md = ["# Cold start: the 1 d level of wide channels", "",
-          "`python runs/bench/cold_start.py`: each cell is the Newton iterations of the cold "
+          f"`{command}`: each cell is the Newton iterations of the cold "
           "1 d level (phases: newton, ptc, `vi` = SNESVI fallback, `!` = the phase stopped "
           "without converging), and its time. One job at a time on this machine."
           + (f" Every run with `{args.options}`." if base else ""), "",

@@ -10,8 +10,8 @@ and ``-gmg_pc_mg_log`` (the multigrid's per-level events), on 1 and 2 ranks alte
 two-process capacity (``ngfpetsc.studies.two_process_capacity``). Reported per event of
 PETSc's log stages "Main Stage" and "MG Apply": the calls and the median over the repeats of
 the slowest rank's time on each rank count, and the gain t_1 / t_2. An event that does not
-gain is work every rank does whole (the multigrid's coarsest level, ``multigrid.ReplicatedLU``)
-or a per-call cost.
+gain is work every rank does whole (the multigrid's coarsest level, ``multigrid.ReplicatedLU``:
+its set-up and solves are in "MGSmooth Level 0"), communication or a per-call cost.
 """
 from __future__ import annotations
 
@@ -28,9 +28,12 @@ EVENTS = {   # stage: the events reported, in this order
     "Main Stage": ("SNESSolve", "SNESJacobianEval", "SNESFunctionEval", "SNESLineSearch",
                    "KSPSolve", "PCSetUp", "PCApply", "MatPtAPNumeric", "MatLUFactorNum",
                    "MatMult"),
+    # (the coarsest level, 0, is set up lazily inside its first application: its gather,
+    # MatRedundantMat, and factorisation, MatLUFactorNum, count in MG Apply)
     "MG Apply": ("MGSmooth Level 0", "MGSmooth Level 1", "MGSmooth Level 2", "MGSmooth Level 3",
                  "MGResid Level 1", "MGResid Level 2", "MGInterp Level 1", "MGInterp Level 2",
-                 "MatSolve", "MatMult"),
+                 "PCSetUp", "MatLUFactorNum", "MatRedundantMat", "MatSolve", "MatMult",
+                 "VecScatterEnd"),
 }
 EVENT_LINE = re.compile(r"^(?P<name>[A-Za-z][\w ]*?)\s+(?P<calls>\d+)\s+[\d.]+\s+"
                         r"(?P<time>\d\.\d+e[+-]\d+)\s")

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -162,5 +163,10 @@ def main(argv=None):
 
 if __name__ == "__main__":
     from ngfpetsc import interrupt
-    interrupt.install()
-    main()
+    interrupt.install(announce=True)
+    try:
+        main()
+    except KeyboardInterrupt:
+        print(f"local_eps: interrupted ({interrupt.description()}); nothing written",
+              file=sys.stderr)
+        sys.exit(interrupt.exit_status())

@@ -30,8 +30,10 @@ def on_first_rank() -> bool:
 def run(main) -> None:
     """Run a study's ``main`` with the Ctrl-C (and SIGTERM) handler installed (exit 130, or
     143 for SIGTERM, when interrupted)."""
+    from mpi4py import MPI
+
     from ngfpetsc import interrupt
-    interrupt.install()
+    interrupt.install(announce=MPI.COMM_WORLD.Get_rank() == 0)
     try:
         main()
     except KeyboardInterrupt:
