@@ -242,6 +242,31 @@ def test_ctrl_c_in_a_grouped_sweep_keeps_the_finished_points(tmp_path):
     assert r.returncode == 0 and "1/2: geometry.H = 20.0: done before, skipped" in r.stdout
 
 
+def test_an_error_in_one_group_of_a_sweep_ends_every_rank_instead_of_a_hang(tmp_path):
+    """A group whose point raises (here its point directory cannot be made: a file is in its
+    place) used to leave the other group waiting at the end for ever (the code before was
+    still waiting when killed after 30 s). Every rank now stops with the group's error."""
+    import subprocess
+
+    from conftest import ROOT
+    scene = tmp_path / "sweep.toml"
+    scene.write_text((ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml").read_text()
+                     .replace("[output]", "[sweep]\nkey = \"geometry.H\"\nvalues = [20.0, 40.0]\n"
+                              "ranks_per_point = 1\n\n[output]"))
+    out = tmp_path / "sw"
+    (out / "points").mkdir(parents=True)
+    (out / "points" / "001").write_text("not a directory")
+    try:
+        r = run_cli(["run", str(scene), "--out", str(out), "--set", "geometry.spacing=1",
+                     "--no-plot"], ranks=2, timeout=120)
+    except subprocess.TimeoutExpired:
+        raise AssertionError("the sweep hung after one group's error") from None
+    assert r.returncode != 0
+    assert "RuntimeError: sweep: group 2/2: FileExistsError" in r.stdout + r.stderr, r.stderr
+    table = json.loads((out / "sweep.json").read_text())   # group 1's point is in the table
+    assert table["rows"][0]["value"] == 20.0 and table["rows"][0]["converged"]
+
+
 def test_a_flow_rate_sweep_row_counts_the_whole_search(tmp_path):
     """Issue: a control.Q_star sweep's row gave the last solve's Newton steps and time, not
     the search's."""
