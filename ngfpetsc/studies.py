@@ -1,19 +1,29 @@
 """What scripted studies share (the benchmarks and studies under ``runs/``, and yours): one run
 of the command line in a directory of its own, read back through its ``summary.json``
 (:func:`run_cli`), one solve in this process with the quantities the outputs report
-(:func:`solve_and_collect`), and a probe of how much of a second core the machine gives just
-then (:func:`two_process_capacity`), for the timing studies' parallel runs.
+(:func:`solve_and_collect`), a probe of how much of a second core the machine gives just
+then (:func:`two_process_capacity`), for the timing studies' parallel runs, and PETSc's
+``-log_view`` event tables read back (:func:`log_stages`).
 
 >>> r = CliRun(exit=0, seconds=1.0, summary={"Q_star": 1.0}, stderr="", out=Path("o"))
 >>> r.ok, r.last_error
 (True, '')
 >>> CliRun(exit=None, seconds=9.0, summary=None, stderr="", out=Path("o")).last_error
 'timed out'
+>>> log = ("--- Event Stage 0: Main Stage\\n"
+...        "SNESSolve              2 1.0 1.3939e+00 1.0 5.79e+09 1.0 0.0e+00 0.0e+00 0.0e+00 83\\n"
+...        "--- Event Stage 2: MG Apply\\n"
+...        "MGSmooth Level 0     128 1.0 1.8530e-01 1.0 4.89e+09 1.0 0.0e+00 0.0e+00 0.0e+00 11\\n"
+...        "--- Event Stage 0: Main Stage\\n"
+...        "           Viewer     1              0            0     0.\\n")
+>>> log_stages(log)
+{'Main Stage': {'SNESSolve': (2, 1.3939)}, 'MG Apply': {'MGSmooth Level 0': (128, 0.1853)}}
 """
 from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -87,6 +97,30 @@ def run_cli(args: list, out: Path, ranks: int = 1, timeout: float | None = None,
     except (OSError, ValueError):
         summary = None
     return CliRun(exit=code, seconds=seconds, summary=summary, stderr=err, out=out, stdout=printed)
+
+
+EVENT_LINE = re.compile(r"^(?P<name>[A-Za-z][\w ]*?)\s+(?P<calls>\d+)\s+[\d.]+\s+"
+                        r"(?P<time>\d\.\d+e[+-]\d+)\s")
+"""A row of ``-log_view``'s event table: the event's name (it may hold spaces, "MGSmooth
+Level 0"), its calls, the max/min ratio, the slowest rank's time (s)."""
+
+
+def log_stages(text: str) -> dict:
+    """{log stage: {event: (calls, the slowest rank's time in s)}} from the event table of a
+    ``-log_view`` text (the object-count table that follows it repeats the stage headings and
+    is not read)."""
+    stages, current = {}, None
+    for line in text.splitlines():
+        head = re.match(r"^--- Event Stage \d+: (.*)$", line)
+        if head:
+            if head.group(1) in stages:
+                break
+            current = stages.setdefault(head.group(1), {})
+            continue
+        m = EVENT_LINE.match(line)
+        if current is not None and m and m.group("name") not in current:
+            current[m.group("name")] = (int(m.group("calls")), float(m.group("time")))
+    return stages
 
 
 CAPACITY_PROBE = "s = 0\nfor i in range(3_000_000):\n    s += i * i\n"

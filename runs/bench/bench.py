@@ -52,18 +52,12 @@ EVENTS = ("ngfResidual", "ngfJacobian", "PCSetUp", "KSPSolve", "SNESSolve")
 
 
 def log_events(path: Path) -> dict:
-    """Max-over-ranks times of the EVENTS from a -log_view file."""
-    out = {}
+    """Max-over-ranks times of the EVENTS from a -log_view file (its main log stage)."""
+    from ngfpetsc.studies import log_stages
     if not path.exists():
-        return out
-    for line in path.read_text().splitlines():
-        parts = line.split()
-        if parts and parts[0] in EVENTS and len(parts) > 4 and parts[0] not in out:
-            try:
-                out[parts[0]] = float(parts[3])
-            except ValueError:
-                pass
-    return out
+        return {}
+    main = log_stages(path.read_text()).get("Main Stage", {})
+    return {name: main[name][1] for name in EVENTS if name in main}
 
 
 def run_one(grid: str, preset: str, ranks: int, out_root: Path, timeout: float) -> dict:

@@ -16,7 +16,6 @@ its set-up and solves are in "MGSmooth Level 0"), communication or a per-call co
 from __future__ import annotations
 
 import argparse
-import re
 import statistics
 import tempfile
 from pathlib import Path
@@ -35,28 +34,8 @@ EVENTS = {   # stage: the events reported, in this order
                  "PCSetUp", "MatLUFactorNum", "MatRedundantMat", "MatSolve", "MatMult",
                  "VecScatterEnd"),
 }
-EVENT_LINE = re.compile(r"^(?P<name>[A-Za-z][\w ]*?)\s+(?P<calls>\d+)\s+[\d.]+\s+"
-                        r"(?P<time>\d\.\d+e[+-]\d+)\s")
-
-
-def log_stages(text: str) -> dict:
-    """{stage name: {event: (calls, max time s)}} from the first event table of a -log_view."""
-    stages, current = {}, None
-    for line in text.splitlines():
-        head = re.match(r"^--- Event Stage \d+: (.*)$", line)
-        if head:
-            if head.group(1) in stages:       # the object-creation table that follows
-                break
-            current = stages.setdefault(head.group(1), {})
-            continue
-        m = EVENT_LINE.match(line)
-        if current is not None and m and m.group("name") not in current:
-            current[m.group("name")] = (int(m.group("calls")), float(m.group("time")))
-    return stages
-
-
 def one_run(ranks: int, sets: list) -> dict:
-    from ngfpetsc.studies import run_cli
+    from ngfpetsc.studies import log_stages, run_cli
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "log_view.txt"
         r = run_cli(["run", SCENE, "--no-plot", "-ngf_quiet", "-gmg_pc_mg_log",
