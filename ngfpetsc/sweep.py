@@ -237,17 +237,15 @@ def run_sweep(scene: Scene, out_dir: Path, plot: bool = True) -> list[dict]:
     finally:
         if world.Get_rank() == 0:      # also after Ctrl-C: every finished point is in the table
             rows = _write_table(out_dir, key, records)
-    if any(i or e for i, e in stops):
         if sub is not None:
             sub.Free()
+    if any(i or e for i, e in stops):
         if any(i for i, _ in stops):
             raise KeyboardInterrupt
         if raised is not None and world.Get_size() == 1:
             raise raised
         raise RuntimeError("sweep: " + "; ".join(e for _, e in stops if e))
     rows = world.bcast(rows if world.Get_rank() == 0 else None, root=0)
-    if sub is not None:
-        sub.Free()
     failed = sum(1 for r in rows if not r.get("converged"))
     PETSc.Sys.Print(f"sweep: {n} points ({counts} computed, {failed} failed) in "
                     f"{time.perf_counter() - t0:.1f} s; table {out_dir / 'sweep.csv'}")
