@@ -1,7 +1,7 @@
 """Where two ranks gain least: PETSc's event times of one solve on 1 and 2 ranks, side by side.
 
-    python runs/bench/rank_scaling.py [--repeats 3] [--set geometry.spacing=1]
-        # -> runs/bench/results/rank_scaling.{json,md}   (about 1 min)
+    python runs/bench/rank_scaling.py [--repeats 3] [--set geometry.spacing=1] [--name N]
+        # -> runs/bench/results/rank_scaling.{json,md} (or N.{json,md})   (about 1 min)
 
 Runs ``runs/paper/fig3_w142_theta23.7.toml`` (default: at 1 d, the cold level whose 2-rank
 gain decides the cold-start issue's target 2, and its second-order stage) with ``-log_view``
@@ -12,6 +12,11 @@ PETSc's log stages "Main Stage" and "MG Apply": the calls and the median over th
 the slowest rank's time on each rank count, and the gain t_1 / t_2. An event that does not
 gain is work every rank does whole (the multigrid's coarsest level, ``multigrid.ReplicatedLU``:
 its set-up and solves are in "MGSmooth Level 0"), communication or a per-call cost.
+
+Per pair it also reports what the rest of the solve gains, SNESSolve without "MGSmooth Level 0":
+(t_1 - c_1) / (t_2 - c_2). That is the speed-up the whole solve would have if the coarsest level
+gained as much as the rest (then t_2 = t_1 / gain of the rest), so it bounds what making the
+coarsest level parallel can buy, and it is to be read against the pair's capacity.
 """
 from __future__ import annotations
 
@@ -48,11 +53,29 @@ def one_run(ranks: int, sets: list) -> dict:
                 "events": log_stages(log.read_text())}
 
 
+def rest_gains(one: dict, two: dict) -> dict:
+    """The pair's gains: the whole solve's, t_1 / t_2 (SNESSolve), and the rest's, the same
+    without the coarsest level's set-up and solves c (\"MGSmooth Level 0\").
+
+    >>> run = lambda n, t, c: {"ranks": n, "capacity": 1.5, "events": {
+    ...     "Main Stage": {"SNESSolve": (2, t)}, "MG Apply": {"MGSmooth Level 0": (9, c)}}}
+    >>> g = rest_gains(run(1, 1.6, 0.2), run(2, 1.1, 0.2))
+    >>> g["gain"], g["rest_gain"]
+    (1.455, 1.556)
+    """
+    assert (one["ranks"], two["ranks"]) == (1, 2)
+    t1, t2 = (r["events"]["Main Stage"]["SNESSolve"][1] for r in (one, two))
+    c1, c2 = (r["events"]["MG Apply"]["MGSmooth Level 0"][1] for r in (one, two))
+    return {"capacity": one["capacity"], "gain": round(t1 / t2, 3),
+            "rest_gain": round((t1 - c1) / (t2 - c2), 3), "level0_1": c1, "level0_2": c2}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--set", action="append", default=None,
                     help="a scene key=value (default: geometry.spacing=1)")
+    ap.add_argument("--name", default="rank_scaling", help="result file stem")
     args = ap.parse_args(argv)
     sets = args.set if args.set is not None else ["geometry.spacing=1"]
     from ngfpetsc.output import write_json_and_markdown
@@ -82,9 +105,13 @@ def main(argv=None):
                              "calls_2": per.get(2, (None,))[0],
                              "s_2": per.get(2, (None, None))[1], "gain": gain})
     capacities = [r["capacity"] for r in runs if r["ranks"] == 1 and r["capacity"] is not None]
+    pairs = [rest_gains(runs[2 * k], runs[2 * k + 1]) for k in range(args.repeats)]
     summary = {"scene": str(SCENE.relative_to(ROOT)), "sets": sets, "repeats": args.repeats,
                "newton": {str(r["ranks"]): r["newton"] for r in runs},
-               "median_capacity": round(statistics.median(capacities), 2) if capacities else None}
+               "median_capacity": round(statistics.median(capacities), 2) if capacities else None,
+               "pairs": pairs,
+               "median_gain": round(statistics.median(p["gain"] for p in pairs), 3),
+               "median_rest_gain": round(statistics.median(p["rest_gain"] for p in pairs), 3)}
 
     def cell(x, fmt):
         return "" if x is None else format(x, fmt)
@@ -100,7 +127,17 @@ def main(argv=None):
     md += [f"| {r['stage']} | {r['event']} | {cell(r['calls_1'], 'd')} | {cell(r['s_1'], '.3f')} "
            f"| {cell(r['calls_2'], 'd')} | {cell(r['s_2'], '.3f')} | {cell(r['gain'], '.2f')} |"
            for r in rows]
-    write_json_and_markdown(RESULTS, "rank_scaling", {"summary": summary, "rows": rows,
+    md += ["", "Per pair: the whole solve's gain (SNESSolve), and the rest's, SNESSolve without "
+           "the coarsest level (\"MGSmooth Level 0\"): the whole solve's gain if the coarsest "
+           "level gained as much as the rest.", "",
+           "| pair | capacity | SNESSolve gain | the rest's gain | level 0, 1 rank s | "
+           "level 0, 2 ranks s |", "|---|---|---|---|---|---|"]
+    md += [f"| {k + 1} | {cell(p['capacity'], '.2f')} | {p['gain']:.2f} | {p['rest_gain']:.2f} "
+           f"| {p['level0_1']:.3f} | {p['level0_2']:.3f} |" for k, p in enumerate(pairs)]
+    md += ["", f"Medians: the whole solve gains {summary['median_gain']:.2f}, the rest "
+           f"{summary['median_rest_gain']:.2f}; median capacity "
+           f"{cell(summary['median_capacity'], '.2f')}."]
+    write_json_and_markdown(RESULTS, args.name, {"summary": summary, "rows": rows,
                                                       "runs": runs}, "\n".join(md) + "\n")
     print("\n".join(md))
 
