@@ -1,6 +1,6 @@
 #!/bin/sh
-# The committed benchmark (runs/bench/results/bench.*): every configuration one after the other,
-# nothing else running on the machine. About 30 minutes on 2 cores.
+# The committed benchmark (runs/bench/results/bench.*, stages.*, summary.md): every configuration
+# one after the other, nothing else running on the machine. About 5 minutes on 2 cores.
 set -e
 cd "$(dirname "$0")/../.."
 B="python runs/bench/bench.py --append"
@@ -10,3 +10,5 @@ $B --grids w19_0.125,w142_1 --presets fieldsplit_hypre --ranks 1,2
 $B --grids w142_0.25 --presets mg,lu --ranks 1,2
 # lu at 0.125 d (1.3M unknowns on the half width) is not run: see docs/solvers.md
 $B --grids w142_0.125 --presets mg --ranks 1,2 --timeout 1800
+python runs/bench/stages.py
+python runs/bench/summary.py   # the table docs/solvers.md quotes (tests/test_docs.py)
