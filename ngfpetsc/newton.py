@@ -255,6 +255,7 @@ def _pseudo_time(problem: HeapFlowProblem, config: SolverConfig, run: Run) -> SE
     return SER(dtau=dtau0, power=rule["ptc_power"], rows=run.ptc_rows,
                max_growth=rule["ptc_max_growth"], late_dtau=rule["ptc_late_dtau"],
                late_max_growth=rule["ptc_late_max_growth"],
+               late_min_growth=config.ptc_late_min_growth or 0.0,
                linear_step_dtau=rule["ptc_linear_step_dtau"])
 
 

@@ -24,6 +24,10 @@ The step is lengthened by switched evolution relaxation (SER)::
     dtau_k = dtau_{k-1} min(r^p, G)   (r > 1),   dtau_{k-1} r   (r <= 1),
     r = ||D F_{k-1}|| / ||D F_k||
 
+(and, with ``late_min_growth`` = m > 0, from dtau = ``late_dtau`` on max(that factor, m), also
+after a step that raised the residual: ``-ngf_ptc_late_min_growth``, off by default, its
+counts chaotic in m: docs/numerics.md, "The cold start")
+
 with D = 1 / (row sizes), so it turns into Newton's method (dtau -> infinity, quadratic
 convergence) as the residual falls. p = 2 (``-ngf_ptc_power``), G uncapped by default
 (``-ngf_ptc_max_growth``). p = 3 with G = 4 and the guess's tail floored at 1e-24 took the cold
@@ -53,6 +57,9 @@ converges to the same discrete solution as Newton. ||D F|| is the row-scaled nor
 (1.0, 4.0, 64.0)
 >>> late.linear_step, late.linear_from       # dtau reached 64 after 2 steps: the 3rd is linear
 (True, 2)
+>>> floor = SER(dtau=1.0, power=3.0, late_dtau=4.0, late_min_growth=3.0)
+>>> floor.update(4.0), floor.update(1.0), floor.update(2.0)   # 4^3 = 64; from 64: at least 3
+(1.0, 64.0, 192.0)
 """
 from __future__ import annotations
 
@@ -99,6 +106,9 @@ class SER:
     """From this dtau on, one step's largest factor is ``late_max_growth`` instead."""
     late_max_growth: float = math.inf
     """The largest factor from ``late_dtau`` on (inf: uncapped from there)."""
+    late_min_growth: float = 0.0
+    """The smallest factor from ``late_dtau`` on, also after a step that raised the residual
+    (0: none, SER's own factor)."""
     linear_step_dtau: float = math.inf
     """From this dtau on, the phase's steps move the fluidity linearly in (v, g)
     (:attr:`linear_step`, read by ``linesearch.MeritLineSearch``)."""
@@ -118,6 +128,8 @@ class SER:
             ratio = self.last / norm
             cap = self.late_max_growth if self.dtau >= self.late_dtau else self.max_growth
             growth = min(ratio ** self.power, cap) if ratio > 1.0 else ratio
+            if self.dtau >= self.late_dtau:
+                growth = max(growth, self.late_min_growth)
             self.dtau = min(self.dtau * growth, self.max_dtau)
             self.updates += 1
         self.last = norm

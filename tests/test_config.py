@@ -220,6 +220,27 @@ def test_a_growth_cap_below_one_is_refused_and_a_given_cap_is_read():
         assert config.read({}).ptc_max_growth == 4.0
 
 
+def test_the_late_growth_floor_reaches_the_deep_tail_rule_and_is_off_by_default():
+    """``-ngf_ptc_late_min_growth`` (measured and not kept: docs/numerics.md) is added to the
+    deep-tail rule without switching it off, and acts from the rule's late dtau."""
+    from conftest import petsc_options, scene
+    from ngfpetsc.newton import Run, _pseudo_time
+    from ngfpetsc.problem import HeapFlowProblem
+    from ngfpetsc.pseudo_transient import DEEP_TAIL_RULE
+    from ngfpetsc.solver import scene_grid
+    sc = scene(W=6.0, H=8.0, spacing=1.0)
+    problem = HeapFlowProblem(sc, scene_grid(sc, 8.0, 1.0, 1.0))
+    default = _pseudo_time(problem, config.read({}), Run(deep_tail=True))
+    assert default.late_min_growth == 0.0 and default.late_dtau == DEEP_TAIL_RULE["ptc_late_dtau"]
+    with petsc_options({"ngf_ptc_late_min_growth": "3"}):
+        cfg = config.read({})
+        assert cfg.deep_tail_rule
+        ser = _pseudo_time(problem, cfg, Run(deep_tail=True))
+    assert ser.late_min_growth == 3.0 and ser.late_dtau == DEEP_TAIL_RULE["ptc_late_dtau"]
+    ser.dtau, ser.last = 1e3, 1.0
+    assert ser.update(2.0) == 3e3       # the residual doubled: SER alone would halve dtau
+
+
 def test_a_solve_that_starts_others_keeps_its_nodal_state():
     """The scene's grid goes straight to the second-order equations from the interpolated
     coarser solution, so it has no nodal state; a solve whose state will start others

@@ -78,6 +78,9 @@ VARIANTS = {  # (label, options), one rank
         ("linear step from dtau 300", ["-ngf_ptc_linear_step_dtau", "300"]),
         ("linear step from dtau 1e4", ["-ngf_ptc_linear_step_dtau", "1e4"]),
         ("Krylov residual check 0.5", ["-pc_gmg_residual_check", "0.5"]),
+        ("late floor 2", ["-ngf_ptc_late_min_growth", "2"]),
+        ("late floor 3", ["-ngf_ptc_late_min_growth", "3"]),
+        ("late floor 4", ["-ngf_ptc_late_min_growth", "4"]),
     ],
 }
 LATE_RULE = " ".join(f"-ngf_{name} {value:g}" for name, value in DEEP_TAIL_RULE.items())
