@@ -1,4 +1,5 @@
-"""The documentation pages exist, usage.md lists every scene key, README names the test command."""
+"""The documentation pages exist, usage.md lists every scene key, README names the test command,
+the pages quote the committed result tables."""
 import re
 
 import pytest
@@ -28,9 +29,28 @@ def test_readme_gives_the_test_command():
     assert "./dev test" in (ROOT / "README.md").read_text()
 
 
-def test_solvers_page_quotes_the_committed_benchmark_table():
-    """docs/solvers.md's benchmark table is runs/bench/summary.py's summary.md, written from the
-    committed bench.json and stages.json: a rerun benchmark must reach the page."""
+QUOTED_TABLES = [   # (page, a result file whose table the page quotes whole)
+    ("solvers.md", "runs/bench/results/summary.md"),
+    ("robustness.md", "runs/stress/results/matrix.md"),
+    ("accuracy.md", "runs/accuracy/results/w142.md"),
+    ("accuracy.md", "runs/accuracy/results/w19.md"),
+]
+
+
+@pytest.mark.parametrize("page, result", QUOTED_TABLES)
+def test_a_page_quotes_the_committed_result_table(page, result):
+    """A rerun study's table must reach the page that quotes it: every row of the committed
+    file's tables is on the page as written."""
+    rows = [ln for ln in (ROOT / result).read_text().splitlines() if ln.startswith("| ")]
+    assert rows, f"{result} has no table"
+    text = set((ROOT / "docs" / page).read_text().splitlines())
+    stale = [r for r in rows if r not in text]
+    assert not stale, f"docs/{page} lacks rows of {result} (copy them from it): {stale[:3]}"
+
+
+def test_the_benchmark_summary_is_the_committed_benchmark():
+    """runs/bench/results/summary.md (quoted by docs/solvers.md) is runs/bench/summary.py's
+    table of the committed bench.json and stages.json: rerun it after the benchmark."""
     import json
     import sys
     sys.path.insert(0, str(ROOT / "runs" / "bench"))
@@ -42,6 +62,3 @@ def test_solvers_page_quotes_the_committed_benchmark_table():
     rows = summary.rows(json.loads((results / "bench.json").read_text()),
                         json.loads((results / "stages.json").read_text()))
     assert (results / "summary.md").read_text().splitlines()[2:] == rows
-    page = (ROOT / "docs" / "solvers.md").read_text().splitlines()
-    stale = [r for r in rows if r not in page]
-    assert not stale, f"docs/solvers.md lacks benchmark rows (rerun runs/bench/summary.py): {stale}"
