@@ -59,7 +59,7 @@ OPTIONS: tuple[Option, ...] = (
            bounds=(1.0, None), shown_default="none: uncapped"),
     Option("ptc_late_min_growth", float, "the smallest factor by which SER lengthens dtau in "
            "one step from -ngf_ptc_late_dtau on (the deep-tail rule's 300 where it applies), "
-           "also after a step that raised the residual", None, bounds=(0.0, None),
+           "also after a step that raised the residual", None, bounds=(1.0, None),
            shown_default="none: SER's own factor"),
     Option("ptc_linear_step_dtau", float, "from this dtau on, a pseudo-transient phase moves "
            "the nodes where its step lowers ln g linearly in (v, g), as -ngf_fluidity_step "

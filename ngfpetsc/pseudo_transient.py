@@ -108,7 +108,7 @@ class SER:
     """The largest factor from ``late_dtau`` on (inf: uncapped from there)."""
     late_min_growth: float = 0.0
     """The smallest factor from ``late_dtau`` on, also after a step that raised the residual
-    (0: none, SER's own factor)."""
+    (0: none, SER's own factor; above ``late_max_growth`` it wins over the cap)."""
     linear_step_dtau: float = math.inf
     """From this dtau on, the phase's steps move the fluidity linearly in (v, g)
     (:attr:`linear_step`, read by ``linesearch.MeritLineSearch``)."""

@@ -73,8 +73,8 @@ def test_the_deep_tail_rule_shortens_the_wide_cold_start(cold_pair):
     """The W = 142, H = 140, 23.7 deg cold 1 d level takes the deep-tail rule (its record
     says so, and from which step its late linear fluidity step ran), at most the cold-start
     issue's 20 Newton steps from both starts (20 and 20 here; 19 to 20 on 1 to 3 ranks in
-    runs/bench/results/cold_start.md; 25 with the rule of two rounds before, SER-3 capped at
-    4 throughout without the late linear step), and fewer than with
+    runs/bench/results/cold_start.md; 25 with the rule of the round of the deep-tail rule, SER-3
+    capped at 4 throughout without the late linear step), and fewer than with
     ``-ngf_deep_tail_rule 0`` (28)."""
     stage = cold_pair[0].levels[0]
     assert [p.get("ptc_rule") for p in stage["phases"]] == ["deep_tail"]
@@ -242,9 +242,9 @@ def test_exact_cold_start_options_give_one_path_on_one_and_two_ranks(tmp_path):
     dependence is", "Exact steps with the step rules measured before"): W = 142, H = 140,
     23.7 deg takes the same Newton steps on one rank, from a start perturbed by 1e-10 and on
     two ranks (20 in each of six runs of cold_start_direct_late.md, which also has 3 ranks;
-    24 with the rule of the round before, cold_start_direct_ser3.md; the default's multigrid
-    steps 19 to 20 in cold_start.md), within 1 for a threshold the path may sit next to, and
-    at most 26."""
+    24 with the rule of the round of the deep-tail rule, cold_start_direct_ser3.md; the
+    default's multigrid steps 19 to 20 in cold_start.md), within 1 for a threshold the path
+    may sit next to, and at most 26."""
     from conftest import read_summary, run_cli
     counts = {}
     for name, ranks, extra in (("one", None, []), ("perturbed", None,
@@ -265,9 +265,9 @@ def test_the_wide_cold_start_on_three_ranks_has_no_false_krylov_stop(tmp_path):
     """On 3 ranks the W = 142, H = 140, 23.7 deg cold 1 d level met a false Krylov stop: an
     ILU(0) spike of the preconditioned residual ended GMRES after one iteration with the true
     residual unmoved (docs/numerics.md, "The false Krylov stop"), and the level took 21 Newton
-    steps (runs/bench/results/cold_start.md of the round before). The deep-tail start's PTC
-    checks the stop on the row-scaled true residual (``multigrid.DEEP_TAIL_RESIDUAL_CHECK``):
-    the issue's at most 20 steps, in one PTC phase."""
+    steps (runs/bench/results/cold_start.md of the round of the deep-tail rule's late parts).
+    The deep-tail start's PTC checks the stop on the row-scaled true residual
+    (``multigrid.DEEP_TAIL_RESIDUAL_CHECK``): the issue's at most 20 steps, in one PTC phase."""
     from conftest import read_summary, run_cli
     r = run_cli(["run", str(ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"),
                  "--out", str(tmp_path), "--no-plot", "-ngf_quiet",

@@ -239,6 +239,10 @@ def test_the_late_growth_floor_reaches_the_deep_tail_rule_and_is_off_by_default(
     assert ser.late_min_growth == 3.0 and ser.late_dtau == DEEP_TAIL_RULE["ptc_late_dtau"]
     ser.dtau, ser.last = 1e3, 1.0
     assert ser.update(2.0) == 3e3       # the residual doubled: SER alone would halve dtau
+    ser.dtau, ser.last = 100.0, 1.0     # below the late dtau the floor does not act
+    assert ser.update(2.0) == 50.0
+    default.dtau, default.last = 1e3, 1.0
+    assert default.update(2.0) == 500.0
 
 
 def test_a_solve_that_starts_others_keeps_its_nodal_state():

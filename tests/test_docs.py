@@ -51,14 +51,14 @@ def test_a_page_quotes_the_committed_result_table(page, result):
 def test_the_benchmark_summary_is_the_committed_benchmark():
     """runs/bench/results/summary.md (quoted by docs/solvers.md) is runs/bench/summary.py's
     table of the committed bench.json and stages.json: rerun it after the benchmark."""
+    import importlib.util
     import json
-    import sys
-    sys.path.insert(0, str(ROOT / "runs" / "bench"))
-    try:
-        import summary
-    finally:
-        sys.path.pop(0)
+    spec = importlib.util.spec_from_file_location("bench_summary",
+                                                  ROOT / "runs" / "bench" / "summary.py")
+    summary = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(summary)
     results = ROOT / "runs" / "bench" / "results"
     rows = summary.rows(json.loads((results / "bench.json").read_text()),
                         json.loads((results / "stages.json").read_text()))
-    assert (results / "summary.md").read_text().splitlines()[2:] == rows
+    committed = (results / "summary.md").read_text().splitlines()
+    assert committed == [summary.HEADER, summary.RULE] + rows

@@ -14,13 +14,15 @@ gain is work every rank does whole (the multigrid's coarsest level, ``multigrid.
 its set-up and solves are in "MGSmooth Level 0"), communication or a per-call cost.
 
 Per pair it also reports what the rest of the solve gains, SNESSolve without "MGSmooth Level 0":
-(t_1 - c_1) / (t_2 - c_2). That is the speed-up the whole solve would have if the coarsest level
-gained as much as the rest (then t_2 = t_1 / gain of the rest), so it bounds what making the
-coarsest level parallel can buy, and it is to be read against the pair's capacity.
+(t_1 - c_1) / (t_2 - c_2), the speed-up the whole solve would have if the coarsest level gained
+as much as the rest (then t_2 = t_1 / gain of the rest), and t_1 / (t_2 - c_2), the speed-up if
+the coarsest level cost nothing on two ranks: the most that making it parallel can buy. Both are
+to be read against the pair's capacity.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import tempfile
 from pathlib import Path
@@ -60,14 +62,22 @@ def rest_gains(one: dict, two: dict) -> dict:
     >>> run = lambda n, t, c: {"ranks": n, "capacity": 1.5, "events": {
     ...     "Main Stage": {"SNESSolve": (2, t)}, "MG Apply": {"MGSmooth Level 0": (9, c)}}}
     >>> g = rest_gains(run(1, 1.6, 0.2), run(2, 1.1, 0.2))
-    >>> g["gain"], g["rest_gain"]
-    (1.455, 1.556)
+    >>> g["gain"], g["rest_gain"], g["free_level0_gain"]
+    (1.455, 1.556, 1.778)
+    >>> rest_gains(run(1, 1.6, 0.2), {"ranks": 2, "capacity": 1.5, "events": {
+    ...     "Main Stage": {"SNESSolve": (2, 1.1)}}})["rest_gain"] is None   # no multigrid
+    True
     """
     assert (one["ranks"], two["ranks"]) == (1, 2)
     t1, t2 = (r["events"]["Main Stage"]["SNESSolve"][1] for r in (one, two))
-    c1, c2 = (r["events"]["MG Apply"]["MGSmooth Level 0"][1] for r in (one, two))
-    return {"capacity": one["capacity"], "gain": round(t1 / t2, 3),
-            "rest_gain": round((t1 - c1) / (t2 - c2), 3), "level0_1": c1, "level0_2": c2}
+    c1, c2 = (r["events"].get("MG Apply", {}).get("MGSmooth Level 0", (None, None))[1]
+              for r in (one, two))
+    out = {"capacity": one["capacity"], "gain": round(t1 / t2, 3), "rest_gain": None,
+           "free_level0_gain": None, "level0_1": c1, "level0_2": c2}
+    if c1 is not None and c2 is not None:
+        out.update(rest_gain=round((t1 - c1) / (t2 - c2), 3),
+                   free_level0_gain=round(t1 / (t2 - c2), 3))
+    return out
 
 
 def main(argv=None):
@@ -76,18 +86,39 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=None,
                     help="a scene key=value (default: geometry.spacing=1)")
     ap.add_argument("--name", default="rank_scaling", help="result file stem")
+    ap.add_argument("--replot", action="store_true",
+                    help="rewrite the tables from the runs kept in <name>.json, running nothing")
     args = ap.parse_args(argv)
-    sets = args.set if args.set is not None else ["geometry.spacing=1"]
     from ngfpetsc.output import write_json_and_markdown
+    if args.replot:
+        kept = json.loads((RESULTS / f"{args.name}.json").read_text())
+        runs, sets = kept["runs"], kept["summary"]["sets"]
+        args.repeats = kept["summary"]["repeats"]
+    else:
+        runs, sets = measure(args.repeats, args.set if args.set is not None
+                             else ["geometry.spacing=1"])
+    summary, rows, md = tables(runs, sets, args.repeats, args.name)
+    write_json_and_markdown(RESULTS, args.name, {"summary": summary, "rows": rows,
+                                                 "runs": runs}, md)
+    print(md, end="")
+
+
+def measure(repeats: int, sets: list) -> tuple[list, list]:
+    """The runs: 1 and 2 ranks alternating, each pair after a capacity probe."""
     from ngfpetsc.studies import two_process_capacity
     runs = []
-    for k in range(args.repeats):
+    for k in range(repeats):
         capacity = two_process_capacity()
         for ranks in (1, 2):
             r = dict(one_run(ranks, sets), capacity=capacity)
             runs.append(r)
             print(f"run {k + 1}, {ranks} rank(s): Newton {r['newton']}, SNESSolve "
                   f"{r['events']['Main Stage']['SNESSolve'][1]:.3f} s", flush=True)
+    return runs, sets
+
+
+def tables(runs: list, sets: list, repeats: int, name: str) -> tuple[dict, list, str]:
+    """(summary, event rows, Markdown) of the runs."""
     rows = []
     for stage, names in EVENTS.items():
         for name in names:
@@ -105,18 +136,22 @@ def main(argv=None):
                              "calls_2": per.get(2, (None,))[0],
                              "s_2": per.get(2, (None, None))[1], "gain": gain})
     capacities = [r["capacity"] for r in runs if r["ranks"] == 1 and r["capacity"] is not None]
-    pairs = [rest_gains(runs[2 * k], runs[2 * k + 1]) for k in range(args.repeats)]
-    summary = {"scene": str(SCENE.relative_to(ROOT)), "sets": sets, "repeats": args.repeats,
+    pairs = [rest_gains(runs[2 * k], runs[2 * k + 1]) for k in range(repeats)]
+    summary = {"scene": str(SCENE.relative_to(ROOT)), "sets": sets, "repeats": repeats,
                "newton": {str(r["ranks"]): r["newton"] for r in runs},
                "median_capacity": round(statistics.median(capacities), 2) if capacities else None,
                "pairs": pairs,
                "median_gain": round(statistics.median(p["gain"] for p in pairs), 3),
-               "median_rest_gain": round(statistics.median(p["rest_gain"] for p in pairs), 3)}
+               **{f"median_{key}": (round(statistics.median(p[key] for p in pairs), 3)
+                                    if all(p[key] is not None for p in pairs) else None)
+                  for key in ("rest_gain", "free_level0_gain")}}
 
     def cell(x, fmt):
         return "" if x is None else format(x, fmt)
-    md = [f"`python runs/bench/rank_scaling.py --repeats {args.repeats}"
-          + "".join(f" --set {s}" for s in sets) + f"`: `{summary['scene']}`, the default "
+    md = [f"`python runs/bench/rank_scaling.py --repeats {repeats}"
+          + "".join(f" --set {s}" for s in sets)
+          + ("" if name == "rank_scaling" else f" --name {name}")
+          + f"`: `{summary['scene']}`, the default "
           "preset, 1 and 2 ranks alternating, one process at a time; each time the median over "
           "the repeats of the slowest rank's time (PETSc's `-log_view`, the multigrid's levels "
           "by `-gmg_pc_mg_log`; level 0 is the coarsest). Newton steps per stage: "
@@ -127,19 +162,21 @@ def main(argv=None):
     md += [f"| {r['stage']} | {r['event']} | {cell(r['calls_1'], 'd')} | {cell(r['s_1'], '.3f')} "
            f"| {cell(r['calls_2'], 'd')} | {cell(r['s_2'], '.3f')} | {cell(r['gain'], '.2f')} |"
            for r in rows]
-    md += ["", "Per pair: the whole solve's gain (SNESSolve), and the rest's, SNESSolve without "
-           "the coarsest level (\"MGSmooth Level 0\"): the whole solve's gain if the coarsest "
-           "level gained as much as the rest.", "",
-           "| pair | capacity | SNESSolve gain | the rest's gain | level 0, 1 rank s | "
-           "level 0, 2 ranks s |", "|---|---|---|---|---|---|"]
-    md += [f"| {k + 1} | {cell(p['capacity'], '.2f')} | {p['gain']:.2f} | {p['rest_gain']:.2f} "
-           f"| {p['level0_1']:.3f} | {p['level0_2']:.3f} |" for k, p in enumerate(pairs)]
+    md += ["", "Per pair: the whole solve's gain (SNESSolve); the rest's, SNESSolve without "
+           "the coarsest level (\"MGSmooth Level 0\"), which is the whole solve's gain if the "
+           "coarsest level gained as much as the rest; and t_1 / (t_2 - c_2), the whole's gain "
+           "if the coarsest level cost nothing on two ranks.", "",
+           "| pair | capacity | SNESSolve gain | the rest's gain | level 0 free on 2 ranks | "
+           "level 0, 1 rank s | level 0, 2 ranks s |", "|---|---|---|---|---|---|---|"]
+    md += [f"| {k + 1} | {cell(p['capacity'], '.2f')} | {p['gain']:.2f} "
+           f"| {cell(p['rest_gain'], '.2f')} | {cell(p['free_level0_gain'], '.2f')} "
+           f"| {cell(p['level0_1'], '.3f')} | {cell(p['level0_2'], '.3f')} |"
+           for k, p in enumerate(pairs)]
     md += ["", f"Medians: the whole solve gains {summary['median_gain']:.2f}, the rest "
-           f"{summary['median_rest_gain']:.2f}; median capacity "
+           f"{cell(summary['median_rest_gain'], '.2f')}, the whole with the coarsest level free "
+           f"on two ranks {cell(summary['median_free_level0_gain'], '.2f')}; median capacity "
            f"{cell(summary['median_capacity'], '.2f')}."]
-    write_json_and_markdown(RESULTS, args.name, {"summary": summary, "rows": rows,
-                                                      "runs": runs}, "\n".join(md) + "\n")
-    print("\n".join(md))
+    return summary, rows, "\n".join(md) + "\n"
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ GRID_NAMES = {"w19_0.125": "W = 19, 0.125 d", "w142_1": "W = 142, H = 140, 1 d",
 PRESET_ORDER = ("mg", "lu", "lu_v1", "fieldsplit_hypre")
 HEADER = ("| grid | preset | ranks | unknowns | Newton per stage (all) | Krylov per Newton step, "
           "per stage | scene-grid stages s | solve s | peak MB per rank | time / lu |")
+RULE = "|---|---|---|---|---|---|---|---|---|---|"
 
 
 def krylov_range(lo_hi) -> str:
@@ -43,22 +44,35 @@ def scene_grid_seconds(stages: list) -> float:
 
 
 def rows(bench: list, stages: list) -> list[str]:
+    """The table's rows: the grids of ``GRID_NAMES`` in that order, then any other by its key;
+    per grid the presets of ``PRESET_ORDER`` on 1 rank, then on 2, ...; a run without a
+    converged solve (or without its stages) is a row that says so."""
     by_run = {s["run"]: s for s in stages}
     out = []
-    grids = [g for g in GRID_NAMES if any(b["grid"] == g for b in bench)]
+    grids = sorted({b["grid"] for b in bench},
+                   key=lambda g: (list(GRID_NAMES).index(g) if g in GRID_NAMES else len(GRID_NAMES),
+                                  g))
+    order = {name: k for k, name in enumerate(PRESET_ORDER)}
     for grid in grids:
         first = True
         runs = [b for b in bench if b["grid"] == grid]
-        runs.sort(key=lambda b: (b["ranks"], PRESET_ORDER.index(b["preset"])))
+        runs.sort(key=lambda b: (b["ranks"], order.get(b["preset"], len(order)), b["preset"]))
         for b in runs:
-            st = by_run[f"{grid}_{b['preset']}_n{b['ranks']}"]["stages"]
+            name = GRID_NAMES.get(grid, grid) if first else ""
+            head = f"| {name} | {b['preset']} | {b['ranks']} "
+            first = False
+            st = by_run.get(f"{grid}_{b['preset']}_n{b['ranks']}", {}).get("stages")
+            if not b.get("converged") or not st or b.get("solve_s") is None:
+                reason = b.get("reason") or f"exit {b.get('exit')}"
+                out.append(head + f"| {b.get('dofs', '')} | not converged: {reason} "
+                           "|  |  |  |  |  |")
+                continue
             newton = " + ".join(str(s["newton"]) for s in st) + f" ({b['newton_total']})"
             krylov = ", ".join(krylov_range(k) for k in b["ksp_per_step"])
             ratio = "" if b.get("time_vs_lu") is None else f"{b['time_vs_lu']:.2f}"
-            out.append(f"| {GRID_NAMES[grid] if first else ''} | {b['preset']} | {b['ranks']} "
-                       f"| {b['dofs']} | {newton} | {krylov} | {scene_grid_seconds(st):.2f} "
-                       f"| {b['solve_s']:.2f} | {b['peak_rss_mb']:.0f} | {ratio} |")
-            first = False
+            out.append(head + f"| {b['dofs']} | {newton} | {krylov} "
+                       f"| {scene_grid_seconds(st):.2f} | {b['solve_s']:.2f} "
+                       f"| {b['peak_rss_mb']:.0f} | {ratio} |")
     return out
 
 
@@ -69,8 +83,7 @@ def main(argv=None):
     results = Path(ap.parse_args(argv).dir)
     bench = json.loads((results / "bench.json").read_text())
     stages = json.loads((results / "stages.json").read_text())
-    text = "\n".join([HEADER, "|---|---|---|---|---|---|---|---|---|---|"]
-                     + rows(bench, stages)) + "\n"
+    text = "\n".join([HEADER, RULE] + rows(bench, stages)) + "\n"
     (results / "summary.md").write_text(text)
     print(text, end="")
 
