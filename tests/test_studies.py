@@ -1,6 +1,8 @@
 """The shared runner of the studies under runs/ (``ngfpetsc.studies.run_cli``)."""
 import json
 
+import pytest
+
 from ngfpetsc.studies import run_cli
 
 SCENE = "runs/paper/fig2_theta28.0.toml"
@@ -72,3 +74,28 @@ def test_the_capacity_probe_reports_a_failed_probe_as_unknown(monkeypatch):
     monkeypatch.setattr(studies, "CAPACITY_PROBE", "pass")
     capacity = studies.two_process_capacity()
     assert capacity is not None and capacity > 0.0
+
+
+def _scripts_with_examples():
+    from conftest import ROOT
+    return sorted(p for p in (ROOT / "runs").glob("*/*.py")
+                  if any(">>> " in ln and "+SKIP" not in ln for ln in p.read_text().splitlines()))
+
+
+@pytest.mark.parametrize("path", _scripts_with_examples(),
+                         ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_a_study_scripts_examples_hold(path):
+    """The docstring examples of the scripts under runs/ (pytest collects the package's alone):
+    each script loaded by path, beside its own directory's modules, and its doctests run."""
+    import doctest
+    import importlib.util
+    import sys
+    sys.path.insert(0, str(path.parent))
+    try:
+        spec = importlib.util.spec_from_file_location(f"study_{path.stem}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        result = doctest.testmod(module)
+    finally:
+        sys.path.remove(str(path.parent))
+    assert result.attempted > 0 and result.failed == 0, result
