@@ -28,6 +28,22 @@ def scene(W=4.0, H=5.0, spacing=0.5, theta=28.0, walls="friction", mu_w=0.32, **
     return scene_from_dict(d)
 
 
+def load_script(path):
+    """A script under runs/ imported from its file (``path`` relative to the repository or
+    absolute), with its own directory on ``sys.path`` while it loads, for its sibling modules.
+    Its ``if __name__ == "__main__"`` part does not run."""
+    import importlib.util
+    path = ROOT / path
+    sys.path.insert(0, str(path.parent))
+    try:
+        spec = importlib.util.spec_from_file_location(f"script_{path.stem}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(path.parent))
+    return module
+
+
 @contextmanager
 def petsc_options(values: dict):
     """PETSc options set for the length of a ``with`` block (deleted afterwards, also when

@@ -51,12 +51,9 @@ def test_a_page_quotes_the_committed_result_table(page, result):
 def test_the_benchmark_summary_is_the_committed_benchmark():
     """runs/bench/results/summary.md (quoted by docs/solvers.md) is runs/bench/summary.py's
     table of the committed bench.json and stages.json: rerun it after the benchmark."""
-    import importlib.util
     import json
-    spec = importlib.util.spec_from_file_location("bench_summary",
-                                                  ROOT / "runs" / "bench" / "summary.py")
-    summary = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(summary)
+    from conftest import load_script
+    summary = load_script("runs/bench/summary.py")
     results = ROOT / "runs" / "bench" / "results"
     rows = summary.rows(json.loads((results / "bench.json").read_text()),
                         json.loads((results / "stages.json").read_text()))

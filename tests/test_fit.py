@@ -281,14 +281,10 @@ def test_a_fit_to_noisy_data_stops_at_its_optimum(tmp_path):
     solves (DIVERGED_LS_FAILURE, exit 3) with the misfit falling by 1.1e-6 ... 1.3e-9 of itself
     per iteration. ``fit.misfit_rtol`` (1e-6) ends it as converged once an iteration gains
     less, the gradient below a thousandth of its start: after 7 iterations, 55 solves."""
-    import importlib.util
-    from conftest import ROOT
+    from conftest import load_script
     from ngfpetsc.fit import run_fit, setup_from_scene
     from ngfpetsc.scene import scene_from_dict
-    spec = importlib.util.spec_from_file_location(
-        "identifiability", ROOT / "runs" / "calibration" / "identifiability.py")
-    study = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(study)
+    study = load_script("runs/calibration/identifiability.py")
     geometry, angles, pangles, depths, xs = study.CHANNELS["W = 19, H = 20, 0.5 d"]
     data = study.synthetic(geometry, angles, pangles, depths, xs)
     kinds = ("Q_star", "v_wall", "v_surf")

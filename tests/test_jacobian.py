@@ -133,17 +133,13 @@ def test_the_step_study_solves_the_row_scaled_newton_system():
     # runs/bench/refine_start.py once solved the unscaled Jacobian, whose fluidity rows span
     # 1e-23 to 1e3: SuperLU lost the tail rows to round-off and the "step" changed ln g by
     # 1e10 there. Its step must satisfy the row-scaled system D J s = D F to round-off.
-    import importlib.util
     from petsc4py import PETSc
-    from conftest import ROOT
+    from conftest import load_script
     from ngfpetsc.guess import initial_guess
     from ngfpetsc.problem import HeapFlowProblem
     from ngfpetsc.scene import load_scene
     from ngfpetsc.solver import scene_grid, start_scene
-    spec = importlib.util.spec_from_file_location("refine_start",
-                                                  ROOT / "runs" / "bench" / "refine_start.py")
-    study = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(study)
+    study = load_script("runs/bench/refine_start.py")
     sc = start_scene(load_scene(study.SCENE, ["geometry.spacing=1", "geometry.W=20"]))
     g = sc.geometry
     problem = HeapFlowProblem(sc, scene_grid(sc, g.H, g.dx, g.dz, PETSc.COMM_WORLD))

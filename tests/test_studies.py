@@ -86,16 +86,8 @@ def _scripts_with_examples():
                          ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_a_study_scripts_examples_hold(path):
     """The docstring examples of the scripts under runs/ (pytest collects the package's alone):
-    each script loaded by path, beside its own directory's modules, and its doctests run."""
+    each script loaded from its file (``conftest.load_script``) and its doctests run."""
     import doctest
-    import importlib.util
-    import sys
-    sys.path.insert(0, str(path.parent))
-    try:
-        spec = importlib.util.spec_from_file_location(f"study_{path.stem}", path)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        result = doctest.testmod(module)
-    finally:
-        sys.path.remove(str(path.parent))
+    from conftest import load_script
+    result = doctest.testmod(load_script(path))
     assert result.attempted > 0 and result.failed == 0, result
