@@ -83,3 +83,21 @@ def check(comm=None) -> None:
     """Raise KeyboardInterrupt if Ctrl-C was pressed (collective with ``comm``)."""
     if requested(comm):
         raise KeyboardInterrupt
+
+
+def run_script(main, written: str) -> None:
+    """Run a script's ``main`` (the studies and figure scripts under runs/) with the handler
+    installed, announcing on rank 0; when a signal stops it, end the process with
+    :func:`exit_status` after one line on standard error naming the script, the signal and
+    ``written``, what the script has left on disk."""
+    import sys
+    from pathlib import Path
+
+    from mpi4py import MPI
+    install(announce=MPI.COMM_WORLD.Get_rank() == 0)
+    try:
+        main()
+    except KeyboardInterrupt:
+        print(f"{Path(sys.argv[0]).stem}: interrupted ({description()}); {written}",
+              file=sys.stderr)
+        sys.exit(exit_status())

@@ -153,6 +153,25 @@ def test_a_ctrl_c_is_announced_on_the_announcing_rank_only(fresh_interrupt, capf
     assert "Ctrl-C received: stopping" in capfd.readouterr().err
 
 
+def test_a_script_stopped_by_a_signal_exits_with_its_status_and_says_what_it_left(
+        fresh_interrupt, capfd, monkeypatch):
+    """``interrupt.run_script``, the runs/ scripts' one wrapper (figures.py, local_eps.py, the
+    validation studies): SIGTERM during ``main`` -> exit 143 and one line naming the script,
+    the signal and what is on disk."""
+    interrupt = fresh_interrupt
+    monkeypatch.setattr("sys.argv", ["runs/paper/some_study.py"])
+
+    def main():
+        interrupt._handler(signal.SIGTERM, None)
+        interrupt.check()
+
+    with pytest.raises(SystemExit) as stop:
+        interrupt.run_script(main, "nothing written")
+    assert stop.value.code == 143
+    err = capfd.readouterr().err
+    assert "some_study: interrupted (SIGTERM" in err and err.endswith("nothing written\n"), err
+
+
 def test_a_signal_after_the_last_solve_still_ends_the_run_as_interrupted(tmp_path, monkeypatch,
                                                                           fresh_interrupt,
                                                                           capsys):

@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 

@@ -65,7 +65,6 @@ at 1/4, the fit windows) and ``figure_modes`` (quick or full, per group).
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -261,14 +260,6 @@ def main():
 
 
 if __name__ == "__main__":
-    from mpi4py import MPI
-
     from ngfpetsc import interrupt
     # Ctrl-C stops at the next Newton step (the files written stay whole)
-    interrupt.install(announce=MPI.COMM_WORLD.Get_rank() == 0)
-    try:
-        main()
-    except KeyboardInterrupt:
-        print(f"figures: interrupted ({interrupt.description()}); the figures and caches "
-              "written so far are complete", file=sys.stderr)
-        sys.exit(interrupt.exit_status())
+    interrupt.run_script(main, "the figures and caches written so far are complete")

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -163,10 +162,4 @@ def main(argv=None):
 
 if __name__ == "__main__":
     from ngfpetsc import interrupt
-    interrupt.install(announce=True)
-    try:
-        main()
-    except KeyboardInterrupt:
-        print(f"local_eps: interrupted ({interrupt.description()}); nothing written",
-              file=sys.stderr)
-        sys.exit(interrupt.exit_status())
+    interrupt.run_script(main, "nothing written")

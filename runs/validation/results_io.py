@@ -6,7 +6,6 @@ stops a study at the next Newton step with exit status 130.
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -29,12 +28,6 @@ def on_first_rank() -> bool:
 
 def run(main) -> None:
     """Run a study's ``main`` with the Ctrl-C (and SIGTERM) handler installed (exit 130, or
-    143 for SIGTERM, when interrupted)."""
-    from mpi4py import MPI
-
+    143 for SIGTERM, when interrupted: ``ngfpetsc.interrupt.run_script``)."""
     from ngfpetsc import interrupt
-    interrupt.install(announce=MPI.COMM_WORLD.Get_rank() == 0)
-    try:
-        main()
-    except KeyboardInterrupt:
-        sys.exit(interrupt.exit_status())
+    interrupt.run_script(main, "the result files written so far are complete")
