@@ -41,7 +41,11 @@ EVENTS = {   # stage: the events reported, in this order
                  "PCSetUp", "MatLUFactorNum", "MatRedundantMat", "MatSolve", "MatMult",
                  "VecScatterEnd"),
 }
+
+
 def one_run(ranks: int, sets: list) -> dict:
+    """One solve on ``ranks`` ranks with ``-log_view``: its Newton steps per stage and its
+    event table (``studies.log_stages``)."""
     from ngfpetsc.studies import log_stages, run_cli
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "log_view.txt"
