@@ -122,20 +122,29 @@ def measure(repeats: int, sets: list) -> tuple[list, list]:
 
 
 def tables(runs: list, sets: list, repeats: int, name: str) -> tuple[dict, list, str]:
-    """(summary, event rows, Markdown) of the runs."""
+    """(summary, event rows, Markdown) of the runs; the Markdown opens with the command that
+    wrote it.
+
+    >>> run = lambda n: {"ranks": n, "capacity": 2.0, "newton": [19, 6], "events": {
+    ...     "Main Stage": {"SNESSolve": (2, 3.0 / n)}}}
+    >>> md = tables([run(1), run(2)], ["geometry.spacing=0.5"], 1, "scaling_0.5")[2]
+    >>> md.split("`")[1]
+    'python runs/bench/rank_scaling.py --repeats 1 --set geometry.spacing=0.5 --name scaling_0.5'
+    """
     rows = []
-    for stage, names in EVENTS.items():
-        for name in names:
+    for stage, events in EVENTS.items():
+        for event in events:
             per = {}
             for ranks in (1, 2):
-                seen = [r["events"].get(stage, {}).get(name) for r in runs if r["ranks"] == ranks]
+                seen = [r["events"].get(stage, {}).get(event) for r in runs
+                        if r["ranks"] == ranks]
                 seen = [s for s in seen if s is not None]
                 if seen:
                     per[ranks] = (seen[0][0], statistics.median(s[1] for s in seen))
             if per:
                 gain = (round(per[1][1] / per[2][1], 2) if 1 in per and 2 in per and per[2][1]
                         else None)
-                rows.append({"stage": stage, "event": name, "calls_1": per.get(1, (None,))[0],
+                rows.append({"stage": stage, "event": event, "calls_1": per.get(1, (None,))[0],
                              "s_1": per.get(1, (None, None))[1],
                              "calls_2": per.get(2, (None,))[0],
                              "s_2": per.get(2, (None, None))[1], "gain": gain})
