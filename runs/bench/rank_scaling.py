@@ -18,10 +18,18 @@ Per pair it also reports what the rest of the solve gains, SNESSolve without "MG
 as much as the rest (then t_2 = t_1 / gain of the rest), and t_1 / (t_2 - c_2), the speed-up if
 the coarsest level cost nothing on two ranks: the most that making it parallel can buy. Both are
 to be read against the pair's capacity.
+
+The probe's pure-Python loop touches no memory; the solve does. So after each pair two copies
+of the 1-rank run are started together, as two independent processes: 2 t_1 / max(t_a, t_b),
+with t_1 the pair's 1-rank SNESSolve and t_a, t_b the copies', is the machine's capacity for
+this solve's own work (2.0: two copies run as fast as one alone). A 2-rank run does that work
+in halves and adds its communication and the replicated coarsest level, so the solve capacity
+is what a perfectly parallel code could gain in that spell.
 """
 from __future__ import annotations
 
 import argparse
+from concurrent.futures import ThreadPoolExecutor
 import json
 import statistics
 import tempfile
@@ -59,15 +67,17 @@ def one_run(ranks: int, sets: list) -> dict:
                 "events": log_stages(log.read_text())}
 
 
-def rest_gains(one: dict, two: dict) -> dict:
+def rest_gains(one: dict, two: dict, together: list | None = None) -> dict:
     """The pair's gains: the whole solve's, t_1 / t_2 (SNESSolve), and the rest's, the same
-    without the coarsest level's set-up and solves c (\"MGSmooth Level 0\").
+    without the coarsest level's set-up and solves c (\"MGSmooth Level 0\"); with
+    ``together`` (the SNESSolve times of two 1-rank copies run at once) the solve capacity
+    2 t_1 / max(together).
 
     >>> run = lambda n, t, c: {"ranks": n, "capacity": 1.5, "events": {
     ...     "Main Stage": {"SNESSolve": (2, t)}, "MG Apply": {"MGSmooth Level 0": (9, c)}}}
-    >>> g = rest_gains(run(1, 1.6, 0.2), run(2, 1.1, 0.2))
-    >>> g["gain"], g["rest_gain"], g["free_level0_gain"]
-    (1.455, 1.556, 1.778)
+    >>> g = rest_gains(run(1, 1.6, 0.2), run(2, 1.1, 0.2), together=[1.8, 2.0])
+    >>> g["gain"], g["rest_gain"], g["free_level0_gain"], g["solve_capacity"]
+    (1.455, 1.556, 1.778, 1.6)
     >>> rest_gains(run(1, 1.6, 0.2), {"ranks": 2, "capacity": 1.5, "events": {
     ...     "Main Stage": {"SNESSolve": (2, 1.1)}}})["rest_gain"] is None   # no multigrid
     True
@@ -77,7 +87,8 @@ def rest_gains(one: dict, two: dict) -> dict:
     c1, c2 = (r["events"].get("MG Apply", {}).get("MGSmooth Level 0", (None, None))[1]
               for r in (one, two))
     out = {"capacity": one["capacity"], "gain": round(t1 / t2, 3), "rest_gain": None,
-           "free_level0_gain": None, "level0_1": c1, "level0_2": c2}
+           "free_level0_gain": None, "level0_1": c1, "level0_2": c2,
+           "solve_capacity": round(2.0 * t1 / max(together), 3) if together else None}
     if c1 is not None and c2 is not None:
         out.update(rest_gain=round((t1 - c1) / (t2 - c2), 3),
                    free_level0_gain=round(t1 / (t2 - c2), 3))
@@ -98,19 +109,21 @@ def main(argv=None):
         kept = json.loads((RESULTS / f"{args.name}.json").read_text())
         runs, sets = kept["runs"], kept["summary"]["sets"]
         args.repeats = kept["summary"]["repeats"]
+        together = kept.get("together")      # (files written before the solve capacity)
     else:
-        runs, sets = measure(args.repeats, args.set if args.set is not None
-                             else ["geometry.spacing=1"])
-    summary, rows, md = tables(runs, sets, args.repeats, args.name)
+        runs, sets, together = measure(args.repeats, args.set if args.set is not None
+                                       else ["geometry.spacing=1"])
+    summary, rows, md = tables(runs, sets, args.repeats, args.name, together)
     write_json_and_markdown(RESULTS, args.name, {"summary": summary, "rows": rows,
-                                                 "runs": runs}, md)
+                                                 "runs": runs, "together": together}, md)
     print(md, end="")
 
 
-def measure(repeats: int, sets: list) -> tuple[list, list]:
-    """The runs: 1 and 2 ranks alternating, each pair after a capacity probe."""
+def measure(repeats: int, sets: list) -> tuple[list, list, list]:
+    """The runs: 1 and 2 ranks alternating, each pair after a capacity probe and followed by
+    two 1-rank copies at once (their SNESSolve times, one list per pair)."""
     from ngfpetsc.studies import two_process_capacity
-    runs = []
+    runs, together = [], []
     for k in range(repeats):
         capacity = two_process_capacity()
         for ranks in (1, 2):
@@ -118,10 +131,16 @@ def measure(repeats: int, sets: list) -> tuple[list, list]:
             runs.append(r)
             print(f"run {k + 1}, {ranks} rank(s): Newton {r['newton']}, SNESSolve "
                   f"{r['events']['Main Stage']['SNESSolve'][1]:.3f} s", flush=True)
-    return runs, sets
+        with ThreadPoolExecutor(2) as pool:      # (each copy is its own process)
+            copies = list(pool.map(lambda _: one_run(1, sets), range(2)))
+        together.append([c["events"]["Main Stage"]["SNESSolve"][1] for c in copies])
+        print(f"run {k + 1}, two 1-rank copies at once: SNESSolve "
+              + " and ".join(f"{t:.3f}" for t in together[-1]) + " s", flush=True)
+    return runs, sets, together
 
 
-def tables(runs: list, sets: list, repeats: int, name: str) -> tuple[dict, list, str]:
+def tables(runs: list, sets: list, repeats: int, name: str,
+           together: list | None = None) -> tuple[dict, list, str]:
     """(summary, event rows, Markdown) of the runs; the Markdown opens with the command that
     wrote it.
 
@@ -149,7 +168,8 @@ def tables(runs: list, sets: list, repeats: int, name: str) -> tuple[dict, list,
                              "calls_2": per.get(2, (None,))[0],
                              "s_2": per.get(2, (None, None))[1], "gain": gain})
     capacities = [r["capacity"] for r in runs if r["ranks"] == 1 and r["capacity"] is not None]
-    pairs = [rest_gains(runs[2 * k], runs[2 * k + 1]) for k in range(repeats)]
+    pairs = [rest_gains(runs[2 * k], runs[2 * k + 1], together[k] if together else None)
+             for k in range(repeats)]
     summary = {"scene": str(SCENE.relative_to(ROOT)), "sets": sets, "repeats": repeats,
                "newton": {str(r["ranks"]): r["newton"] for r in runs},
                "median_capacity": round(statistics.median(capacities), 2) if capacities else None,
@@ -157,7 +177,7 @@ def tables(runs: list, sets: list, repeats: int, name: str) -> tuple[dict, list,
                "median_gain": round(statistics.median(p["gain"] for p in pairs), 3),
                **{f"median_{key}": (round(statistics.median(p[key] for p in pairs), 3)
                                     if all(p[key] is not None for p in pairs) else None)
-                  for key in ("rest_gain", "free_level0_gain")}}
+                  for key in ("rest_gain", "free_level0_gain", "solve_capacity")}}
 
     def cell(x, fmt):
         return "" if x is None else format(x, fmt)
@@ -178,17 +198,22 @@ def tables(runs: list, sets: list, repeats: int, name: str) -> tuple[dict, list,
     md += ["", "Per pair: the whole solve's gain (SNESSolve); the rest's, SNESSolve without "
            "the coarsest level (\"MGSmooth Level 0\"), which is the whole solve's gain if the "
            "coarsest level gained as much as the rest; and t_1 / (t_2 - c_2), the whole's gain "
-           "if the coarsest level cost nothing on two ranks.", "",
-           "| pair | capacity | SNESSolve gain | the rest's gain | level 0 free on 2 ranks | "
-           "level 0, 1 rank s | level 0, 2 ranks s |", "|---|---|---|---|---|---|---|"]
-    md += [f"| {k + 1} | {cell(p['capacity'], '.2f')} | {p['gain']:.2f} "
+           "if the coarsest level cost nothing on two ranks. Solve capacity: 2 t_1 / max(t_a, "
+           "t_b) with t_a, t_b the SNESSolve times of two 1-rank copies run at once after the "
+           "pair, what a perfectly parallel code could gain in that spell.", "",
+           "| pair | capacity | solve capacity | SNESSolve gain | the rest's gain "
+           "| level 0 free on 2 ranks | level 0, 1 rank s | level 0, 2 ranks s |",
+           "|---|---|---|---|---|---|---|---|"]
+    md += [f"| {k + 1} | {cell(p['capacity'], '.2f')} | {cell(p['solve_capacity'], '.2f')} "
+           f"| {p['gain']:.2f} "
            f"| {cell(p['rest_gain'], '.2f')} | {cell(p['free_level0_gain'], '.2f')} "
            f"| {cell(p['level0_1'], '.3f')} | {cell(p['level0_2'], '.3f')} |"
            for k, p in enumerate(pairs)]
     md += ["", f"Medians: the whole solve gains {summary['median_gain']:.2f}, the rest "
            f"{cell(summary['median_rest_gain'], '.2f')}, the whole with the coarsest level free "
            f"on two ranks {cell(summary['median_free_level0_gain'], '.2f')}; median capacity "
-           f"{cell(summary['median_capacity'], '.2f')}."]
+           f"{cell(summary['median_capacity'], '.2f')}, median solve capacity "
+           f"{cell(summary['median_solve_capacity'], '.2f')}."]
     return summary, rows, "\n".join(md) + "\n"
 
 
