@@ -21,7 +21,9 @@ in ``FINE_SECANT_STEPS``) falls back to the bracketing search in 0.1 deg steps f
 fine angle.
 
 The result is the Solution at the final angle, with ``control`` = {Q_star_target, theta_deg,
-iterations, history} attached.
+iterations, history} attached; each entry of ``history`` is one solve of the search: its angle,
+Q*, grid, Newton steps, time and ``stages``, every stage with its phases as on the final line
+(``solution.stage_summary``: ``1 d: ptc 20, 1.04 s; 1 d 2nd order: newton 4, 0.30 s``).
 """
 from __future__ import annotations
 
@@ -34,7 +36,7 @@ from . import config
 from .column import NoFlowError
 from .scene import Scene
 from .sequencing import levels
-from .solution import Solution
+from .solution import Solution, stage_summary
 from .solver import solve
 from .wall_laws import DEPTH_PLAN_DRAG, kind_of
 
@@ -135,7 +137,8 @@ def _evaluate(scene: Scene, theta_deg: float, history: list, verbose: bool, X0=N
     q = sol.flow_rate()
     g = scene.geometry
     history.append({"theta_deg": theta_deg, "Q_star": q, "snes_its": sol.snes_its_total,
-                    "spacing": [g.dx, g.dz], "wall_time_s": sol.wall_time_s})
+                    "spacing": [g.dx, g.dz], "wall_time_s": sol.wall_time_s,
+                    "stages": stage_summary(sol.levels)})
     if verbose:
         PETSc.Sys.Print(f"  flow-rate control: theta = {theta_deg:.6f} deg -> Q* = {q:.6g} "
                         f"(target {target:g}, grid {g.dx:g} d, {sol.wall_time_s:.1f} s)")

@@ -1,5 +1,6 @@
 """Flow-rate control: the angle is found so that Q* hits its target to relative 1e-4."""
 import math
+import re
 
 import pytest
 
@@ -48,6 +49,10 @@ def test_flow_rate_control_from_the_command_line(small_scene, tmp_path):
     # the final line reports the whole search, not its last solve
     c = s["control"]
     assert c["snes_its_total"] == sum(h["snes_its"] for h in c["history"])
+    # every solve of the search names its stages' phases, and they add up to its steps
+    for h in c["history"]:
+        phases = re.findall(r"\b(?:newton|ptc)(?: \[[^]]*\])? (\d+)", h["stages"])
+        assert phases and sum(map(int, phases)) == h["snes_its"], h
     assert c["snes_its_total"] > s["solver"]["snes_its_total"]
     line = next(ln for ln in r.stdout.splitlines() if ln.startswith("ngfpetsc: flow-rate"))
     assert f"after {c['iterations']} solves" in line
