@@ -105,7 +105,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     strategy = strategy or Strategy(config.read(scene.solver))
     cfg = strategy.config
     verbose = verbose and not cfg.quiet
-    warm_its = warm_ksp = 0
+    given_up = []            # the stages of a failed warm start
     if initial is None:      # (a saved start has built the scene's grid already)
         grid = scene_grid(scene, g.H, g.dx, g.dz, comm, mms) if X0 is not None else None
     if X0 is not None and X0.getSize() != grid.dofs:
@@ -114,11 +114,15 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
         sol = _warm_start(scene, grid, X0, strategy, verbose, saved=initial is not None)
         if sol.converged:
             return sol
-        warm_its, warm_ksp = sol.snes_its, sol.ksp_its
+        given_up = [dict(r, abandoned=True) for r in sol.levels]
         X0 = None
     sol = _run_plan(scene, X0, mms, comm, coarse, strategy, verbose, starts_others)
-    sol.log.snes_its_total += warm_its
-    sol.log.ksp_its_total += warm_ksp
+    if given_up:     # the record names the failed warm start first, its steps and time in all
+        log = sol.log
+        log.levels[:0] = given_up
+        log.snes_its_total += sum(r["snes_its"] for r in given_up)
+        log.ksp_its_total += sum(r["ksp_its"] for r in given_up)
+        log.wall_time_s += sum(r["wall_time_s"] for r in given_up)
     return sol
 
 
@@ -142,7 +146,9 @@ def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
                 verbose: bool, saved: bool = False) -> Solution:
     """PTC from ``X0`` on the scene's grid (``Strategy.warm_start``), then the second-order stage
     where the scene has one; X0 is not changed. ``saved``: X0 is an earlier run's result
-    (``initial``), solved directly with the scene's own equations when it nearly solves them."""
+    (``initial``), solved directly with the scene's own equations when it nearly solves them.
+    The result's ``levels`` record every stage it ran, also when it failed (then :func:`solve`
+    keeps them, marked given up, before the cold solve's)."""
     g = scene.geometry
     t_warm = time.perf_counter()
     X = X0.copy()
@@ -152,19 +158,21 @@ def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
     # H = 140, 1 d, 23.5 -> 23 deg), and the cell-mean stage's Newton steps from there were cut
     # to 0.005; its fallbacks ended in a cold start (197 Newton iterations, 31 s instead of 5).
     own = strategy.problem(scene, grid) if saved else None
+    records = []
     if saved and second_order_next and own.pointwise_error(X) <= intermediate_rtol(strategy.config):
         # a saved result that already solves the scene's own equations to the stepping
         # stones' accuracy: no nodal stage, which would move it by the nodal scheme's
         # O(h^1.5) and back. (Not for the warm starts of sweeps and flow-rate control: their
         # solutions keep the nodal state, the start of a finer grid, Solution.nodal_X.)
         sol = strategy.warm_start(own, X, verbose)
+        record = stage_record(sol, g.H, [g.dx, g.dz], warm_start=True, **own_scheme(scene))
         if sol.converged:
-            return _with_stages(sol, [stage_record(sol, g.H, [g.dx, g.dz], warm_start=True,
-                                                   **own_scheme(scene))], t_warm)
+            return _with_stages(sol, [record], t_warm)
+        records.append(dict(record, abandoned=True))
         X0.copy(X)
     sol = strategy.warm_start(strategy.problem(start_scene(scene), grid), X, verbose)
     if sol.converged:
-        records = [stage_record(sol, g.H, [g.dx, g.dz], warm_start=True)]
+        records.append(stage_record(sol, g.H, [g.dx, g.dz], warm_start=True))
         if second_order_next:
             sol, record = _finish_second_order(scene, sol, strategy, verbose)
             records.append(record)
@@ -177,7 +185,9 @@ def _warm_start(scene: Scene, grid: Grid, X0: PETSc.Vec, strategy: Strategy,
     if verbose:
         PETSc.Sys.Print(f"  warm start failed ({sol.reason}); cold solve with grid sequencing")
     X.destroy()
-    return replace(sol, X=None)      # the record of a discarded attempt keeps no state
+    records.append(stage_record(sol, g.H, [g.dx, g.dz], warm_start=True))
+    # (the record of a discarded attempt keeps no state)
+    return _with_stages(replace(sol, X=None), records, t_warm)
 
 
 def _run_plan(scene: Scene, X0, mms, comm, coarse, strategy: Strategy, verbose: bool,

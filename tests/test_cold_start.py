@@ -178,6 +178,30 @@ def test_a_warm_start_continues_from_the_nodal_solution():
     assert not any("residual_check" in p for lv in sol.levels for p in lv["phases"])
 
 
+def test_a_failed_warm_start_is_recorded_before_the_cold_solve_that_follows():
+    """A warm start that fails (here its PTC stopped after one step by ``-warm_snes_max_it 1``)
+    is followed by a cold solve; the record names the attempt first, given up, and counts its
+    steps and time with the rest (flow-rate control, W = 142, Q* = 4.4 on 2 ranks: a solve of 42
+    Newton steps whose stages showed 29, the failed warm start's 13 missing)."""
+    from conftest import petsc_options
+    from ngfpetsc.solution import stage_summary, stages_done
+    from ngfpetsc.solver import solve
+    first = solve(scene(W=6.0, H=8.0, spacing=0.5, theta=26.0), verbose=False,
+                  starts_others=True)
+    assert first.converged
+    with petsc_options({"warm_snes_max_it": "1"}):
+        sol = solve(scene(W=6.0, H=8.0, spacing=0.5, theta=27.0), X0=first.start_state,
+                    verbose=False)
+    assert sol.converged, sol.reason
+    tried = sol.levels[0]
+    assert tried["warm_start"] and tried["abandoned"] and not tried["converged"]
+    assert [p["phase"] for p in tried["phases"]] == ["ptc"] and tried["snes_its"] == 1
+    assert not any(lv.get("warm_start") for lv in stages_done(sol.levels))   # the cold solve
+    assert sol.snes_its_total == sum(lv["snes_its"] for lv in sol.levels)
+    assert sol.wall_time_s >= sum(lv["wall_time_s"] for lv in sol.levels)
+    assert stage_summary(sol.levels).startswith("0.5 d warm (given up): ptc 1 (failed)")
+
+
 def test_a_warm_start_closer_than_the_reference_error_takes_a_longer_first_step(monkeypatch):
     """A warm start's first pseudo-time step grows as the start's pointwise error falls below
     ``strategy.WARM_REFERENCE_ERROR`` (W = 142, H = 140, 1 d, 23.7 -> 23.701 deg: 4 PTC steps
