@@ -202,6 +202,20 @@ def test_a_failed_warm_start_is_recorded_before_the_cold_solve_that_follows():
     assert stage_summary(sol.levels).startswith("0.5 d warm (given up): ptc 1 (failed)")
 
 
+def test_the_paper_scenes_records_account_for_every_newton_step():
+    """In the committed study of the paper's scenes (runs/bench/paper_phases.py), every solve's
+    stages name phases whose Newton steps add up to the solve's: also the flow-rate controls'
+    solves, where a failed warm start went unrecorded before (test above)."""
+    import json
+    import re
+    rows = json.loads((ROOT / "runs" / "bench" / "results" / "paper_phases.json").read_text())
+    solves = [(r["scene"], r["ranks"], h) for r in rows for h in r["solves"]]
+    assert len(solves) >= 4 * 2 * 3 and all(r["ok"] for r in rows)
+    for scene_name, ranks, h in solves:
+        steps = re.findall(r"\b(?:newton|ptc)(?: \[[^]]*\])? (\d+)", h["stages"])
+        assert sum(map(int, steps)) == h["snes_its"], (scene_name, ranks, h)
+
+
 def test_a_warm_start_closer_than_the_reference_error_takes_a_longer_first_step(monkeypatch):
     """A warm start's first pseudo-time step grows as the start's pointwise error falls below
     ``strategy.WARM_REFERENCE_ERROR`` (W = 142, H = 140, 1 d, 23.7 -> 23.701 deg: 4 PTC steps

@@ -29,19 +29,43 @@ def test_readme_gives_the_test_command():
     assert "./dev test" in (ROOT / "README.md").read_text()
 
 
-QUOTED_TABLES = [   # (page, a result file whose table the page quotes whole)
-    ("solvers.md", "runs/bench/results/summary.md"),
-    ("robustness.md", "runs/stress/results/matrix.md"),
-    ("accuracy.md", "runs/accuracy/results/w142.md"),
-    ("accuracy.md", "runs/accuracy/results/w19.md"),
+QUOTED_TABLES = [   # (page, a result file whose tables the page quotes whole, how many: all)
+    ("solvers.md", "runs/bench/results/summary.md", None),
+    ("robustness.md", "runs/stress/results/matrix.md", None),
+    ("accuracy.md", "runs/accuracy/results/w142.md", None),
+    ("accuracy.md", "runs/accuracy/results/w19.md", None),
+    ("numerics.md", "runs/bench/results/paper_phases.md", 1),
 ]
 
 
-@pytest.mark.parametrize("page, result", QUOTED_TABLES)
-def test_a_page_quotes_the_committed_result_table(page, result):
+def table_rows(text: str, tables: int | None = None) -> list[str]:
+    """The rows of the first ``tables`` Markdown tables of ``text`` (every table: None)."""
+    rows, seen, inside = [], 0, False
+    for line in text.splitlines():
+        if line.startswith("| "):
+            if not inside:
+                seen, inside = seen + 1, True
+                if tables is not None and seen > tables:
+                    break
+            rows.append(line)
+        elif line.startswith("|---"):
+            rows.append(line)
+        else:
+            inside = False
+    return rows
+
+
+def test_table_rows_takes_the_first_tables():
+    text = "a\n| x |\n|---|\n| 1 |\n\nb\n| y |\n|---|\n"
+    assert table_rows(text, 1) == ["| x |", "|---|", "| 1 |"]
+    assert table_rows(text) == ["| x |", "|---|", "| 1 |", "| y |", "|---|"]
+
+
+@pytest.mark.parametrize("page, result, tables", QUOTED_TABLES)
+def test_a_page_quotes_the_committed_result_table(page, result, tables):
     """A rerun study's table must reach the page that quotes it: every row of the committed
-    file's tables is on the page as written."""
-    rows = [ln for ln in (ROOT / result).read_text().splitlines() if ln.startswith("| ")]
+    file's tables (the first ``tables`` of them) is on the page as written."""
+    rows = [r for r in table_rows((ROOT / result).read_text(), tables) if r.startswith("| ")]
     assert rows, f"{result} has no table"
     text = set((ROOT / "docs" / page).read_text().splitlines())
     stale = [r for r in rows if r not in text]

@@ -8,8 +8,10 @@ its own process, one at a time), on each rank count, and tabulates from its summ
 stage of the solve with its phases (newton, ptc, ``[snesvi]`` for the SNESVI fallback, ``(failed)``
 for a phase that did not converge, ``(given up)`` for an attempt left for another route) and
 their Newton steps: the final line's ``stages:``. A flow-rate-controlled scene (Fig. 3's Q*
-targets) solves several angles; its first solve is the cold one and the rest start warm from
-the solve before (``control.history``), so the second table lists each of its solves.
+targets) solves several angles (``control.history``): its first solve is cold, each later one
+starts from an earlier one (warm on the same grid, interpolated from the coarser search's on
+the scene's), and a warm start that fails is listed given up before the cold solve that took
+its place; the second table lists each of its solves.
 docs/numerics.md ("The cold start") quotes the first table; ``tests/test_docs.py`` checks it.
 """
 from __future__ import annotations
@@ -77,8 +79,10 @@ def tables(rows: list, command: str) -> str:
                   f"| {max(1, len(r['solves']))} | {r['newton']} | {r['seconds']:.2f} |")
     controlled = [r for r in rows if r["ok"] and r["solves"]]
     if controlled:
-        md += ["", "The solves of the flow-rate-controlled scenes, in order (the first cold, "
-               "each later one warm from the solve before):", "",
+        md += ["", "The solves of the flow-rate-controlled scenes, in order: the first cold, "
+               "each later one from an earlier one (`warm` on the same grid; the first on the "
+               "scene's grid from the coarser search's solution interpolated; a warm start that "
+               "failed is listed `(given up)` before the cold solve that took its place):", "",
                "| scene | ranks | solve | theta deg | grid d | Q* | stages | s |",
                "|---|---|---|---|---|---|---|---|"]
         for r in controlled:
