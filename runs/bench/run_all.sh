@@ -1,6 +1,7 @@
 #!/bin/sh
-# The committed benchmark (runs/bench/results/bench.*, stages.*, summary.md): every configuration
-# one after the other, nothing else running on the machine. About 5 minutes on 2 cores.
+# The committed benchmark (runs/bench/results/bench.*, stages.*, summary.md, paper_phases.*):
+# every configuration one after the other, nothing else running on the machine. About 7 minutes
+# on 2 cores.
 set -e
 cd "$(dirname "$0")/../.."
 B="python runs/bench/bench.py --append"
@@ -12,3 +13,4 @@ $B --grids w142_0.25 --presets mg,lu --ranks 1,2
 $B --grids w142_0.125 --presets mg --ranks 1,2 --timeout 1800
 python runs/bench/stages.py
 python runs/bench/summary.py   # the table docs/solvers.md quotes (tests/test_docs.py)
+python runs/bench/paper_phases.py --ranks 1,2   # the paper's scenes phase by phase (numerics.md)
