@@ -300,10 +300,8 @@ def write_results(sol, out_dir: Path, plot: bool = True,
                   sweep_point: bool = False) -> dict | None:
     """Collective: gather, then rank 0 writes every file the scene asks for (and removes a
     sweep's outputs from ``out_dir``, unless it is one of a sweep's point directories)."""
-    import resource
     comm = sol.grid.da.getComm().tompi4py()
-    peak_mb = parallel.largest(comm, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-                               / 1024.0)      # Linux reports KiB
+    peak_mb = parallel.largest(comm, peak_rss_mib())
     data = collect(sol)
     if data is None:
         return None
@@ -334,5 +332,14 @@ def write_results(sol, out_dir: Path, plot: bool = True,
         written.add("flow.png")
     for name in set(RESULT_FILES) - written:    # an earlier run's file is not this run's
         (out_dir / name).unlink(missing_ok=True)
+    # the writing rank's peak includes the gathered fields and the files written (W = 142,
+    # 0.125 d on 2 ranks: 1472 MiB on rank 0 at exit where the solve's end gave 1460)
+    summary["solver"]["peak_rss_mb_per_rank"] = round(max(peak_mb, peak_rss_mib()), 1)
     write_summary(out_dir / "summary.json", summary)   # last: its presence means "complete"
     return summary
+
+
+def peak_rss_mib() -> float:
+    """This process's peak resident memory so far, MiB (2^20 bytes; Linux reports KiB)."""
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

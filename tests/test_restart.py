@@ -103,3 +103,29 @@ def test_a_bad_start_is_refused_in_one_line(tmp_path, small_scene, why, args, sa
     assert r.returncode == 2, (why, r.stdout, r.stderr)
     assert "solver.initial" in r.stderr and said in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_recorded_peak_memory_includes_the_writing_of_the_files(tmp_path, monkeypatch):
+    """summary.json's ``peak_rss_mb_per_rank`` is the peak up to its own writing: the gathered
+    fields and the files count (W = 142, 0.125 d on 2 ranks: 1472 MiB at exit on the writing
+    rank where the record said 1460, taken before the gather). Here writing the fields takes
+    the process 200 MiB above its peak so far, and the record must show it."""
+    import json
+    import os
+    import numpy as np
+    from ngfpetsc import output
+    sol = solve(scene(W=4.0, H=5.0, spacing=0.5, theta=28.0), verbose=False)
+    before = output.peak_rss_mib()
+    write_fields = output.write_fields
+
+    def heavy_write(*args, **kw):
+        with open("/proc/self/statm") as f:       # resident now, MiB (Linux)
+            now = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+        block = np.ones(int((max(before - now, 0.0) + 200) * 2**20) // 8)   # touched
+        write_fields(*args, **kw)
+        return float(block[-1])
+    monkeypatch.setattr(output, "write_fields", heavy_write)
+    write_results(sol, tmp_path / "o", plot=False)
+    peak = json.loads((tmp_path / "o" / "summary.json").read_text())["solver"][
+        "peak_rss_mb_per_rank"]
+    assert peak >= before + 150
