@@ -401,7 +401,7 @@ def _final_lines(sol, s: dict) -> list[str]:
     given_up = len(levels) - len(done)
     over = f" over {len(done)} stages" if len(done) > 1 else ""
     if given_up:
-        over += f" (and {given_up} attempt{'s' if given_up > 1 else ''} given up)"
+        over += f" (and {given_up} stage{'s' if given_up > 1 else ''} of attempts given up)"
     lines = [f"converged (pointwise error {sol.pointwise_error:.1e}) in {its} Newton "
              f"iterations{over}, {sol.wall_time_s:.2f} s: Q* = {s['Q_star']:.6g}, "
              f"v_max = {s['v_max']:.6g}, h = {h}, lambda = {lam}"]

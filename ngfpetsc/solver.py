@@ -105,7 +105,7 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
     strategy = strategy or Strategy(config.read(scene.solver))
     cfg = strategy.config
     verbose = verbose and not cfg.quiet
-    given_up = []            # the stages of a failed warm start
+    warm = None              # a failed warm start (its stages' records and time)
     if initial is None:      # (a saved start has built the scene's grid already)
         grid = scene_grid(scene, g.H, g.dx, g.dz, comm, mms) if X0 is not None else None
     if X0 is not None and X0.getSize() != grid.dofs:
@@ -114,15 +114,15 @@ def solve(scene: Scene, X0: PETSc.Vec | None = None, mms=None, verbose: bool = T
         sol = _warm_start(scene, grid, X0, strategy, verbose, saved=initial is not None)
         if sol.converged:
             return sol
-        given_up = [dict(r, abandoned=True) for r in sol.levels]
+        warm = sol
         X0 = None
     sol = _run_plan(scene, X0, mms, comm, coarse, strategy, verbose, starts_others)
-    if given_up:     # the record names the failed warm start first, its steps and time in all
-        log = sol.log
-        log.levels[:0] = given_up
-        log.snes_its_total += sum(r["snes_its"] for r in given_up)
-        log.ksp_its_total += sum(r["ksp_its"] for r in given_up)
-        log.wall_time_s += sum(r["wall_time_s"] for r in given_up)
+    if warm is not None:     # the record names the failed warm start first, its steps and time
+        log = sol.log        # in the totals
+        log.levels[:0] = [dict(r, abandoned=True) for r in warm.levels]
+        log.snes_its_total += warm.snes_its_total
+        log.ksp_its_total += warm.ksp_its_total
+        log.wall_time_s += warm.wall_time_s
     return sol
 
 

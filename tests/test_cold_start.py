@@ -174,43 +174,94 @@ def test_a_warm_start_continues_from_the_nodal_solution():
                 X0=first.start_state, verbose=False)
     assert sol.converged, sol.reason
     assert all(lv.get("warm_start") for lv in sol.levels[:-1]), sol.levels   # no cold fallback
+    assert not any(lv.get("abandoned") for lv in sol.levels), sol.levels
     # (the Krylov stop's check, which made this warm start fail, is the deep-tail start's only)
     assert not any("residual_check" in p for lv in sol.levels for p in lv["phases"])
 
 
-def test_a_failed_warm_start_is_recorded_before_the_cold_solve_that_follows():
-    """A warm start that fails (here its PTC stopped after one step by ``-warm_snes_max_it 1``)
-    is followed by a cold solve; the record names the attempt first, given up, and counts its
-    steps and time with the rest (flow-rate control, W = 142, Q* = 4.4 on 2 ranks: a solve of 42
-    Newton steps whose stages showed 29, the failed warm start's 13 missing)."""
-    from conftest import petsc_options
-    from ngfpetsc.solution import stage_summary, stages_done
+@pytest.fixture(scope="module")
+def warm_from_26():
+    """The start of the warm-start record tests: W = 6, H = 8 at 26 deg (0.5 d)."""
     from ngfpetsc.solver import solve
     first = solve(scene(W=6.0, H=8.0, spacing=0.5, theta=26.0), verbose=False,
                   starts_others=True)
     assert first.converged
+    return first
+
+
+def test_a_failed_warm_start_is_recorded_before_the_cold_solve_that_follows(warm_from_26,
+                                                                           monkeypatch):
+    """A warm start that fails (here its PTC stopped after one step by ``-warm_snes_max_it 1``)
+    is followed by a cold solve; the record names the attempt first, given up, and counts its
+    steps and time with the rest (flow-rate control, W = 142, Q* = 4.4 on 2 ranks: a solve of 42
+    Newton steps whose stages showed 29, the failed warm start's 13 missing). The attempt is
+    made 0.3 s longer here, outside its SNES run: its time counts whole, not only its phase's."""
+    import time
+    from conftest import petsc_options
+    from ngfpetsc.solution import stage_summary, stages_done
+    from ngfpetsc.solver import solve
+    from ngfpetsc.strategy import Strategy
+    warm_start = Strategy.warm_start
+
+    def slow_warm_start(self, *args, **kw):
+        time.sleep(0.3)
+        return warm_start(self, *args, **kw)
+    monkeypatch.setattr(Strategy, "warm_start", slow_warm_start)
     with petsc_options({"warm_snes_max_it": "1"}):
-        sol = solve(scene(W=6.0, H=8.0, spacing=0.5, theta=27.0), X0=first.start_state,
+        sol = solve(scene(W=6.0, H=8.0, spacing=0.5, theta=27.0), X0=warm_from_26.start_state,
                     verbose=False)
     assert sol.converged, sol.reason
     tried = sol.levels[0]
     assert tried["warm_start"] and tried["abandoned"] and not tried["converged"]
     assert [p["phase"] for p in tried["phases"]] == ["ptc"] and tried["snes_its"] == 1
-    assert not any(lv.get("warm_start") for lv in stages_done(sol.levels))   # the cold solve
+    cold = stages_done(sol.levels)
+    assert cold and not any(lv.get("warm_start") for lv in cold)   # the cold solve
     assert sol.snes_its_total == sum(lv["snes_its"] for lv in sol.levels)
-    assert sol.wall_time_s >= sum(lv["wall_time_s"] for lv in sol.levels)
+    assert sol.ksp_its_total == sum(lv["ksp_its"] for lv in sol.levels)
+    assert sol.wall_time_s >= 0.3 + sum(lv["wall_time_s"] for lv in sol.levels)
     assert stage_summary(sol.levels).startswith("0.5 d warm (given up): ptc 1 (failed)")
+
+
+def test_a_warm_start_whose_second_order_stage_fails_is_recorded_whole(warm_from_26,
+                                                                      monkeypatch):
+    """A warm start whose nodal stage converges and whose second-order stage then fails is
+    given up whole: both its stages are listed first, given up, and their steps count (before,
+    the totals took the failed stage's alone). The second-order stage is made to fail here."""
+    from dataclasses import replace
+    from ngfpetsc import solver as solver_module
+    from ngfpetsc.solution import second_order
+    finish = solver_module._finish_second_order
+    calls = []
+
+    def failing_first(*args, **kw):
+        sol, record = finish(*args, **kw)
+        calls.append(record)
+        if len(calls) == 1:
+            return replace(sol, converged=False, reason="TEST"), dict(record, converged=False)
+        return sol, record
+    monkeypatch.setattr(solver_module, "_finish_second_order", failing_first)
+    sol = solver_module.solve(scene(W=6.0, H=8.0, spacing=0.5, theta=27.0),
+                              X0=warm_from_26.start_state, verbose=False)
+    assert sol.converged, sol.reason
+    tried = [lv for lv in sol.levels if lv.get("abandoned")]
+    assert [bool(lv.get("warm_start")) for lv in tried] == [True, False]
+    assert second_order(tried[1]) and sol.levels[:2] == tried
+    assert sol.snes_its_total == sum(lv["snes_its"] for lv in sol.levels)
+    assert sol.ksp_its_total == sum(lv["ksp_its"] for lv in sol.levels)
 
 
 def test_the_paper_scenes_records_account_for_every_newton_step():
     """In the committed study of the paper's scenes (runs/bench/paper_phases.py), every solve's
-    stages name phases whose Newton steps add up to the solve's: also the flow-rate controls'
-    solves, where a failed warm start went unrecorded before (test above)."""
+    stages name phases whose Newton steps add up to the solve's: the angle-controlled scenes'
+    solves and every solve of the flow-rate controls, where a failed warm start went
+    unrecorded before (test above)."""
     import json
     import re
     rows = json.loads((ROOT / "runs" / "bench" / "results" / "paper_phases.json").read_text())
     solves = [(r["scene"], r["ranks"], h) for r in rows for h in r["solves"]]
-    assert len(solves) >= 4 * 2 * 3 and all(r["ok"] for r in rows)
+    solves += [(r["scene"], r["ranks"], {"stages": r["stages"], "snes_its": r["newton"]})
+               for r in rows if not r["solves"]]       # the angle-controlled scenes
+    assert len(solves) >= 4 * 2 * 3 + 4 * 2 and all(r["ok"] for r in rows)
     for scene_name, ranks, h in solves:
         steps = re.findall(r"\b(?:newton|ptc)(?: \[[^]]*\])? (\d+)", h["stages"])
         assert sum(map(int, steps)) == h["snes_its"], (scene_name, ranks, h)
@@ -232,6 +283,7 @@ def test_a_warm_start_closer_than_the_reference_error_takes_a_longer_first_step(
     def warm_ptc_steps():
         sol = solve(near, X0=first.start_state, verbose=False, starts_others=True)
         assert sol.converged and sol.levels[0]["phases"][0]["phase"] == "ptc"
+        assert sol.levels[0].get("warm_start") and not sol.levels[0].get("abandoned")
         return sol.levels[0]["phases"][0]["its"], sol.flow_rate()
 
     scaled, q_scaled = warm_ptc_steps()

@@ -2,6 +2,7 @@
 
     python runs/bench/paper_phases.py [--ranks 1,2]     # about 1 min per rank count
         # -> runs/bench/results/paper_phases.{json,md}
+    python runs/bench/paper_phases.py --replot     # the tables again from the json
 
 Runs each scene of ``runs/paper/*.toml`` cold with the default configuration (``ngfpetsc run``,
 its own process, one at a time), on each rank count, and tabulates from its summary.json every
@@ -66,7 +67,8 @@ def tables(rows: list, command: str) -> str:
     md = [f"`{command}`: each scene of `runs/paper/` solved cold with the default configuration, "
           "one process at a time. Stages as on the final line: each grid's phases with their "
           "Newton steps (`2nd order`: the scene's own equations on its grid, from the "
-          "interpolated coarser solution; `warm`: a warm start). For a flow-rate-controlled "
+          "interpolated coarser solution, or from the nodal stage on the same grid where one "
+          "precedes it; `warm`: a warm start). For a flow-rate-controlled "
           "scene the stages are its last solve's, and the Newton steps and time the whole "
           "search's.", "",
           "| scene | ranks | control | stages of the (last) solve | solves | Newton in all | s |",
@@ -93,13 +95,31 @@ def tables(rows: list, command: str) -> str:
     return "\n".join(md) + "\n"
 
 
+def command_of(ranks: list) -> str:
+    """The command line that runs the study on ``ranks``.
+
+    >>> command_of([1]), command_of([1, 2])
+    ('python runs/bench/paper_phases.py', 'python runs/bench/paper_phases.py --ranks 1,2')
+    """
+    return "python runs/bench/paper_phases.py" + (
+        "" if ranks == [1] else " --ranks " + ",".join(map(str, ranks)))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--ranks", default="1", help="comma-separated rank counts (default 1)")
+    ap.add_argument("--replot", action="store_true",
+                    help="rewrite the Markdown from the committed json, running nothing")
     args = ap.parse_args(argv)
+    from ngfpetsc.output import write_json_and_markdown
+    if args.replot:
+        import json
+        rows = json.loads((RESULTS / "paper_phases.json").read_text())
+        ranks = sorted({r["ranks"] for r in rows})
+        write_json_and_markdown(RESULTS, "paper_phases", rows, tables(rows, command_of(ranks)))
+        return
     ranks = [int(n) for n in args.ranks.split(",")]
-    command = "python runs/bench/paper_phases.py" + ("" if ranks == [1] else
-                                                     f" --ranks {args.ranks}")
+    command = command_of(ranks)
     rows = []
     for n in ranks:
         for scene in SCENES:
@@ -108,7 +128,6 @@ def main(argv=None):
             print(f"{scene.stem}, {n} rank(s): "
                   + (f"{r['newton']} Newton, {r['seconds']:.2f} s; {r['stages']}" if r["ok"]
                      else r["error"]), flush=True)
-    from ngfpetsc.output import write_json_and_markdown
     md = tables(rows, command)
     write_json_and_markdown(RESULTS, "paper_phases", rows, md)
     print(md, end="")

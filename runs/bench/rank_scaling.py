@@ -6,7 +6,7 @@
 Runs ``runs/paper/fig3_w142_theta23.7.toml`` (default: at 1 d, the cold level whose 2-rank
 gain decides the cold-start issue's target 2, and its second-order stage) with ``-log_view``
 and ``-gmg_pc_mg_log`` (the multigrid's per-level events), on 1 and 2 ranks alternately,
-``--repeats`` times, one process at a time, each pair after a probe of the machine's
+``--repeats`` times, one run at a time, each pair after a probe of the machine's
 two-process capacity (``ngfpetsc.studies.two_process_capacity``). Reported per event of
 PETSc's log stages "Main Stage" and "MG Apply": the calls and the median over the repeats of
 the slowest rank's time on each rank count, and the gain t_1 / t_2. An event that does not
@@ -21,10 +21,12 @@ to be read against the pair's capacity.
 
 The probe's pure-Python loop touches no memory; the solve does. So after each pair two copies
 of the 1-rank run are started together, as two independent processes: 2 t_1 / max(t_a, t_b),
-with t_1 the pair's 1-rank SNESSolve and t_a, t_b the copies', is the machine's capacity for
-this solve's own work (2.0: two copies run as fast as one alone). A 2-rank run does that work
-in halves and adds its communication and the replicated coarsest level, so the solve capacity
-is what a perfectly parallel code could gain in that spell.
+with t_1 the pair's 1-rank SNESSolve and t_a, t_b the copies', estimates the machine's capacity
+for this solve's own work (2.0: two copies run as fast as one alone), which a 2-rank run does in
+halves, adding its communication and the replicated coarsest level. An estimate, not a bound:
+the copies hold twice the 2-rank run's memory (a 2-rank run may use the caches better), their
+solves overlap only as far as their start-ups allow, and t_1 is from a moment before them (one
+pair read 2.01).
 """
 from __future__ import annotations
 
@@ -170,6 +172,7 @@ def tables(runs: list, sets: list, repeats: int, name: str,
     capacities = [r["capacity"] for r in runs if r["ranks"] == 1 and r["capacity"] is not None]
     pairs = [rest_gains(runs[2 * k], runs[2 * k + 1], together[k] if together else None)
              for k in range(repeats)]
+    copies = bool(together)      # (files written before the solve capacity have none)
     summary = {"scene": str(SCENE.relative_to(ROOT)), "sets": sets, "repeats": repeats,
                "newton": {str(r["ranks"]): r["newton"] for r in runs},
                "median_capacity": round(statistics.median(capacities), 2) if capacities else None,
@@ -185,7 +188,7 @@ def tables(runs: list, sets: list, repeats: int, name: str,
           + "".join(f" --set {s}" for s in sets)
           + ("" if name == "rank_scaling" else f" --name {name}")
           + f"`: `{summary['scene']}`, the default "
-          "preset, 1 and 2 ranks alternating, one process at a time; each time the median over "
+          "preset, 1 and 2 ranks alternating, one run at a time; each time the median over "
           "the repeats of the slowest rank's time (PETSc's `-log_view`, the multigrid's levels "
           "by `-gmg_pc_mg_log`; level 0 is the coarsest). Newton steps per stage: "
           + "; ".join(f"{k} rank(s) {v}" for k, v in summary["newton"].items())
@@ -198,22 +201,25 @@ def tables(runs: list, sets: list, repeats: int, name: str,
     md += ["", "Per pair: the whole solve's gain (SNESSolve); the rest's, SNESSolve without "
            "the coarsest level (\"MGSmooth Level 0\"), which is the whole solve's gain if the "
            "coarsest level gained as much as the rest; and t_1 / (t_2 - c_2), the whole's gain "
-           "if the coarsest level cost nothing on two ranks. Solve capacity: 2 t_1 / max(t_a, "
-           "t_b) with t_a, t_b the SNESSolve times of two 1-rank copies run at once after the "
-           "pair, what a perfectly parallel code could gain in that spell.", "",
-           "| pair | capacity | solve capacity | SNESSolve gain | the rest's gain "
-           "| level 0 free on 2 ranks | level 0, 1 rank s | level 0, 2 ranks s |",
-           "|---|---|---|---|---|---|---|---|"]
-    md += [f"| {k + 1} | {cell(p['capacity'], '.2f')} | {cell(p['solve_capacity'], '.2f')} "
-           f"| {p['gain']:.2f} "
+           "if the coarsest level cost nothing on two ranks."
+           + (" Solve capacity: 2 t_1 / max(t_a, t_b) with t_a, t_b the SNESSolve times of two "
+              "1-rank copies run at once after the pair, an estimate of what the machine gave "
+              "this solve's work in that spell." if copies else ""), "",
+           "| pair | capacity | " + ("solve capacity | " if copies else "") + "SNESSolve gain "
+           "| the rest's gain | level 0 free on 2 ranks | level 0, 1 rank s | level 0, 2 ranks s |",
+           "|---|---|" + ("---|" if copies else "") + "---|---|---|---|---|"]
+    md += [f"| {k + 1} | {cell(p['capacity'], '.2f')} | "
+           + (f"{cell(p['solve_capacity'], '.2f')} | " if copies else "")
+           + f"{p['gain']:.2f} "
            f"| {cell(p['rest_gain'], '.2f')} | {cell(p['free_level0_gain'], '.2f')} "
            f"| {cell(p['level0_1'], '.3f')} | {cell(p['level0_2'], '.3f')} |"
            for k, p in enumerate(pairs)]
     md += ["", f"Medians: the whole solve gains {summary['median_gain']:.2f}, the rest "
            f"{cell(summary['median_rest_gain'], '.2f')}, the whole with the coarsest level free "
            f"on two ranks {cell(summary['median_free_level0_gain'], '.2f')}; median capacity "
-           f"{cell(summary['median_capacity'], '.2f')}, median solve capacity "
-           f"{cell(summary['median_solve_capacity'], '.2f')}."]
+           f"{cell(summary['median_capacity'], '.2f')}"
+           + (f", median solve capacity {cell(summary['median_solve_capacity'], '.2f')}"
+              if copies else "") + "."]
     return summary, rows, "\n".join(md) + "\n"
 
 

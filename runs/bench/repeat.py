@@ -33,6 +33,7 @@ from contextlib import contextmanager, nullcontext
 import shlex
 import statistics
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -70,7 +71,17 @@ def _fmt(x: float | None) -> str:
     return "?" if x is None else f"{x:.2f}"
 
 
+def command_line(argv) -> str:
+    """The study's command line as given (the result file's first line names it whole).
+
+    >>> command_line(["--repeats", "6", "--set", "geometry.spacing=0.125"])
+    'python runs/bench/repeat.py --repeats 6 --set geometry.spacing=0.125'
+    """
+    return shlex.join(["python", "runs/bench/repeat.py", *argv])
+
+
 def main(argv=None):
+    command = command_line(sys.argv[1:] if argv is None else argv)
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--scene", default=str(ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"))
@@ -86,7 +97,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     args.scene = str(Path(args.scene).resolve())
     if args.against or args.with_options:
-        return against(args)
+        return against(args, command)
     from ngfpetsc.studies import two_process_capacity
     runs = []
     for k in range(args.repeats):
@@ -106,8 +117,7 @@ def main(argv=None):
                "median_speedup": round(statistics.median(a / b for a, b in zip(t1, t2)), 2),
                "median_two_process_capacity": _median_known(
                    r["two_process_capacity"] for r in runs)}
-    sets = "".join(f" --set {x}" for x in args.set)
-    md = [f"`python runs/bench/repeat.py{sets}`: `{summary['scene']}`, the scene's preset "
+    md = [f"`{command}`: `{summary['scene']}`, the scene's preset "
           f"(unless a --set changes it), 1 and 2 ranks alternating, {args.repeats} times. "
           "Capacity: the machine's two-process capacity probed before the pair (2.0: a whole "
           "core for the second process).", "",
@@ -142,7 +152,7 @@ def other_tree(commit: str):
         shutil.rmtree(root.parent, ignore_errors=True)
 
 
-def against(args):
+def against(args, command: str):
     """This tree and ``args.against`` alternately, 1 and 2 ranks, or this tree with and
     without ``args.with_options`` (module docstring)."""
     options = tuple(shlex.split(args.with_options)) if args.with_options else ()
@@ -158,11 +168,9 @@ def against(args):
                           f"Newton {r['newton']}", flush=True)
     summary = {"scene": str(Path(args.scene).relative_to(ROOT)), "repeats": args.repeats,
                "against": args.against, "with": args.with_options, "sets": args.set}
-    sets = "".join(f" --set {x}" for x in args.set)
-    what = (f"--against {args.against}" if args.against else f"--with '{args.with_options}'")
     pair = (f"this tree (now) and {args.against} (then)" if args.against else
             f"this tree with `{args.with_options}` (now) and without (then)")
-    md = [f"`python runs/bench/repeat.py {what}{sets}`: `{summary['scene']}`, "
+    md = [f"`{command}`: `{summary['scene']}`, "
           f"the scene's preset (unless a --set changes it), {pair} alternating, "
           f"{args.ranks} ranks, {args.repeats} times.", "",
           "| ranks | code | Newton | median solve s | range s | peak MB per rank | Q* |",
