@@ -105,27 +105,40 @@ def test_a_bad_start_is_refused_in_one_line(tmp_path, small_scene, why, args, sa
     assert len(r.stderr.strip().splitlines()) == 1
 
 
-def test_the_recorded_peak_memory_includes_the_writing_of_the_files(tmp_path, monkeypatch):
+PEAK_CHECK = """
+import json, resource, sys
+import numpy as np
+from conftest import scene
+from ngfpetsc import output
+from ngfpetsc.solver import solve
+sol = solve(scene(W=4.0, H=5.0, spacing=0.5, theta=28.0), verbose=False)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0     # MiB
+write_fields = output.write_fields
+def heavy_write(*args, **kw):
+    block = np.ones(300 * 2**20 // 8)      # 300 MiB, touched
+    write_fields(*args, **kw)
+    return float(block[-1])
+output.write_fields = heavy_write
+output.write_results(sol, sys.argv[1], plot=False)
+with open(sys.argv[1] + "/summary.json") as f:
+    peak = json.load(f)["solver"]["peak_rss_mb_per_rank"]
+print(json.dumps({"before": before, "peak": peak}))
+"""
+
+
+def test_the_recorded_peak_memory_includes_the_writing_of_the_files(tmp_path):
     """summary.json's ``peak_rss_mb_per_rank`` is the peak up to its own writing: the gathered
     fields and the files count (W = 142, 0.125 d on 2 ranks: 1472 MiB at exit on the writing
-    rank where the record said 1460, taken before the gather). Here writing the fields takes
-    the process 200 MiB above its peak so far, and the record must show it."""
+    rank where the record said 1460, taken before the gather). Here writing the fields holds
+    300 MiB more, in a fresh process (whose peak so far is the small solve's), and the record
+    must show it."""
     import json
-    import os
-    import numpy as np
-    from ngfpetsc import output
-    sol = solve(scene(W=4.0, H=5.0, spacing=0.5, theta=28.0), verbose=False)
-    before = output.peak_rss_mib()
-    write_fields = output.write_fields
-
-    def heavy_write(*args, **kw):
-        with open("/proc/self/statm") as f:       # resident now, MiB (Linux)
-            now = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-        block = np.ones(int((max(before - now, 0.0) + 200) * 2**20) // 8)   # touched
-        write_fields(*args, **kw)
-        return float(block[-1])
-    monkeypatch.setattr(output, "write_fields", heavy_write)
-    write_results(sol, tmp_path / "o", plot=False)
-    peak = json.loads((tmp_path / "o" / "summary.json").read_text())["solver"][
-        "peak_rss_mb_per_rank"]
-    assert peak >= before + 150
+    import subprocess
+    import sys
+    from conftest import ROOT, cli_env
+    r = subprocess.run([sys.executable, "-c", PEAK_CHECK, str(tmp_path / "o")],
+                       cwd=ROOT / "tests", env=cli_env(), capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    seen = json.loads(r.stdout.strip().splitlines()[-1])
+    assert seen["peak"] >= seen["before"] + 200, seen
