@@ -106,23 +106,31 @@ def test_a_bad_start_is_refused_in_one_line(tmp_path, small_scene, why, args, sa
 
 
 PEAK_CHECK = """
-import json, resource, sys
+import json, os, resource, sys
 import numpy as np
 from conftest import scene
 from ngfpetsc import output
 from ngfpetsc.solver import solve
+
+def resident_mib():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
 sol = solve(scene(W=4.0, H=5.0, spacing=0.5, theta=28.0), verbose=False)
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0     # MiB
+seen = {}
 write_fields = output.write_fields
 def heavy_write(*args, **kw):
-    block = np.ones(300 * 2**20 // 8)      # 300 MiB, touched
+    # 300 MiB above the peak so far (which, after fork and exec, starts at the parent's size)
+    block = np.ones(int((max(before - resident_mib(), 0.0) + 300) * 2**20) // 8)
+    seen["during"] = resident_mib()
     write_fields(*args, **kw)
     return float(block[-1])
 output.write_fields = heavy_write
 output.write_results(sol, sys.argv[1], plot=False)
 with open(sys.argv[1] + "/summary.json") as f:
     peak = json.load(f)["solver"]["peak_rss_mb_per_rank"]
-print(json.dumps({"before": before, "peak": peak}))
+print(json.dumps(dict(seen, before=before, peak=peak)))
 """
 
 
@@ -130,8 +138,9 @@ def test_the_recorded_peak_memory_includes_the_writing_of_the_files(tmp_path):
     """summary.json's ``peak_rss_mb_per_rank`` is the peak up to its own writing: the gathered
     fields and the files count (W = 142, 0.125 d on 2 ranks: 1472 MiB at exit on the writing
     rank where the record said 1460, taken before the gather). Here writing the fields holds
-    300 MiB more, in a fresh process (whose peak so far is the small solve's), and the record
-    must show it."""
+    300 MiB more than the process's peak so far, and the record must be at least what the
+    process held then (its resident size, /proc/self/statm). In a process of its own: a
+    process's peak also counts what it held before (after fork and exec, its parent's size)."""
     import json
     import subprocess
     import sys
@@ -141,4 +150,5 @@ def test_the_recorded_peak_memory_includes_the_writing_of_the_files(tmp_path):
                        timeout=120)
     assert r.returncode == 0, r.stderr
     seen = json.loads(r.stdout.strip().splitlines()[-1])
-    assert seen["peak"] >= seen["before"] + 200, seen
+    assert seen["during"] > seen["before"], seen      # the write held the most
+    assert seen["peak"] >= seen["during"] - 1.0, seen
