@@ -138,9 +138,11 @@ def test_the_recorded_peak_memory_includes_the_writing_of_the_files(tmp_path):
     """summary.json's ``peak_rss_mb_per_rank`` is the peak up to its own writing: the gathered
     fields and the files count (W = 142, 0.125 d on 2 ranks: 1472 MiB at exit on the writing
     rank where the record said 1460, taken before the gather). Here writing the fields holds
-    300 MiB more than the process's peak so far, and the record must be at least what the
-    process held then (its resident size, /proc/self/statm). In a process of its own: a
-    process's peak also counts what it held before (after fork and exec, its parent's size)."""
+    300 MiB more than the process's peak so far (sized from its resident size,
+    /proc/self/statm), and the record must be 200 MiB above that peak (the margin allows for
+    the two counters' disagreement). In a process of its own: a process's peak also counts what
+    it held before, and after fork and exec that is its parent's size (505 MiB under the
+    suite)."""
     import json
     import subprocess
     import sys
@@ -150,5 +152,4 @@ def test_the_recorded_peak_memory_includes_the_writing_of_the_files(tmp_path):
                        timeout=120)
     assert r.returncode == 0, r.stderr
     seen = json.loads(r.stdout.strip().splitlines()[-1])
-    assert seen["during"] > seen["before"], seen      # the write held the most
-    assert seen["peak"] >= seen["during"] - 1.0, seen
+    assert seen["peak"] >= seen["before"] + 200, seen
