@@ -316,6 +316,7 @@ def write_results(sol, out_dir: Path, plot: bool = True,
     if not sol.state_is_result:   # no fields of an unconverged state: only the failure's record
         for name in RESULT_FILES:        # and nothing left from an older run beside it
             (out_dir / name).unlink(missing_ok=True)
+        summary["solver"]["peak_rss_mb_per_rank"] = round(max(peak_mb, peak_rss_mib()), 1)
         write_summary(out_dir / "summary.json", summary)
         return summary
     written = set()
@@ -340,6 +341,9 @@ def write_results(sol, out_dir: Path, plot: bool = True,
 
 
 def peak_rss_mib() -> float:
-    """This process's peak resident memory so far, MiB (2^20 bytes; Linux reports KiB)."""
+    """This process's peak resident memory so far, MiB (2^20 bytes; Linux reports KiB). On
+    Linux a process started by Python's ``subprocess`` (or ``posix_spawn``) begins with its
+    launcher's peak (they share the launcher's memory until exec); ranks started by ``mpiexec``
+    do not."""
     import resource
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

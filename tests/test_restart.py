@@ -121,7 +121,7 @@ before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0     # MiB
 seen = {}
 write_fields = output.write_fields
 def heavy_write(*args, **kw):
-    # 300 MiB above the peak so far (which, after fork and exec, starts at the parent's size)
+    # 300 MiB above the peak so far (which, started by subprocess, began at the launcher's peak)
     block = np.ones(int((max(before - resident_mib(), 0.0) + 300) * 2**20) // 8)
     seen["during"] = resident_mib()
     write_fields(*args, **kw)
@@ -139,10 +139,10 @@ def test_the_recorded_peak_memory_includes_the_writing_of_the_files(tmp_path):
     fields and the files count (W = 142, 0.125 d on 2 ranks: 1472 MiB at exit on the writing
     rank where the record said 1460, taken before the gather). Here writing the fields holds
     300 MiB more than the process's peak so far (sized from its resident size,
-    /proc/self/statm), and the record must be 200 MiB above that peak (the margin allows for
-    the two counters' disagreement). In a process of its own: a process's peak also counts what
-    it held before, and after fork and exec that is its parent's size (505 MiB under the
-    suite)."""
+    /proc/self/statm), and the record must be 200 MiB above that peak (a margin). In a process
+    of its own, whose peak so far is small: a process started by ``subprocess`` begins with its
+    launcher's peak (the suite's, 505 MiB, in the fresh-clone CI), and within the suite's own
+    process a version of this test once fell 60 MiB short, unexplained."""
     import json
     import subprocess
     import sys
