@@ -316,9 +316,7 @@ def write_results(sol, out_dir: Path, plot: bool = True,
     if not sol.state_is_result:   # no fields of an unconverged state: only the failure's record
         for name in RESULT_FILES:        # and nothing left from an older run beside it
             (out_dir / name).unlink(missing_ok=True)
-        summary["solver"]["peak_rss_mb_per_rank"] = round(max(peak_mb, peak_rss_mib()), 1)
-        write_summary(out_dir / "summary.json", summary)
-        return summary
+        return _finish_summary(out_dir, summary, peak_mb)
     written = set()
     if opts.get("fields", True):
         write_fields(out_dir / "fields.h5", data, file_attributes(sol))
@@ -333,10 +331,15 @@ def write_results(sol, out_dir: Path, plot: bool = True,
         written.add("flow.png")
     for name in set(RESULT_FILES) - written:    # an earlier run's file is not this run's
         (out_dir / name).unlink(missing_ok=True)
-    # the writing rank's peak includes the gathered fields and the files written (W = 142,
-    # 0.125 d on 2 ranks: 1472 MiB on rank 0 at exit where the solve's end gave 1460)
+    return _finish_summary(out_dir, summary, peak_mb)
+
+
+def _finish_summary(out_dir: Path, summary: dict, peak_mb: float) -> dict:
+    """Write summary.json, the run's last file (its presence means "complete"), with the peak
+    memory up to now: the writing rank's includes the gathered fields and the files (W = 142,
+    0.125 d on 2 ranks: 1472 MiB on rank 0 at exit where the solve's end gave 1460)."""
     summary["solver"]["peak_rss_mb_per_rank"] = round(max(peak_mb, peak_rss_mib()), 1)
-    write_summary(out_dir / "summary.json", summary)   # last: its presence means "complete"
+    write_summary(out_dir / "summary.json", summary)
     return summary
 
 

@@ -99,6 +99,18 @@ def run_cli(args: list, out: Path, ranks: int = 1, timeout: float | None = None,
     return CliRun(exit=code, seconds=seconds, summary=summary, stderr=err, out=out, stdout=printed)
 
 
+def command_line(script, argv) -> str:
+    """``python <script> <argv>`` as typed from the repository's root, quoted for a shell: the
+    first line of a study's result file names the command that wrote it.
+
+    >>> command_line(ROOT / "runs" / "bench" / "repeat.py", ["--repeats", "6", "--with", "-a 1"])
+    "python runs/bench/repeat.py --repeats 6 --with '-a 1'"
+    """
+    import shlex
+    return shlex.join(["python", str(Path(script).resolve().relative_to(ROOT)),
+                       *map(str, argv)])
+
+
 EVENT_LINE = re.compile(r"^(?P<name>[A-Za-z][\w ]*?)\s+(?P<calls>\d+)\s+[\d.]+\s+"
                         r"(?P<time>\d\.\d+e[+-]\d+)\s")
 """A row of ``-log_view``'s event table: the event's name (it may hold spaces, "MGSmooth

@@ -106,7 +106,7 @@ def test_a_bad_start_is_refused_in_one_line(tmp_path, small_scene, why, args, sa
 
 
 PEAK_CHECK = """
-import json, os, resource, sys
+import json, os, sys
 import numpy as np
 from conftest import scene
 from ngfpetsc import output
@@ -117,20 +117,18 @@ def resident_mib():
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 sol = solve(scene(W=4.0, H=5.0, spacing=0.5, theta=28.0), verbose=False)
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0     # MiB
-seen = {}
+before = output.peak_rss_mib()
 write_fields = output.write_fields
 def heavy_write(*args, **kw):
     # 300 MiB above the peak so far (which, started by subprocess, began at the launcher's peak)
     block = np.ones(int((max(before - resident_mib(), 0.0) + 300) * 2**20) // 8)
-    seen["during"] = resident_mib()
     write_fields(*args, **kw)
     return float(block[-1])
 output.write_fields = heavy_write
 output.write_results(sol, sys.argv[1], plot=False)
 with open(sys.argv[1] + "/summary.json") as f:
     peak = json.load(f)["solver"]["peak_rss_mb_per_rank"]
-print(json.dumps(dict(seen, before=before, peak=peak)))
+print(json.dumps({"before": before, "peak": peak}))
 """
 
 

@@ -25,7 +25,6 @@ guess does not reach the floor), on the same cases, one rank. ``--options`` go t
 from __future__ import annotations
 
 import argparse
-import shlex
 import shutil
 import sys
 import tempfile
@@ -143,7 +142,8 @@ def main():
     ap.add_argument("--variants", choices=sorted(VARIANTS), default="start")
     ap.add_argument("--name", default="cold_start", help="stem of the result files")
     args = ap.parse_args()
-    command = shlex.join(["python", "runs/bench/cold_start.py"] + sys.argv[1:])
+    from ngfpetsc.studies import command_line
+    command = command_line(__file__, sys.argv[1:])
     if args.variants == "rule" and not args.options:
         ap.error("--variants rule takes a rule back part by part: give the rule with --options")
     if args.variants == "late" and not args.options:

@@ -101,8 +101,8 @@ def command_of(ranks: list) -> str:
     >>> command_of([1]), command_of([1, 2])
     ('python runs/bench/paper_phases.py', 'python runs/bench/paper_phases.py --ranks 1,2')
     """
-    return "python runs/bench/paper_phases.py" + (
-        "" if ranks == [1] else " --ranks " + ",".join(map(str, ranks)))
+    from ngfpetsc.studies import command_line
+    return command_line(__file__, [] if ranks == [1] else ["--ranks", ",".join(map(str, ranks))])
 
 
 def main(argv=None):

@@ -184,10 +184,11 @@ def tables(runs: list, sets: list, repeats: int, name: str,
 
     def cell(x, fmt):
         return "" if x is None else format(x, fmt)
-    md = [f"`python runs/bench/rank_scaling.py --repeats {repeats}"
-          + "".join(f" --set {s}" for s in sets)
-          + ("" if name == "rank_scaling" else f" --name {name}")
-          + f"`: `{summary['scene']}`, the default "
+    from ngfpetsc.studies import command_line
+    command = command_line(__file__, ["--repeats", repeats]
+                           + [a for s in sets for a in ("--set", s)]
+                           + ([] if name == "rank_scaling" else ["--name", name]))
+    md = [f"`{command}`: `{summary['scene']}`, the default "
           "preset, 1 and 2 ranks alternating, one run at a time; each time the median over "
           "the repeats of the slowest rank's time (PETSc's `-log_view`, the multigrid's levels "
           "by `-gmg_pc_mg_log`; level 0 is the coarsest). Newton steps per stage: "

@@ -71,17 +71,9 @@ def _fmt(x: float | None) -> str:
     return "?" if x is None else f"{x:.2f}"
 
 
-def command_line(argv) -> str:
-    """The study's command line as given (the result file's first line names it whole).
-
-    >>> command_line(["--repeats", "6", "--set", "geometry.spacing=0.125"])
-    'python runs/bench/repeat.py --repeats 6 --set geometry.spacing=0.125'
-    """
-    return shlex.join(["python", "runs/bench/repeat.py", *argv])
-
-
 def main(argv=None):
-    command = command_line(sys.argv[1:] if argv is None else argv)
+    from ngfpetsc.studies import command_line
+    command = command_line(__file__, sys.argv[1:] if argv is None else argv)
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--scene", default=str(ROOT / "runs" / "paper" / "fig3_w142_theta23.7.toml"))
